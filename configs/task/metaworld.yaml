@@ -1,0 +1,7 @@
+# @package _global_
+# Any Meta-World v3 task with window_open's settings: `drq-pref-train task=drawer_open` selects this file.
+task_name: ???
+num_train_frames: 800000
+batch_size: 512
+nstep: 1
+stddev_schedule: 'linear(1.0,0.1,100000)'

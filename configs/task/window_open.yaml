@@ -1,0 +1,7 @@
+# @package _global_
+# Paper Tables 8-12: Meta-World window-open-v3, 0.8M frames, seen from corner4.
+task_name: window_open
+num_train_frames: 800000
+batch_size: 512
+nstep: 1
+stddev_schedule: 'linear(1.0,0.1,100000)'

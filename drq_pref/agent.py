@@ -1,0 +1,182 @@
+"""The DrQ-v2 agent: a shared encoder trained by the critic, a deterministic actor with scheduled noise,
+twin Q with an EMA target, and random-shift augmentation.
+
+Speed knobs that do not change the maths: channels-last tensors and bf16 autocast (`precision`).
+"""
+from __future__ import annotations
+
+import contextlib
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from drq_pref.errors import DrqPrefError
+from drq_pref.networks import Actor, Critic, Encoder, random_shift, schedule_value
+
+PRECISIONS = ("fp32", "bf16")
+
+
+def resolve_device(device: str) -> torch.device:
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        resolved = torch.device(device)
+    except RuntimeError:
+        raise DrqPrefError(f"unknown device {device!r}: use auto, cpu, cuda or cuda:N") from None
+    if resolved.type == "cuda" and not torch.cuda.is_available():
+        raise DrqPrefError(f"device {device!r} asked for, but torch sees no CUDA GPU here; use device=auto or cpu")
+    return resolved
+
+
+class DrQV2Agent:
+    def __init__(
+        self,
+        obs_shape: tuple[int, ...],
+        action_shape: tuple[int, ...],
+        device: str | torch.device = "cpu",
+        lr: float = 1e-4,
+        feature_dim: int = 50,
+        hidden_dim: int = 1024,
+        critic_target_tau: float = 0.01,
+        num_expl_steps: int = 2000,
+        update_every_steps: int = 2,
+        stddev_schedule: str | float = "linear(1.0,0.1,100000)",
+        stddev_clip: float = 0.3,
+        precision: str = "fp32",
+        channels_last: bool = True,
+        seed: int = 0,
+    ):
+        if precision not in PRECISIONS:
+            raise DrqPrefError(f"unknown precision {precision!r}: choose one of {', '.join(PRECISIONS)}")
+        self.device = device if isinstance(device, torch.device) else resolve_device(device)
+        self.action_dim = int(action_shape[0])
+        self.critic_target_tau = critic_target_tau
+        self.num_expl_steps = num_expl_steps
+        self.update_every_steps = update_every_steps
+        self.stddev_schedule = stddev_schedule
+        self.stddev_clip = stddev_clip
+        self.precision = precision
+        self.channels_last = channels_last
+        self.lr = lr
+        schedule_value(stddev_schedule, 0)  # a bad schedule fails here, not mid-run
+
+        torch.manual_seed(seed)
+        self.encoder = Encoder(obs_shape).to(self.device)
+        self.actor = Actor(self.encoder.repr_dim, self.action_dim, feature_dim, hidden_dim).to(self.device)
+        self.critic = Critic(self.encoder.repr_dim, self.action_dim, feature_dim, hidden_dim).to(self.device)
+        self.critic_target = Critic(self.encoder.repr_dim, self.action_dim, feature_dim, hidden_dim).to(self.device)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        if channels_last:
+            self.encoder.to(memory_format=torch.channels_last)
+        self.encoder_opt = torch.optim.Adam(self.encoder.parameters(), lr=lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr)
+        self.train()
+        self.critic_target.train()
+
+    # ------------------------------------------------------------------ helpers
+    def train(self, training: bool = True) -> None:
+        self.training = training
+        for module in (self.encoder, self.actor, self.critic):
+            module.train(training)
+
+    def autocast(self) -> contextlib.AbstractContextManager:
+        if self.precision == "bf16":
+            return torch.autocast(self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    def _layout(self, obs: torch.Tensor) -> torch.Tensor:
+        obs = obs.float()
+        return obs.contiguous(memory_format=torch.channels_last) if self.channels_last else obs.contiguous()
+
+    def encode(self, obs: torch.Tensor) -> torch.Tensor:
+        with self.autocast():
+            return self.encoder(self._layout(obs))
+
+    def stddev(self, step: int) -> float:
+        return schedule_value(self.stddev_schedule, step)
+
+    def param_counts(self) -> dict[str, int]:
+        count = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
+        return {"encoder": count(self.encoder), "actor": count(self.actor), "critic": count(self.critic)}
+
+    # ------------------------------------------------------------------ acting
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
+        obs_t = torch.as_tensor(obs, device=self.device).unsqueeze(0)
+        with self.autocast():
+            dist = self.actor(self.encode(obs_t), self.stddev(step))
+        if eval_mode:
+            action = dist.mean
+        else:
+            action = dist.sample(clip=None)
+            if step < self.num_expl_steps:
+                action.uniform_(-1.0, 1.0)
+        return action[0].float().cpu().numpy()
+
+    # ------------------------------------------------------------------ learning
+    def update_critic(self, obs, action, reward, discount, next_obs, step: int) -> dict[str, float]:
+        with torch.no_grad(), self.autocast():
+            dist = self.actor(next_obs, self.stddev(step))
+            next_action = dist.sample(clip=self.stddev_clip)
+            target_q1, target_q2 = self.critic_target(next_obs, next_action)
+            target_q = reward + discount * torch.min(target_q1, target_q2)
+        with self.autocast():
+            q1, q2 = self.critic(obs, action)
+        loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
+        self.encoder_opt.zero_grad(set_to_none=True)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+        self.encoder_opt.step()
+        return {"critic_loss": loss.item(), "critic_q1": q1.mean().item(), "critic_target_q": target_q.mean().item()}
+
+    def update_actor(self, obs: torch.Tensor, step: int) -> dict[str, float]:
+        with self.autocast():
+            dist = self.actor(obs, self.stddev(step))
+            action = dist.sample(clip=self.stddev_clip)
+            q1, q2 = self.critic(obs, action)
+        q = torch.min(q1, q2)
+        loss = -q.mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+        # actor_q is the batch mean of min(Q1, Q2): the quantity CER's Q_max tracks.
+        return {"actor_loss": loss.item(), "actor_q": -loss.item(), "actor_ent": dist.entropy().sum(-1).mean().item()}
+
+    def to_batch(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        out = {k: torch.as_tensor(v, device=self.device) for k, v in batch.items()}
+        out["reward"] = out["reward"].float().reshape(-1, 1)
+        out["discount"] = out["discount"].float().reshape(-1, 1)
+        return out
+
+    def update(self, batch: dict[str, np.ndarray], step: int) -> dict[str, float]:
+        """One DrQ-v2 update from a replay batch (the caller decides when: every `update_every_steps`)."""
+        b = self.to_batch(batch)
+        obs = self.encode(random_shift(b["obs"]))
+        with torch.no_grad():
+            next_obs = self.encode(random_shift(b["next_obs"]))
+        metrics = self.update_critic(obs, b["action"], b["reward"], b["discount"], next_obs, step)
+        metrics.update(self.update_actor(obs.detach(), step))
+        self.soft_update_target()
+        metrics["batch_reward"] = b["reward"].mean().item()
+        return metrics
+
+    @torch.no_grad()
+    def soft_update_target(self) -> None:
+        tau = self.critic_target_tau
+        for param, target in zip(self.critic.parameters(), self.critic_target.parameters()):
+            target.data.lerp_(param.data, tau)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            name: getattr(self, name).state_dict()
+            for name in ("encoder", "actor", "critic", "critic_target", "encoder_opt", "actor_opt", "critic_opt")
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for name, value in state.items():
+            getattr(self, name).load_state_dict(value)

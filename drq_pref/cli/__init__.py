@@ -1,0 +1,1 @@
+"""Thin entry points; the work lives in the package."""

@@ -1,0 +1,57 @@
+"""`drq-pref-train`: the Hydra app that trains one run, e.g. `drq-pref-train task=walker_walk method=drqv2 seed=1`.
+
+`task=<name>` takes a file from configs/task/ when there is one; any other DMC or Meta-World task name is
+rewritten to the generic `task=dmc task_name=<name>` (or `metaworld`) before Hydra sees it.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+CONFIG_DIR = Path(os.environ.get("DRQ_PREF_CONFIG_DIR", Path(__file__).resolve().parents[2] / "configs"))
+
+
+def _rewrite_task(argv: list[str]) -> list[str]:
+    out = []
+    for arg in argv:
+        if arg.startswith("task=") and not (CONFIG_DIR / "task" / f"{arg[5:]}.yaml").exists():
+            from drq_pref.envs import resolve_task
+
+            suite, _ = resolve_task(arg[5:])  # an unknown name stops here with the list of valid ones
+            out += [f"task={suite}", f"task_name={arg[5:]}"]
+        else:
+            out.append(arg)
+    return out
+
+
+def _run(cfg) -> None:
+    from drq_pref.trainer import Trainer
+
+    result = Trainer(cfg).train()
+    if result:
+        print(f"final eval at frame {result['frame']}: return {result['episode_return']:.1f}"
+              + (f", success {result['success']:.2f}" if result.get("success") is not None else ""))
+
+
+def main() -> None:
+    from drq_pref.errors import DrqPrefError
+
+    try:
+        sys.argv = [sys.argv[0], *_rewrite_task(sys.argv[1:])]
+        if not (CONFIG_DIR / "config.yaml").exists():
+            raise DrqPrefError(f"config directory {CONFIG_DIR} not found; set DRQ_PREF_CONFIG_DIR to the repo's configs/")
+        import hydra
+
+        app = hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")(_run)
+        app()
+    except DrqPrefError as exc:
+        print(f"drq-pref-train: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print("drq-pref-train: interrupted; resume with the same command and resume=true", file=sys.stderr)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

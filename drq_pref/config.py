@@ -1,0 +1,39 @@
+"""Checks on a resolved run config, so that mistakes stop the run before anything is written."""
+from __future__ import annotations
+
+from typing import Any
+
+from drq_pref.agent import PRECISIONS, resolve_device
+from drq_pref.envs import resolve_task
+from drq_pref.envs.rendering import check_render_quality
+from drq_pref.errors import DrqPrefError
+from drq_pref.networks import parse_schedule
+
+POSITIVE_INTS = ("num_train_frames", "action_repeat", "frame_stack", "image_size", "batch_size", "nstep",
+                 "replay_buffer_size", "eval_every_frames", "checkpoint_every_frames", "update_every_steps",
+                 "feature_dim", "hidden_dim")
+NON_NEGATIVE_INTS = ("num_seed_frames", "num_eval_episodes", "num_expl_steps")
+
+
+def validate(cfg: Any) -> None:
+    for key in POSITIVE_INTS:
+        value = cfg[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+            raise DrqPrefError(f"{key} must be a positive integer, got {value!r}")
+    for key in NON_NEGATIVE_INTS:
+        value = cfg[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise DrqPrefError(f"{key} must be a non-negative integer, got {value!r}")
+    if cfg.image_size < 16:
+        raise DrqPrefError(f"image_size must be at least 16 for the conv encoder, got {cfg.image_size}")
+    if cfg.precision not in PRECISIONS:
+        raise DrqPrefError(f"unknown precision {cfg.precision!r}: choose one of {', '.join(PRECISIONS)}")
+    for key in ("lr", "critic_target_tau", "stddev_clip", "discount"):
+        if not isinstance(cfg[key], (int, float)) or cfg[key] <= 0:
+            raise DrqPrefError(f"{key} must be a positive number, got {cfg[key]!r}")
+    if not isinstance(cfg.seed, int) or isinstance(cfg.seed, bool):
+        raise DrqPrefError(f"seed must be an integer, got {cfg.seed!r}")
+    check_render_quality(cfg.render_quality)
+    parse_schedule(cfg.stddev_schedule)
+    resolve_task(cfg.task_name)
+    resolve_device(cfg.device)

@@ -1,0 +1,58 @@
+"""DeepMind Control Suite as a frame source: physics steps and camera renders, nothing stacked yet."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from drq_pref.envs.rendering import FAST_OFF_FLAGS
+
+
+def dmc_task_names() -> dict[str, tuple[str, str]]:
+    """`walker_walk` -> ('walker', 'walk'), for every task in the suite (DrQ-v2's naming)."""
+    from dm_control import suite
+
+    return {f"{domain}_{task}": (domain, task) for domain, task in suite.ALL_TASKS}
+
+
+class DMCSource:
+    """One DMC task. Seeded as dm_control does it, so seed s replays `suite.load(..., random=s)` exactly."""
+
+    def __init__(self, domain: str, task: str, seed: int, image_size: int, render_quality: str):
+        from dm_control import suite
+
+        self._env = suite.load(domain, task, task_kwargs={"random": seed}, visualize_reward=False)
+        self.camera_id = 2 if domain == "quadruped" else 0
+        self.image_size = image_size
+        self._flags: dict[str, bool] | None = None
+        if render_quality == "fast":
+            # Must happen before the first render: dm_control builds its GL buffers lazily from the model.
+            self._env.physics.model.vis.quality.offsamples = 0
+            self._flags = {flag: False for flag in FAST_OFF_FLAGS}
+        spec = self._env.action_spec()
+        self.action_dim = int(spec.shape[0])
+        self._low, self._high = spec.minimum, spec.maximum
+        self.has_success = False
+
+    def reset(self) -> None:
+        self._env.reset()
+
+    def step(self, action: np.ndarray) -> tuple[float, float, bool, float | None]:
+        """One simulator step from an action in [-1, 1]; returns reward, discount, last, success."""
+        scaled = self._low + (action.astype(np.float64) + 1.0) * 0.5 * (self._high - self._low)
+        ts = self._env.step(scaled)
+        return float(ts.reward or 0.0), float(ts.discount if ts.discount is not None else 1.0), ts.last(), None
+
+    def render(self, size: int | None = None) -> np.ndarray:
+        """(H, W, 3) uint8 from the task's camera."""
+        size = size or self.image_size
+        return self._env.physics.render(size, size, camera_id=self.camera_id, render_flag_overrides=self._flags)
+
+    def get_rng_state(self) -> Any:
+        return self._env.task.random.get_state()
+
+    def set_rng_state(self, state: Any) -> None:
+        self._env.task.random.set_state(state)
+
+    def close(self) -> None:
+        self._env.close()

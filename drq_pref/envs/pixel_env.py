@@ -1,0 +1,98 @@
+"""Action repeat and frame stacking over a frame source: what the agent sees.
+
+The simulator runs `action_repeat` steps per agent step and renders once, at the end; rewards are summed
+over the repeat (discount-weighted, as DrQ-v2 does). The observation stacks the last `frame_stack` frames,
+the first frame repeated at an episode start.
+"""
+from __future__ import annotations
+
+from collections import deque
+from typing import Any, Protocol
+
+import dm_env
+import numpy as np
+from dm_env import specs
+
+from drq_pref.envs.timestep import TimeStep
+
+
+class FrameSource(Protocol):
+    action_dim: int
+    has_success: bool
+
+    def reset(self) -> None: ...
+    def step(self, action: np.ndarray) -> tuple[float, float, bool, float | None]: ...
+    def render(self, size: int | None = None) -> np.ndarray: ...
+    def get_rng_state(self) -> Any: ...
+    def set_rng_state(self, state: Any) -> None: ...
+    def close(self) -> None: ...
+
+
+class PixelEnv:
+    """dm_env-style pixel environment: `reset()` and `step(action)` return `TimeStep`s."""
+
+    def __init__(self, source: FrameSource, name: str, action_repeat: int, frame_stack: int, image_size: int):
+        self.source = source
+        self.name = name
+        self.action_repeat = action_repeat
+        self.frame_stack = frame_stack
+        self.image_size = image_size
+        self._frames: deque[np.ndarray] = deque(maxlen=frame_stack)
+        self._success = 0.0
+
+    def observation_spec(self) -> specs.BoundedArray:
+        shape = (3 * self.frame_stack, self.image_size, self.image_size)
+        return specs.BoundedArray(shape, np.uint8, 0, 255, name="observation")
+
+    def action_spec(self) -> specs.BoundedArray:
+        return specs.BoundedArray((self.source.action_dim,), np.float32, -1.0, 1.0, name="action")
+
+    def _frame(self) -> np.ndarray:
+        return np.ascontiguousarray(self.source.render().transpose(2, 0, 1))
+
+    def _observation(self) -> np.ndarray:
+        return np.concatenate(list(self._frames), axis=0)
+
+    @property
+    def last_frame(self) -> np.ndarray:
+        """The newest (3, H, W) frame: what the replay buffer stores."""
+        return self._frames[-1]
+
+    def reset(self) -> TimeStep:
+        self.source.reset()
+        frame = self._frame()
+        for _ in range(self.frame_stack):
+            self._frames.append(frame)
+        self._success = 0.0
+        action = np.zeros(self.source.action_dim, np.float32)
+        success = 0.0 if self.source.has_success else None
+        return TimeStep(dm_env.StepType.FIRST, 0.0, 1.0, self._observation(), action, success)
+
+    def step(self, action: np.ndarray) -> TimeStep:
+        action = np.asarray(action, dtype=np.float32)
+        reward, discount, last = 0.0, 1.0, False
+        for _ in range(self.action_repeat):
+            r, d, last, success = self.source.step(action)
+            reward += r * discount
+            discount *= d
+            if success is not None:
+                self._success = max(self._success, success)
+            if last:
+                break
+        self._frames.append(self._frame())
+        step_type = dm_env.StepType.LAST if last else dm_env.StepType.MID
+        success_flag = self._success if self.source.has_success else None
+        return TimeStep(step_type, reward, discount, self._observation(), action, success_flag)
+
+    def render(self, size: int = 256) -> np.ndarray:
+        """An (H, W, 3) frame for videos, larger than what the agent sees."""
+        return self.source.render(size)
+
+    def get_rng_state(self) -> Any:
+        return self.source.get_rng_state()
+
+    def set_rng_state(self, state: Any) -> None:
+        self.source.set_rng_state(state)
+
+    def close(self) -> None:
+        self.source.close()

@@ -1,0 +1,70 @@
+"""Off-screen rendering: EGL by default, and the two visual qualities.
+
+`MUJOCO_GL` must be set before mujoco or dm_control is first imported, so `drq_pref` imports this module
+first. `MUJOCO_EGL_DEVICE_ID` is read by mujoco's own EGL backend; we only check it is a number.
+"""
+from __future__ import annotations
+
+import ctypes.util
+import os
+
+from drq_pref.errors import DrqPrefError
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+if os.environ["MUJOCO_GL"] == "egl":
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+RENDER_QUALITIES = ("paper", "fast")
+# mjtRndFlag names that `fast` turns off; MSAA goes through model.vis.quality.offsamples.
+FAST_OFF_FLAGS = ("shadow", "reflection")
+
+_checked = False
+
+try:  # dm_control announces its GL backend through absl at INFO level; keep stderr for real problems
+    from absl import logging as _absl_logging
+
+    _absl_logging.set_verbosity(_absl_logging.WARNING)
+except ImportError:
+    pass
+
+
+def check_render_quality(quality: str) -> str:
+    if quality not in RENDER_QUALITIES:
+        raise DrqPrefError(f"unknown render_quality {quality!r}: choose one of {', '.join(RENDER_QUALITIES)}")
+    return quality
+
+
+def check_gl() -> None:
+    """Start one tiny GL context so a broken EGL fails here, in one line, not deep inside a render call."""
+    global _checked
+    if _checked:
+        return
+    backend = os.environ.get("MUJOCO_GL", "egl")
+    device = os.environ.get("MUJOCO_EGL_DEVICE_ID")
+    if device is not None and not device.isdigit():
+        raise DrqPrefError(f"MUJOCO_EGL_DEVICE_ID must be a GPU index (0, 1, ...), got {device!r}")
+    if backend == "egl":
+        for lib, pkg in (("EGL", "libegl1"), ("OpenGL", "libopengl0")):
+            if ctypes.util.find_library(lib) is None:
+                raise DrqPrefError(
+                    f"EGL rendering needs lib{lib}.so, which is not installed: install {pkg} "
+                    f"(Debian/Ubuntu: apt-get install libegl1 libopengl0 libgl1-mesa-dri), "
+                    f"or set MUJOCO_GL=osmesa"
+                )
+    try:
+        import mujoco
+
+        ctx = mujoco.GLContext(8, 8)
+        ctx.make_current()
+        ctx.free()
+    except Exception as exc:  # any GL failure becomes one readable line
+        hint = (
+            "with a GPU, install the NVIDIA driver's EGL (libnvidia-egl) or pick another GPU with "
+            "MUJOCO_EGL_DEVICE_ID; without one, install Mesa (apt-get install libegl1 libgl1-mesa-dri)"
+            if backend == "egl"
+            else "check that MUJOCO_GL names a backend this machine has (egl, osmesa, glfw)"
+        )
+        raise DrqPrefError(
+            f"could not start {backend} rendering ({type(exc).__name__}: {str(exc) or 'no message'}); {hint}"
+        ) from None
+    _checked = True

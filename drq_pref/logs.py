@@ -1,0 +1,69 @@
+"""What a run writes as it goes: CSV rows, optional TensorBoard scalars, a progress bar."""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any, Iterable
+
+TRAIN_FIELDS = ("frame", "step", "episode", "episode_return", "episode_length", "success", "fps", "total_time",
+                "buffer_size", "critic_loss", "actor_loss", "actor_q", "batch_reward")
+EVAL_FIELDS = ("frame", "step", "episode", "episode_return", "success", "episode_length", "total_time")
+
+
+class CSVLog:
+    """Append-only CSV with a fixed header; `truncate_after(frame)` drops rows a resumed run will redo."""
+
+    def __init__(self, path: Path, fields: Iterable[str]):
+        self.path = path
+        self.fields = list(fields)
+        new = not path.exists() or path.stat().st_size == 0
+        self._file = open(path, "a", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
+        if new:
+            self._writer.writeheader()
+            self._file.flush()
+
+    def write(self, row: dict[str, Any]) -> None:
+        self._writer.writerow({k: ("" if row.get(k) is None else row[k]) for k in self.fields})
+        self._file.flush()
+
+    def truncate_after(self, frame: int) -> None:
+        self._file.close()
+        with open(self.path, newline="") as f:
+            rows = [r for r in csv.DictReader(f) if r.get("frame") and int(float(r["frame"])) <= frame]
+        with open(self.path, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(rows)
+        self._file = open(self.path, "a", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class TensorBoard:
+    def __init__(self, log_dir: Path | None):
+        self._writer = None
+        if log_dir is not None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._writer = SummaryWriter(str(log_dir))
+
+    def write(self, prefix: str, row: dict[str, Any], frame: int) -> None:
+        if self._writer is None:
+            return
+        for key, value in row.items():
+            if isinstance(value, (int, float)) and key != "frame":
+                self._writer.add_scalar(f"{prefix}/{key}", value, frame)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+
+
+def progress_bar(enabled: bool, total: int, initial: int) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="frame", unit_scale=True, dynamic_ncols=True,
+                mininterval=2.0, smoothing=0.05, disable=not enabled)

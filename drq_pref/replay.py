@@ -1,0 +1,164 @@
+"""Replay buffer in RAM that stores each frame once and stacks at sample time.
+
+Rows are time steps in DrQ-v2's convention: row t holds the newest frame of observation t, the action that
+led to it, the reward that came with it and its discount (a first step has a zero action and reward).
+A transition starting at t is (obs_t, action_{t+1}, n-step reward of rows t+1..t+n, obs_{t+n}).
+Steps are addressed by their absolute index (0, 1, ... since the buffer was made); row = index % capacity.
+FIFO eviction overwrites the oldest rows. Stacking never crosses an episode start: earlier frames are
+replaced by the episode's first frame.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from drq_pref.envs.timestep import TimeStep
+from drq_pref.errors import DrqPrefError
+
+
+class ReplayBuffer:
+    def __init__(
+        self,
+        capacity: int,
+        obs_shape: tuple[int, ...],
+        action_shape: tuple[int, ...],
+        frame_stack: int = 3,
+        nstep: int = 1,
+        discount: float = 0.99,
+        seed: int = 0,
+    ):
+        if capacity <= nstep + frame_stack:
+            raise DrqPrefError(f"replay_buffer_size must exceed nstep + frame_stack, got {capacity}")
+        channels = obs_shape[0] // frame_stack
+        self.capacity = int(capacity)
+        self.frame_stack = frame_stack
+        self.nstep = nstep
+        self.discount = discount
+        self.frame_shape = (channels, *obs_shape[1:])
+        self.frames = np.zeros((capacity, *self.frame_shape), np.uint8)
+        self.actions = np.zeros((capacity, *action_shape), np.float32)
+        self.rewards = np.zeros(capacity, np.float32)  # relabelled in place by the reward model
+        self.discounts = np.zeros(capacity, np.float32)
+        self.step_in_episode = np.zeros(capacity, np.int32)
+        self.valid = np.zeros(capacity, bool)  # a full n-step transition starts at this row
+        self.total = 0  # steps ever added; the next absolute index
+        self.rng = np.random.default_rng(seed)
+
+    # ------------------------------------------------------------------ writing
+    def add(self, time_step: TimeStep) -> None:
+        t, row = self.total, self.total % self.capacity
+        step = 0 if time_step.first() else int(self.step_in_episode[(t - 1) % self.capacity]) + 1
+        if not time_step.first() and t == 0:
+            raise DrqPrefError("the first step added to a replay buffer must start an episode")
+        self.frames[row] = time_step.observation[-self.frame_shape[0]:]
+        self.actions[row] = time_step.action
+        self.rewards[row] = time_step.reward
+        self.discounts[row] = time_step.discount
+        self.step_in_episode[row] = step
+        self.valid[row] = False
+        if step >= self.nstep:
+            self.valid[(t - self.nstep) % self.capacity] = True
+        self.total += 1
+
+    # ------------------------------------------------------------------ reading
+    def __len__(self) -> int:
+        return min(self.total, self.capacity)
+
+    @property
+    def oldest(self) -> int:
+        """Absolute index of the oldest step still held."""
+        return max(0, self.total - self.capacity)
+
+    @property
+    def nbytes(self) -> int:
+        arrays = (self.frames, self.actions, self.rewards, self.discounts, self.step_in_episode, self.valid)
+        return int(sum(a.nbytes for a in arrays))
+
+    def stack_indices(self, index: np.ndarray) -> np.ndarray:
+        """Rows of the frames that make up observation `index` (absolute), oldest first: shape (..., stack)."""
+        index = np.asarray(index, np.int64)
+        start = index - self.step_in_episode[index % self.capacity]
+        back = np.arange(self.frame_stack - 1, -1, -1)
+        absolute = np.maximum(index[..., None] - back, start[..., None])
+        return absolute % self.capacity
+
+    def observations(self, index: np.ndarray) -> np.ndarray:
+        """Stacked uint8 observations (..., 3 * stack, H, W) for absolute indices."""
+        index = np.asarray(index, np.int64)
+        frames = self.frames[self.stack_indices(index)]  # (..., stack, C, H, W)
+        return frames.reshape(*index.shape, -1, *self.frame_shape[1:])
+
+    def _check_held(self, index: np.ndarray) -> None:
+        if np.any(index < self.oldest) or np.any(index >= self.total):
+            raise DrqPrefError(f"replay indices outside the held range [{self.oldest}, {self.total})")
+
+    def sample_indices(self, batch_size: int) -> np.ndarray:
+        """Uniform over valid transition starts (rejection sampling; invalid starts are rare)."""
+        low = 0 if self.total <= self.capacity else self.oldest + self.frame_stack - 1
+        high = self.total - self.nstep
+        if high <= low or not self.valid.any():
+            raise DrqPrefError("the replay buffer holds no complete transition yet")
+        out = np.empty(0, np.int64)
+        while out.size < batch_size:
+            draw = self.rng.integers(low, high, size=2 * batch_size - out.size)
+            out = np.concatenate([out, draw[self.valid[draw % self.capacity]]])
+        return out[:batch_size]
+
+    def transitions(self, index: np.ndarray) -> dict[str, np.ndarray]:
+        """n-step transitions starting at absolute indices (as DrQ-v2 builds them)."""
+        reward = np.zeros(index.shape, np.float32)
+        discount = np.ones(index.shape, np.float32)
+        for i in range(1, self.nstep + 1):
+            row = (index + i) % self.capacity
+            reward += discount * self.rewards[row]
+            discount *= self.discounts[row] * self.discount
+        return {
+            "obs": self.observations(index),
+            "action": self.actions[(index + 1) % self.capacity],
+            "reward": reward,
+            "discount": discount,
+            "next_obs": self.observations(index + self.nstep),
+        }
+
+    def sample(self, batch_size: int) -> dict[str, np.ndarray]:
+        return self.transitions(self.sample_indices(batch_size))
+
+    def segment(self, start: int, length: int) -> dict[str, np.ndarray]:
+        """`length` consecutive transitions from absolute index `start`: stacked obs, actions, true rewards."""
+        index = np.arange(start, start + length, dtype=np.int64)
+        self._check_held(np.array([start, start + length]))
+        if self.step_in_episode[(start + length) % self.capacity] != self.step_in_episode[start % self.capacity] + length:
+            raise DrqPrefError(f"segment ({start}, {length}) crosses an episode boundary")
+        nxt = (index + 1) % self.capacity
+        return {"obs": self.observations(index), "action": self.actions[nxt], "reward": self.rewards[nxt]}
+
+    def set_rewards(self, index: np.ndarray, values: np.ndarray) -> None:
+        """Overwrite the reward of transitions starting at absolute `index` (the reward sits on row index+1)."""
+        index = np.asarray(index, np.int64)
+        self._check_held(index + 1)
+        self.rewards[(index + 1) % self.capacity] = values
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """(small state, arrays of the held rows in row order) so a checkpoint writes only what is filled."""
+        n = len(self)
+        arrays = {
+            "frames": self.frames[:n],
+            "actions": self.actions[:n],
+            "rewards": self.rewards[:n],
+            "discounts": self.discounts[:n],
+            "step_in_episode": self.step_in_episode[:n],
+            "valid": self.valid[:n],
+        }
+        return {"total": self.total, "capacity": self.capacity, "rng": self.rng.bit_generator.state}, arrays
+
+    def load_state_dict(self, state: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        if state["capacity"] != self.capacity:
+            raise DrqPrefError(
+                f"checkpoint replay capacity {state['capacity']} differs from replay_buffer_size {self.capacity}"
+            )
+        for name, value in arrays.items():
+            getattr(self, name)[: len(value)] = value
+        self.total = int(state["total"])
+        self.rng.bit_generator.state = state["rng"]

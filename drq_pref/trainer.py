@@ -1,0 +1,263 @@
+"""The one training loop: act, step, store, update, evaluate, checkpoint (DrQ-v2's order of a step)."""
+from __future__ import annotations
+
+import json
+import platform
+import random
+import socket
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from drq_pref import checkpoint
+from drq_pref.agent import DrQV2Agent, resolve_device
+from drq_pref.config import validate
+from drq_pref.envs import make_env
+from drq_pref.errors import DrqPrefError
+from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, TensorBoard, progress_bar
+from drq_pref.replay import ReplayBuffer
+
+METRICS = ("critic_loss", "actor_loss", "actor_q", "batch_reward")
+
+
+def prepare_run_dir(run_dir: Path, resume: bool) -> None:
+    """Refuse to write into someone else's run; refuse to resume what has no checkpoint."""
+    holds_run = run_dir.exists() and any(
+        (run_dir / name).exists() for name in ("train.csv", "eval.csv", "checkpoint", "checkpoint.old", "run_info.json")
+    )
+    if resume:
+        if checkpoint.find(run_dir) is None:
+            raise DrqPrefError(f"resume=true but {run_dir} holds no checkpoint to resume from")
+    elif holds_run:
+        raise DrqPrefError(f"{run_dir} already holds a run: pass resume=true to continue it, or choose another run_dir")
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for pkg in ("drq_pref", "torch", "numpy", "mujoco", "dm-control", "metaworld", "hydra-core"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "not installed"
+    try:
+        repo = Path(__file__).resolve().parents[1]
+        out["git_commit"] = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True,
+                                           text=True, timeout=5).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        out["git_commit"] = "unknown"
+    return out
+
+
+class Trainer:
+    def __init__(self, cfg: DictConfig):
+        validate(cfg)
+        self.cfg = cfg
+        self.run_dir = Path(cfg.run_dir)
+        # Load the checkpoint before anything is created, so a corrupted one fails cleanly.
+        self._resume_from = checkpoint.load(self.run_dir) if cfg.resume and checkpoint.find(self.run_dir) else None
+        prepare_run_dir(self.run_dir, cfg.resume)
+        if cfg.num_threads:
+            torch.set_num_threads(int(cfg.num_threads))
+        self.device = resolve_device(cfg.device)
+        self._seed(cfg.seed)
+        env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack, image_size=cfg.image_size,
+                          render_quality=cfg.render_quality)
+        self.train_env = make_env(cfg.task_name, cfg.seed, **env_kwargs)
+        self.eval_env = make_env(cfg.task_name, cfg.seed, **env_kwargs)
+        obs_shape = self.train_env.observation_spec().shape
+        action_shape = self.train_env.action_spec().shape
+        self.replay = ReplayBuffer(cfg.replay_buffer_size, obs_shape, action_shape, cfg.frame_stack, cfg.nstep,
+                                   cfg.discount, seed=cfg.seed)
+        self.agent = DrQV2Agent(
+            obs_shape, action_shape, self.device, lr=cfg.lr, feature_dim=cfg.feature_dim, hidden_dim=cfg.hidden_dim,
+            critic_target_tau=cfg.critic_target_tau, num_expl_steps=cfg.num_expl_steps,
+            update_every_steps=cfg.update_every_steps, stddev_schedule=cfg.stddev_schedule,
+            stddev_clip=cfg.stddev_clip, precision=cfg.precision, channels_last=cfg.channels_last, seed=cfg.seed,
+        )
+        self.step = self.episode = 0
+        self.elapsed_before = 0.0  # wall time of earlier sessions of this run
+        self.last_checkpoint_frame = 0
+        if self._resume_from is not None:
+            self._restore(*self._resume_from)
+        self.train_log = CSVLog(self.run_dir / "train.csv", TRAIN_FIELDS)
+        self.eval_log = CSVLog(self.run_dir / "eval.csv", EVAL_FIELDS)
+        if self._resume_from is not None:
+            self.train_log.truncate_after(self.frame)
+            self.eval_log.truncate_after(self.frame - 1)  # the eval at this frame, if due, runs again
+        self.tb = TensorBoard(self.run_dir / "tb" if cfg.use_tb else None)
+        self._write_run_info()
+
+    # ------------------------------------------------------------------ bookkeeping
+    @property
+    def frame(self) -> int:
+        return self.step * self.cfg.action_repeat
+
+    @staticmethod
+    def _seed(seed: int) -> None:
+        random.seed(seed)
+        np.random.seed(seed)
+        torch.manual_seed(seed)
+
+    def _write_run_info(self) -> None:
+        path = self.run_dir / "run_info.json"
+        resumes = json.loads(path.read_text()).get("resumes", 0) + 1 if path.exists() else 0
+        info = {
+            "config": OmegaConf.to_container(self.cfg, resolve=True),
+            "versions": versions(),
+            "device": str(self.device),
+            "device_name": torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else platform.processor(),
+            "host": socket.gethostname(),
+            "torch_threads": torch.get_num_threads(),
+            "parameters": self.agent.param_counts(),
+            "resumes": resumes,
+        }
+        path.write_text(json.dumps(info, indent=2) + "\n")
+
+    def total_time(self) -> float:
+        return self.elapsed_before + time.time() - self._start
+
+    # ------------------------------------------------------------------ checkpoints
+    def save_checkpoint(self) -> None:
+        replay_state, replay_arrays = self.replay.state_dict()
+        state = {
+            "agent": self.agent.state_dict(),
+            "replay": replay_state,
+            "counters": {"step": self.step, "episode": self.episode, "total_time": self.total_time()},
+            "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+                    "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+                    "train_env": self.train_env.get_rng_state(), "eval_env": self.eval_env.get_rng_state()},
+        }
+        meta = {"frame": self.frame, "step": self.step, "episode": self.episode, "task_name": self.cfg.task_name,
+                "method": self.cfg.method.name, "replay_buffer_size": self.cfg.replay_buffer_size}
+        checkpoint.save(self.run_dir, state, {f"replay_{k}": v for k, v in replay_arrays.items()}, meta)
+        self.last_checkpoint_frame = self.frame
+
+    def _restore(self, state: dict[str, Any], arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        for key in ("task_name", "replay_buffer_size"):
+            if meta.get(key) != self.cfg[key]:
+                raise DrqPrefError(f"checkpoint has {key}={meta.get(key)!r} but the config says {self.cfg[key]!r}")
+        if meta.get("method") != self.cfg.method.name:
+            raise DrqPrefError(f"checkpoint is of method {meta.get('method')!r}, not {self.cfg.method.name!r}")
+        try:
+            self.agent.load_state_dict(state["agent"])
+            self.replay.load_state_dict(state["replay"], {k.removeprefix("replay_"): v for k, v in arrays.items()})
+            rng = state["rng"]
+            random.setstate(rng["python"])
+            np.random.set_state(rng["numpy"])
+            torch.set_rng_state(rng["torch"])
+            if rng["cuda"] is not None and torch.cuda.is_available():
+                torch.cuda.set_rng_state_all(rng["cuda"])
+            self.train_env.set_rng_state(rng["train_env"])
+            self.eval_env.set_rng_state(rng["eval_env"])
+            counters = state["counters"]
+        except (KeyError, RuntimeError, ValueError) as exc:
+            raise DrqPrefError(f"checkpoint in {self.run_dir} does not fit this run ({type(exc).__name__}: {exc})") from None
+        self.step, self.episode = counters["step"], counters["episode"]
+        self.elapsed_before = counters["total_time"]
+        self.last_checkpoint_frame = self.frame
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self) -> dict[str, Any]:
+        cfg = self.cfg
+        returns, successes, lengths = [], [], []
+        video = [] if cfg.save_video else None
+        self.agent.train(False)
+        for episode in range(cfg.num_eval_episodes):
+            time_step = self.eval_env.reset()
+            total, length = 0.0, 0
+            while not time_step.last():
+                if video is not None and episode == 0:
+                    video.append(self.eval_env.render(256))
+                action = self.agent.act(time_step.observation, self.step, eval_mode=True)
+                time_step = self.eval_env.step(action)
+                total += time_step.reward
+                length += 1
+            returns.append(total)
+            lengths.append(length)
+            if time_step.success is not None:
+                successes.append(time_step.success)
+        self.agent.train(True)
+        if video:
+            import imageio
+
+            (self.run_dir / "videos").mkdir(exist_ok=True)
+            imageio.mimsave(self.run_dir / "videos" / f"eval_{self.frame}.mp4", video, fps=30, macro_block_size=1)
+        row = {"frame": self.frame, "step": self.step, "episode": self.episode,
+               "episode_return": float(np.mean(returns)) if returns else None,
+               "success": float(np.mean(successes)) if successes else None,
+               "episode_length": float(np.mean(lengths)) if lengths else None, "total_time": self.total_time()}
+        self.eval_log.write(row)
+        self.tb.write("eval", row, self.frame)
+        return row
+
+    # ------------------------------------------------------------------ training
+    def updates_due(self) -> int:
+        """How many agent updates this step gets (CER will raise this; DrQ-v2 does one every 2 steps)."""
+        if self.frame < self.cfg.num_seed_frames or self.step % self.cfg.update_every_steps:
+            return 0
+        return 1
+
+    def train(self) -> dict[str, Any]:
+        cfg = self.cfg
+        self._start = time.time()
+        bar = progress_bar(cfg.progress_bar, cfg.num_train_frames, self.frame)
+        last_eval: dict[str, Any] = {}
+        time_step = self.train_env.reset()
+        self.replay.add(time_step)
+        episode_return, episode_length, episode_start = 0.0, 0, time.time()
+        metric_sums = dict.fromkeys(METRICS, 0.0)
+        updates_in_episode = 0
+        while self.frame < cfg.num_train_frames:
+            if self.step % (cfg.eval_every_frames // cfg.action_repeat or 1) == 0 and cfg.num_eval_episodes:
+                last_eval = self.evaluate()
+                bar.set_postfix(eval_return=f"{last_eval['episode_return']:.1f}", refresh=False)
+            action = self.agent.act(time_step.observation, self.step, eval_mode=False)
+            for _ in range(self.updates_due()):
+                metrics = self.agent.update(self.replay.sample(cfg.batch_size), self.step)
+                for key in METRICS:
+                    metric_sums[key] += metrics[key]
+                updates_in_episode += 1
+            time_step = self.train_env.step(action)
+            self.replay.add(time_step)
+            episode_return += time_step.reward
+            episode_length += 1
+            self.step += 1
+            bar.update(cfg.action_repeat)
+            if time_step.last():
+                self.episode += 1
+                seconds = time.time() - episode_start
+                row = {"frame": self.frame, "step": self.step, "episode": self.episode,
+                       "episode_return": episode_return, "episode_length": episode_length,
+                       "success": time_step.success, "fps": episode_length * cfg.action_repeat / max(seconds, 1e-9),
+                       "total_time": self.total_time(), "buffer_size": len(self.replay)}
+                if updates_in_episode:
+                    row.update({k: v / updates_in_episode for k, v in metric_sums.items()})
+                self.train_log.write(row)
+                self.tb.write("train", row, self.frame)
+                if self.frame - self.last_checkpoint_frame >= cfg.checkpoint_every_frames:
+                    self.save_checkpoint()
+                time_step = self.train_env.reset()
+                self.replay.add(time_step)
+                episode_return, episode_length, episode_start = 0.0, 0, time.time()
+                metric_sums = dict.fromkeys(METRICS, 0.0)
+                updates_in_episode = 0
+        if cfg.num_eval_episodes:
+            last_eval = self.evaluate()
+        if self.frame != self.last_checkpoint_frame:
+            self.save_checkpoint()
+        bar.close()
+        self.close()
+        return last_eval
+
+    def close(self) -> None:
+        self.train_log.close()
+        self.eval_log.close()
+        self.tb.close()
