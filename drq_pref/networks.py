@@ -105,14 +105,15 @@ class Critic(nn.Module):
         return self.Q1(h_action).float(), self.Q2(h_action).float()
 
 
-def random_shift(obs: torch.Tensor, pad: int = 4) -> torch.Tensor:
+def random_shift(obs: torch.Tensor, pad: int = 4, shift: torch.Tensor | None = None) -> torch.Tensor:
     """DrQ's augmentation: replicate-pad by `pad`, then crop back at a random integer offset per image.
 
     Done as one gather with clamped indices (clamping an index is replicate padding), so it works on
     uint8 and returns a channels-last tensor without building the padded copy.
     """
     n, _, h, w = obs.shape
-    shift = torch.randint(0, 2 * pad + 1, (n, 2), device=obs.device)
+    if shift is None:  # (n, 2): row and column offsets into the padded image, in [0, 2 * pad]
+        shift = torch.randint(0, 2 * pad + 1, (n, 2), device=obs.device)
     rows = (torch.arange(h, device=obs.device) + shift[:, :1] - pad).clamp_(0, h - 1)  # (n, h)
     cols = (torch.arange(w, device=obs.device) + shift[:, 1:] - pad).clamp_(0, w - 1)  # (n, w)
     batch = torch.arange(n, device=obs.device)[:, None, None]

@@ -25,10 +25,19 @@ def _rewrite_task(argv: list[str]) -> list[str]:
     return out
 
 
+def _fail(exc: Exception) -> None:
+    print(f"drq-pref-train: error: {exc}", file=sys.stderr)
+    sys.exit(2)  # SystemExit passes through Hydra, which would print its own report for an Exception
+
+
 def _run(cfg) -> None:
+    from drq_pref.errors import DrqPrefError
     from drq_pref.trainer import Trainer
 
-    result = Trainer(cfg).train()
+    try:
+        result = Trainer(cfg).train()
+    except DrqPrefError as exc:
+        _fail(exc)
     if result:
         print(f"final eval at frame {result['frame']}: return {result['episode_return']:.1f}"
               + (f", success {result['success']:.2f}" if result.get("success") is not None else ""))
@@ -46,8 +55,7 @@ def main() -> None:
         app = hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")(_run)
         app()
     except DrqPrefError as exc:
-        print(f"drq-pref-train: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        _fail(exc)
     except KeyboardInterrupt:
         print("drq-pref-train: interrupted; resume with the same command and resume=true", file=sys.stderr)
         sys.exit(130)

@@ -26,6 +26,7 @@ def task_names() -> list[str]:
 
 def resolve_task(task_name: str) -> tuple[str, str]:
     """('dmc', 'walker_walk') or ('metaworld', 'window-open-v3'); an unknown name lists the valid ones."""
+    check_gl()  # importing the suites starts their GL backends: a broken one must fail here, in one line
     from drq_pref.envs.dmc import dmc_task_names
     from drq_pref.envs.metaworld import metaworld_task_names
 
@@ -60,7 +61,6 @@ def make_env(
         _positive(name, value)
     check_render_quality(render_quality)
     suite, name = resolve_task(task_name)
-    check_gl()
     if suite == "dmc":
         from drq_pref.envs.dmc import DMCSource, dmc_task_names
 

@@ -26,7 +26,8 @@ class MetaWorldSource:
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
 
         self._env = ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE[f"{name}-goal-observable"](seed=seed)
-        self._env._freeze_rand_vec = False  # a new object/goal position each episode
+        self._env._freeze_rand_vec = False  # a new object/goal position each episode ...
+        self._env.seeded_rand_vec = True  # ... drawn from the env's seeded generator, not numpy's global one
         self.max_steps = int(self._env.max_path_length)  # 500 simulator steps
         self.image_size = image_size
         self._fast = render_quality == "fast"

@@ -15,6 +15,7 @@ if os.environ["MUJOCO_GL"] == "egl":
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 RENDER_QUALITIES = ("paper", "fast")
+GL_BACKENDS = ("egl", "osmesa", "glfw")
 # mjtRndFlag names that `fast` turns off; MSAA goes through model.vis.quality.offsamples.
 FAST_OFF_FLAGS = ("shadow", "reflection")
 
@@ -40,6 +41,8 @@ def check_gl() -> None:
     if _checked:
         return
     backend = os.environ.get("MUJOCO_GL", "egl")
+    if backend not in GL_BACKENDS:
+        raise DrqPrefError(f"MUJOCO_GL={backend!r} is not a renderer: use egl (headless, default), osmesa or glfw")
     device = os.environ.get("MUJOCO_EGL_DEVICE_ID")
     if device is not None and not device.isdigit():
         raise DrqPrefError(f"MUJOCO_EGL_DEVICE_ID must be a GPU index (0, 1, ...), got {device!r}")
@@ -53,17 +56,18 @@ def check_gl() -> None:
                 )
     try:
         import mujoco
+        from dm_control import _render  # noqa: F401  (dm_control picks its backend at import)
 
         ctx = mujoco.GLContext(8, 8)
         ctx.make_current()
         ctx.free()
     except Exception as exc:  # any GL failure becomes one readable line
-        hint = (
-            "with a GPU, install the NVIDIA driver's EGL (libnvidia-egl) or pick another GPU with "
-            "MUJOCO_EGL_DEVICE_ID; without one, install Mesa (apt-get install libegl1 libgl1-mesa-dri)"
-            if backend == "egl"
-            else "check that MUJOCO_GL names a backend this machine has (egl, osmesa, glfw)"
-        )
+        hint = {
+            "egl": "with a GPU, install the NVIDIA driver's EGL (libnvidia-egl) or pick another GPU with "
+            "MUJOCO_EGL_DEVICE_ID; without one, install Mesa (apt-get install libegl1 libgl1-mesa-dri)",
+            "osmesa": "install OSMesa (apt-get install libosmesa6) or use MUJOCO_GL=egl",
+            "glfw": "glfw needs a display (set DISPLAY or run under xvfb-run); headless machines use MUJOCO_GL=egl",
+        }[backend]
         raise DrqPrefError(
             f"could not start {backend} rendering ({type(exc).__name__}: {str(exc) or 'no message'}); {hint}"
         ) from None

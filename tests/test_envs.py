@@ -1,0 +1,159 @@
+"""Pixel environments on both suites, rendered for real through EGL."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from drq_pref import DrqPrefError, make_env
+from drq_pref.envs import resolve_task, task_names
+
+
+@pytest.mark.parametrize("task, action_dim", [("walker_walk", 6), ("window_open", 4)])
+def test_time_step_shapes_and_dtypes(task, action_dim):
+    env = make_env(task, seed=1, frame_stack=3, image_size=84, render_quality="fast")
+    ts = env.reset()
+    assert ts.first() and ts.observation.shape == (9, 84, 84) and ts.observation.dtype == np.uint8
+    assert ts.action.shape == (action_dim,) and not ts.action.any()
+    assert env.action_spec().minimum == -1.0 and env.action_spec().maximum == 1.0
+    ts = env.step(np.ones(action_dim, np.float32) * 0.5)
+    assert ts.mid() and isinstance(ts.reward, float) and ts.discount == 1.0
+    assert ts.observation.shape == (9, 84, 84) and ts.observation.std() > 0  # a real picture, not a blank
+    assert (ts.success is not None) == (task == "window_open")
+    env.close()
+
+
+def test_dmc_reward_summed_over_repeat_and_seeded_like_the_suite():
+    from dm_control import suite
+
+    env = make_env("cheetah_run", seed=3, action_repeat=3, render_quality="fast")
+    raw = suite.load("cheetah", "run", task_kwargs={"random": 3})
+    env.reset()
+    raw.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        action = rng.uniform(-1, 1, 6).astype(np.float32)
+        ts = env.step(action)
+        expected = sum(raw.step(action).reward for _ in range(3))
+        assert ts.reward == pytest.approx(expected, abs=1e-6)
+    np.testing.assert_allclose(env.source._env.physics.data.qpos, raw.physics.data.qpos)
+
+
+def test_dmc_episode_ends_after_1000_frames_with_repeat():
+    env = make_env("cartpole_balance", seed=1, action_repeat=8, render_quality="fast")
+    ts, steps = env.reset(), 0
+    while not ts.last():
+        ts = env.step(np.zeros(1, np.float32))
+        steps += 1
+    assert steps == 125
+
+
+def test_metaworld_reward_success_and_episode_length():
+    from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE as envs
+
+    env = make_env("window-open-v3", seed=5, action_repeat=2, render_quality="fast")
+    raw = envs["window-open-v3-goal-observable"](seed=5)
+    raw._freeze_rand_vec, raw.seeded_rand_vec = False, True
+    env.reset()
+    raw.reset()
+    rng = np.random.default_rng(1)
+    steps, best = 0, 0.0
+    while True:
+        action = rng.uniform(-1, 1, 4).astype(np.float32)
+        ts = env.step(action)
+        rewards = []
+        for _ in range(2):
+            _, r, _, _, info = raw.step(action)
+            rewards.append(r)
+            best = max(best, info["success"])
+        steps += 1
+        assert ts.reward == pytest.approx(sum(rewards), abs=1e-5)
+        assert ts.success == best
+        if ts.last():
+            break
+    assert steps == 250  # 500 simulator steps
+
+
+def test_frame_stack_repeats_first_frame_at_reset_and_shifts():
+    env = make_env("walker_walk", seed=2, frame_stack=3, render_quality="fast")
+    first = env.reset().observation
+    np.testing.assert_array_equal(first[0:3], first[3:6])
+    np.testing.assert_array_equal(first[3:6], first[6:9])
+    second = env.step(np.ones(6, np.float32)).observation
+    np.testing.assert_array_equal(second[0:6], first[3:9])
+    assert not np.array_equal(second[6:9], first[6:9])
+
+
+@pytest.mark.parametrize("task", ["walker_walk", "window_open"])
+def test_same_seed_same_episode_other_seed_differs(task):
+    np.random.seed(0)
+    a = make_env(task, seed=4, render_quality="fast").reset().observation
+    np.random.seed(1)  # numpy's global generator must not matter
+    b = make_env(task, seed=4, render_quality="fast").reset().observation
+    c = make_env(task, seed=5, render_quality="fast").reset().observation
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_paper_and_fast_quality_render_the_same_scene_differently():
+    paper = make_env("walker_walk", seed=1, render_quality="paper").reset().observation.astype(float)
+    fast = make_env("walker_walk", seed=1, render_quality="fast").reset().observation.astype(float)
+    diff = np.abs(paper - fast).mean()
+    assert 0 < diff < 40  # same scene, without shadows, reflections and antialiasing
+
+
+def test_task_naming():
+    assert resolve_task("walker_walk") == ("dmc", "walker_walk")
+    assert resolve_task("ball_in_cup_catch") == ("dmc", "ball_in_cup_catch")
+    for name in ("window_open", "window-open", "window-open-v3"):
+        assert resolve_task(name) == ("metaworld", "window-open-v3")
+    names = task_names()
+    assert "quadruped_walk" in names and "drawer_open" in names and len(names) > 90
+
+
+def test_quadruped_uses_camera_2():
+    assert make_env("quadruped_walk", seed=1, render_quality="fast").source.camera_id == 2
+
+
+def test_unknown_task_lists_valid_names():
+    with pytest.raises(DrqPrefError, match="unknown task 'walker_wlak'.*did you mean walker_walk.*cheetah_run"):
+        make_env("walker_wlak", seed=1)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"action_repeat": 0}, "action_repeat must be a positive integer"),
+    ({"frame_stack": -1}, "frame_stack must be a positive integer"),
+    ({"image_size": 0}, "image_size must be a positive integer"),
+    ({"render_quality": "ultra"}, "unknown render_quality 'ultra'"),
+])
+def test_bad_env_arguments(kwargs, message):
+    with pytest.raises(DrqPrefError, match=message):
+        make_env("walker_walk", seed=1, **kwargs)
+
+
+def _run_python(code: str, **env) -> subprocess.CompletedProcess:
+    full_env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    full_env.update(env)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=full_env, timeout=120)
+
+
+def test_mujoco_gl_defaults_to_egl():
+    out = _run_python("import drq_pref, os; print(os.environ['MUJOCO_GL'])")
+    assert out.returncode == 0 and out.stdout.strip() == "egl"
+
+
+@pytest.mark.parametrize("env, message", [
+    ({"MUJOCO_GL": "egl", "MUJOCO_EGL_DEVICE_ID": "7"}, "could not start egl rendering.*MUJOCO_EGL_DEVICE_ID"),
+    ({"MUJOCO_GL": "egl", "MUJOCO_EGL_DEVICE_ID": "gpu0"}, "MUJOCO_EGL_DEVICE_ID must be a GPU index"),
+    ({"MUJOCO_GL": "nope"}, "MUJOCO_GL='nope' is not a renderer"),
+])
+def test_rendering_that_cannot_start_is_one_line(env, message):
+    import re
+
+    code = ("import sys, drq_pref\n"
+            "try:\n    drq_pref.make_env('walker_walk', 1)\n"
+            "except drq_pref.DrqPrefError as e:\n    print(e); sys.exit(2)\n")
+    out = _run_python(code, **env)
+    assert out.returncode == 2
+    assert re.search(message, out.stdout) and len(out.stdout.strip().splitlines()) == 1

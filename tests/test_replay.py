@@ -1,0 +1,146 @@
+"""The replay buffer: frames stored once, stacked at sample time, n-step targets, FIFO eviction."""
+import dm_env
+import numpy as np
+import pytest
+
+from drq_pref import DrqPrefError, ReplayBuffer, make_env
+from drq_pref.envs.timestep import TimeStep
+
+STACK = 3
+
+
+def frame_value(t: int) -> np.ndarray:
+    return np.full((3, 4, 4), t % 256, np.uint8)
+
+
+def step(t: int, first: bool, last: bool = False, reward: float | None = None) -> TimeStep:
+    kind = dm_env.StepType.FIRST if first else (dm_env.StepType.LAST if last else dm_env.StepType.MID)
+    obs = np.concatenate([frame_value(t)] * STACK)  # only the newest frame is stored
+    r = 0.0 if first else (float(t) if reward is None else reward)
+    return TimeStep(kind, r, 1.0, obs, np.full(2, t, np.float32))
+
+
+def fill(buffer: ReplayBuffer, episode_lengths: list[int]) -> None:
+    """Episodes of given lengths (time steps including the first); step t has frame value t."""
+    t = 0
+    for length in episode_lengths:
+        for i in range(length):
+            buffer.add(step(t, first=i == 0, last=i == length - 1))
+            t += 1
+
+
+def make(capacity=100, nstep=1, discount=0.9) -> ReplayBuffer:
+    return ReplayBuffer(capacity, (3 * STACK, 4, 4), (2,), STACK, nstep, discount)
+
+
+def newest_values(obs: np.ndarray) -> list[int]:
+    return [int(obs[3 * k, 0, 0]) for k in range(STACK)]
+
+
+def test_stacking_pads_with_episode_first_frame():
+    buffer = make()
+    fill(buffer, [5, 5])
+    assert newest_values(buffer.observations(np.array(5))) == [5, 5, 5]  # first step of episode 2
+    assert newest_values(buffer.observations(np.array(6))) == [5, 5, 6]
+    assert newest_values(buffer.observations(np.array(7))) == [5, 6, 7]
+    assert newest_values(buffer.observations(np.array(9))) == [7, 8, 9]
+    assert newest_values(buffer.observations(np.array(4))) == [2, 3, 4]
+
+
+def test_stacked_observation_equals_what_the_env_showed():
+    env = make_env("cartpole_balance", seed=1, render_quality="fast")
+    buffer = ReplayBuffer(50, (9, 84, 84), (1,), 3, 1)
+    seen = [env.reset()]
+    buffer.add(seen[0])
+    for _ in range(6):
+        seen.append(env.step(np.array([0.7], np.float32)))
+        buffer.add(seen[-1])
+    for i, ts in enumerate(seen):
+        np.testing.assert_array_equal(buffer.observations(np.array(i)), ts.observation)
+
+
+def test_nstep_targets_against_hand_computation():
+    buffer = make(nstep=3, discount=0.9)
+    fill(buffer, [8])
+    batch = buffer.transitions(np.array([2]))
+    # rewards sit on rows 3, 4, 5 and equal the row index
+    assert batch["reward"][0] == pytest.approx(3 + 0.9 * 4 + 0.81 * 5)
+    assert batch["discount"][0] == pytest.approx(0.9 ** 3)
+    assert newest_values(batch["next_obs"][0]) == [3, 4, 5]
+    assert newest_values(batch["obs"][0]) == [0, 1, 2]
+    np.testing.assert_array_equal(batch["action"][0], [3, 3])
+
+
+def test_nstep_stops_at_terminal_discount():
+    buffer = make(nstep=2, discount=0.5)
+    buffer.add(step(0, first=True))
+    buffer.add(step(1, first=False, reward=1.0))
+    terminal = step(2, first=False, last=True, reward=2.0)._replace(discount=0.0)
+    buffer.add(terminal)
+    batch = buffer.transitions(np.array([0]))
+    assert batch["reward"][0] == pytest.approx(1.0 + 0.5 * 2.0)
+    assert batch["discount"][0] == 0.0
+
+
+def test_samples_never_cross_episodes():
+    buffer = make(capacity=200, nstep=3)
+    fill(buffer, [7, 4, 9, 5])
+    starts = {0, 7, 11, 20}
+    index = buffer.sample_indices(2000)
+    ep_of = np.searchsorted(sorted(starts), index, side="right")
+    ep_next = np.searchsorted(sorted(starts), index + 3, side="right")
+    np.testing.assert_array_equal(ep_of, ep_next)
+    assert index.max() < 25
+
+
+def test_fifo_eviction_keeps_newest_and_samples_only_held_steps():
+    buffer = make(capacity=20, nstep=1)
+    fill(buffer, [12, 12, 12])
+    assert len(buffer) == 20 and buffer.total == 36 and buffer.oldest == 16
+    index = buffer.sample_indices(3000)
+    assert index.min() >= buffer.oldest and index.max() < 36
+    obs = buffer.observations(index)
+    # every frame in a sampled stack is from the held range and from the right episode
+    for i, o in zip(index[:200], obs[:200]):
+        values = newest_values(o)
+        assert values[-1] == i % 256 and min(values) >= max(16, (i // 12) * 12)
+    with pytest.raises(DrqPrefError, match="outside the held range"):
+        buffer.segment(10, 3)
+
+
+def test_nbytes_is_one_frame_per_step_plus_scalars():
+    capacity = 1000
+    buffer = ReplayBuffer(capacity, (9, 84, 84), (6,), 3, 3)
+    frame = 3 * 84 * 84
+    assert frame == 21_168
+    per_step = buffer.nbytes / capacity
+    assert per_step <= 1.05 * frame + 6 * 4 + 4 * 4
+    assert per_step >= frame
+
+
+def test_segment_and_reward_relabel_in_place():
+    buffer = make(capacity=100, nstep=1)
+    fill(buffer, [10, 10])
+    seg = buffer.segment(12, 5)
+    assert seg["obs"].shape == (5, 9, 4, 4)
+    assert [newest_values(o)[-1] for o in seg["obs"]] == [12, 13, 14, 15, 16]
+    np.testing.assert_array_equal(seg["action"][:, 0], [13, 14, 15, 16, 17])
+    np.testing.assert_array_equal(seg["reward"], [13, 14, 15, 16, 17])
+    with pytest.raises(DrqPrefError, match="crosses an episode boundary"):
+        buffer.segment(7, 5)
+    index = np.arange(0, 19)
+    buffer.set_rewards(index, -np.arange(19, dtype=np.float32))
+    assert buffer.transitions(np.array([4]))["reward"][0] == -4
+    np.testing.assert_array_equal(buffer.segment(12, 2)["reward"], [-12, -13])
+
+
+def test_state_dict_round_trip():
+    a = make(capacity=30, nstep=2)
+    fill(a, [13, 13, 13])
+    state, arrays = a.state_dict()
+    b = make(capacity=30, nstep=2)
+    b.load_state_dict(state, arrays)
+    np.testing.assert_array_equal(a.sample_indices(64), b.sample_indices(64))
+    i = a.sample_indices(8)
+    for key, value in a.transitions(i).items():
+        np.testing.assert_array_equal(value, b.transitions(i)[key])

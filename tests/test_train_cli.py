@@ -1,0 +1,121 @@
+"""drq-pref-train end to end: a real (tiny) run, resume, and every bad input ending in one line."""
+import csv
+import json
+import subprocess
+
+import pytest
+
+TINY = ["task=cartpole_balance", "num_seed_frames=1000", "batch_size=16", "feature_dim=16", "hidden_dim=32",
+        "eval_every_frames=1000", "num_eval_episodes=1", "checkpoint_every_frames=1000", "render_quality=fast",
+        "replay_buffer_size=5000", "progress_bar=false", "num_threads=1"]
+
+
+def run(train_cmd, *args, timeout=300):
+    return subprocess.run([*train_cmd, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory, train_cmd):
+    run_dir = tmp_path_factory.mktemp("runs") / "cartpole"
+    out = run(train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "save_video=true", "use_tb=true")
+    assert out.returncode == 0, out.stderr[-3000:]
+    return run_dir, out
+
+
+def test_train_writes_csvs_checkpoint_and_run_info(finished_run):
+    run_dir, out = finished_run
+    train = rows(run_dir / "train.csv")
+    assert [int(r["frame"]) for r in train] == [1000, 2000]
+    for key in ("frame", "step", "episode", "episode_return", "fps", "total_time"):
+        assert train[-1][key] != ""
+    assert float(train[-1]["critic_loss"]) > 0  # updates ran after the seed frames
+    evals = rows(run_dir / "eval.csv")
+    assert [int(r["frame"]) for r in evals] == [0, 1000, 2000]
+    assert all(0 <= float(r["episode_return"]) <= 1000 for r in evals)
+    meta = json.loads((run_dir / "checkpoint" / "meta.json").read_text())
+    assert meta["frame"] == 2000 and meta["task_name"] == "cartpole_balance"
+    info = json.loads((run_dir / "run_info.json").read_text())
+    assert info["config"]["batch_size"] == 16 and info["parameters"]["encoder"] == 30368
+    assert info["versions"]["mujoco"] == "3.3.0" and info["device"] == "cpu"
+    assert list((run_dir / "videos").glob("eval_*.mp4")) and list((run_dir / "tb").iterdir())
+    assert "final eval at frame 2000" in out.stdout
+
+
+def test_resume_continues_from_the_checkpoint(finished_run, train_cmd):
+    run_dir, _ = finished_run
+    before = rows(run_dir / "train.csv")
+    out = run(train_cmd, *TINY, "num_train_frames=3000", f"run_dir={run_dir}", "resume=true")
+    assert out.returncode == 0, out.stderr[-3000:]
+    after = rows(run_dir / "train.csv")
+    assert [int(r["frame"]) for r in after] == [1000, 2000, 3000]
+    assert after[:2] == before  # history kept as it was
+    assert int(after[-1]["episode"]) == 3 and int(after[-1]["step"]) == 1500
+    assert float(after[-1]["total_time"]) > float(before[-1]["total_time"])
+    assert json.loads((run_dir / "checkpoint" / "meta.json").read_text())["frame"] == 3000
+    assert json.loads((run_dir / "run_info.json").read_text())["resumes"] == 1
+
+
+def test_metaworld_run_logs_success(tmp_path, train_cmd):
+    out = run(train_cmd, "task=window_open", "num_train_frames=500", "num_seed_frames=500", "eval_every_frames=500",
+              "num_eval_episodes=1", "render_quality=fast", "replay_buffer_size=2000", "progress_bar=false",
+              "feature_dim=16", "hidden_dim=32", f"run_dir={tmp_path / 'mw'}")
+    assert out.returncode == 0, out.stderr[-3000:]
+    train, evals = rows(tmp_path / "mw" / "train.csv"), rows(tmp_path / "mw" / "eval.csv")
+    assert int(train[0]["episode_length"]) == 250 and train[0]["success"] in ("0.0", "1.0")
+    assert evals[0]["success"] in ("0.0", "1.0")
+
+
+def one_line_error(out, pattern):
+    import re
+
+    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("drq-pref-train: error:"), out.stderr[-2000:]
+    assert re.search(pattern, lines[0]), lines[0]
+
+
+@pytest.mark.parametrize("override, pattern", [
+    ("task=walker_wlak", r"unknown task 'walker_wlak'.*valid tasks: .*walker_walk"),
+    ("num_train_frames=0", r"num_train_frames must be a positive integer, got 0"),
+    ("frame_stack=0", r"frame_stack must be a positive integer"),
+    ("action_repeat=-2", r"action_repeat must be a positive integer"),
+    ("image_size=0", r"image_size must be a positive integer"),
+    ("precision=fp8", r"unknown precision 'fp8'"),
+    ("render_quality=ultra", r"unknown render_quality 'ultra'"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, train_cmd, override, pattern):
+    run_dir = tmp_path / "run"
+    one_line_error(run(train_cmd, *TINY, override, f"run_dir={run_dir}"), pattern)
+    assert not run_dir.exists()
+
+
+def test_any_suite_task_by_name_reaches_the_config(tmp_path, train_cmd):
+    # hopper_hop has no task file: it goes through task=dmc, resolves, and then fails on the bad frame count
+    one_line_error(run(train_cmd, "task=hopper_hop", "num_train_frames=-5", f"run_dir={tmp_path / 'r'}"),
+                   r"num_train_frames must be a positive integer, got -5")
+
+
+def test_resume_without_checkpoint(tmp_path, train_cmd):
+    one_line_error(run(train_cmd, *TINY, f"run_dir={tmp_path / 'empty'}", "resume=true"),
+                   r"no checkpoint to resume from")
+    assert not (tmp_path / "empty").exists()
+
+
+def test_corrupted_checkpoint_and_existing_run_are_left_alone(finished_run, train_cmd, tmp_path):
+    import shutil
+
+    run_dir = tmp_path / "copy"
+    shutil.copytree(finished_run[0], run_dir)
+    snapshot = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    out = run(train_cmd, *TINY, "num_train_frames=3000", f"run_dir={run_dir}")  # no resume=true
+    one_line_error(out, r"already holds a run: pass resume=true")
+    (run_dir / "checkpoint" / "state.pt").write_bytes(b"not a checkpoint")
+    snapshot[run_dir / "checkpoint" / "state.pt"] = b"not a checkpoint"
+    one_line_error(run(train_cmd, *TINY, "num_train_frames=3000", f"run_dir={run_dir}", "resume=true"),
+                   r"checkpoint .* is unreadable")
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == snapshot
