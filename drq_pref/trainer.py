@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from drq_pref import checkpoint
 from drq_pref.agent import DrQV2Agent, resolve_device
+from drq_pref.allocator import keep_freed_memory
 from drq_pref.config import validate
 from drq_pref.envs import make_env
 from drq_pref.errors import DrqPrefError
@@ -66,6 +67,7 @@ class Trainer:
         prepare_run_dir(self.run_dir, cfg.resume)
         if cfg.num_threads:
             torch.set_num_threads(int(cfg.num_threads))
+        self.malloc_tuned = keep_freed_memory() if cfg.tune_malloc else False
         self.device = resolve_device(cfg.device)
         self._seed(cfg.seed)
         env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack, image_size=cfg.image_size,
@@ -116,6 +118,7 @@ class Trainer:
             "device_name": torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else platform.processor(),
             "host": socket.gethostname(),
             "torch_threads": torch.get_num_threads(),
+            "malloc_tuned": self.malloc_tuned,
             "parameters": self.agent.param_counts(),
             "resumes": resumes,
         }

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from drq_pref import DrQV2Agent
+from drq_pref.allocator import keep_freed_memory
 
 BUILDS = {"fp32_nchw (baseline)": ("fp32", False), "fp32_channels_last": ("fp32", True), "bf16_channels_last": ("bf16", True)}
 
@@ -49,8 +50,10 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--updates-per-round", type=int, default=3)
     parser.add_argument("--device", default="auto")
+    parser.add_argument("--default-malloc", action="store_true", help="leave glibc malloc as it is")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
+    malloc_tuned = False if args.default_malloc else keep_freed_memory()
 
     rng = np.random.default_rng(0)
     batch = synthetic_batch(args.batch_size, args.action_dim, rng)
@@ -71,7 +74,9 @@ def main() -> None:
             seconds[name].append((time.perf_counter() - start) / args.updates_per_round)
     base = statistics.median(seconds["fp32_nchw (baseline)"])
     result = {
-        "command": f"python scripts/bench_update.py --batch-size {args.batch_size} --rounds {args.rounds}",
+        "command": f"python scripts/bench_update.py --batch-size {args.batch_size} --rounds {args.rounds}"
+                   + (" --default-malloc" if args.default_malloc else ""),
+        "malloc_tuned": malloc_tuned,
         "machine": {"cpu": cpu_name(), "threads": torch.get_num_threads(), "device": str(next(iter(agents.values())).device),
                     "torch": torch.__version__},
         "batch_size": args.batch_size,
