@@ -1,0 +1,23 @@
+"""PLS, policy likelihood-based query sampling (paper Algorithm 1): the sampling weights.
+
+Candidates are ranked by the mean log-likelihood of their stored actions under the current actor; rank 1 is
+the most likely. A candidate is drawn with probability p(i) = w_i^α / Σ_j w_j^α, w_i = 1 / rank_i.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from drq_pref.errors import DrqPrefError
+
+
+def pls_probabilities(log_likelihoods: np.ndarray, alpha: float = 1.0) -> np.ndarray:
+    if alpha < 0:
+        raise DrqPrefError(f"sampler.alpha must be non-negative, got {alpha}")
+    ll = np.asarray(log_likelihoods, np.float64).reshape(-1)
+    if ll.size == 0 or not np.all(np.isfinite(ll)):
+        raise DrqPrefError("PLS needs at least one finite log-likelihood")
+    order = np.argsort(-ll, kind="stable")  # most likely first; ties keep candidate order
+    rank = np.empty(ll.size, np.float64)
+    rank[order] = np.arange(1, ll.size + 1)
+    weights = rank ** -alpha
+    return weights / weights.sum()
