@@ -1,8 +1,9 @@
 # drq-pref-train's defaults. Keys follow DrQ-v2's own config; the task group sets the paper's per-task values.
+# Order: these defaults, then the task's values, then the method's (a method may switch a task value off).
 defaults:
+  - _self_
   - task: walker_walk
   - method: drqv2
-  - _self_
   - override hydra/hydra_logging: disabled
   - override hydra/job_logging: stdout
 
@@ -27,6 +28,43 @@ critic_target_tau: 0.01
 num_expl_steps: 2000
 update_every_steps: 2
 stddev_clip: 0.3
+# preference learning (paper Tables 9-12; the task and method files set the per-task values)
+feedback:
+  max_feedback: 200        # total queries a run may ask
+  queries_per_session: 10
+  every_frames: 30000
+  segment: 50              # agent steps a segment
+reward:
+  learned: false           # false: learn from the environment's reward (drqv2)
+  ensemble_size: 3
+  lr: 3e-5
+  batch_size: 16
+  hidden_dim: 256
+  epochs: 20               # passes over the preference store each session
+  aug_ratio: 1             # tau: temporal crops per labelled pair
+  time_shift: 0            # a stored segment's window is segment + 2 * time_shift
+  time_crop: 0             # crops are segment +- time_crop long
+sampler:
+  name: uniform            # uniform | disagreement | recent | pls
+  alpha: 1.0               # PLS weight exponent
+  pool_scale: 10           # L: candidates per query
+  query_buffer_episodes: 20
+teacher:
+  name: oracle             # oracle | mistake | noisy | skip | myopic | equal (B-Pref)
+cer:
+  enabled: false
+  beta0: 25
+  rho: 0.9
+  delta: null              # null: delta_numerator / |A|
+  delta_numerator: 30
+  max_replay_ratio: 4
+  reset_layers: 3
+  threshold_cap: 100
+  scope: heads             # heads: last Linear layers of Q and reward heads | critic: the whole critic
+replay_mixing:
+  recent_ratio: 0.0        # QPA's omega: share of each batch from the most recent episodes
+  recent_episodes: 10
+
 # runtime
 seed: 1
 device: auto            # auto: cuda when present

@@ -6,8 +6,10 @@ only the last three Linear layers of the Q heads and reward heads, keeping every
 """
 from __future__ import annotations
 
-from typing import Callable
+import math
+from typing import Any, Callable
 
+import torch
 from torch import nn
 
 from drq_pref.errors import DrqPrefError
@@ -41,3 +43,78 @@ def selective_reset(module: nn.Module, num_layers: int = 3,
     for _, layer in chosen:
         init(layer)
     return [name for name, _ in chosen]
+
+
+def _forget_optimizer_state(opt: torch.optim.Optimizer, module: nn.Module) -> None:
+    """Fresh layers get fresh Adam moments, as a re-created optimizer would give them."""
+    for p in module.parameters():
+        opt.state.pop(p, None)
+
+
+class CER:
+    """The reset rule and its state: Q_max since the last reset, resets so far, the raised replay ratio."""
+
+    SCOPES = ("heads", "critic")
+
+    def __init__(self, beta0: float, delta: float, rho: float, max_replay_ratio: int, reset_layers: int = 3,
+                 scope: str = "heads", threshold_cap: float = 100.0):
+        check_rho(rho)
+        if scope not in self.SCOPES:
+            raise DrqPrefError(f"unknown cer.scope {scope!r}: choose one of {', '.join(self.SCOPES)}")
+        if max_replay_ratio < 1:
+            raise DrqPrefError(f"cer.max_replay_ratio must be at least 1, got {max_replay_ratio}")
+        self.beta0, self.delta, self.rho, self.cap = beta0, delta, rho, threshold_cap
+        self.max_replay_ratio, self.reset_layers, self.scope = max_replay_ratio, reset_layers, scope
+        self.q_max = -math.inf
+        self.num_resets = 0
+        self.replay_ratio = 1
+
+    @property
+    def threshold(self) -> float:
+        return cer_threshold(self.beta0, self.delta, self.rho, self.num_resets, self.cap)
+
+    def observe(self, q: float) -> None:
+        """Called after each actor update with the batch mean of min(Q1, Q2)."""
+        if q > self.q_max:
+            self.q_max = q
+
+    def check(self) -> bool:
+        """Algorithm 2, lines 3–8 without the reset itself: True when the critic has exploited the reward."""
+        if self.q_max <= self.threshold:
+            return False
+        self.replay_ratio = min(self.replay_ratio + 1, self.max_replay_ratio)
+        self.num_resets += 1
+        self.q_max = -math.inf
+        return True
+
+    def reset_critic(self, agent: Any) -> list[str]:
+        """Re-initialise the Q heads' last layers (or the whole critic) and copy them into the target."""
+        from drq_pref.networks import Critic
+
+        if self.scope == "critic":  # as the official code: new critic, target and optimizer
+            fresh = Critic(agent.encoder.repr_dim, agent.action_dim, agent.critic.trunk[0].out_features,
+                           agent.critic.Q1[0].out_features).to(agent.device)
+            agent.critic.load_state_dict(fresh.state_dict())
+            agent.critic_target.load_state_dict(fresh.state_dict())
+            agent.critic_opt = torch.optim.Adam(agent.critic.parameters(), lr=agent.lr)
+            return [name for name, _ in agent.critic.named_parameters()]
+        names = []
+        for head in ("Q1", "Q2"):
+            online, target = getattr(agent.critic, head), getattr(agent.critic_target, head)
+            names += [f"{head}.{n}" for n in selective_reset(online, self.reset_layers)]
+            target.load_state_dict(online.state_dict())
+            _forget_optimizer_state(agent.critic_opt, online)
+        return names
+
+    def reset_reward(self, ensemble: Any) -> list[str]:
+        names = []
+        for i, member in enumerate(ensemble.members):
+            names += [f"members.{i}.head.{n}" for n in selective_reset(member.head, self.reset_layers)]
+            _forget_optimizer_state(ensemble.opt, member.head)
+        return names
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"q_max": self.q_max, "num_resets": self.num_resets, "replay_ratio": self.replay_ratio}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.q_max, self.num_resets, self.replay_ratio = state["q_max"], state["num_resets"], state["replay_ratio"]

@@ -37,3 +37,15 @@ def validate(cfg: Any) -> None:
     parse_schedule(cfg.stddev_schedule)
     resolve_task(cfg.task_name)
     resolve_device(cfg.device)
+    if cfg.reward.learned:
+        from drq_pref.feedback import check_feedback_config
+
+        check_feedback_config(cfg)
+    if not 0.0 <= cfg.replay_mixing.recent_ratio <= 1.0:
+        raise DrqPrefError(f"replay_mixing.recent_ratio must be in [0, 1], got {cfg.replay_mixing.recent_ratio}")
+    if cfg.cer.enabled:
+        from drq_pref.cer import CER, check_rho
+
+        check_rho(cfg.cer.rho)
+        if cfg.cer.scope not in CER.SCOPES:
+            raise DrqPrefError(f"unknown cer.scope {cfg.cer.scope!r}: choose one of {', '.join(CER.SCOPES)}")

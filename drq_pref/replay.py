@@ -38,11 +38,17 @@ class ReplayBuffer:
         self.frame_shape = (channels, *obs_shape[1:])
         self.frames = np.zeros((capacity, *self.frame_shape), np.uint8)
         self.actions = np.zeros((capacity, *action_shape), np.float32)
-        self.rewards = np.zeros(capacity, np.float32)  # relabelled in place by the reward model
+        self.rewards = np.zeros(capacity, np.float32)  # what the agent learns from; relabelled in place
+        self.true_rewards = np.zeros(capacity, np.float32)  # the environment's, for scripted teachers and metrics
         self.discounts = np.zeros(capacity, np.float32)
         self.step_in_episode = np.zeros(capacity, np.int32)
         self.valid = np.zeros(capacity, bool)  # a full n-step transition starts at this row
+        self._last = np.zeros(capacity, bool)  # this step ended its episode
         self.total = 0  # steps ever added; the next absolute index
+        # Samples stop before `committed`: steps after it await their predicted reward (end of episode).
+        self.committed = 0
+        self.auto_commit = True  # true-reward training: every step is final when added
+        self.episode_starts: list[int] = []  # absolute index of each episode's first step
         self.rng = np.random.default_rng(seed)
 
     # ------------------------------------------------------------------ writing
@@ -54,12 +60,38 @@ class ReplayBuffer:
         self.frames[row] = time_step.observation[-self.frame_shape[0]:]
         self.actions[row] = time_step.action
         self.rewards[row] = time_step.reward
+        self.true_rewards[row] = time_step.reward
         self.discounts[row] = time_step.discount
         self.step_in_episode[row] = step
         self.valid[row] = False
+        self._last[row] = time_step.last()
         if step >= self.nstep:
             self.valid[(t - self.nstep) % self.capacity] = True
+        if step == 0:
+            self.episode_starts.append(t)
+            self.prune_episode_starts()
         self.total += 1
+        if self.auto_commit:
+            self.committed = self.total
+
+    def commit(self) -> None:
+        """Steps added so far may be sampled: their rewards are final (called after predicting them)."""
+        self.committed = self.total
+
+    def episodes(self, last: int | None = None) -> list[tuple[int, int]]:
+        """(first index, number of transitions) of complete episodes still fully held, oldest first."""
+        starts = [s for s in self.episode_starts if s >= self.oldest]
+        out = []
+        for begin, end in zip(starts, starts[1:] + [None]):
+            if end is None:
+                end = self.total
+                if not self._ends_episode(end - 1):
+                    break
+            out.append((begin, end - 1 - begin))
+        return out[-last:] if last else out
+
+    def _ends_episode(self, index: int) -> bool:
+        return bool(self._last[index % self.capacity])
 
     # ------------------------------------------------------------------ reading
     def __len__(self) -> int:
@@ -72,7 +104,8 @@ class ReplayBuffer:
 
     @property
     def nbytes(self) -> int:
-        arrays = (self.frames, self.actions, self.rewards, self.discounts, self.step_in_episode, self.valid)
+        arrays = (self.frames, self.actions, self.rewards, self.true_rewards, self.discounts, self.step_in_episode,
+                  self.valid, self._last)
         return int(sum(a.nbytes for a in arrays))
 
     def stack_indices(self, index: np.ndarray) -> np.ndarray:
@@ -93,10 +126,10 @@ class ReplayBuffer:
         if np.any(index < self.oldest) or np.any(index >= self.total):
             raise DrqPrefError(f"replay indices outside the held range [{self.oldest}, {self.total})")
 
-    def sample_indices(self, batch_size: int) -> np.ndarray:
-        """Uniform over valid transition starts (rejection sampling; invalid starts are rare)."""
-        low = 0 if self.total <= self.capacity else self.oldest + self.frame_stack - 1
-        high = self.total - self.nstep
+    def sample_indices(self, batch_size: int, low: int = 0) -> np.ndarray:
+        """Uniform over valid transition starts from `low` on (rejection sampling; invalid starts are rare)."""
+        low = max(low, 0 if self.total <= self.capacity else self.oldest + self.frame_stack - 1)
+        high = self.committed - self.nstep
         if high <= low or not self.valid.any():
             raise DrqPrefError("the replay buffer holds no complete transition yet")
         out = np.empty(0, np.int64)
@@ -124,6 +157,11 @@ class ReplayBuffer:
     def sample(self, batch_size: int) -> dict[str, np.ndarray]:
         return self.transitions(self.sample_indices(batch_size))
 
+    def prune_episode_starts(self) -> None:
+        """Forget starts of evicted episodes (keeps the list as long as the buffer holds episodes)."""
+        while len(self.episode_starts) > 1 and self.episode_starts[1] <= self.oldest:
+            self.episode_starts.pop(0)
+
     def segment(self, start: int, length: int) -> dict[str, np.ndarray]:
         """`length` consecutive transitions from absolute index `start`: stacked obs, actions, true rewards."""
         index = np.arange(start, start + length, dtype=np.int64)
@@ -131,7 +169,8 @@ class ReplayBuffer:
         if self.step_in_episode[(start + length) % self.capacity] != self.step_in_episode[start % self.capacity] + length:
             raise DrqPrefError(f"segment ({start}, {length}) crosses an episode boundary")
         nxt = (index + 1) % self.capacity
-        return {"obs": self.observations(index), "action": self.actions[nxt], "reward": self.rewards[nxt]}
+        return {"obs": self.observations(index), "action": self.actions[nxt], "reward": self.rewards[nxt],
+                "true_reward": self.true_rewards[nxt]}
 
     def set_rewards(self, index: np.ndarray, values: np.ndarray) -> None:
         """Overwrite the reward of transitions starting at absolute `index` (the reward sits on row index+1)."""
@@ -147,11 +186,15 @@ class ReplayBuffer:
             "frames": self.frames[:n],
             "actions": self.actions[:n],
             "rewards": self.rewards[:n],
+            "true_rewards": self.true_rewards[:n],
+            "_last": self._last[:n],
             "discounts": self.discounts[:n],
             "step_in_episode": self.step_in_episode[:n],
             "valid": self.valid[:n],
         }
-        return {"total": self.total, "capacity": self.capacity, "rng": self.rng.bit_generator.state}, arrays
+        state = {"total": self.total, "committed": self.committed, "capacity": self.capacity,
+                 "rng": self.rng.bit_generator.state}
+        return state, arrays
 
     def load_state_dict(self, state: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
         if state["capacity"] != self.capacity:
@@ -161,4 +204,11 @@ class ReplayBuffer:
         for name, value in arrays.items():
             getattr(self, name)[: len(value)] = value
         self.total = int(state["total"])
+        self.committed = int(state.get("committed", self.total))
+        index = np.arange(self.oldest, self.total)
+        if "true_rewards" not in arrays:  # checkpoints written before true rewards had their own column
+            self.true_rewards[:] = self.rewards
+        if "_last" not in arrays:  # ... and before episode ends were recorded: a next first step marks them
+            self._last[index % self.capacity] = np.append(self.step_in_episode[(index[1:]) % self.capacity] == 0, True)
+        self.episode_starts = [int(i) for i in index[self.step_in_episode[index % self.capacity] == 0]]
         self.rng.bit_generator.state = state["rng"]

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import platform
+from collections import deque
 import random
 import socket
 import subprocess
@@ -20,6 +21,7 @@ from drq_pref.allocator import keep_freed_memory
 from drq_pref.config import validate
 from drq_pref.envs import make_env
 from drq_pref.errors import DrqPrefError
+from drq_pref.feedback import FEEDBACK_FIELDS, Feedback
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, TensorBoard, progress_bar
 from drq_pref.replay import ReplayBuffer
 
@@ -84,6 +86,12 @@ class Trainer:
             update_every_steps=cfg.update_every_steps, stddev_schedule=cfg.stddev_schedule,
             stddev_clip=cfg.stddev_clip, precision=cfg.precision, channels_last=cfg.channels_last, seed=cfg.seed,
         )
+        self.feedback: Feedback | None = None
+        if cfg.reward.learned:
+            self.replay.auto_commit = False  # a step becomes sampleable once its predicted reward is in
+            self.feedback = Feedback(cfg, self.replay, self.agent, cfg.seed)
+        self.recent_returns: deque[float] = deque(maxlen=10)  # true returns, for the teacher's margin
+        self.last_episode_length = 0
         self.step = self.episode = 0
         self.elapsed_before = 0.0  # wall time of earlier sessions of this run
         self.last_checkpoint_frame = 0
@@ -91,9 +99,12 @@ class Trainer:
             self._restore(*self._resume_from)
         self.train_log = CSVLog(self.run_dir / "train.csv", TRAIN_FIELDS)
         self.eval_log = CSVLog(self.run_dir / "eval.csv", EVAL_FIELDS)
+        self.feedback_log = CSVLog(self.run_dir / "feedback.csv", FEEDBACK_FIELDS) if self.feedback else None
         if self._resume_from is not None:
             self.train_log.truncate_after(self.frame)
             self.eval_log.truncate_after(self.frame - 1)  # the eval at this frame, if due, runs again
+            if self.feedback_log is not None:
+                self.feedback_log.truncate_after(self.frame - 1)
         self.tb = TensorBoard(self.run_dir / "tb" if cfg.use_tb else None)
         self._write_run_info()
 
@@ -133,7 +144,9 @@ class Trainer:
         state = {
             "agent": self.agent.state_dict(),
             "replay": replay_state,
-            "counters": {"step": self.step, "episode": self.episode, "total_time": self.total_time()},
+            "counters": {"step": self.step, "episode": self.episode, "total_time": self.total_time(),
+                         "recent_returns": list(self.recent_returns), "last_episode_length": self.last_episode_length},
+            "feedback": self.feedback.state_dict() if self.feedback is not None else None,
             "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
                     "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
                     "train_env": self.train_env.get_rng_state(), "eval_env": self.eval_env.get_rng_state()},
@@ -161,10 +174,14 @@ class Trainer:
             self.train_env.set_rng_state(rng["train_env"])
             self.eval_env.set_rng_state(rng["eval_env"])
             counters = state["counters"]
+            if self.feedback is not None:
+                self.feedback.load_state_dict(state["feedback"])
         except (KeyError, RuntimeError, ValueError) as exc:
             raise DrqPrefError(f"checkpoint in {self.run_dir} does not fit this run ({type(exc).__name__}: {exc})") from None
         self.step, self.episode = counters["step"], counters["episode"]
         self.elapsed_before = counters["total_time"]
+        self.recent_returns.extend(counters.get("recent_returns", []))
+        self.last_episode_length = counters.get("last_episode_length", 0)
         self.last_checkpoint_frame = self.frame
 
     # ------------------------------------------------------------------ evaluation
@@ -203,10 +220,27 @@ class Trainer:
 
     # ------------------------------------------------------------------ training
     def updates_due(self) -> int:
-        """How many agent updates this step gets (CER will raise this; DrQ-v2 does one every 2 steps)."""
+        """Agent updates this step: one every `update_every_steps` after the seed frames, × CER's replay ratio."""
         if self.frame < self.cfg.num_seed_frames or self.step % self.cfg.update_every_steps:
             return 0
-        return 1
+        return self.feedback.replay_ratio() if self.feedback is not None else 1
+
+    def sample_batch(self) -> dict[str, np.ndarray]:
+        """A replay batch; with `replay_mixing.recent_ratio` = ω (QPA), that share comes from recent episodes."""
+        cfg = self.cfg
+        n_recent = int(round(cfg.replay_mixing.recent_ratio * cfg.batch_size))
+        recent = self.replay.episodes(last=cfg.replay_mixing.recent_episodes) if n_recent else []
+        if not recent:
+            return self.replay.sample(cfg.batch_size)
+        index = np.concatenate([self.replay.sample_indices(cfg.batch_size - n_recent),
+                                self.replay.sample_indices(n_recent, low=recent[0][0])])
+        return self.replay.transitions(index)
+
+    def feedback_session(self) -> None:
+        mean_return = float(np.mean(self.recent_returns)) if self.recent_returns else 0.0
+        row = self.feedback.session(self.frame, self.step, mean_return, self.last_episode_length or 1)
+        self.feedback_log.write(row)
+        self.tb.write("feedback", row, self.frame)
 
     def train(self) -> dict[str, Any]:
         cfg = self.cfg
@@ -219,12 +253,16 @@ class Trainer:
         metric_sums = dict.fromkeys(METRICS, 0.0)
         updates_in_episode = 0
         while self.frame < cfg.num_train_frames:
+            if self.feedback is not None and self.feedback.due(self.frame):
+                self.feedback_session()
             if self.step % (cfg.eval_every_frames // cfg.action_repeat or 1) == 0 and cfg.num_eval_episodes:
                 last_eval = self.evaluate()
                 bar.set_postfix(eval_return=f"{last_eval['episode_return']:.1f}", refresh=False)
             action = self.agent.act(time_step.observation, self.step, eval_mode=False)
             for _ in range(self.updates_due()):
-                metrics = self.agent.update(self.replay.sample(cfg.batch_size), self.step)
+                metrics = self.agent.update(self.sample_batch(), self.step)
+                if self.feedback is not None:
+                    self.feedback.observe_q(metrics["actor_q"])
                 for key in METRICS:
                     metric_sums[key] += metrics[key]
                 updates_in_episode += 1
@@ -236,6 +274,10 @@ class Trainer:
             bar.update(cfg.action_repeat)
             if time_step.last():
                 self.episode += 1
+                self.recent_returns.append(episode_return)
+                self.last_episode_length = episode_length
+                if self.feedback is not None:
+                    self.feedback.finish_episode(self.replay.episode_starts[-1])
                 seconds = time.time() - episode_start
                 row = {"frame": self.frame, "step": self.step, "episode": self.episode,
                        "episode_return": episode_return, "episode_length": episode_length,
@@ -261,6 +303,8 @@ class Trainer:
         return last_eval
 
     def close(self) -> None:
+        if self.feedback_log is not None:
+            self.feedback_log.close()
         self.train_log.close()
         self.eval_log.close()
         self.tb.close()

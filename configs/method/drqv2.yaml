@@ -1,2 +1,4 @@
+# @package _global_
 # DrQ-v2 on the environment's true reward: the upper bound every preference method is compared with.
-name: drqv2
+method: {name: drqv2}
+reward: {learned: false}

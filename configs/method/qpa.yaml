@@ -1,0 +1,6 @@
+# @package _global_
+# QPA: near on-policy queries (last 10 episodes), hybrid replay (omega = 0.5), temporal augmentation (tau = 10).
+method: {name: qpa}
+reward: {learned: true, aug_ratio: 10}
+sampler: {name: recent, query_buffer_episodes: 10}
+replay_mixing: {recent_ratio: 0.5, recent_episodes: 10}

@@ -1,0 +1,156 @@
+"""The feedback session (paper Algorithm 3, lines 7–12) and the state it carries between sessions.
+
+    sample queries → label them → decide on a reset (CER) → train the reward model → relabel the buffer
+
+A method is a choice of parts: the sampler, the teacher, whether CER runs, the temporal augmentation.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from drq_pref.agent import DrQV2Agent
+from drq_pref.cer import CER
+from drq_pref.errors import DrqPrefError
+from drq_pref.preferences import PreferenceStore, read_true_returns
+from drq_pref.replay import ReplayBuffer
+from drq_pref.reward import RewardEnsemble
+from drq_pref.reward_learning import relabel, train_reward
+from drq_pref.samplers import SamplerContext, get_sampler, policy_loglik
+from drq_pref.teachers import ScriptedTeacher
+
+FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
+                   "uniform_loglik", "reward_acc", "q_max", "threshold", "reset", "replay_ratio",
+                   "reward_train_s", "relabel_s")
+
+
+def check_feedback_config(cfg: Any) -> None:
+    fb, rw, sp = cfg.feedback, cfg.reward, cfg.sampler
+    for key in ("max_feedback", "queries_per_session", "every_frames", "segment"):
+        if not isinstance(fb[key], int) or fb[key] <= 0:
+            raise DrqPrefError(f"feedback.{key} must be a positive integer, got {fb[key]!r}")
+    for key in ("ensemble_size", "batch_size", "epochs", "aug_ratio"):
+        if not isinstance(rw[key], int) or rw[key] <= 0:
+            raise DrqPrefError(f"reward.{key} must be a positive integer, got {rw[key]!r}")
+    if not 0 <= rw.time_crop <= rw.time_shift or rw.time_crop >= fb.segment:
+        raise DrqPrefError(f"need 0 <= reward.time_crop <= reward.time_shift and time_crop < segment, "
+                           f"got crop {rw.time_crop}, shift {rw.time_shift}, segment {fb.segment}")
+    if sp.alpha < 0:
+        raise DrqPrefError(f"sampler.alpha must be non-negative, got {sp.alpha}")
+    if not isinstance(sp.pool_scale, int) or sp.pool_scale < 1:
+        raise DrqPrefError(f"sampler.pool_scale must be an integer >= 1 (candidates = pool_scale x queries), "
+                           f"got {sp.pool_scale!r}: a session cannot ask for more queries than it has candidates")
+    if sp.query_buffer_episodes < 1:
+        raise DrqPrefError(f"sampler.query_buffer_episodes must be >= 1, got {sp.query_buffer_episodes}")
+    get_sampler(sp.name)
+    ScriptedTeacher.preset(cfg.teacher.name)
+
+
+class Feedback:
+    """Everything preference learning adds to a DrQ-v2 run."""
+
+    def __init__(self, cfg: Any, buffer: ReplayBuffer, agent: DrQV2Agent, seed: int):
+        check_feedback_config(cfg)
+        self.cfg, self.buffer, self.agent = cfg, buffer, agent
+        obs_shape = (buffer.frame_shape[0] * buffer.frame_stack, *buffer.frame_shape[1:])
+        rw = cfg.reward
+        self.ensemble = RewardEnsemble(obs_shape, agent.action_dim, agent.device, rw.ensemble_size, rw.lr,
+                                       rw.hidden_dim, agent.precision, agent.channels_last)
+        self.store = PreferenceStore(cfg.feedback.segment, rw.time_shift)
+        self.teacher = ScriptedTeacher.preset(cfg.teacher.name, seed=seed)
+        self.sample = get_sampler(cfg.sampler.name)
+        self.cer: CER | None = None
+        if cfg.cer.enabled:
+            delta = cfg.cer.delta if cfg.cer.delta is not None else cfg.cer.delta_numerator / agent.action_dim
+            self.cer = CER(cfg.cer.beta0, delta, cfg.cer.rho, cfg.cer.max_replay_ratio, cfg.cer.reset_layers,
+                           cfg.cer.scope, cfg.cer.threshold_cap)
+        self.rng = np.random.default_rng(seed + 12345)
+        self.sessions = 0
+        self.labels_total = 0
+        self.last_session_frame = -math.inf
+
+    # ------------------------------------------------------------------ schedule
+    @property
+    def active(self) -> bool:
+        """Feedback continues while the label budget lasts."""
+        return self.labels_total < self.cfg.feedback.max_feedback
+
+    def due(self, frame: int) -> bool:
+        """First session right after the seed frames, then every `feedback.every_frames` until the budget is spent."""
+        return (self.active and frame >= self.cfg.num_seed_frames
+                and frame - self.last_session_frame >= self.cfg.feedback.every_frames)
+
+    def replay_ratio(self) -> int:
+        """Updates per update step: CER's raised ratio while feedback continues, 1 afterwards (Alg. 3, 13–15)."""
+        return self.cer.replay_ratio if self.cer is not None and self.active else 1
+
+    def observe_q(self, actor_q: float) -> None:
+        if self.cer is not None:
+            self.cer.observe(actor_q)
+
+    # ------------------------------------------------------------------ the session
+    def session(self, frame: int, step: int, mean_return: float, episode_length: int) -> dict[str, Any]:
+        cfg = self.cfg
+        num_queries = min(cfg.feedback.queries_per_session, cfg.feedback.max_feedback - self.labels_total)
+        ctx = SamplerContext(self.buffer, self.agent, self.ensemble, step, self.rng, cfg.feedback.segment,
+                             cfg.reward.time_shift, cfg.sampler.query_buffer_episodes, cfg.sampler.pool_scale,
+                             cfg.sampler.alpha)
+        query = self.sample(ctx, num_queries)
+        segment = cfg.feedback.segment
+        uniform_draw = self.rng.choice(query.pool, size=min(2 * num_queries, len(query.pool)), replace=False)
+        chosen = np.concatenate([query.starts_1, query.starts_2])
+        query_ll = policy_loglik(self.agent, self.buffer, chosen, segment, step).mean()
+        uniform_ll = policy_loglik(self.agent, self.buffer, uniform_draw, segment, step).mean()
+
+        self.teacher.set_margin(mean_return, segment, episode_length)
+        labels = self.teacher.label(read_true_returns(self.buffer, query.starts_1, segment),
+                                    read_true_returns(self.buffer, query.starts_2, segment))
+        self.store.add(query.starts_1[labels.kept], query.starts_2[labels.kept], labels.targets)
+        self.labels_total += num_queries  # a skipped query still costs the teacher's attention
+
+        q_max = self.cer.q_max if self.cer is not None else float("nan")
+        threshold = self.cer.threshold if self.cer is not None else float("nan")
+        reset = self.cer is not None and self.sessions > 0 and self.cer.check()
+        if reset:
+            self.cer.reset_reward(self.ensemble)
+            self.cer.reset_critic(self.agent)
+
+        start = time.time()
+        accuracy = train_reward(self.ensemble, self.store, self.buffer, cfg.reward.epochs, cfg.reward.batch_size,
+                                cfg.reward.aug_ratio, cfg.reward.time_crop, self.rng)
+        trained = time.time()
+        relabel(self.ensemble, self.buffer)
+        self.buffer.commit()
+        self.sessions += 1
+        self.last_session_frame = frame
+        return {"frame": frame, "session": self.sessions, "labels_total": self.labels_total,
+                "labels_session": len(labels.kept), "skipped": len(labels.skipped), "sampler": cfg.sampler.name,
+                "query_loglik": float(query_ll), "uniform_loglik": float(uniform_ll), "reward_acc": accuracy,
+                "q_max": q_max, "threshold": threshold, "reset": int(reset), "replay_ratio": self.replay_ratio(),
+                "reward_train_s": trained - start, "relabel_s": time.time() - trained}
+
+    def finish_episode(self, first_index: int) -> None:
+        """Predict the rewards of the episode just stored, in one batched pass, then let updates sample it."""
+        relabel(self.ensemble, self.buffer, start=first_index)
+        self.buffer.commit()
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        return {"ensemble": self.ensemble.state_dict(), "store": self.store.state_dict(),
+                "cer": self.cer.state_dict() if self.cer is not None else None,
+                "teacher_rng": self.teacher.rng.bit_generator.state, "rng": self.rng.bit_generator.state,
+                "sessions": self.sessions, "labels_total": self.labels_total,
+                "last_session_frame": self.last_session_frame}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.ensemble.load_state_dict(state["ensemble"])
+        self.store.load_state_dict(state["store"])
+        if self.cer is not None and state["cer"] is not None:
+            self.cer.load_state_dict(state["cer"])
+        self.teacher.rng.bit_generator.state = state["teacher_rng"]
+        self.rng.bit_generator.state = state["rng"]
+        self.sessions, self.labels_total = state["sessions"], state["labels_total"]
+        self.last_session_frame = state["last_session_frame"]

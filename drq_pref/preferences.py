@@ -1,0 +1,72 @@
+"""The preference store and temporal augmentation.
+
+The store keeps indices, never pixels: each pair is two segment starts (absolute replay indices) and the
+target P(second preferred). Pixels are read back from the replay buffer when the reward model trains.
+Temporal augmentation (SURF, QPA, PoLiCER) trains on random crops of a window of `segment + 2·time_shift`
+transitions around each stored segment, of length in [segment − crop, segment + crop].
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from drq_pref.errors import DrqPrefError
+from drq_pref.replay import ReplayBuffer
+
+
+class PreferenceStore:
+    def __init__(self, segment: int, time_shift: int = 0):
+        if segment <= 0:
+            raise DrqPrefError(f"feedback.segment must be a positive integer, got {segment}")
+        self.segment = segment
+        self.time_shift = time_shift
+        self.starts_1 = np.zeros(0, np.int64)
+        self.starts_2 = np.zeros(0, np.int64)
+        self.targets = np.zeros(0, np.float32)
+
+    def __len__(self) -> int:
+        return len(self.targets)
+
+    def add(self, starts_1: np.ndarray, starts_2: np.ndarray, targets: np.ndarray) -> None:
+        self.starts_1 = np.concatenate([self.starts_1, np.asarray(starts_1, np.int64)])
+        self.starts_2 = np.concatenate([self.starts_2, np.asarray(starts_2, np.int64)])
+        self.targets = np.concatenate([self.targets, np.asarray(targets, np.float32)])
+
+    def held(self, buffer: ReplayBuffer) -> np.ndarray:
+        """Indices of pairs whose windows the buffer still holds (FIFO eviction may drop old ones)."""
+        first = np.minimum(self.starts_1, self.starts_2) - self.time_shift
+        return np.flatnonzero(first >= buffer.oldest)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"segment": self.segment, "time_shift": self.time_shift, "starts_1": self.starts_1,
+                "starts_2": self.starts_2, "targets": self.targets}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.segment, self.time_shift = state["segment"], state["time_shift"]
+        self.starts_1, self.starts_2, self.targets = state["starts_1"], state["starts_2"], state["targets"]
+
+
+def temporal_crop(starts: np.ndarray, segment: int, time_shift: int, crop: int, length: int,
+                  rng: np.random.Generator) -> np.ndarray:
+    """Starts of `length`-long crops placed at random inside each segment's shifted window."""
+    window = segment + 2 * time_shift
+    if not segment - crop <= length <= segment + crop or length > window:
+        raise DrqPrefError(f"crop length {length} outside [{segment - crop}, {min(segment + crop, window)}]")
+    return starts - time_shift + rng.integers(0, window - length + 1, size=len(starts))
+
+
+def crop_length(segment: int, time_shift: int, crop: int, rng: np.random.Generator) -> int:
+    return int(rng.integers(segment - crop, min(segment + crop, segment + 2 * time_shift) + 1))
+
+
+def read_segments(buffer: ReplayBuffer, starts: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked observations (n, length, C, H, W) and actions (n, length, A) of transitions from `starts`."""
+    index = np.asarray(starts, np.int64)[:, None] + np.arange(length)
+    return buffer.observations(index), buffer.actions[(index + 1) % buffer.capacity]
+
+
+def read_true_returns(buffer: ReplayBuffer, starts: np.ndarray, length: int) -> np.ndarray:
+    """(n, length) true rewards of the transitions from `starts`: what a scripted teacher sees."""
+    index = np.asarray(starts, np.int64)[:, None] + np.arange(length)
+    return buffer.true_rewards[(index + 1) % buffer.capacity]

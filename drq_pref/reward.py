@@ -1,0 +1,111 @@
+"""The pixel reward ensemble r̂_ψ(s, a), learned from preferences with the Bradley–Terry model.
+
+Each member has its own DrQ-v2-shaped conv encoder (nothing shared with the agent) and an MLP head
+256-256-1 with tanh, fed the 9-channel stack and the action. A pair's logits are the members' summed
+rewards over each segment; the loss is cross-entropy against P(second preferred) ∈ {0, 0.5, 1}.
+"""
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from drq_pref.networks import Encoder, weight_init
+
+
+class RewardMember(nn.Module):
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int, hidden_dim: int = 256):
+        super().__init__()
+        self.encoder = Encoder(obs_shape)
+        self.head = nn.Sequential(
+            nn.Linear(self.encoder.repr_dim + action_dim, hidden_dim), nn.ReLU(inplace=True),
+            nn.Linear(hidden_dim, hidden_dim), nn.ReLU(inplace=True),
+            nn.Linear(hidden_dim, 1), nn.Tanh(),
+        )
+        self.head.apply(weight_init)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        h = self.encoder(obs)
+        return self.head(torch.cat([h, action.to(h.dtype)], dim=-1)).squeeze(-1).float()
+
+
+class RewardEnsemble:
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int, device: torch.device, ensemble_size: int = 3,
+                 lr: float = 3e-5, hidden_dim: int = 256, precision: str = "fp32", channels_last: bool = True):
+        self.device = device
+        self.precision = precision
+        self.channels_last = channels_last
+        self.members = nn.ModuleList(RewardMember(obs_shape, action_dim, hidden_dim) for _ in range(ensemble_size))
+        self.members.to(device)
+        if channels_last:
+            self.members.to(memory_format=torch.channels_last)
+        self.lr = lr
+        self.opt = torch.optim.Adam(self.members.parameters(), lr=lr)
+
+    def __len__(self) -> int:
+        return len(self.members)
+
+    def autocast(self) -> contextlib.AbstractContextManager:
+        if self.precision == "bf16":
+            return torch.autocast(self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    def _inputs(self, obs: np.ndarray | torch.Tensor, action: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        obs_t = torch.as_tensor(obs, device=self.device).float()
+        if self.channels_last:
+            obs_t = obs_t.contiguous(memory_format=torch.channels_last)
+        return obs_t, torch.as_tensor(action, device=self.device).float()
+
+    def member_rewards(self, member: int, obs, action) -> torch.Tensor:
+        """r̂ of one member for a flat batch of (obs, action), with gradients."""
+        obs_t, action_t = self._inputs(obs, action)
+        with self.autocast():
+            return self.members[member](obs_t, action_t)
+
+    @torch.no_grad()
+    def rewards(self, obs: np.ndarray, action: np.ndarray, chunk: int = 512) -> np.ndarray:
+        """(members, N) predicted rewards, in chunks: one network call per chunk, never per step."""
+        out = np.empty((len(self.members), len(obs)), np.float32)
+        for m in range(len(self.members)):
+            self.members[m].eval()
+            for i in range(0, len(obs), chunk):
+                out[m, i:i + chunk] = self.member_rewards(m, obs[i:i + chunk], action[i:i + chunk]).cpu().numpy()
+            self.members[m].train()
+        return out
+
+    def predict(self, obs: np.ndarray, action: np.ndarray, chunk: int = 512) -> np.ndarray:
+        """The ensemble mean: the reward the agent learns from."""
+        return self.rewards(obs, action, chunk).mean(0)
+
+    @torch.no_grad()
+    def preference_probabilities(self, obs_1, act_1, obs_2, act_2) -> np.ndarray:
+        """(members, pairs) P(second preferred) for segments shaped (pairs, steps, ...)."""
+        pairs, steps = obs_1.shape[:2]
+        flat = lambda x: x.reshape(pairs * steps, *x.shape[2:])  # noqa: E731
+        r1 = self.rewards(flat(obs_1), flat(act_1)).reshape(len(self), pairs, steps).sum(-1)
+        r2 = self.rewards(flat(obs_2), flat(act_2)).reshape(len(self), pairs, steps).sum(-1)
+        return 1.0 / (1.0 + np.exp(r1 - r2))
+
+    def bradley_terry_loss(self, member: int, obs_1, act_1, obs_2, act_2, target: torch.Tensor
+                           ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Cross-entropy of P(second preferred) = softmax(R̂1, R̂2)[1] against soft targets; and hits."""
+        pairs, steps = obs_1.shape[:2]
+        obs = np.concatenate([obs_1, obs_2]).reshape(2 * pairs * steps, *obs_1.shape[2:])
+        act = np.concatenate([act_1, act_2]).reshape(2 * pairs * steps, -1)
+        returns = self.member_rewards(member, obs, act).reshape(2, pairs, steps).sum(-1)
+        logits = returns.t()  # (pairs, 2)
+        log_p = F.log_softmax(logits, dim=-1)
+        loss = -((1 - target) * log_p[:, 0] + target * log_p[:, 1]).mean()
+        decided = target != 0.5
+        hits = ((logits[:, 1] > logits[:, 0]).float() == target)[decided]
+        return loss, hits
+
+    def state_dict(self) -> dict:
+        return {"members": self.members.state_dict(), "opt": self.opt.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.members.load_state_dict(state["members"])
+        self.opt.load_state_dict(state["opt"])
