@@ -66,16 +66,21 @@ class Trainer:
         self.run_dir = Path(cfg.run_dir)
         # Load the checkpoint before anything is created, so a corrupted one fails cleanly.
         self._resume_from = checkpoint.load(self.run_dir) if cfg.resume and checkpoint.find(self.run_dir) else None
+        env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack, image_size=cfg.image_size,
+                          render_quality=cfg.render_quality)
+        self.train_env = make_env(cfg.task_name, cfg.seed, **env_kwargs)
+        self.eval_env = make_env(cfg.task_name, cfg.seed, **env_kwargs)
+        if cfg.reward.learned:
+            window = cfg.feedback.segment + 2 * cfg.reward.time_shift
+            if window > self.train_env.episode_length:
+                raise DrqPrefError(f"feedback.segment + 2 * reward.time_shift = {window} steps is longer than an "
+                                   f"episode of {cfg.task_name} ({self.train_env.episode_length} agent steps)")
         prepare_run_dir(self.run_dir, cfg.resume)
         if cfg.num_threads:
             torch.set_num_threads(int(cfg.num_threads))
         self.malloc_tuned = keep_freed_memory() if cfg.tune_malloc else False
         self.device = resolve_device(cfg.device)
         self._seed(cfg.seed)
-        env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack, image_size=cfg.image_size,
-                          render_quality=cfg.render_quality)
-        self.train_env = make_env(cfg.task_name, cfg.seed, **env_kwargs)
-        self.eval_env = make_env(cfg.task_name, cfg.seed, **env_kwargs)
         obs_shape = self.train_env.observation_spec().shape
         action_shape = self.train_env.action_spec().shape
         self.replay = ReplayBuffer(cfg.replay_buffer_size, obs_shape, action_shape, cfg.frame_stack, cfg.nstep,

@@ -13,8 +13,13 @@ CONFIG_DIR = Path(os.environ.get("DRQ_PREF_CONFIG_DIR", Path(__file__).resolve()
 
 
 def _rewrite_task(argv: list[str]) -> list[str]:
+    from drq_pref.errors import DrqPrefError
+
     out = []
     for arg in argv:
+        if arg.startswith("method=") and not (CONFIG_DIR / "method" / f"{arg[7:]}.yaml").exists():
+            names = sorted(p.stem for p in (CONFIG_DIR / "method").glob("*.yaml"))
+            raise DrqPrefError(f"unknown method {arg[7:]!r}: choose one of {', '.join(names)}")
         if arg.startswith("task=") and not (CONFIG_DIR / "task" / f"{arg[5:]}.yaml").exists():
             from drq_pref.envs import resolve_task
 

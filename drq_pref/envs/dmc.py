@@ -33,6 +33,7 @@ class DMCSource:
         self.action_dim = int(spec.shape[0])
         self._low, self._high = spec.minimum, spec.maximum
         self.has_success = False
+        self.max_steps = int(round(self._env._step_limit))  # simulator steps an episode (1000 in the suite)
 
     def reset(self) -> None:
         self._env.reset()

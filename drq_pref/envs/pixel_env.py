@@ -19,6 +19,7 @@ from drq_pref.envs.timestep import TimeStep
 class FrameSource(Protocol):
     action_dim: int
     has_success: bool
+    max_steps: int  # simulator steps an episode
 
     def reset(self) -> None: ...
     def step(self, action: np.ndarray) -> tuple[float, float, bool, float | None]: ...
@@ -39,6 +40,11 @@ class PixelEnv:
         self.image_size = image_size
         self._frames: deque[np.ndarray] = deque(maxlen=frame_stack)
         self._success = 0.0
+
+    @property
+    def episode_length(self) -> int:
+        """Agent steps an episode (time limit over the action repeat)."""
+        return -(-self.source.max_steps // self.action_repeat)
 
     def observation_spec(self) -> specs.BoundedArray:
         shape = (3 * self.frame_stack, self.image_size, self.image_size)

@@ -1,0 +1,98 @@
+"""Every method end to end on real pixel cartpole with tiny budgets; bad preference settings in one line."""
+import csv
+import json
+import subprocess
+
+import pytest
+
+# cartpole with action repeat 8: 125-step episodes; sessions at 1000 and 2000 frames
+TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "num_seed_frames=1000",
+        "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=100000", "num_eval_episodes=1",
+        "checkpoint_every_frames=1000", "render_quality=fast", "replay_buffer_size=5000", "progress_bar=false",
+        "num_threads=1", "num_expl_steps=100", "feedback.every_frames=1000", "feedback.segment=10",
+        "feedback.max_feedback=8", "feedback.queries_per_session=3", "reward.epochs=1", "reward.ensemble_size=2",
+        "reward.hidden_dim=16", "sampler.pool_scale=2", "precision=bf16"]
+
+
+def run(train_cmd, *args):
+    return subprocess.run([*train_cmd, *args], capture_output=True, text=True, timeout=600)
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("method, extra", [
+    ("pebble", []),
+    ("qpa", ["reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1"]),
+    ("policer", ["reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1", "cer.beta0=-1000"]),
+])
+def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
+    run_dir = tmp_path / method
+    out = run(train_cmd, *TINY, f"method={method}", *extra, f"run_dir={run_dir}")
+    assert out.returncode == 0, out.stderr[-3000:]
+    sessions = rows(run_dir / "feedback.csv")
+    assert [int(r["frame"]) for r in sessions] == [1000, 2000]
+    assert [int(r["labels_total"]) for r in sessions] == [3, 6]
+    expected_sampler = {"pebble": "disagreement", "qpa": "recent", "policer": "pls"}[method]
+    assert all(r["sampler"] == expected_sampler for r in sessions)
+    assert all(float(r["reward_acc"]) >= 0 or r["reward_acc"] == "nan" for r in sessions)
+    info = json.loads((run_dir / "run_info.json").read_text())["config"]
+    if method == "policer":
+        # the forced reset happens at the second session (never at the first), then the ratio goes up
+        assert [int(r["reset"]) for r in sessions] == [0, 1]
+        assert [int(r["replay_ratio"]) for r in sessions] == [1, 2]
+        assert info["cer"]["enabled"] and info["sampler"]["query_buffer_episodes"] == 30
+    if method == "qpa":
+        assert info["replay_mixing"]["recent_ratio"] == 0.5
+    meta = json.loads((run_dir / "checkpoint" / "meta.json").read_text())
+    assert meta["method"] == method
+
+
+def test_policer_resumes_with_its_preferences(tmp_path, train_cmd):
+    run_dir = tmp_path / "p"
+    args = [*TINY, "method=policer", "cer.beta0=-1000", f"run_dir={run_dir}"]
+    assert run(train_cmd, *args, "num_train_frames=1500").returncode == 0
+    out = run(train_cmd, *args, "num_train_frames=2500", "resume=true")
+    assert out.returncode == 0, out.stderr[-3000:]
+    sessions = rows(run_dir / "feedback.csv")
+    assert [int(r["labels_total"]) for r in sessions] == [3, 6]
+    assert [int(r["reset"]) for r in sessions] == [0, 1]  # CER knew a session had already run
+
+
+def test_paper_settings_resolve_per_task(train_cmd):
+    out = run(train_cmd, "task=window_open", "method=policer", "--cfg", "job", "--resolve")
+    assert out.returncode == 0, out.stderr
+    import yaml
+
+    cfg = yaml.safe_load(out.stdout)
+    assert cfg["feedback"] == {"max_feedback": 800, "queries_per_session": 20, "every_frames": 10000, "segment": 25}
+    assert cfg["reward"]["epochs"] == 40 and cfg["reward"]["aug_ratio"] == 10 and cfg["reward"]["lr"] == 3e-5
+    assert cfg["cer"]["max_replay_ratio"] == 2 and cfg["batch_size"] == 512 and cfg["num_train_frames"] == 800000
+    pebble = yaml.safe_load(run(train_cmd, "task=cheetah_run", "method=pebble", "--cfg", "job").stdout)
+    assert pebble["reward"]["time_shift"] == 0 and pebble["sampler"]["name"] == "disagreement"
+    assert pebble["feedback"]["max_feedback"] == 1000 and pebble["nstep"] == 3
+
+
+def one_line_error(out, pattern):
+    import re
+
+    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and re.search(pattern, lines[0]), out.stderr[-2000:]
+
+
+@pytest.mark.parametrize("override, pattern", [
+    ("sampler.alpha=-1", r"sampler.alpha must be non-negative"),
+    ("cer.rho=1.5", r"cer.rho must lie in \(0, 1\)"),
+    ("feedback.segment=200", r"longer than an episode of cartpole_balance \(125 agent steps\)"),
+    ("sampler.pool_scale=0", r"cannot ask for more queries than it has candidates"),
+    ("sampler.name=greedy", r"unknown sampler 'greedy'"),
+    ("teacher.name=perfect", r"unknown teacher 'perfect'"),
+    ("method=dpo", r"unknown method 'dpo': choose one of .*policer"),
+])
+def test_bad_preference_settings(tmp_path, train_cmd, override, pattern):
+    method = [] if override.startswith("method=") else ["method=policer"]
+    one_line_error(run(train_cmd, *TINY, *method, override, f"run_dir={tmp_path / 'r'}"), pattern)
+    assert not (tmp_path / "r").exists()

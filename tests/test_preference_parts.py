@@ -1,0 +1,158 @@
+"""Preference-learning parts on a buffer filled from a real pixel environment."""
+import numpy as np
+import pytest
+import torch
+
+from drq_pref import DrqPrefError, DrQV2Agent, ReplayBuffer, make_env
+from drq_pref.cer import CER
+from drq_pref.preferences import PreferenceStore, read_segments, read_true_returns, temporal_crop
+from drq_pref.reward import RewardEnsemble
+from drq_pref.reward_learning import relabel, train_reward
+from drq_pref.samplers import SamplerContext, candidate_pool, disagreement, pls, policy_loglik, uniform
+
+EPISODE = 60  # agent steps per episode (cartpole: 1000 frames / action repeat 16 ≈ 63; we cut at 60)
+
+
+@pytest.fixture(scope="module")
+def filled():
+    """Three real cartpole episodes of 60 steps (the last one cut short by hand as a time limit)."""
+    env = make_env("cartpole_swingup", seed=1, action_repeat=4, render_quality="fast")
+    buffer = ReplayBuffer(1000, (9, 84, 84), (1,), 3, 1, seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        ts = env.reset()
+        buffer.add(ts)
+        for t in range(EPISODE):
+            ts = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+            if t == EPISODE - 1:
+                ts = ts._replace(step_type=2)
+            buffer.add(ts)
+    return buffer
+
+
+def small_agent():
+    return DrQV2Agent((9, 84, 84), (1,), "cpu", feature_dim=16, hidden_dim=32, seed=0)
+
+
+def small_ensemble(members=2, precision="fp32"):
+    return RewardEnsemble((9, 84, 84), 1, torch.device("cpu"), members, lr=1e-3, hidden_dim=16, precision=precision)
+
+
+def test_episodes_are_listed_with_their_transitions(filled):
+    assert filled.episodes() == [(0, 60), (61, 60), (122, 60)]
+    assert filled.episodes(last=2) == [(61, 60), (122, 60)]
+
+
+def test_candidate_windows_lie_inside_episodes(filled):
+    ctx = SamplerContext(filled, small_agent(), small_ensemble(), 0, np.random.default_rng(1), segment=10,
+                         time_shift=3, query_buffer_episodes=2)
+    pool = candidate_pool(ctx, 500)
+    assert len(pool) == 500
+    for begin, n in filled.episodes(last=2):
+        inside = (pool >= begin) & (pool < begin + n)
+        assert np.all(pool[inside] - 3 >= begin) and np.all(pool[inside] + 10 + 3 <= begin + n)
+    assert pool.min() >= 61  # only the 2 most recent episodes
+    ctx.segment = 61
+    with pytest.raises(DrqPrefError, match="longer than any held episode"):
+        candidate_pool(ctx, 4)
+
+
+def test_sampler_sizes_and_disagreement_picks_the_most_contested(filled):
+    ensemble = small_ensemble(3)
+    ctx = SamplerContext(filled, small_agent(), ensemble, 0, np.random.default_rng(2), segment=8, time_shift=0,
+                         query_buffer_episodes=3, pool_scale=4)
+    for sampler, pool_size in ((uniform, 6), (disagreement, 24), (pls, 24)):
+        q = sampler(ctx, 3)
+        assert len(q.starts_1) == len(q.starts_2) == 3 and len(q.pool) == pool_size
+        assert set(q.starts_1) | set(q.starts_2) <= set(q.pool)
+    ctx.rng = np.random.default_rng(3)
+    q = disagreement(ctx, 3)
+    s1, s2 = np.split(q.pool, 2)
+    o1, a1 = read_segments(filled, s1, 8)
+    o2, a2 = read_segments(filled, s2, 8)
+    spread = ensemble.preference_probabilities(o1, a1, o2, a2).std(0)
+    np.testing.assert_array_equal(np.sort(q.starts_1), np.sort(s1[np.argsort(-spread)[:3]]))
+
+
+def test_pls_favours_likely_segments(filled):
+    agent = small_agent()
+    ctx = SamplerContext(filled, agent, small_ensemble(), 10**6, np.random.default_rng(4), segment=8, time_shift=0,
+                         query_buffer_episodes=3, pool_scale=10, alpha=1.0)
+    chosen_ll, pool_ll = [], []
+    for _ in range(5):
+        q = pls(ctx, 2)
+        chosen_ll.append(policy_loglik(agent, filled, np.concatenate([q.starts_1, q.starts_2]), 8, 10**6).mean())
+        pool_ll.append(policy_loglik(agent, filled, q.pool, 8, 10**6).mean())
+    assert np.mean(chosen_ll) > np.mean(pool_ll)
+
+
+def test_relabel_equals_a_direct_forward_pass(filled):
+    ensemble = small_ensemble()
+    count = relabel(ensemble, filled, chunk=50)
+    assert count == 180  # 3 episodes × 60 transitions; first steps end none
+    index = np.array([0, 5, 59, 61, 150])
+    direct = ensemble.predict(filled.observations(index), filled.actions[index + 1])
+    np.testing.assert_allclose(filled.rewards[index + 1], direct, rtol=1e-5, atol=1e-6)
+    assert filled.rewards[61] == 0.0 or filled.step_in_episode[61] == 0  # episode start keeps no reward
+    np.testing.assert_array_equal(read_true_returns(filled, np.array([0]), 3)[0], filled.true_rewards[1:4])
+
+
+def test_reward_training_learns_oracle_preferences(filled):
+    """Pairs labelled by true return: after a few epochs the ensemble ranks the training pairs right."""
+    rng = np.random.default_rng(5)
+    store = PreferenceStore(segment=4, time_shift=1)
+    starts = np.array([b + 1 + o for b, _ in filled.episodes() for o in range(0, 54, 6)])
+    rng.shuffle(starts)
+    s1, s2 = np.split(starts[: len(starts) // 2 * 2], 2)
+    r1, r2 = read_true_returns(filled, s1, 4).sum(1), read_true_returns(filled, s2, 4).sum(1)
+    clear = np.abs(r1 - r2) > np.median(np.abs(r1 - r2)) / 2  # drop near-ties: they teach nothing
+    store.add(s1[clear], s2[clear], (r1 < r2)[clear].astype(np.float32))
+    torch.manual_seed(0)
+    ensemble = small_ensemble(precision="bf16")
+    first = train_reward(ensemble, store, filled, epochs=1, batch_size=8, aug_ratio=1, crop=0, rng=rng)
+    last = train_reward(ensemble, store, filled, epochs=10, batch_size=8, aug_ratio=2, crop=1, rng=rng)
+    assert last >= 0.75 and last >= first
+
+
+def test_temporal_crop_stays_in_the_window():
+    rng = np.random.default_rng(0)
+    starts = np.full(1000, 100)
+    crops = temporal_crop(starts, segment=50, time_shift=5, crop=5, length=45, rng=rng)
+    assert crops.min() >= 95 and crops.max() + 45 <= 155 and len(set(crops)) == 16
+
+
+def test_cer_resets_exactly_the_named_layers():
+    agent, ensemble = small_agent(), small_ensemble()
+    cer = CER(beta0=25, delta=30.0, rho=0.9, max_replay_ratio=4)
+    before = {n: p.detach().clone() for n, p in agent.critic.named_parameters()}
+    target_before = {n: p.detach().clone() for n, p in agent.critic_target.named_parameters()}
+    actor_before = {n: p.detach().clone() for n, p in agent.actor.named_parameters()}
+    enc_before = {n: p.detach().clone() for n, p in agent.encoder.named_parameters()}
+    rew_before = {n: p.detach().clone() for n, p in ensemble.members.named_parameters()}
+    names = cer.reset_critic(agent)
+    rnames = cer.reset_reward(ensemble)
+    assert names == [f"Q{h}.{i}" for h in (1, 2) for i in (0, 2, 4)]
+    assert rnames == [f"members.{m}.head.{i}" for m in (0, 1) for i in (0, 2, 4)]
+    for n, p in agent.critic.named_parameters():
+        reset = n.split(".")[0] in ("Q1", "Q2") and n.endswith("weight")
+        assert torch.equal(p, before[n]) != reset, n  # weights re-drawn; biases re-zeroed (they were zero)
+        torch.testing.assert_close(dict(agent.critic_target.named_parameters())[n], p)  # target = online heads
+        if n.startswith("trunk"):
+            assert torch.equal(dict(agent.critic_target.named_parameters())[n], target_before[n])
+    assert all(torch.equal(p, actor_before[n]) for n, p in agent.actor.named_parameters())
+    assert all(torch.equal(p, enc_before[n]) for n, p in agent.encoder.named_parameters())
+    for n, p in ensemble.members.named_parameters():
+        reset = ".head." in n and n.endswith("weight")
+        assert torch.equal(p, rew_before[n]) != reset, n
+
+
+def test_cer_rule_and_replay_ratio():
+    cer = CER(beta0=25, delta=5.0, rho=0.9, max_replay_ratio=2)
+    cer.observe(20.0)
+    assert not cer.check() and cer.replay_ratio == 1
+    cer.observe(26.0)
+    assert cer.check() and cer.replay_ratio == 2 and cer.q_max == -np.inf
+    assert cer.threshold == pytest.approx(30.0)
+    cer.observe(31.0)
+    assert cer.check() and cer.replay_ratio == 2  # capped at the task's maximum
+    assert cer.threshold == pytest.approx(30.0 + 4.5)
