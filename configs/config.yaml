@@ -44,6 +44,11 @@ reward:
   aug_ratio: 1             # tau: temporal crops per labelled pair
   time_shift: 0            # a stored segment's window is segment + 2 * time_shift
   time_crop: 0             # crops are segment +- time_crop long
+  semi_supervised:         # SURF: confident pseudo-labels on unlabelled pairs
+    enabled: false
+    ratio: 5               # mu: unlabelled pairs per labelled pair
+    threshold: 0.99
+    weight: 0.1            # lambda
 sampler:
   name: uniform            # uniform | disagreement | recent | pls
   alpha: 1.0               # PLS weight exponent

@@ -19,7 +19,8 @@ from drq_pref.preferences import PreferenceStore, read_true_returns
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
 from drq_pref.reward_learning import relabel, train_reward
-from drq_pref.samplers import SamplerContext, get_sampler, policy_loglik
+from drq_pref.samplers import SamplerContext, candidate_pool, get_sampler, policy_loglik
+from drq_pref.surf import SemiSupervised
 from drq_pref.teachers import ScriptedTeacher
 
 FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
@@ -38,6 +39,10 @@ def check_feedback_config(cfg: Any) -> None:
     if not 0 <= rw.time_crop <= rw.time_shift or rw.time_crop >= fb.segment:
         raise DrqPrefError(f"need 0 <= reward.time_crop <= reward.time_shift and time_crop < segment, "
                            f"got crop {rw.time_crop}, shift {rw.time_shift}, segment {fb.segment}")
+    ss = rw.semi_supervised
+    if ss.enabled and (not isinstance(ss.ratio, int) or ss.ratio < 1 or not 0.5 <= ss.threshold <= 1 or ss.weight < 0):
+        raise DrqPrefError(f"reward.semi_supervised needs ratio >= 1, threshold in [0.5, 1], weight >= 0; "
+                           f"got ratio {ss.ratio}, threshold {ss.threshold}, weight {ss.weight}")
     if sp.alpha < 0:
         raise DrqPrefError(f"sampler.alpha must be non-negative, got {sp.alpha}")
     if not isinstance(sp.pool_scale, int) or sp.pool_scale < 1:
@@ -67,6 +72,11 @@ class Feedback:
             delta = cfg.cer.delta if cfg.cer.delta is not None else cfg.cer.delta_numerator / agent.action_dim
             self.cer = CER(cfg.cer.beta0, delta, cfg.cer.rho, cfg.cer.max_replay_ratio, cfg.cer.reset_layers,
                            cfg.cer.scope, cfg.cer.threshold_cap)
+        self.ssl: SemiSupervised | None = None
+        if rw.semi_supervised.enabled:
+            ss = rw.semi_supervised
+            self.ssl = SemiSupervised(PreferenceStore(cfg.feedback.segment, rw.time_shift), ss.ratio, ss.threshold,
+                                      ss.weight)
         self.rng = np.random.default_rng(seed + 12345)
         self.sessions = 0
         self.labels_total = 0
@@ -109,6 +119,10 @@ class Feedback:
         labels = self.teacher.label(read_true_returns(self.buffer, query.starts_1, segment),
                                     read_true_returns(self.buffer, query.starts_2, segment))
         self.store.add(query.starts_1[labels.kept], query.starts_2[labels.kept], labels.targets)
+        if self.ssl is not None:  # SURF's unlabelled pairs: μ per query, uniform from the query buffer
+            pool = candidate_pool(ctx, 2 * self.ssl.ratio * num_queries)
+            half = len(pool) // 2
+            self.ssl.unlabeled.add(pool[:half], pool[half:], np.full(half, np.nan, np.float32))
         self.labels_total += num_queries  # a skipped query still costs the teacher's attention
 
         q_max = self.cer.q_max if self.cer is not None else float("nan")
@@ -120,7 +134,7 @@ class Feedback:
 
         start = time.time()
         accuracy = train_reward(self.ensemble, self.store, self.buffer, cfg.reward.epochs, cfg.reward.batch_size,
-                                cfg.reward.aug_ratio, cfg.reward.time_crop, self.rng)
+                                cfg.reward.aug_ratio, cfg.reward.time_crop, self.rng, self.ssl)
         trained = time.time()
         relabel(self.ensemble, self.buffer)
         self.buffer.commit()
@@ -140,6 +154,7 @@ class Feedback:
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
         return {"ensemble": self.ensemble.state_dict(), "store": self.store.state_dict(),
+                "unlabeled": self.ssl.unlabeled.state_dict() if self.ssl is not None else None,
                 "cer": self.cer.state_dict() if self.cer is not None else None,
                 "teacher_rng": self.teacher.rng.bit_generator.state, "rng": self.rng.bit_generator.state,
                 "sessions": self.sessions, "labels_total": self.labels_total,
@@ -148,6 +163,8 @@ class Feedback:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.ensemble.load_state_dict(state["ensemble"])
         self.store.load_state_dict(state["store"])
+        if self.ssl is not None and state.get("unlabeled") is not None:
+            self.ssl.unlabeled.load_state_dict(state["unlabeled"])
         if self.cer is not None and state["cer"] is not None:
             self.cer.load_state_dict(state["cer"])
         self.teacher.rng.bit_generator.state = state["teacher_rng"]

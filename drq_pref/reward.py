@@ -89,14 +89,17 @@ class RewardEnsemble:
         r2 = self.rewards(flat(obs_2), flat(act_2)).reshape(len(self), pairs, steps).sum(-1)
         return 1.0 / (1.0 + np.exp(r1 - r2))
 
-    def bradley_terry_loss(self, member: int, obs_1, act_1, obs_2, act_2, target: torch.Tensor
-                           ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Cross-entropy of P(second preferred) = softmax(R̂1, R̂2)[1] against soft targets; and hits."""
+    def pair_logits(self, member: int, obs_1, act_1, obs_2, act_2) -> torch.Tensor:
+        """(pairs, 2) summed rewards R̂ of each segment: the Bradley–Terry logits."""
         pairs, steps = obs_1.shape[:2]
         obs = np.concatenate([obs_1, obs_2]).reshape(2 * pairs * steps, *obs_1.shape[2:])
         act = np.concatenate([act_1, act_2]).reshape(2 * pairs * steps, -1)
-        returns = self.member_rewards(member, obs, act).reshape(2, pairs, steps).sum(-1)
-        logits = returns.t()  # (pairs, 2)
+        return self.member_rewards(member, obs, act).reshape(2, pairs, steps).sum(-1).t()
+
+    def bradley_terry_loss(self, member: int, obs_1, act_1, obs_2, act_2, target: torch.Tensor
+                           ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Cross-entropy of P(second preferred) = softmax(R̂1, R̂2)[1] against soft targets; and hits."""
+        logits = self.pair_logits(member, obs_1, act_1, obs_2, act_2)
         log_p = F.log_softmax(logits, dim=-1)
         loss = -((1 - target) * log_p[:, 0] + target * log_p[:, 1]).mean()
         decided = target != 0.5

@@ -7,13 +7,16 @@ import torch
 from drq_pref.preferences import PreferenceStore, crop_length, read_segments, temporal_crop
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
+from drq_pref.surf import SemiSupervised, pseudo_label_loss
 
 
 def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: ReplayBuffer, epochs: int,
-                 batch_size: int, aug_ratio: int, crop: int, rng: np.random.Generator) -> float:
+                 batch_size: int, aug_ratio: int, crop: int, rng: np.random.Generator,
+                 ssl: SemiSupervised | None = None) -> float:
     """`epochs` passes over the labelled pairs (× `aug_ratio` crops each); returns the last epoch's accuracy.
 
     Each member sees its own shuffle (B-Pref's ensemble training); all members step one optimizer together.
+    With `ssl` (SURF) each minibatch adds the pseudo-label loss on μ× as many unlabelled pairs.
     """
     pairs = store.held(buffer)
     if len(pairs) == 0:
@@ -36,6 +39,8 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
                 target = torch.as_tensor(store.targets[chosen], device=ensemble.device)
                 loss, member_hits = ensemble.bradley_terry_loss(member, obs_1, act_1, obs_2, act_2, target)
                 total_loss = total_loss + loss
+                if ssl is not None:
+                    total_loss = total_loss + pseudo_label_loss(ensemble, member, ssl, buffer, len(chosen), crop, rng)
                 hits += member_hits.sum().item()
                 decided += member_hits.numel()
             ensemble.opt.zero_grad(set_to_none=True)

@@ -25,6 +25,7 @@ def rows(path):
 
 @pytest.mark.parametrize("method, extra", [
     ("pebble", []),
+    ("surf", ["reward.semi_supervised.ratio=1", "reward.time_shift=1", "reward.time_crop=1"]),
     ("qpa", ["reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1"]),
     ("policer", ["reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1", "cer.beta0=-1000"]),
 ])
@@ -35,7 +36,7 @@ def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
     sessions = rows(run_dir / "feedback.csv")
     assert [int(r["frame"]) for r in sessions] == [1000, 2000]
     assert [int(r["labels_total"]) for r in sessions] == [3, 6]
-    expected_sampler = {"pebble": "disagreement", "qpa": "recent", "policer": "pls"}[method]
+    expected_sampler = {"pebble": "disagreement", "surf": "disagreement", "qpa": "recent", "policer": "pls"}[method]
     assert all(r["sampler"] == expected_sampler for r in sessions)
     assert all(float(r["reward_acc"]) >= 0 or r["reward_acc"] == "nan" for r in sessions)
     info = json.loads((run_dir / "run_info.json").read_text())["config"]
@@ -44,6 +45,8 @@ def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
         assert [int(r["reset"]) for r in sessions] == [0, 1]
         assert [int(r["replay_ratio"]) for r in sessions] == [1, 2]
         assert info["cer"]["enabled"] and info["sampler"]["query_buffer_episodes"] == 30
+    if method == "surf":
+        assert info["reward"]["semi_supervised"] == {"enabled": True, "ratio": 1, "threshold": 0.99, "weight": 0.1}
     if method == "qpa":
         assert info["replay_mixing"]["recent_ratio"] == 0.5
     meta = json.loads((run_dir / "checkpoint" / "meta.json").read_text())
@@ -91,8 +94,10 @@ def one_line_error(out, pattern):
     ("sampler.name=greedy", r"unknown sampler 'greedy'"),
     ("teacher.name=perfect", r"unknown teacher 'perfect'"),
     ("method=dpo", r"unknown method 'dpo': choose one of .*policer"),
+    ("reward.semi_supervised.threshold=2", r"reward.semi_supervised needs"),
 ])
 def test_bad_preference_settings(tmp_path, train_cmd, override, pattern):
-    method = [] if override.startswith("method=") else ["method=policer"]
+    method = [] if override.startswith("method=") else [
+        "method=surf" if override.startswith("reward.semi") else "method=policer"]
     one_line_error(run(train_cmd, *TINY, *method, override, f"run_dir={tmp_path / 'r'}"), pattern)
     assert not (tmp_path / "r").exists()

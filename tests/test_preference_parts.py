@@ -156,3 +156,17 @@ def test_cer_rule_and_replay_ratio():
     cer.observe(31.0)
     assert cer.check() and cer.replay_ratio == 2  # capped at the task's maximum
     assert cer.threshold == pytest.approx(30.0 + 4.5)
+
+
+def test_surf_pseudo_labels_only_confident_pairs(filled):
+    from drq_pref.surf import SemiSupervised, pseudo_label_loss
+
+    ensemble = small_ensemble()
+    unlabeled = PreferenceStore(segment=4, time_shift=1)
+    starts = np.array([b + 2 + o for b, _ in filled.episodes() for o in range(0, 50, 10)])
+    unlabeled.add(starts[:7], starts[7:14], np.full(7, np.nan, np.float32))
+    rng = np.random.default_rng(0)
+    sure = SemiSupervised(unlabeled, ratio=2, threshold=0.5, weight=1.0)  # every pair is "confident"
+    never = SemiSupervised(unlabeled, ratio=2, threshold=1.0, weight=1.0)  # none is
+    assert pseudo_label_loss(ensemble, 0, sure, filled, 4, 1, rng).item() > 0
+    assert pseudo_label_loss(ensemble, 0, never, filled, 4, 1, rng).item() == 0

@@ -6,5 +6,5 @@ batch_size: 256
 nstep: 3
 stddev_schedule: 'linear(1.0,0.1,500000)'
 feedback: {max_feedback: 1000, queries_per_session: 50, every_frames: 30000, segment: 50}
-reward: {epochs: 20, time_shift: 5, time_crop: 5}
+reward: {epochs: 20, time_shift: 5, time_crop: 5, semi_supervised: {ratio: 5, weight: 1.0}}
 cer: {max_replay_ratio: 4}
