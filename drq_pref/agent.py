@@ -116,6 +116,17 @@ class DrQV2Agent:
                 action.uniform_(-1.0, 1.0)
         return action[0].float().cpu().numpy()
 
+    @torch.no_grad()
+    def q_values(self, obs: np.ndarray, action: np.ndarray, chunk: int = 256) -> np.ndarray:
+        """min(Q1, Q2) of (obs, action) pairs, in chunks: the critic output CER and eval.csv report."""
+        out = []
+        for lo in range(0, len(obs), chunk):
+            with self.autocast():
+                features = self.encode(torch.as_tensor(obs[lo:lo + chunk], device=self.device))
+                q1, q2 = self.critic(features, torch.as_tensor(action[lo:lo + chunk], device=self.device))
+            out.append(torch.min(q1, q2).squeeze(-1).float().cpu().numpy())
+        return np.concatenate(out)
+
     # ------------------------------------------------------------------ learning
     def update_critic(self, obs, action, reward, discount, next_obs, step: int) -> dict[str, float]:
         with torch.no_grad(), self.autocast():

@@ -146,6 +146,11 @@ class Feedback:
                 "q_max": q_max, "threshold": threshold, "reset": int(reset), "replay_ratio": self.replay_ratio(),
                 "reward_train_s": trained - start, "relabel_s": time.time() - trained}
 
+    def scaled_return(self, obs: np.ndarray, action: np.ndarray, env: Any) -> float:
+        """R̂ of an episode on the true reward's scale: tanh outputs mapped from [-1, 1] to [0, max step reward]."""
+        predicted = self.ensemble.predict(obs, action)
+        return float(((predicted + 1.0) / 2.0 * env.max_step_reward).sum())
+
     def finish_episode(self, first_index: int) -> None:
         """Predict the rewards of the episode just stored, in one batched pass, then let updates sample it."""
         relabel(self.ensemble, self.buffer, start=first_index)

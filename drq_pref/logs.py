@@ -7,7 +7,8 @@ from typing import Any, Iterable
 
 TRAIN_FIELDS = ("frame", "step", "episode", "episode_return", "episode_length", "success", "fps", "total_time",
                 "buffer_size", "critic_loss", "actor_loss", "actor_q", "batch_reward")
-EVAL_FIELDS = ("frame", "step", "episode", "episode_return", "success", "episode_length", "total_time")
+EVAL_FIELDS = ("frame", "step", "episode", "episode_return", "success", "episode_length", "total_time", "critic_q",
+               "reward_overestimation")
 
 
 class CSVLog:

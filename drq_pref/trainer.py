@@ -192,16 +192,19 @@ class Trainer:
     # ------------------------------------------------------------------ evaluation
     def evaluate(self) -> dict[str, Any]:
         cfg = self.cfg
-        returns, successes, lengths = [], [], []
+        returns, successes, lengths, critic_q, overestimation = [], [], [], [], []
         video = [] if cfg.save_video else None
         self.agent.train(False)
         for episode in range(cfg.num_eval_episodes):
             time_step = self.eval_env.reset()
             total, length = 0.0, 0
+            observations, actions = [], []
             while not time_step.last():
                 if video is not None and episode == 0:
                     video.append(self.eval_env.render(256))
                 action = self.agent.act(time_step.observation, self.step, eval_mode=True)
+                observations.append(time_step.observation)
+                actions.append(action)
                 time_step = self.eval_env.step(action)
                 total += time_step.reward
                 length += 1
@@ -209,6 +212,10 @@ class Trainer:
             lengths.append(length)
             if time_step.success is not None:
                 successes.append(time_step.success)
+            obs, act = np.stack(observations), np.stack(actions).astype(np.float32)
+            critic_q.append(float(self.agent.q_values(obs, act).mean()))
+            if self.feedback is not None and total > 0:
+                overestimation.append((self.feedback.scaled_return(obs, act, self.eval_env) - total) / total)
         self.agent.train(True)
         if video:
             import imageio
@@ -218,7 +225,9 @@ class Trainer:
         row = {"frame": self.frame, "step": self.step, "episode": self.episode,
                "episode_return": float(np.mean(returns)) if returns else None,
                "success": float(np.mean(successes)) if successes else None,
-               "episode_length": float(np.mean(lengths)) if lengths else None, "total_time": self.total_time()}
+               "episode_length": float(np.mean(lengths)) if lengths else None, "total_time": self.total_time(),
+               "critic_q": float(np.mean(critic_q)) if critic_q else None,
+               "reward_overestimation": float(np.mean(overestimation)) if overestimation else None}
         self.eval_log.write(row)
         self.tb.write("eval", row, self.frame)
         return row

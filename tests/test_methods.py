@@ -51,6 +51,9 @@ def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
         assert info["replay_mixing"]["recent_ratio"] == 0.5
     meta = json.loads((run_dir / "checkpoint" / "meta.json").read_text())
     assert meta["method"] == method
+    final_eval = rows(run_dir / "eval.csv")[-1]
+    assert float(final_eval["critic_q"]) == float(final_eval["critic_q"])  # a number, not NaN
+    assert abs(float(final_eval["reward_overestimation"])) < 1000
 
 
 def test_policer_resumes_with_its_preferences(tmp_path, train_cmd):

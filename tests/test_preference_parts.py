@@ -170,3 +170,16 @@ def test_surf_pseudo_labels_only_confident_pairs(filled):
     never = SemiSupervised(unlabeled, ratio=2, threshold=1.0, weight=1.0)  # none is
     assert pseudo_label_loss(ensemble, 0, sure, filled, 4, 1, rng).item() > 0
     assert pseudo_label_loss(ensemble, 0, never, filled, 4, 1, rng).item() == 0
+
+
+def test_cer_critic_scope_recreates_the_whole_critic():
+    agent = small_agent()
+    cer = CER(beta0=25, delta=30.0, rho=0.9, max_replay_ratio=4, scope="critic")
+    trunk = agent.critic.trunk[0].weight.detach().clone()
+    old_opt = agent.critic_opt
+    cer.reset_critic(agent)
+    assert not torch.equal(agent.critic.trunk[0].weight, trunk) and agent.critic_opt is not old_opt
+    for p, t in zip(agent.critic.parameters(), agent.critic_target.parameters()):
+        assert torch.equal(p, t)
+    with pytest.raises(DrqPrefError, match="unknown cer.scope"):
+        CER(beta0=25, delta=30.0, rho=0.9, max_replay_ratio=4, scope="everything")

@@ -32,6 +32,7 @@ class DMCSource:
         spec = self._env.action_spec()
         self.action_dim = int(spec.shape[0])
         self._low, self._high = spec.minimum, spec.maximum
+        self.max_reward = 1.0  # every suite reward lies in [0, 1]
         self.has_success = False
         self.max_steps = int(round(self._env._step_limit))  # simulator steps an episode (1000 in the suite)
 

@@ -36,6 +36,7 @@ class MetaWorldSource:
         self._renderers: dict[int, Any] = {}
         self._mujoco = mujoco
         self.action_dim = int(self._env.action_space.shape[0])
+        self.max_reward = 10.0  # v2/v3 rewards lie in [0, 10]
         self.has_success = True
         self._t = 0
         # Free GL buffers while the interpreter is still whole; at teardown EGL may already be gone.

@@ -20,6 +20,7 @@ class FrameSource(Protocol):
     action_dim: int
     has_success: bool
     max_steps: int  # simulator steps an episode
+    max_reward: float  # largest reward of one simulator step
 
     def reset(self) -> None: ...
     def step(self, action: np.ndarray) -> tuple[float, float, bool, float | None]: ...
@@ -45,6 +46,11 @@ class PixelEnv:
     def episode_length(self) -> int:
         """Agent steps an episode (time limit over the action repeat)."""
         return -(-self.source.max_steps // self.action_repeat)
+
+    @property
+    def max_step_reward(self) -> float:
+        """Largest reward of one agent step (summed over the action repeat): the scale of R̂ in eval.csv."""
+        return self.source.max_reward * self.action_repeat
 
     def observation_spec(self) -> specs.BoundedArray:
         shape = (3 * self.frame_stack, self.image_size, self.image_size)
