@@ -80,7 +80,8 @@ class ReplayBuffer:
 
     def episodes(self, last: int | None = None) -> list[tuple[int, int]]:
         """(first index, number of transitions) of complete episodes still fully held, oldest first."""
-        starts = [s for s in self.episode_starts if s >= self.oldest]
+        tail = self.episode_starts[-(last + 1):] if last else self.episode_starts  # the hot path asks for few
+        starts = [s for s in tail if s >= self.oldest]
         out = []
         for begin, end in zip(starts, starts[1:] + [None]):
             if end is None:

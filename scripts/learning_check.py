@@ -1,32 +1,57 @@
-"""Does it learn: DrQ-v2 on pixel cartpole_balance for 60k frames on this machine's CPU.
+"""Does it learn: pixel cartpole_balance, 60k frames, on this machine's CPU, one method after another.
 
-Resumable: run it again after an interruption and it continues from the last checkpoint. When training is
-done it copies eval.csv to docs/results/ and plots it against DrQ-v2's published curve (anchors).
+DrQ-v2 on true reward must reach a mean eval return of >= 800 by 60k frames (its published curve: 835 at 40k,
+985 at 60k). PEBBLE and PoLiCER, with the oracle teacher, run the same budget side by side (issue 3, 9c) with
+feedback settings scaled to a CPU (CPU_FEEDBACK below; the paper's values would take days here).
 
-    python scripts/learning_check.py            # train (or resume), then plot
-    python scripts/learning_check.py --plot-only
+Resumable: run it again after an interruption and each run continues from its last checkpoint; finished runs
+are skipped. Afterwards eval.csv (and feedback.csv) are copied to docs/results/ and plotted against DrQ-v2's
+published curve.
+
+    python scripts/learning_check.py                          # drqv2 only
+    python scripts/learning_check.py --methods drqv2 pebble policer
+    python scripts/learning_check.py --plot-only --methods drqv2 pebble policer
 """
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-RUN_DIR = ROOT / "runs" / "learning_check" / "cartpole_balance_seed1"
+RUNS = ROOT / "runs" / "learning_check"
 OUT = ROOT / "docs" / "results"
 ANCHOR = ROOT.parent / "shared" / "anchors" / "dmc_cartpole_balance.csv"
-OVERRIDES = ["task=cartpole_balance", "method=drqv2", "seed=1", "num_train_frames=60000", "render_quality=fast",
-             "precision=bf16", "eval_every_frames=10000", "num_eval_episodes=10", "checkpoint_every_frames=10000",
-             "num_threads=2", "progress_bar=false", f"run_dir={RUN_DIR}"]
+FRAMES = 60_000
+COMMON = ["task=cartpole_balance", "seed=1", f"num_train_frames={FRAMES}", "render_quality=fast", "precision=bf16",
+          "eval_every_frames=10000", "num_eval_episodes=10", "checkpoint_every_frames=10000", "num_threads=2",
+          "progress_bar=false"]
+# Six sessions of 10 oracle labels (4k, 14k, ..., 54k frames), 25-step segments, fewer epochs and crops.
+CPU_FEEDBACK = ["feedback.every_frames=10000", "feedback.max_feedback=60", "feedback.queries_per_session=10",
+                "feedback.segment=25", "reward.epochs=5", "reward.aug_ratio=2"]
 
 
-def train() -> None:
-    resume = (RUN_DIR / "checkpoint" / "meta.json").exists() or (RUN_DIR / "checkpoint.old" / "meta.json").exists()
-    cmd = [str(Path(sys.executable).with_name("drq-pref-train")), *OVERRIDES, f"resume={str(resume).lower()}"]
+def run_dir(method: str) -> Path:
+    # drqv2's run kept its first name so that its checkpoints stay valid
+    return RUNS / ("cartpole_balance_seed1" if method == "drqv2" else f"cartpole_balance_{method}_seed1")
+
+
+def finished(path: Path) -> bool:
+    meta = path / "checkpoint" / "meta.json"
+    return meta.exists() and json.loads(meta.read_text())["frame"] >= FRAMES
+
+
+def train(method: str) -> None:
+    path = run_dir(method)
+    if finished(path):
+        return
+    resume = any((path / name / "meta.json").exists() for name in ("checkpoint", "checkpoint.old"))
+    cmd = [str(Path(sys.executable).with_name("drq-pref-train")), *COMMON, f"method={method}",
+           *(CPU_FEEDBACK if method != "drqv2" else []), f"run_dir={path}", f"resume={str(resume).lower()}"]
     print(" ".join(cmd), flush=True)
     subprocess.run(cmd, check=True)
 
@@ -36,7 +61,7 @@ def read(path: Path, x: str, y: str) -> list[tuple[float, float]]:
         return [(float(r[x]), float(r[y])) for r in csv.DictReader(f) if r.get(y)]
 
 
-def plot() -> None:
+def plot(methods: list[str]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -44,26 +69,36 @@ def plot() -> None:
     import numpy as np
 
     OUT.mkdir(parents=True, exist_ok=True)
-    shutil.copy(RUN_DIR / "eval.csv", OUT / "learning_check_cartpole_balance_eval.csv")
-    ours = read(RUN_DIR / "eval.csv", "frame", "episode_return")
     fig, ax = plt.subplots(figsize=(6, 4))
     if ANCHOR.exists():
         rows = read(ANCHOR, "frame", "episode_reward")
         frames = sorted({f for f, _ in rows if f <= 100_000})
-        mean = [np.mean([r for f2, r in rows if f2 == f]) for f in frames]
-        ax.plot(frames, mean, "k--", label="DrQ-v2 published (mean of 10 seeds)")
-    ax.plot([f for f, _ in ours], [r for _, r in ours], "o-", label="drq_pref, seed 1 (CPU, bf16, fast render)")
-    ax.axhline(800, color="grey", lw=0.8, ls=":", label="target 800 at 60k")
-    ax.set(xlabel="frames", ylabel="mean eval return (10 episodes)", title="pixel cartpole_balance", xlim=(0, 62_000))
+        ax.plot(frames, [np.mean([r for f2, r in rows if f2 == f]) for f in frames], "k--",
+                label="DrQ-v2 published (mean of 10 seeds)")
+    for method in methods:
+        path = run_dir(method)
+        if not (path / "eval.csv").exists():
+            continue
+        shutil.copy(path / "eval.csv", OUT / f"learning_check_cartpole_balance_{method}_eval.csv")
+        if (path / "feedback.csv").exists():
+            shutil.copy(path / "feedback.csv", OUT / f"learning_check_cartpole_balance_{method}_feedback.csv")
+        ours = read(path / "eval.csv", "frame", "episode_return")
+        ax.plot([f for f, _ in ours], [r for _, r in ours], "o-", label=f"drq_pref {method}, seed 1")
+        print(method, "  ".join(f"{int(f)}:{r:.0f}" for f, r in ours))
+    ax.axhline(800, color="grey", lw=0.8, ls=":", label="target 800 at 60k (drqv2)")
+    ax.set(xlabel="frames", ylabel="mean eval return (10 episodes)", xlim=(0, FRAMES + 2000),
+           title="pixel cartpole_balance, 2-core CPU (bf16, fast render)")
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(OUT / "learning_check_cartpole_balance.png", dpi=120)
-    print("\n".join(f"frame {int(f):>6}: return {r:7.1f}" for f, r in ours))
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description="DrQ-v2 learning check on pixel cartpole_balance")
+    parser = argparse.ArgumentParser(description="learning checks on pixel cartpole_balance")
+    parser.add_argument("--methods", nargs="+", default=["drqv2"])
     parser.add_argument("--plot-only", action="store_true")
-    if not parser.parse_args().plot_only:
-        train()
-    plot()
+    args = parser.parse_args()
+    if not args.plot_only:
+        for method in args.methods:
+            train(method)
+    plot(args.methods)

@@ -1,9 +1,8 @@
 """Every method end to end on real pixel cartpole with tiny budgets; bad preference settings in one line."""
-import csv
 import json
-import subprocess
 
 import pytest
+from cli_helpers import one_line_error, rows, run
 
 # cartpole with action repeat 8: 125-step episodes; sessions at 1000 and 2000 frames
 TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "num_seed_frames=1000",
@@ -14,13 +13,8 @@ TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "nu
         "reward.hidden_dim=16", "sampler.pool_scale=2", "precision=bf16"]
 
 
-def run(train_cmd, *args):
-    return subprocess.run([*train_cmd, *args], capture_output=True, text=True, timeout=600)
 
 
-def rows(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 @pytest.mark.parametrize("method, extra", [
@@ -80,13 +74,6 @@ def test_paper_settings_resolve_per_task(train_cmd):
     assert pebble["reward"]["time_shift"] == 0 and pebble["sampler"]["name"] == "disagreement"
     assert pebble["feedback"]["max_feedback"] == 1000 and pebble["nstep"] == 3
 
-
-def one_line_error(out, pattern):
-    import re
-
-    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
-    lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and re.search(pattern, lines[0]), out.stderr[-2000:]
 
 
 @pytest.mark.parametrize("override, pattern", [

@@ -144,3 +144,21 @@ def test_state_dict_round_trip():
     i = a.sample_indices(8)
     for key, value in a.transitions(i).items():
         np.testing.assert_array_equal(value, b.transitions(i)[key])
+
+
+def test_episodes_and_commit():
+    buffer = make(capacity=30, nstep=1)
+    buffer.auto_commit = False
+    fill(buffer, [5, 6])
+    assert buffer.episodes() == [(0, 4), (5, 5)]
+    with pytest.raises(DrqPrefError, match="no complete transition"):
+        buffer.sample_indices(4)  # nothing committed yet: rewards still to be predicted
+    buffer.commit()
+    assert buffer.sample_indices(100).max() < 10
+    buffer.add(step(11, first=True))
+    buffer.add(step(12, first=False))
+    assert buffer.episodes() == [(0, 4), (5, 5)]  # the running episode is not complete
+    assert buffer.sample_indices(200).max() < 10  # nor sampleable before its commit
+    fill(buffer, [12, 12])  # wrap around: the oldest episodes are evicted
+    assert buffer.oldest == 7 and buffer.episodes() == [(11, 1), (13, 11), (25, 11)]  # 11: cut short, no LAST
+    assert buffer.episodes(last=1) == [(25, 11)]

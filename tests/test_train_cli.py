@@ -1,22 +1,16 @@
 """drq-pref-train end to end: a real (tiny) run, resume, and every bad input ending in one line."""
-import csv
 import json
-import subprocess
 
 import pytest
+from cli_helpers import one_line_error, rows, run
 
 TINY = ["task=cartpole_balance", "num_seed_frames=1000", "batch_size=16", "feature_dim=16", "hidden_dim=32",
         "eval_every_frames=1000", "num_eval_episodes=1", "checkpoint_every_frames=1000", "render_quality=fast",
         "replay_buffer_size=5000", "progress_bar=false", "num_threads=1"]
 
 
-def run(train_cmd, *args, timeout=300):
-    return subprocess.run([*train_cmd, *args], capture_output=True, text=True, timeout=timeout)
 
 
-def rows(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 @pytest.fixture(scope="module")
@@ -69,14 +63,6 @@ def test_metaworld_run_logs_success(tmp_path, train_cmd):
     assert int(train[0]["episode_length"]) == 250 and train[0]["success"] in ("0.0", "1.0")
     assert evals[0]["success"] in ("0.0", "1.0")
 
-
-def one_line_error(out, pattern):
-    import re
-
-    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
-    lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("drq-pref-train: error:"), out.stderr[-2000:]
-    assert re.search(pattern, lines[0]), lines[0]
 
 
 @pytest.mark.parametrize("override, pattern", [

@@ -1,0 +1,21 @@
+"""Helpers shared by the tests that drive drq-pref-train as a user would."""
+import csv
+import re
+import subprocess
+
+
+def run(train_cmd, *args, timeout=600):
+    return subprocess.run([*train_cmd, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def one_line_error(out, pattern):
+    """Exit status 2 and exactly one stderr line, `drq-pref-train: error: ...`, matching `pattern`."""
+    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("drq-pref-train: error:"), out.stderr[-2000:]
+    assert re.search(pattern, lines[0]), lines[0]
