@@ -151,9 +151,10 @@ class Feedback:
         predicted = self.ensemble.predict(obs, action)
         return float(((predicted + 1.0) / 2.0 * env.max_step_reward).sum())
 
-    def finish_episode(self, first_index: int) -> None:
-        """Predict the rewards of the episode just stored, in one batched pass, then let updates sample it."""
-        relabel(self.ensemble, self.buffer, start=first_index)
+    def finish_episode(self) -> None:
+        """Predict the rewards of every step stored since the last commit (the episode just ended, and any
+        episode cut short by a stop) in one batched pass, then let updates sample them."""
+        relabel(self.ensemble, self.buffer, start=max(self.buffer.committed - 1, 0))
         self.buffer.commit()
 
     # ------------------------------------------------------------------ checkpoints

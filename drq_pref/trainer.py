@@ -291,7 +291,7 @@ class Trainer:
                 self.recent_returns.append(episode_return)
                 self.last_episode_length = episode_length
                 if self.feedback is not None:
-                    self.feedback.finish_episode(self.replay.episode_starts[-1])
+                    self.feedback.finish_episode()
                 seconds = time.time() - episode_start
                 row = {"frame": self.frame, "step": self.step, "episode": self.episode,
                        "episode_return": episode_return, "episode_length": episode_length,

@@ -183,3 +183,32 @@ def test_cer_critic_scope_recreates_the_whole_critic():
         assert torch.equal(p, t)
     with pytest.raises(DrqPrefError, match="unknown cer.scope"):
         CER(beta0=25, delta=30.0, rho=0.9, max_replay_ratio=4, scope="everything")
+
+
+def test_no_true_reward_reaches_a_learned_reward_run(root):
+    """Every step a learned-reward run may sample carries the ensemble's reward, never the environment's."""
+    from hydra import compose, initialize_config_dir
+
+    from drq_pref.feedback import Feedback
+
+    with initialize_config_dir(str(root / "configs"), version_base="1.3"):
+        cfg = compose("config", ["task=cartpole_balance", "method=pebble", "reward.ensemble_size=2",
+                                 "reward.hidden_dim=16"])
+    env = make_env("cartpole_balance", seed=2, action_repeat=8, render_quality="fast")
+    buffer = ReplayBuffer(500, (9, 84, 84), (1,), 3, 1)
+    buffer.auto_commit = False
+    feedback = Feedback(cfg, buffer, small_agent(), seed=0)
+    for cut_short in (True, False):  # an episode stopped half-way (as by a final checkpoint), then a whole one
+        ts = env.reset()
+        buffer.add(ts)
+        for _ in range(60 if cut_short else 125):
+            ts = env.step(np.array([0.3], np.float32))
+            buffer.add(ts)
+        if not cut_short:
+            feedback.finish_episode()
+    assert buffer.committed == buffer.total
+    index = np.arange(0, buffer.total - 1)
+    index = index[buffer.step_in_episode[index + 1] != 0]
+    expected = feedback.ensemble.predict(buffer.observations(index), buffer.actions[index + 1])
+    np.testing.assert_allclose(buffer.rewards[index + 1], expected, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(buffer.rewards[index + 1], buffer.true_rewards[index + 1])
