@@ -79,6 +79,14 @@ class TruncatedNormal(torch.distributions.Normal):
         return self._clamp(self.loc + eps)
 
 
+def q_output(head: nn.Sequential, h_action: torch.Tensor) -> torch.Tensor:
+    """A Q head whose last Linear runs in fp32 even under bf16 autocast: Q values of a few hundred would
+    otherwise be rounded to whole units, coarser than the TD errors they learn from. Costs one 1024→1 layer."""
+    hidden = head[:-1](h_action)
+    with torch.autocast(hidden.device.type, enabled=False):
+        return head[-1](hidden.float())
+
+
 class Actor(nn.Module):
     def __init__(self, repr_dim: int, action_dim: int, feature_dim: int, hidden_dim: int):
         super().__init__()
@@ -102,7 +110,7 @@ class Critic(nn.Module):
     def forward(self, features: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.trunk(features)
         h_action = torch.cat([h, action.to(h.dtype)], dim=-1)
-        return self.Q1(h_action).float(), self.Q2(h_action).float()
+        return q_output(self.Q1, h_action), q_output(self.Q2, h_action)
 
 
 def random_shift(obs: torch.Tensor, pad: int = 4, shift: torch.Tensor | None = None) -> torch.Tensor:
