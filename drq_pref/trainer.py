@@ -66,6 +66,8 @@ class Trainer:
         self.run_dir = Path(cfg.run_dir)
         # Load the checkpoint before anything is created, so a corrupted one fails cleanly.
         self._resume_from = checkpoint.load(self.run_dir) if cfg.resume and checkpoint.find(self.run_dir) else None
+        if self._resume_from is not None:
+            self._check_checkpoint_fits(self._resume_from[2])
         env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack, image_size=cfg.image_size,
                           render_quality=cfg.render_quality)
         self.train_env = make_env(cfg.task_name, cfg.seed, **env_kwargs)
@@ -161,12 +163,14 @@ class Trainer:
         checkpoint.save(self.run_dir, state, {f"replay_{k}": v for k, v in replay_arrays.items()}, meta)
         self.last_checkpoint_frame = self.frame
 
-    def _restore(self, state: dict[str, Any], arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+    def _check_checkpoint_fits(self, meta: dict[str, Any]) -> None:
         for key in ("task_name", "replay_buffer_size"):
             if meta.get(key) != self.cfg[key]:
                 raise DrqPrefError(f"checkpoint has {key}={meta.get(key)!r} but the config says {self.cfg[key]!r}")
         if meta.get("method") != self.cfg.method.name:
             raise DrqPrefError(f"checkpoint is of method {meta.get('method')!r}, not {self.cfg.method.name!r}")
+
+    def _restore(self, state: dict[str, Any], arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         try:
             self.agent.load_state_dict(state["agent"])
             self.replay.load_state_dict(state["replay"], {k.removeprefix("replay_"): v for k, v in arrays.items()})

@@ -100,6 +100,10 @@ def test_corrupted_checkpoint_and_existing_run_are_left_alone(finished_run, trai
     snapshot = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
     out = run(train_cmd, *TINY, "num_train_frames=3000", f"run_dir={run_dir}")  # no resume=true
     one_line_error(out, r"already holds a run: pass resume=true")
+    one_line_error(run(train_cmd, *[a for a in TINY if not a.startswith("task=")], "task=cartpole_swingup",
+                       f"run_dir={run_dir}", "resume=true"), r"checkpoint has task_name='cartpole_balance'")
+    one_line_error(run(train_cmd, *TINY, "method=pebble", f"run_dir={run_dir}", "resume=true"),
+                   r"checkpoint is of method 'drqv2', not 'pebble'")
     (run_dir / "checkpoint" / "state.pt").write_bytes(b"not a checkpoint")
     snapshot[run_dir / "checkpoint" / "state.pt"] = b"not a checkpoint"
     one_line_error(run(train_cmd, *TINY, "num_train_frames=3000", f"run_dir={run_dir}", "resume=true"),
