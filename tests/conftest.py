@@ -3,8 +3,12 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# One torch thread: tiny networks gain nothing from two, and on a shared machine a second thread that has to
+# wait for a busy core makes small ops a hundred times slower (OpenMP spin-waits).
+torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 

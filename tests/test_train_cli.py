@@ -4,7 +4,7 @@ import json
 import pytest
 from cli_helpers import one_line_error, rows, run
 
-TINY = ["task=cartpole_balance", "num_seed_frames=1000", "batch_size=16", "feature_dim=16", "hidden_dim=32",
+TINY = ["task=cartpole_balance", "action_repeat=4", "num_seed_frames=1000", "batch_size=16", "feature_dim=16", "hidden_dim=32",
         "eval_every_frames=1000", "num_eval_episodes=1", "checkpoint_every_frames=1000", "render_quality=fast",
         "replay_buffer_size=5000", "progress_bar=false", "num_threads=1"]
 
@@ -48,19 +48,20 @@ def test_resume_continues_from_the_checkpoint(finished_run, train_cmd):
     after = rows(run_dir / "train.csv")
     assert [int(r["frame"]) for r in after] == [1000, 2000, 3000]
     assert after[:2] == before  # history kept as it was
-    assert int(after[-1]["episode"]) == 3 and int(after[-1]["step"]) == 1500
+    assert int(after[-1]["episode"]) == 3 and int(after[-1]["step"]) == 750
     assert float(after[-1]["total_time"]) > float(before[-1]["total_time"])
     assert json.loads((run_dir / "checkpoint" / "meta.json").read_text())["frame"] == 3000
     assert json.loads((run_dir / "run_info.json").read_text())["resumes"] == 1
 
 
 def test_metaworld_run_logs_success(tmp_path, train_cmd):
-    out = run(train_cmd, "task=window_open", "num_train_frames=500", "num_seed_frames=500", "eval_every_frames=500",
+    out = run(train_cmd, "task=window_open", "action_repeat=4", "num_train_frames=500", "num_seed_frames=500",
+              "eval_every_frames=500",
               "num_eval_episodes=1", "render_quality=fast", "replay_buffer_size=2000", "progress_bar=false",
-              "feature_dim=16", "hidden_dim=32", f"run_dir={tmp_path / 'mw'}")
+              "feature_dim=16", "hidden_dim=32", "num_threads=1", f"run_dir={tmp_path / 'mw'}")
     assert out.returncode == 0, out.stderr[-3000:]
     train, evals = rows(tmp_path / "mw" / "train.csv"), rows(tmp_path / "mw" / "eval.csv")
-    assert int(train[0]["episode_length"]) == 250 and train[0]["success"] in ("0.0", "1.0")
+    assert int(train[0]["episode_length"]) == 125 and train[0]["success"] in ("0.0", "1.0")
     assert evals[0]["success"] in ("0.0", "1.0")
 
 
