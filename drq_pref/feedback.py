@@ -7,7 +7,6 @@ A method is a choice of parts: the sampler, the teacher, whether CER runs, the t
 from __future__ import annotations
 
 import math
-import time
 from typing import Any
 
 import numpy as np
@@ -22,6 +21,7 @@ from drq_pref.reward_learning import relabel, train_reward
 from drq_pref.samplers import SamplerContext, candidate_pool, get_sampler, policy_loglik
 from drq_pref.surf import SemiSupervised
 from drq_pref.teachers import ScriptedTeacher
+from drq_pref.timing import PhaseTimer
 
 FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
                    "uniform_loglik", "reward_acc", "q_max", "threshold", "reset", "replay_ratio",
@@ -57,9 +57,11 @@ def check_feedback_config(cfg: Any) -> None:
 class Feedback:
     """Everything preference learning adds to a DrQ-v2 run."""
 
-    def __init__(self, cfg: Any, buffer: ReplayBuffer, agent: DrQV2Agent, seed: int):
+    def __init__(self, cfg: Any, buffer: ReplayBuffer, agent: DrQV2Agent, seed: int,
+                 timer: PhaseTimer | None = None):
         check_feedback_config(cfg)
         self.cfg, self.buffer, self.agent = cfg, buffer, agent
+        self.timer = timer or PhaseTimer()
         obs_shape = (buffer.frame_shape[0] * buffer.frame_stack, *buffer.frame_shape[1:])
         rw = cfg.reward
         self.ensemble = RewardEnsemble(obs_shape, agent.action_dim, agent.device, rw.ensemble_size, rw.lr,
@@ -108,35 +110,39 @@ class Feedback:
         ctx = SamplerContext(self.buffer, self.agent, self.ensemble, step, self.rng, cfg.feedback.segment,
                              cfg.reward.time_shift, cfg.sampler.query_buffer_episodes, cfg.sampler.pool_scale,
                              cfg.sampler.alpha)
-        query = self.sample(ctx, num_queries)
-        segment = cfg.feedback.segment
-        uniform_draw = self.rng.choice(query.pool, size=min(2 * num_queries, len(query.pool)), replace=False)
-        chosen = np.concatenate([query.starts_1, query.starts_2])
-        query_ll = policy_loglik(self.agent, self.buffer, chosen, segment, step).mean()
-        uniform_ll = policy_loglik(self.agent, self.buffer, uniform_draw, segment, step).mean()
+        with self.timer.phase("sampling"):
+            query = self.sample(ctx, num_queries)
+            segment = cfg.feedback.segment
+            uniform_draw = self.rng.choice(query.pool, size=min(2 * num_queries, len(query.pool)), replace=False)
+            chosen = np.concatenate([query.starts_1, query.starts_2])
+            query_ll = policy_loglik(self.agent, self.buffer, chosen, segment, step).mean()
+            uniform_ll = policy_loglik(self.agent, self.buffer, uniform_draw, segment, step).mean()
 
-        self.teacher.set_margin(mean_return, segment, episode_length)
-        labels = self.teacher.label(read_true_returns(self.buffer, query.starts_1, segment),
-                                    read_true_returns(self.buffer, query.starts_2, segment))
-        self.store.add(query.starts_1[labels.kept], query.starts_2[labels.kept], labels.targets)
-        if self.ssl is not None:  # SURF's unlabelled pairs: μ per query, uniform from the query buffer
-            pool = candidate_pool(ctx, 2 * self.ssl.ratio * num_queries)
-            half = len(pool) // 2
-            self.ssl.unlabeled.add(pool[:half], pool[half:], np.full(half, np.nan, np.float32))
-        self.labels_total += num_queries  # a skipped query still costs the teacher's attention
+        with self.timer.phase("labelling"):
+            self.teacher.set_margin(mean_return, segment, episode_length)
+            labels = self.teacher.label(read_true_returns(self.buffer, query.starts_1, segment),
+                                        read_true_returns(self.buffer, query.starts_2, segment))
+            self.store.add(query.starts_1[labels.kept], query.starts_2[labels.kept], labels.targets)
+            if self.ssl is not None:  # SURF's unlabelled pairs: μ per query, uniform from the query buffer
+                pool = candidate_pool(ctx, 2 * self.ssl.ratio * num_queries)
+                half = len(pool) // 2
+                self.ssl.unlabeled.add(pool[:half], pool[half:], np.full(half, np.nan, np.float32))
+            self.labels_total += num_queries  # a skipped query still costs the teacher's attention
 
         q_max = self.cer.q_max if self.cer is not None else float("nan")
         threshold = self.cer.threshold if self.cer is not None else float("nan")
         reset = self.cer is not None and self.sessions > 0 and self.cer.check()
         if reset:
-            self.cer.reset_reward(self.ensemble)
-            self.cer.reset_critic(self.agent)
+            with self.timer.phase("reset"):
+                self.cer.reset_reward(self.ensemble)
+                self.cer.reset_critic(self.agent)
 
-        start = time.time()
-        accuracy = train_reward(self.ensemble, self.store, self.buffer, cfg.reward.epochs, cfg.reward.batch_size,
-                                cfg.reward.aug_ratio, cfg.reward.time_crop, self.rng, self.ssl)
-        trained = time.time()
-        relabel(self.ensemble, self.buffer)
+        with self.timer.phase("reward_train"):
+            accuracy = train_reward(self.ensemble, self.store, self.buffer, cfg.reward.epochs,
+                                    cfg.reward.batch_size, cfg.reward.aug_ratio, cfg.reward.time_crop, self.rng,
+                                    self.ssl)
+        with self.timer.phase("relabel"):
+            relabel(self.ensemble, self.buffer)
         self.buffer.commit()
         self.sessions += 1
         self.last_session_frame = frame
@@ -144,7 +150,7 @@ class Feedback:
                 "labels_session": len(labels.kept), "skipped": len(labels.skipped), "sampler": cfg.sampler.name,
                 "query_loglik": float(query_ll), "uniform_loglik": float(uniform_ll), "reward_acc": accuracy,
                 "q_max": q_max, "threshold": threshold, "reset": int(reset), "replay_ratio": self.replay_ratio(),
-                "reward_train_s": trained - start, "relabel_s": time.time() - trained}
+                "reward_train_s": self.timer.last["reward_train"], "relabel_s": self.timer.last["relabel"]}
 
     def scaled_return(self, obs: np.ndarray, action: np.ndarray, env: Any) -> float:
         """R̂ of an episode on the true reward's scale: tanh outputs mapped from [-1, 1] to [0, max step reward]."""
@@ -154,7 +160,8 @@ class Feedback:
     def finish_episode(self) -> None:
         """Predict the rewards of every step stored since the last commit (the episode just ended, and any
         episode cut short by a stop) in one batched pass, then let updates sample them."""
-        relabel(self.ensemble, self.buffer, start=max(self.buffer.committed - 1, 0))
+        with self.timer.phase("reward_inference"):
+            relabel(self.ensemble, self.buffer, start=max(self.buffer.committed - 1, 0))
         self.buffer.commit()
 
     # ------------------------------------------------------------------ checkpoints

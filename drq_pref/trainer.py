@@ -19,13 +19,34 @@ from drq_pref import checkpoint
 from drq_pref.agent import DrQV2Agent, resolve_device
 from drq_pref.allocator import keep_freed_memory
 from drq_pref.config import validate
-from drq_pref.envs import make_env
+from drq_pref.envs import TimeStep, make_env
 from drq_pref.errors import DrqPrefError
 from drq_pref.feedback import FEEDBACK_FIELDS, Feedback
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, TensorBoard, progress_bar
 from drq_pref.replay import ReplayBuffer
+from drq_pref.timing import TIMING_FIELDS, PhaseTimer
 
 METRICS = ("critic_loss", "actor_loss", "actor_q", "batch_reward")
+
+
+class EpisodeStats:
+    """What train.csv reports of the episode under way."""
+
+    def __init__(self) -> None:
+        self.episode_return, self.length, self.start = 0.0, 0, time.time()
+        self.metric_sums, self.updates = dict.fromkeys(METRICS, 0.0), 0
+
+    def add_step(self, reward: float) -> None:
+        self.episode_return += reward
+        self.length += 1
+
+    def add_metrics(self, metrics: dict[str, float]) -> None:
+        for key in METRICS:
+            self.metric_sums[key] += metrics[key]
+        self.updates += 1
+
+    def mean_metrics(self) -> dict[str, float]:
+        return {k: v / self.updates for k, v in self.metric_sums.items()} if self.updates else {}
 
 
 def prepare_run_dir(run_dir: Path, resume: bool) -> None:
@@ -93,10 +114,11 @@ class Trainer:
             update_every_steps=cfg.update_every_steps, stddev_schedule=cfg.stddev_schedule,
             stddev_clip=cfg.stddev_clip, precision=cfg.precision, channels_last=cfg.channels_last, seed=cfg.seed,
         )
+        self.timer = PhaseTimer()
         self.feedback: Feedback | None = None
         if cfg.reward.learned:
             self.replay.auto_commit = False  # a step becomes sampleable once its predicted reward is in
-            self.feedback = Feedback(cfg, self.replay, self.agent, cfg.seed)
+            self.feedback = Feedback(cfg, self.replay, self.agent, cfg.seed, self.timer)
         self.recent_returns: deque[float] = deque(maxlen=10)  # true returns, for the teacher's margin
         self.last_episode_length = 0
         self.step = self.episode = 0
@@ -107,8 +129,10 @@ class Trainer:
         self.train_log = CSVLog(self.run_dir / "train.csv", TRAIN_FIELDS)
         self.eval_log = CSVLog(self.run_dir / "eval.csv", EVAL_FIELDS)
         self.feedback_log = CSVLog(self.run_dir / "feedback.csv", FEEDBACK_FIELDS) if self.feedback else None
+        self.timing_log = CSVLog(self.run_dir / "timing.csv", TIMING_FIELDS)
         if self._resume_from is not None:
             self.train_log.truncate_after(self.frame)
+            self.timing_log.truncate_after(self.frame)
             self.eval_log.truncate_after(self.frame - 1)  # the eval at this frame, if due, runs again
             if self.feedback_log is not None:
                 self.feedback_log.truncate_after(self.frame - 1)
@@ -147,12 +171,17 @@ class Trainer:
 
     # ------------------------------------------------------------------ checkpoints
     def save_checkpoint(self) -> None:
+        with self.timer.phase("checkpoint"):
+            self._save_checkpoint()
+
+    def _save_checkpoint(self) -> None:
         replay_state, replay_arrays = self.replay.state_dict()
         state = {
             "agent": self.agent.state_dict(),
             "replay": replay_state,
             "counters": {"step": self.step, "episode": self.episode, "total_time": self.total_time(),
-                         "recent_returns": list(self.recent_returns), "last_episode_length": self.last_episode_length},
+                         "recent_returns": list(self.recent_returns), "last_episode_length": self.last_episode_length,
+                         "phase_seconds": self.timer.state_dict()},
             "feedback": self.feedback.state_dict() if self.feedback is not None else None,
             "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
                     "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
@@ -191,10 +220,15 @@ class Trainer:
         self.elapsed_before = counters["total_time"]
         self.recent_returns.extend(counters.get("recent_returns", []))
         self.last_episode_length = counters.get("last_episode_length", 0)
+        self.timer.load_state_dict(counters.get("phase_seconds", {}))
         self.last_checkpoint_frame = self.frame
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self) -> dict[str, Any]:
+        with self.timer.phase("eval"):
+            return self._evaluate()
+
+    def _evaluate(self) -> dict[str, Any]:
         cfg = self.cfg
         returns, successes, lengths, critic_q, overestimation = [], [], [], [], []
         video = [] if cfg.save_video else None
@@ -260,58 +294,61 @@ class Trainer:
         self.feedback_log.write(row)
         self.tb.write("feedback", row, self.frame)
 
+    def _begin_episode(self) -> TimeStep:
+        with self.timer.phase("env"):
+            time_step = self.train_env.reset()
+            self.replay.add(time_step)
+        self.stats = EpisodeStats()
+        return time_step
+
+    def _end_episode(self, time_step: TimeStep) -> None:
+        self.episode += 1
+        stats = self.stats
+        self.recent_returns.append(stats.episode_return)
+        self.last_episode_length = stats.length
+        if self.feedback is not None:
+            self.feedback.finish_episode()
+        seconds = time.time() - stats.start
+        row = {"frame": self.frame, "step": self.step, "episode": self.episode,
+               "episode_return": stats.episode_return, "episode_length": stats.length, "success": time_step.success,
+               "fps": stats.length * self.cfg.action_repeat / max(seconds, 1e-9), "total_time": self.total_time(),
+               "buffer_size": len(self.replay), **stats.mean_metrics()}
+        self.train_log.write(row)
+        self.tb.write("train", row, self.frame)
+        self.timing_log.write({"frame": self.frame, "total_time": row["total_time"], **self.timer.row()})
+        if self.frame - self.last_checkpoint_frame >= self.cfg.checkpoint_every_frames:
+            self.save_checkpoint()
+
     def train(self) -> dict[str, Any]:
+        """DrQ-v2's step order: (feedback session), evaluate, act, update, step the env, store."""
         cfg = self.cfg
         self._start = time.time()
         bar = progress_bar(cfg.progress_bar, cfg.num_train_frames, self.frame)
         last_eval: dict[str, Any] = {}
-        time_step = self.train_env.reset()
-        self.replay.add(time_step)
-        episode_return, episode_length, episode_start = 0.0, 0, time.time()
-        metric_sums = dict.fromkeys(METRICS, 0.0)
-        updates_in_episode = 0
+        time_step = self._begin_episode()
         while self.frame < cfg.num_train_frames:
             if self.feedback is not None and self.feedback.due(self.frame):
                 self.feedback_session()
             if self.step % (cfg.eval_every_frames // cfg.action_repeat or 1) == 0 and cfg.num_eval_episodes:
                 last_eval = self.evaluate()
                 bar.set_postfix(eval_return=f"{last_eval['episode_return']:.1f}", refresh=False)
-            action = self.agent.act(time_step.observation, self.step, eval_mode=False)
-            for _ in range(self.updates_due()):
-                metrics = self.agent.update(self.sample_batch(), self.step)
-                if self.feedback is not None:
-                    self.feedback.observe_q(metrics["actor_q"])
-                for key in METRICS:
-                    metric_sums[key] += metrics[key]
-                updates_in_episode += 1
-            time_step = self.train_env.step(action)
-            self.replay.add(time_step)
-            episode_return += time_step.reward
-            episode_length += 1
+            with self.timer.phase("act"):
+                action = self.agent.act(time_step.observation, self.step, eval_mode=False)
+            with self.timer.phase("update"):
+                for _ in range(self.updates_due()):
+                    metrics = self.agent.update(self.sample_batch(), self.step)
+                    if self.feedback is not None:
+                        self.feedback.observe_q(metrics["actor_q"])
+                    self.stats.add_metrics(metrics)
+            with self.timer.phase("env"):
+                time_step = self.train_env.step(action)
+                self.replay.add(time_step)
+            self.stats.add_step(time_step.reward)
             self.step += 1
             bar.update(cfg.action_repeat)
             if time_step.last():
-                self.episode += 1
-                self.recent_returns.append(episode_return)
-                self.last_episode_length = episode_length
-                if self.feedback is not None:
-                    self.feedback.finish_episode()
-                seconds = time.time() - episode_start
-                row = {"frame": self.frame, "step": self.step, "episode": self.episode,
-                       "episode_return": episode_return, "episode_length": episode_length,
-                       "success": time_step.success, "fps": episode_length * cfg.action_repeat / max(seconds, 1e-9),
-                       "total_time": self.total_time(), "buffer_size": len(self.replay)}
-                if updates_in_episode:
-                    row.update({k: v / updates_in_episode for k, v in metric_sums.items()})
-                self.train_log.write(row)
-                self.tb.write("train", row, self.frame)
-                if self.frame - self.last_checkpoint_frame >= cfg.checkpoint_every_frames:
-                    self.save_checkpoint()
-                time_step = self.train_env.reset()
-                self.replay.add(time_step)
-                episode_return, episode_length, episode_start = 0.0, 0, time.time()
-                metric_sums = dict.fromkeys(METRICS, 0.0)
-                updates_in_episode = 0
+                self._end_episode(time_step)
+                time_step = self._begin_episode()
         if cfg.num_eval_episodes:
             last_eval = self.evaluate()
         if self.frame != self.last_checkpoint_frame:
@@ -323,6 +360,7 @@ class Trainer:
     def close(self) -> None:
         if self.feedback_log is not None:
             self.feedback_log.close()
+        self.timing_log.close()
         self.train_log.close()
         self.eval_log.close()
         self.tb.close()

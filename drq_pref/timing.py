@@ -1,0 +1,40 @@
+"""Where a run's wall-clock time goes, phase by phase (the raw material of the paper's Table 15).
+
+Every phase ends in a host read-back (`.item()`, `.cpu()`), so GPU work is finished when its timer stops and
+no extra synchronisation is needed.
+"""
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from typing import Iterator
+
+PHASES = ("env", "act", "update", "eval", "reward_inference", "sampling", "labelling", "reset", "reward_train",
+          "relabel", "checkpoint")
+
+
+class PhaseTimer:
+    def __init__(self) -> None:
+        self.seconds = dict.fromkeys(PHASES, 0.0)  # cumulative over the run, resumes included
+        self.last = dict.fromkeys(PHASES, 0.0)  # the latest timing of each phase
+
+    @contextmanager
+    def phase(self, name: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.last[name] = time.perf_counter() - start
+            self.seconds[name] += self.last[name]
+
+    def row(self) -> dict[str, float]:
+        return {f"{name}_s": value for name, value in self.seconds.items()}
+
+    def state_dict(self) -> dict[str, float]:
+        return dict(self.seconds)
+
+    def load_state_dict(self, state: dict[str, float]) -> None:
+        self.seconds.update(state)
+
+
+TIMING_FIELDS = ("frame", "total_time", *(f"{name}_s" for name in PHASES))
