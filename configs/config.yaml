@@ -70,6 +70,8 @@ replay_mixing:
   recent_ratio: 0.0        # QPA's omega: share of each batch from the most recent episodes
   recent_episodes: 10
 
+paper_wallclock_hours: {}  # paper Table 15 (set by the paper's three tasks); read by drq-pref-wallclock
+
 # runtime
 seed: 1
 device: auto            # auto: cuda when present

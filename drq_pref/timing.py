@@ -37,4 +37,4 @@ class PhaseTimer:
         self.seconds.update(state)
 
 
-TIMING_FIELDS = ("frame", "total_time", *(f"{name}_s" for name in PHASES))
+TIMING_FIELDS = ("frame", "step", "updates", "total_time", *(f"{name}_s" for name in PHASES))

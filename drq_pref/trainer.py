@@ -22,6 +22,7 @@ from drq_pref.config import validate
 from drq_pref.envs import TimeStep, make_env
 from drq_pref.errors import DrqPrefError
 from drq_pref.feedback import FEEDBACK_FIELDS, Feedback
+from drq_pref.machine import cpu_name
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, TensorBoard, progress_bar
 from drq_pref.replay import ReplayBuffer
 from drq_pref.timing import TIMING_FIELDS, PhaseTimer
@@ -121,7 +122,7 @@ class Trainer:
             self.feedback = Feedback(cfg, self.replay, self.agent, cfg.seed, self.timer)
         self.recent_returns: deque[float] = deque(maxlen=10)  # true returns, for the teacher's margin
         self.last_episode_length = 0
-        self.step = self.episode = 0
+        self.step = self.episode = self.updates = 0
         self.elapsed_before = 0.0  # wall time of earlier sessions of this run
         self.last_checkpoint_frame = 0
         if self._resume_from is not None:
@@ -157,7 +158,8 @@ class Trainer:
             "config": OmegaConf.to_container(self.cfg, resolve=True),
             "versions": versions(),
             "device": str(self.device),
-            "device_name": torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else platform.processor(),
+            "device_name": torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else cpu_name(),
+            "cpu": cpu_name(),
             "host": socket.gethostname(),
             "torch_threads": torch.get_num_threads(),
             "malloc_tuned": self.malloc_tuned,
@@ -179,7 +181,8 @@ class Trainer:
         state = {
             "agent": self.agent.state_dict(),
             "replay": replay_state,
-            "counters": {"step": self.step, "episode": self.episode, "total_time": self.total_time(),
+            "counters": {"step": self.step, "episode": self.episode, "updates": self.updates,
+                         "total_time": self.total_time(),
                          "recent_returns": list(self.recent_returns), "last_episode_length": self.last_episode_length,
                          "phase_seconds": self.timer.state_dict()},
             "feedback": self.feedback.state_dict() if self.feedback is not None else None,
@@ -217,6 +220,7 @@ class Trainer:
         except (KeyError, RuntimeError, ValueError) as exc:
             raise DrqPrefError(f"checkpoint in {self.run_dir} does not fit this run ({type(exc).__name__}: {exc})") from None
         self.step, self.episode = counters["step"], counters["episode"]
+        self.updates = counters.get("updates", 0)
         self.elapsed_before = counters["total_time"]
         self.recent_returns.extend(counters.get("recent_returns", []))
         self.last_episode_length = counters.get("last_episode_length", 0)
@@ -315,7 +319,8 @@ class Trainer:
                "buffer_size": len(self.replay), **stats.mean_metrics()}
         self.train_log.write(row)
         self.tb.write("train", row, self.frame)
-        self.timing_log.write({"frame": self.frame, "total_time": row["total_time"], **self.timer.row()})
+        self.timing_log.write({"frame": self.frame, "step": self.step, "updates": self.updates,
+                               "total_time": row["total_time"], **self.timer.row()})
         if self.frame - self.last_checkpoint_frame >= self.cfg.checkpoint_every_frames:
             self.save_checkpoint()
 
@@ -337,6 +342,7 @@ class Trainer:
             with self.timer.phase("update"):
                 for _ in range(self.updates_due()):
                     metrics = self.agent.update(self.sample_batch(), self.step)
+                    self.updates += 1
                     if self.feedback is not None:
                         self.feedback.observe_q(metrics["actor_q"])
                     self.stats.add_metrics(metrics)

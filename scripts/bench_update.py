@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -19,6 +18,7 @@ import torch
 
 from drq_pref import DrQV2Agent
 from drq_pref.allocator import keep_freed_memory
+from drq_pref.machine import cpu_name
 
 BUILDS = {"fp32_nchw (baseline)": ("fp32", False), "fp32_channels_last": ("fp32", True), "bf16_channels_last": ("bf16", True)}
 
@@ -32,15 +32,6 @@ def synthetic_batch(batch_size: int, action_dim: int, rng: np.random.Generator) 
         "discount": np.full(batch_size, 0.99, np.float32),
     }
 
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor()
 
 
 def main() -> None:

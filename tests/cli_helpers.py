@@ -17,5 +17,5 @@ def one_line_error(out, pattern):
     """Exit status 2 and exactly one stderr line, `drq-pref-train: error: ...`, matching `pattern`."""
     assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
     lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("drq-pref-train: error:"), out.stderr[-2000:]
+    assert len(lines) == 1 and re.match(r"drq-pref-[a-z]+: error:", lines[0]), out.stderr[-2000:]
     assert re.search(pattern, lines[0]), lines[0]

@@ -8,3 +8,5 @@ stddev_schedule: 'linear(1.0,0.1,100000)'
 feedback: {max_feedback: 800, queries_per_session: 20, every_frames: 10000, segment: 25}
 reward: {epochs: 40, time_shift: 2, time_crop: 2, semi_supervised: {ratio: 10, weight: 0.1}}
 cer: {max_replay_ratio: 2}
+# Paper Table 15: wall-clock hours for the full budget on an RTX 4090 + i9-13900KF.
+paper_wallclock_hours: {drqv2: 7.24, pebble: 8.77, surf: 11.45, qpa: 8.22, policer: 9.35}

@@ -1,0 +1,131 @@
+"""`drq-pref-wallclock`: time every method on every task for a short run, project the full budget, and set
+the result beside the paper's Table 15.
+
+    drq-pref-wallclock --frames 8000 --tasks walker_walk --methods drqv2 policer --out runs/wallclock \\
+        -- precision=bf16 render_quality=fast
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from drq_pref.errors import DrqPrefError
+
+TASKS = ("walker_walk", "cheetah_run", "window_open")
+METHODS = ("drqv2", "pebble", "surf", "qpa", "policer")
+PHASES = ("env", "act", "update", "eval", "reward_inference", "sampling", "labelling", "reset", "reward_train",
+          "relabel")
+
+
+def composed(task: str, method: str, overrides: list[str]) -> Any:
+    from hydra import compose, initialize_config_dir
+
+    from drq_pref.cli.train import CONFIG_DIR
+
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        return compose("config", [f"task={task}", f"method={method}", *overrides])
+
+
+def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]) -> Path:
+    run_dir = out / task / method
+    meta = run_dir / "checkpoint" / "meta.json"
+    if meta.exists() and json.loads(meta.read_text())["frame"] >= frames and (run_dir / "timing.csv").exists():
+        return run_dir  # measured before: reuse
+    resume = meta.exists()
+    cmd = [str(Path(sys.executable).with_name("drq-pref-train")), f"task={task}", f"method={method}",
+           f"num_train_frames={frames}", f"run_dir={run_dir}", "checkpoint_every_frames=1000000000",
+           "progress_bar=false", f"resume={str(resume).lower()}", *overrides]
+    print(f"[wallclock] {task} {method}: {frames} frames", flush=True)
+    done = subprocess.run(cmd, text=True, capture_output=True)
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise DrqPrefError(f"the {method} run on {task} failed: {last}")
+    return run_dir
+
+
+def machine(info: dict[str, Any]) -> str:
+    cfg = info["config"]
+    return (f"device {info['device']} ({info['device_name']}), CPU {info['cpu']}, "
+            f"{info['torch_threads']} torch threads, precision {cfg['precision']}, "
+            f"render_quality {cfg['render_quality']}, MUJOCO_GL egl")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="drq-pref-wallclock", description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=8000, help="frames each short run trains (default 8000)")
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS))
+    parser.add_argument("--methods", nargs="+", default=list(METHODS))
+    parser.add_argument("--out", type=Path, default=Path("runs/wallclock"))
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run, after --")
+    args = parser.parse_args()
+    try:
+        if args.frames <= 0:
+            raise DrqPrefError(f"--frames must be positive, got {args.frames}")
+        for task in args.tasks:
+            if task not in TASKS:
+                raise DrqPrefError(f"unknown task {task!r} for the wall-clock table: choose from {', '.join(TASKS)}")
+        for method in args.methods:
+            if method not in METHODS:
+                raise DrqPrefError(f"unknown method {method!r}: choose from {', '.join(METHODS)}")
+        rows = table(args)
+    except DrqPrefError as exc:
+        print(f"drq-pref-wallclock: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    write(args.out, rows)
+
+
+def table(args: argparse.Namespace) -> list[dict[str, Any]]:
+    from drq_pref.wallclock import measure, project
+
+    rows = []
+    for task in args.tasks:
+        for method in args.methods:
+            cfg = composed(task, method, args.overrides)
+            run_dir = run_one(args.out, task, method, args.frames, args.overrides)
+            run = measure(run_dir, full_frames=cfg.num_train_frames)
+            projected = project(run.units, run.full_budget())
+            paper = dict(cfg.paper_wallclock_hours).get(method)
+            info = json.loads((run_dir / "run_info.json").read_text())
+            rows.append({"task": task, "method": method, "frames_run": args.frames,
+                         "measured_h": run.total_time / 3600, "full_frames": cfg.num_train_frames,
+                         "projected_h": sum(projected.values()) / 3600, "paper_h": paper,
+                         "reset_rate": run.schedule.reset_rate if run.schedule.cer else None,
+                         "machine": machine(info), **{f"{k}_h": v / 3600 for k, v in projected.items()}})
+    for row in rows:
+        base = next((r for r in rows if r["task"] == row["task"] and r["method"] == "drqv2"), None)
+        row["ratio_to_drqv2"] = row["projected_h"] / base["projected_h"] if base else None
+        paper_base = composed(row["task"], "drqv2", []).paper_wallclock_hours.get("drqv2")
+        row["paper_ratio"] = row["paper_h"] / paper_base if row["paper_h"] and paper_base else None
+    return rows
+
+
+def write(out: Path, rows: list[dict[str, Any]]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "wallclock.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    fmt = lambda v, spec=".2f": "–" if v is None else format(v, spec)  # noqa: E731
+    lines = [f"# Wall-clock: measured short runs, projected full budgets, paper Table 15", "",
+             f"Machine: {rows[0]['machine']}.", "",
+             "| task | method | frames run | measured h | full budget | projected h | × DrQ-v2 | paper h | paper × |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['task']} | {r['method']} | {r['frames_run']} | {fmt(r['measured_h'], '.3f')} | "
+                     f"{r['full_frames']} | {fmt(r['projected_h'])} | {fmt(r['ratio_to_drqv2'])} | "
+                     f"{fmt(r['paper_h'])} | {fmt(r['paper_ratio'])} |")
+    lines += ["", "Projected hours by phase:", "", "| task | method | " + " | ".join(PHASES) + " |",
+              "|---|---|" + "---|" * len(PHASES)]
+    for r in rows:
+        lines.append(f"| {r['task']} | {r['method']} | " + " | ".join(fmt(r[f'{p}_h']) for p in PHASES) + " |")
+    (out / "wallclock.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,186 @@
+"""The wall-clock cost model: per-phase unit costs measured on a short run, projected onto a full budget.
+
+A run's cost is a sum over phases of (unit cost × how often the schedule does it). The schedule is known in
+advance (steps, updates, evaluations, feedback sessions and their sizes, buffer size at each relabel); only
+CER's resets, which raise the replay ratio until feedback ends, are random: the model takes their rate from
+the measured run (resets per session after the first) or, where that run saw fewer than two sessions, assumes
+a reset at every session after the first (an upper bound).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Schedule:
+    frames: int
+    action_repeat: int
+    seed_frames: int
+    update_every: int
+    eval_every: int
+    eval_episodes: int
+    episode_length: int  # agent steps
+    capacity: int
+    learned: bool = False
+    feedback_every: int = 1
+    max_feedback: int = 0
+    queries: int = 1
+    epochs: int = 1
+    aug_ratio: int = 1
+    cer: bool = False
+    max_replay_ratio: int = 1
+    reset_rate: float = 0.0
+
+    @property
+    def steps(self) -> int:
+        return self.frames // self.action_repeat
+
+    def session_frames(self) -> list[int]:
+        """Frames of the feedback sessions: right after the seed frames, then every `feedback_every`."""
+        if not self.learned:
+            return []
+        count = math.ceil(self.max_feedback / self.queries)
+        frames = [self.seed_frames + k * self.feedback_every for k in range(count)]
+        return [f for f in frames if f < self.frames]
+
+    def labels_after(self) -> list[int]:
+        return [min((k + 1) * self.queries, self.max_feedback) for k in range(len(self.session_frames()))]
+
+    def replay_ratios(self) -> list[float]:
+        """Expected replay ratio after each session (1 after the last: feedback has ended)."""
+        labels = self.labels_after()
+        ratios = []
+        for k, asked in enumerate(labels):
+            resets = self.reset_rate * k if self.cer else 0.0
+            ratios.append(1.0 if asked >= self.max_feedback else min(1.0 + resets, self.max_replay_ratio))
+        return ratios
+
+    def updates(self) -> float:
+        """Agent updates: one per `update_every` steps after the seed frames, × the ratio in force."""
+        def update_steps(first_frame: int, last_frame: int) -> float:
+            lo, hi = max(first_frame, self.seed_frames), min(last_frame, self.frames)
+            return max(hi - lo, 0) / self.action_repeat / self.update_every
+
+        bounds = self.session_frames()
+        if not bounds:
+            return update_steps(0, self.frames)
+        total = update_steps(0, bounds[0])
+        for k, ratio in enumerate(self.replay_ratios()):
+            end = bounds[k + 1] if k + 1 < len(bounds) else self.frames
+            total += ratio * update_steps(bounds[k], end)
+        return total
+
+    def evaluations(self) -> int:
+        periodic = math.ceil(self.frames / self.eval_every) if self.eval_episodes else 0
+        return periodic + (1 if self.eval_episodes else 0)
+
+    def relabelled_transitions(self) -> int:
+        return sum(min(f // self.action_repeat, self.capacity) for f in self.session_frames())
+
+    def reward_pair_epochs(self) -> int:
+        return sum(labels * self.epochs * self.aug_ratio for labels in self.labels_after())
+
+    def expected_resets(self) -> float:
+        return self.reset_rate * max(len(self.session_frames()) - 1, 0) if self.cer else 0.0
+
+
+@dataclass(frozen=True)
+class UnitCosts:
+    """Seconds per unit of each phase."""
+    env_step: float = 0.0
+    act_step: float = 0.0
+    update: float = 0.0
+    eval_step: float = 0.0
+    inference_step: float = 0.0
+    sampling_session: float = 0.0
+    labelling_session: float = 0.0
+    reward_pair_epoch: float = 0.0
+    relabel_transition: float = 0.0
+    reset: float = 0.0
+
+
+def project(units: UnitCosts, s: Schedule) -> dict[str, float]:
+    """Seconds per phase for schedule `s`."""
+    sessions = len(s.session_frames())
+    return {
+        "env": units.env_step * s.steps,
+        "act": units.act_step * s.steps,
+        "update": units.update * s.updates(),
+        "eval": units.eval_step * s.evaluations() * s.eval_episodes * s.episode_length,
+        "reward_inference": units.inference_step * s.steps if s.learned else 0.0,
+        "sampling": units.sampling_session * sessions,
+        "labelling": units.labelling_session * sessions,
+        "reward_train": units.reward_pair_epoch * s.reward_pair_epochs(),
+        "relabel": units.relabel_transition * s.relabelled_transitions(),
+        "reset": units.reset * s.expected_resets(),
+    }
+
+
+def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = None,
+                reset_rate: float = 0.0) -> Schedule:
+    learned = bool(cfg["reward"]["learned"])
+    return Schedule(
+        frames=frames or cfg["num_train_frames"], action_repeat=cfg["action_repeat"],
+        seed_frames=cfg["num_seed_frames"], update_every=cfg["update_every_steps"],
+        eval_every=cfg["eval_every_frames"], eval_episodes=cfg["num_eval_episodes"], episode_length=episode_length,
+        capacity=cfg["replay_buffer_size"], learned=learned, feedback_every=cfg["feedback"]["every_frames"],
+        max_feedback=cfg["feedback"]["max_feedback"], queries=cfg["feedback"]["queries_per_session"],
+        epochs=cfg["reward"]["epochs"], aug_ratio=cfg["reward"]["aug_ratio"], cer=bool(cfg["cer"]["enabled"]),
+        max_replay_ratio=cfg["cer"]["max_replay_ratio"], reset_rate=reset_rate)
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@dataclass
+class MeasuredRun:
+    cfg: dict[str, Any]
+    schedule: Schedule  # what the run actually did
+    units: UnitCosts
+    seconds: dict[str, float]  # measured per phase
+    total_time: float
+
+    def full_budget(self) -> Schedule:
+        return replace(self.schedule, frames=int(self.cfg["num_train_frames_full"]))
+
+
+def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
+    """Unit costs of a finished run, from its timing.csv, feedback.csv, eval.csv and run_info.json."""
+    info = json.loads((run_dir / "run_info.json").read_text())
+    cfg = dict(info["config"], num_train_frames_full=full_frames)
+    timing = _rows(run_dir / "timing.csv")[-1]
+    seconds = {k[:-2]: float(v) for k, v in timing.items() if k.endswith("_s")}
+    steps, updates = int(timing["step"]), int(timing["updates"])
+    train = _rows(run_dir / "train.csv")
+    episode_length = int(train[0]["episode_length"])
+    sessions = _rows(run_dir / "feedback.csv")
+    resets = sum(int(r["reset"]) for r in sessions)
+    reset_rate = resets / (len(sessions) - 1) if len(sessions) >= 2 else 1.0
+    schedule = schedule_of(cfg, episode_length, frames=int(timing["frame"]), reset_rate=reset_rate)
+    evals = len(_rows(run_dir / "eval.csv"))
+    labels = [int(r["labels_total"]) for r in sessions]
+    pair_epochs = sum(n * schedule.epochs * schedule.aug_ratio for n in labels)
+    relabelled = sum(min(int(r["frame"]) // schedule.action_repeat, schedule.capacity) for r in sessions)
+    per = lambda total, count: total / count if count else 0.0  # noqa: E731
+    units = UnitCosts(
+        env_step=per(seconds["env"], steps), act_step=per(seconds["act"], steps),
+        update=per(seconds["update"], updates),
+        eval_step=per(seconds["eval"], evals * schedule.eval_episodes * episode_length),
+        inference_step=per(seconds["reward_inference"], steps), sampling_session=per(seconds["sampling"], len(sessions)),
+        labelling_session=per(seconds["labelling"], len(sessions)),
+        reward_pair_epoch=per(seconds["reward_train"], pair_epochs),
+        relabel_transition=per(seconds["relabel"], relabelled), reset=per(seconds["reset"], resets))
+    return MeasuredRun(cfg, schedule, units, seconds, float(timing["total_time"]))
+
+
+def as_dict(run: MeasuredRun) -> dict[str, Any]:
+    return {"units": asdict(run.units), "schedule": asdict(run.schedule), "seconds": run.seconds}

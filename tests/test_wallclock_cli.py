@@ -1,0 +1,41 @@
+"""drq-pref-wallclock end to end on a tiny budget for two methods."""
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+from cli_helpers import one_line_error
+
+TINY = ["action_repeat=8", "num_seed_frames=1000", "batch_size=16", "feature_dim=16", "hidden_dim=32",
+        "num_eval_episodes=1", "eval_every_frames=1000", "render_quality=fast", "replay_buffer_size=5000",
+        "num_threads=1", "num_expl_steps=100", "feedback.every_frames=1000", "feedback.segment=10",
+        "feedback.max_feedback=6", "feedback.queries_per_session=3", "reward.epochs=1", "reward.ensemble_size=2",
+        "reward.hidden_dim=16", "sampler.pool_scale=2", "precision=bf16", "cer.beta0=-1000"]
+CMD = str(Path(sys.executable).with_name("drq-pref-wallclock"))
+
+
+def test_wallclock_table_for_two_methods(tmp_path):
+    out = subprocess.run([CMD, "--frames", "2500", "--tasks", "walker_walk", "--methods", "drqv2", "policer",
+                          "--out", str(tmp_path), "--", *TINY], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    with open(tmp_path / "wallclock.csv", newline="") as f:
+        rows = {r["method"]: r for r in csv.DictReader(f)}
+    assert set(rows) == {"drqv2", "policer"}
+    assert float(rows["drqv2"]["ratio_to_drqv2"]) == 1.0
+    assert float(rows["policer"]["paper_h"]) == 5.88 and float(rows["policer"]["paper_ratio"]) == 5.88 / 3.47
+    for row in rows.values():
+        assert int(row["full_frames"]) == 1_000_000
+        phases = sum(float(row[k]) for k in row if k.endswith("_h") and k not in ("measured_h", "projected_h",
+                                                                                  "paper_h"))
+        assert abs(phases - float(row["projected_h"])) < 1e-9 and float(row["projected_h"]) > 0
+    assert float(rows["policer"]["relabel_h"]) > 0 and float(rows["drqv2"]["relabel_h"]) == 0
+    assert float(rows["policer"]["reset_rate"]) == 1.0  # the forced resets were seen and projected
+    md = (tmp_path / "wallclock.md").read_text()
+    assert "| walker_walk | policer | 2500 |" in md and "CPU " in md
+
+
+def test_wallclock_bad_input(tmp_path):
+    one_line_error(subprocess.run([CMD, "--tasks", "hopper_hop", "--out", str(tmp_path)], capture_output=True,
+                                  text=True), r"unknown task 'hopper_hop' for the wall-clock table")
+    one_line_error(subprocess.run([CMD, "--methods", "ppo", "--out", str(tmp_path)], capture_output=True,
+                                  text=True), r"unknown method 'ppo'")

@@ -1,0 +1,43 @@
+"""The wall-clock cost model against hand computations on synthetic unit costs."""
+import pytest
+
+from drq_pref.wallclock import Schedule, UnitCosts, project
+
+BASE = dict(frames=100_000, action_repeat=2, seed_frames=4000, update_every=2, eval_every=10_000, eval_episodes=10,
+            episode_length=500, capacity=1_000_000)
+
+
+def test_drqv2_schedule_by_hand():
+    s = Schedule(**BASE)
+    assert s.steps == 50_000 and s.session_frames() == []
+    assert s.updates() == (100_000 - 4000) / 2 / 2  # 24,000
+    assert s.evaluations() == 11
+    units = UnitCosts(env_step=0.01, act_step=0.002, update=0.1, eval_step=0.005)
+    cost = project(units, s)
+    assert cost["env"] == pytest.approx(500.0) and cost["act"] == pytest.approx(100.0)
+    assert cost["update"] == pytest.approx(2400.0)
+    assert cost["eval"] == pytest.approx(11 * 10 * 500 * 0.005)
+    assert cost["relabel"] == cost["reward_train"] == cost["reward_inference"] == 0
+
+
+def test_policer_schedule_by_hand():
+    s = Schedule(**BASE, learned=True, feedback_every=30_000, max_feedback=40, queries=10, epochs=20, aug_ratio=10,
+                 cer=True, max_replay_ratio=4, reset_rate=1.0)
+    assert s.session_frames() == [4000, 34_000, 64_000, 94_000]
+    assert s.labels_after() == [10, 20, 30, 40]
+    assert s.replay_ratios() == [1.0, 2.0, 3.0, 1.0]  # one reset per session after the first; 1 after the last
+    # update steps: 0 before 4k; 30k frames at ratio 1, 2, 3; then 6k frames at 1 — each frame/4 updates
+    assert s.updates() == pytest.approx(30_000 / 4 * (1 + 2 + 3) + 6000 / 4)
+    assert s.relabelled_transitions() == 2000 + 17_000 + 32_000 + 47_000
+    assert s.reward_pair_epochs() == (10 + 20 + 30 + 40) * 20 * 10
+    assert s.expected_resets() == 3.0
+    cost = project(UnitCosts(relabel_transition=1e-3, reward_pair_epoch=0.01, reset=2.0, sampling_session=5.0,
+                             inference_step=1e-4), s)
+    assert cost["relabel"] == pytest.approx(98.0) and cost["reward_train"] == pytest.approx(200.0)
+    assert cost["reset"] == 6.0 and cost["sampling"] == 20.0 and cost["reward_inference"] == pytest.approx(5.0)
+
+
+def test_budget_that_ends_before_the_feedback_keeps_the_raised_ratio():
+    s = Schedule(**BASE | {"frames": 40_000}, learned=True, feedback_every=30_000, max_feedback=200, queries=10,
+                 cer=True, max_replay_ratio=4, reset_rate=1.0)
+    assert s.session_frames() == [4000, 34_000] and s.replay_ratios() == [1.0, 2.0]
