@@ -79,10 +79,12 @@ class TruncatedNormal(torch.distributions.Normal):
         return self._clamp(self.loc + eps)
 
 
-def q_output(head: nn.Sequential, h_action: torch.Tensor) -> torch.Tensor:
-    """A Q head whose last Linear runs in fp32 even under bf16 autocast: Q values of a few hundred would
-    otherwise be rounded to whole units, coarser than the TD errors they learn from. Costs one 1024→1 layer."""
-    hidden = head[:-1](h_action)
+def fp32_output(head: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """A head whose last Linear runs in fp32 even under bf16 autocast. In bf16, Q values of a few hundred
+    round to whole units (coarser than the TD errors they learn from) and tanh saturates to exactly ±1 above
+    about 3.8, where its gradient becomes exactly zero. The heavy encoder and trunks stay bf16; this costs
+    one small layer per head."""
+    hidden = head[:-1](x)
     with torch.autocast(hidden.device.type, enabled=False):
         return head[-1](hidden.float())
 
@@ -95,7 +97,7 @@ class Actor(nn.Module):
         self.apply(weight_init)
 
     def forward(self, features: torch.Tensor, std: float) -> TruncatedNormal:
-        mu = torch.tanh(self.policy(self.trunk(features))).float()
+        mu = torch.tanh(fp32_output(self.policy, self.trunk(features)))
         return TruncatedNormal(mu, torch.full_like(mu, std))
 
 
@@ -110,7 +112,7 @@ class Critic(nn.Module):
     def forward(self, features: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.trunk(features)
         h_action = torch.cat([h, action.to(h.dtype)], dim=-1)
-        return q_output(self.Q1, h_action), q_output(self.Q2, h_action)
+        return fp32_output(self.Q1, h_action), fp32_output(self.Q2, h_action)
 
 
 def random_shift(obs: torch.Tensor, pad: int = 4, shift: torch.Tensor | None = None) -> torch.Tensor:
