@@ -112,7 +112,9 @@ class ReplayBuffer:
     def stack_indices(self, index: np.ndarray) -> np.ndarray:
         """Rows of the frames that make up observation `index` (absolute), oldest first: shape (..., stack)."""
         index = np.asarray(index, np.int64)
-        start = index - self.step_in_episode[index % self.capacity]
+        # Never reach past the episode's first frame, nor past the oldest frame still held (FIFO may have
+        # overwritten an episode's beginning): those rows now hold the newest steps.
+        start = np.maximum(index - self.step_in_episode[index % self.capacity], self.oldest)
         back = np.arange(self.frame_stack - 1, -1, -1)
         absolute = np.maximum(index[..., None] - back, start[..., None])
         return absolute % self.capacity
@@ -131,12 +133,14 @@ class ReplayBuffer:
         """Uniform over valid transition starts from `low` on (rejection sampling; invalid starts are rare)."""
         low = max(low, 0 if self.total <= self.capacity else self.oldest + self.frame_stack - 1)
         high = self.committed - self.nstep
-        if high <= low or not self.valid.any():
-            raise DrqPrefError("the replay buffer holds no complete transition yet")
         out = np.empty(0, np.int64)
-        while out.size < batch_size:
+        for _ in range(100):
+            if high <= low or out.size >= batch_size:
+                break
             draw = self.rng.integers(low, high, size=2 * batch_size - out.size)
             out = np.concatenate([out, draw[self.valid[draw % self.capacity]]])
+        if out.size < batch_size:
+            raise DrqPrefError("the replay buffer holds no complete transition yet")
         return out[:batch_size]
 
     def transitions(self, index: np.ndarray) -> dict[str, np.ndarray]:

@@ -162,3 +162,11 @@ def test_episodes_and_commit():
     fill(buffer, [12, 12])  # wrap around: the oldest episodes are evicted
     assert buffer.oldest == 7 and buffer.episodes() == [(11, 1), (13, 11), (25, 11)]  # 11: cut short, no LAST
     assert buffer.episodes(last=1) == [(25, 11)]
+
+
+def test_stacks_never_reach_overwritten_rows():
+    buffer = make(capacity=20, nstep=1)
+    fill(buffer, [30])  # one long episode: its first 10 steps are evicted
+    assert buffer.oldest == 10
+    assert newest_values(buffer.observations(np.array(10))) == [10, 10, 10]  # padded with the oldest held
+    assert newest_values(buffer.observations(np.array(11))) == [10, 10, 11]
