@@ -6,7 +6,7 @@ from typing import Any
 from drq_pref.agent import PRECISIONS, resolve_device
 from drq_pref.envs import resolve_task
 from drq_pref.envs.rendering import check_render_quality
-from drq_pref.errors import DrqPrefError
+from drq_pref.errors import DrqPrefError, require_int
 from drq_pref.networks import parse_schedule
 
 POSITIVE_INTS = ("num_train_frames", "action_repeat", "frame_stack", "image_size", "batch_size", "nstep",
@@ -17,13 +17,9 @@ NON_NEGATIVE_INTS = ("num_seed_frames", "num_eval_episodes", "num_expl_steps")
 
 def validate(cfg: Any) -> None:
     for key in POSITIVE_INTS:
-        value = cfg[key]
-        if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-            raise DrqPrefError(f"{key} must be a positive integer, got {value!r}")
+        require_int(key, cfg[key])
     for key in NON_NEGATIVE_INTS:
-        value = cfg[key]
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise DrqPrefError(f"{key} must be a non-negative integer, got {value!r}")
+        require_int(key, cfg[key], minimum=0)
     if cfg.image_size < 16:
         raise DrqPrefError(f"image_size must be at least 16 for the conv encoder, got {cfg.image_size}")
     if cfg.precision not in PRECISIONS:
@@ -31,8 +27,7 @@ def validate(cfg: Any) -> None:
     for key in ("lr", "critic_target_tau", "stddev_clip", "discount"):
         if not isinstance(cfg[key], (int, float)) or cfg[key] <= 0:
             raise DrqPrefError(f"{key} must be a positive number, got {cfg[key]!r}")
-    if not isinstance(cfg.seed, int) or isinstance(cfg.seed, bool):
-        raise DrqPrefError(f"seed must be an integer, got {cfg.seed!r}")
+    require_int("seed", cfg.seed, minimum=-(2**63))
     check_render_quality(cfg.render_quality)
     parse_schedule(cfg.stddev_schedule)
     resolve_task(cfg.task_name)

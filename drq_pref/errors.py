@@ -3,3 +3,11 @@
 
 class DrqPrefError(Exception):
     """Bad input or an unusable machine: the message is the whole story, no traceback needed."""
+
+
+def require_int(name: str, value: object, minimum: int = 1) -> int:
+    """`value` as an int of at least `minimum` (bools are not ints here), else one clear line."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        kind = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+        raise DrqPrefError(f"{name} must be {kind}, got {value!r}")
+    return value

@@ -13,7 +13,7 @@ import numpy as np
 
 from drq_pref.agent import DrQV2Agent
 from drq_pref.cer import CER
-from drq_pref.errors import DrqPrefError
+from drq_pref.errors import DrqPrefError, require_int
 from drq_pref.preferences import PreferenceStore, read_true_returns
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
@@ -31,11 +31,9 @@ FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skippe
 def check_feedback_config(cfg: Any) -> None:
     fb, rw, sp = cfg.feedback, cfg.reward, cfg.sampler
     for key in ("max_feedback", "queries_per_session", "every_frames", "segment"):
-        if not isinstance(fb[key], int) or fb[key] <= 0:
-            raise DrqPrefError(f"feedback.{key} must be a positive integer, got {fb[key]!r}")
+        require_int(f"feedback.{key}", fb[key])
     for key in ("ensemble_size", "batch_size", "epochs", "aug_ratio"):
-        if not isinstance(rw[key], int) or rw[key] <= 0:
-            raise DrqPrefError(f"reward.{key} must be a positive integer, got {rw[key]!r}")
+        require_int(f"reward.{key}", rw[key])
     if not 0 <= rw.time_crop <= rw.time_shift or rw.time_crop >= fb.segment:
         raise DrqPrefError(f"need 0 <= reward.time_crop <= reward.time_shift and time_crop < segment, "
                            f"got crop {rw.time_crop}, shift {rw.time_shift}, segment {fb.segment}")
@@ -45,7 +43,7 @@ def check_feedback_config(cfg: Any) -> None:
                            f"got ratio {ss.ratio}, threshold {ss.threshold}, weight {ss.weight}")
     if sp.alpha < 0:
         raise DrqPrefError(f"sampler.alpha must be non-negative, got {sp.alpha}")
-    if not isinstance(sp.pool_scale, int) or sp.pool_scale < 1:
+    if isinstance(sp.pool_scale, bool) or not isinstance(sp.pool_scale, int) or sp.pool_scale < 1:
         raise DrqPrefError(f"sampler.pool_scale must be an integer >= 1 (candidates = pool_scale x queries), "
                            f"got {sp.pool_scale!r}: a session cannot ask for more queries than it has candidates")
     if sp.query_buffer_episodes < 1:

@@ -11,14 +11,13 @@ from typing import Any
 
 import numpy as np
 
-from drq_pref.errors import DrqPrefError
+from drq_pref.errors import DrqPrefError, require_int
 from drq_pref.replay import ReplayBuffer
 
 
 class PreferenceStore:
     def __init__(self, segment: int, time_shift: int = 0):
-        if segment <= 0:
-            raise DrqPrefError(f"feedback.segment must be a positive integer, got {segment}")
+        require_int("feedback.segment", segment)
         self.segment = segment
         self.time_shift = time_shift
         self.starts_1 = np.zeros(0, np.int64)

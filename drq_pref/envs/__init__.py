@@ -12,7 +12,7 @@ from drq_pref.envs import rendering  # noqa: F401  (sets MUJOCO_GL before mujoco
 from drq_pref.envs.pixel_env import PixelEnv
 from drq_pref.envs.rendering import check_gl, check_render_quality
 from drq_pref.envs.timestep import TimeStep
-from drq_pref.errors import DrqPrefError
+from drq_pref.errors import DrqPrefError, require_int
 
 __all__ = ["make_env", "resolve_task", "task_names", "PixelEnv", "TimeStep"]
 
@@ -42,12 +42,6 @@ def resolve_task(task_name: str) -> tuple[str, str]:
     raise DrqPrefError(f"unknown task {task_name!r}{hint}; valid tasks: {', '.join(names)}")
 
 
-def _positive(name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise DrqPrefError(f"{name} must be a positive integer, got {value!r}")
-    return value
-
-
 def make_env(
     task_name: str,
     seed: int,
@@ -58,7 +52,7 @@ def make_env(
 ) -> PixelEnv:
     """A pixel environment: observations are uint8 (3 * frame_stack, image_size, image_size)."""
     for name, value in (("action_repeat", action_repeat), ("frame_stack", frame_stack), ("image_size", image_size)):
-        _positive(name, value)
+        require_int(name, value)
     check_render_quality(render_quality)
     suite, name = resolve_task(task_name)
     if suite == "dmc":
