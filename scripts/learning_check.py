@@ -10,6 +10,7 @@ published curve.
 
     python scripts/learning_check.py                          # drqv2 only
     python scripts/learning_check.py --methods drqv2 pebble policer
+    python scripts/learning_check.py --methods pebble --threads 1 &   # two at once on 2 cores
     python scripts/learning_check.py --plot-only --methods drqv2 pebble policer
 """
 from __future__ import annotations
@@ -28,8 +29,7 @@ OUT = ROOT / "docs" / "results"
 ANCHOR = ROOT.parent / "shared" / "anchors" / "dmc_cartpole_balance.csv"
 FRAMES = 60_000
 COMMON = ["task=cartpole_balance", "seed=1", f"num_train_frames={FRAMES}", "render_quality=fast", "precision=bf16",
-          "eval_every_frames=10000", "num_eval_episodes=10", "checkpoint_every_frames=10000", "num_threads=2",
-          "progress_bar=false"]
+          "eval_every_frames=10000", "num_eval_episodes=10", "checkpoint_every_frames=10000", "progress_bar=false"]
 # Six sessions of 10 oracle labels (4k, 14k, ..., 54k frames), 25-step segments, fewer epochs and crops.
 CPU_FEEDBACK = ["feedback.every_frames=10000", "feedback.max_feedback=60", "feedback.queries_per_session=10",
                 "feedback.segment=25", "reward.epochs=5", "reward.aug_ratio=2"]
@@ -45,12 +45,12 @@ def finished(path: Path) -> bool:
     return meta.exists() and json.loads(meta.read_text())["frame"] >= FRAMES
 
 
-def train(method: str) -> None:
+def train(method: str, threads: int) -> None:
     path = run_dir(method)
     if finished(path):
         return
     resume = any((path / name / "meta.json").exists() for name in ("checkpoint", "checkpoint.old"))
-    cmd = [str(Path(sys.executable).with_name("drq-pref-train")), *COMMON, f"method={method}",
+    cmd = [str(Path(sys.executable).with_name("drq-pref-train")), *COMMON, f"num_threads={threads}", f"method={method}",
            *(CPU_FEEDBACK if method != "drqv2" else []), f"run_dir={path}", f"resume={str(resume).lower()}"]
     print(" ".join(cmd), flush=True)
     subprocess.run(cmd, check=True)
@@ -97,8 +97,11 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description="learning checks on pixel cartpole_balance")
     parser.add_argument("--methods", nargs="+", default=["drqv2"])
     parser.add_argument("--plot-only", action="store_true")
+    parser.add_argument("--threads", type=int, default=2,
+                        help="torch threads per run; 1 lets two invocations share a 2-core machine without "
+                             "OpenMP spin-waits")
     args = parser.parse_args()
     if not args.plot_only:
         for method in args.methods:
-            train(method)
+            train(method, args.threads)
     plot(args.methods)

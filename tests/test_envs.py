@@ -103,6 +103,22 @@ def test_paper_and_fast_quality_render_the_same_scene_differently():
     assert 0 < diff < 40  # same scene, without shadows, reflections and antialiasing
 
 
+@pytest.mark.parametrize("quality", ["paper", "fast"])
+def test_cached_camera_renders_what_physics_render_does_across_resets(quality):
+    from drq_pref.envs.dmc import DMCSource
+    from drq_pref.envs.rendering import FAST_OFF_FLAGS
+
+    source = DMCSource("cheetah", "run", seed=3, image_size=84, render_quality=quality)
+    flags = {f: False for f in FAST_OFF_FLAGS} if quality == "fast" else None
+    for _ in range(2):  # the second episode checks the camera survives env.reset()
+        source.reset()
+        for _ in range(3):
+            source.step(np.full(source.action_dim, 0.5))
+            direct = source._env.physics.render(84, 84, camera_id=0, render_flag_overrides=flags)
+            np.testing.assert_array_equal(source.render(), direct)
+    assert source.render(128).shape == (128, 128, 3)
+
+
 def test_task_naming():
     assert resolve_task("walker_walk") == ("dmc", "walker_walk")
     assert resolve_task("ball_in_cup_catch") == ("dmc", "ball_in_cup_catch")

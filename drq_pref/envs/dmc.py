@@ -25,6 +25,7 @@ class DMCSource:
         self.camera_id = 2 if domain == "quadruped" else 0
         self.image_size = image_size
         self._flags: dict[str, bool] | None = None
+        self._cameras: dict[int, Any] = {}
         if render_quality == "fast":
             # Must happen before the first render: dm_control builds its GL buffers lazily from the model.
             self._env.physics.model.vis.quality.offsamples = 0
@@ -48,7 +49,14 @@ class DMCSource:
     def render(self, size: int | None = None) -> np.ndarray:
         """(H, W, 3) uint8 from the task's camera."""
         size = size or self.image_size
-        return self._env.physics.render(size, size, camera_id=self.camera_id, render_flag_overrides=self._flags)
+        camera = self._cameras.get(size)
+        if camera is None:
+            # physics.render would build a Camera, and with it a whole mjvScene, on every call: a third of a
+            # fast 84x84 render. One per size; the physics object (and so the camera) outlives env.reset().
+            from dm_control.mujoco.engine import Camera
+
+            camera = self._cameras[size] = Camera(self._env.physics, size, size, self.camera_id)
+        return camera.render(render_flag_overrides=self._flags)
 
     def get_rng_state(self) -> Any:
         return self._env.task.random.get_state()
