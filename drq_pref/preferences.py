@@ -2,8 +2,8 @@
 
 The store keeps indices, never pixels: each pair is two segment starts (absolute replay indices) and the
 target P(second preferred). Pixels are read back from the replay buffer when the reward model trains.
-Temporal augmentation (SURF, QPA, PoLiCER) trains on random crops of a window of `segment + 2·time_shift`
-transitions around each stored segment, of length in [segment − crop, segment + crop].
+Temporal augmentation (`temporal_augmentation.py`) reads a window of `segment + 2·time_shift` transitions
+around each stored segment.
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from drq_pref.errors import DrqPrefError, require_int
+from drq_pref.errors import require_int
 from drq_pref.replay import ReplayBuffer
 
 
@@ -44,19 +44,6 @@ class PreferenceStore:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.segment, self.time_shift = state["segment"], state["time_shift"]
         self.starts_1, self.starts_2, self.targets = state["starts_1"], state["starts_2"], state["targets"]
-
-
-def temporal_crop(starts: np.ndarray, segment: int, time_shift: int, crop: int, length: int,
-                  rng: np.random.Generator) -> np.ndarray:
-    """Starts of `length`-long crops placed at random inside each segment's shifted window."""
-    window = segment + 2 * time_shift
-    if not segment - crop <= length <= segment + crop or length > window:
-        raise DrqPrefError(f"crop length {length} outside [{segment - crop}, {min(segment + crop, window)}]")
-    return starts - time_shift + rng.integers(0, window - length + 1, size=len(starts))
-
-
-def crop_length(segment: int, time_shift: int, crop: int, rng: np.random.Generator) -> int:
-    return int(rng.integers(segment - crop, min(segment + crop, segment + 2 * time_shift) + 1))
 
 
 def read_segments(buffer: ReplayBuffer, starts: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:

@@ -65,18 +65,24 @@ class RewardEnsemble:
         with self.autocast():
             return self.members[member](obs_t, action_t)
 
-    @torch.no_grad()
-    def rewards(self, obs: np.ndarray, action: np.ndarray, chunk: int = 512) -> np.ndarray:
-        """(members, N) predicted rewards, in chunks: one network call per chunk, never per step."""
+    @torch.inference_mode()
+    def rewards(self, obs: np.ndarray, action: np.ndarray, chunk: int = 128) -> np.ndarray:
+        """(members, N) predicted rewards. Each chunk is converted to float once and fed to every member;
+        chunks of 128 keep a member's activations in cache (1.6-1.7x faster per transition than 512-1024 on
+        the 2-core CPU: see docs/results/README.md)."""
         out = np.empty((len(self.members), len(obs)), np.float32)
-        for m in range(len(self.members)):
-            self.members[m].eval()
+        self.members.eval()
+        try:
             for i in range(0, len(obs), chunk):
-                out[m, i:i + chunk] = self.member_rewards(m, obs[i:i + chunk], action[i:i + chunk]).cpu().numpy()
-            self.members[m].train()
+                obs_t, action_t = self._inputs(obs[i:i + chunk], action[i:i + chunk])
+                with self.autocast():
+                    for m, member in enumerate(self.members):
+                        out[m, i:i + chunk] = member(obs_t, action_t).cpu().numpy()
+        finally:
+            self.members.train()
         return out
 
-    def predict(self, obs: np.ndarray, action: np.ndarray, chunk: int = 512) -> np.ndarray:
+    def predict(self, obs: np.ndarray, action: np.ndarray, chunk: int = 128) -> np.ndarray:
         """The ensemble mean: the reward the agent learns from."""
         return self.rewards(obs, action, chunk).mean(0)
 
@@ -89,22 +95,18 @@ class RewardEnsemble:
         r2 = self.rewards(flat(obs_2), flat(act_2)).reshape(len(self), pairs, steps).sum(-1)
         return 1.0 / (1.0 + np.exp(r1 - r2))
 
-    def pair_logits(self, member: int, obs_1, act_1, obs_2, act_2) -> torch.Tensor:
-        """(pairs, 2) summed rewards R̂ of each segment: the Bradley–Terry logits."""
+    def pair_rewards(self, member: int, obs_1, act_1, obs_2, act_2) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-step rewards (pairs, steps) of both segments of each pair, in one forward pass, with gradients."""
         pairs, steps = obs_1.shape[:2]
         obs = np.concatenate([obs_1, obs_2]).reshape(2 * pairs * steps, *obs_1.shape[2:])
         act = np.concatenate([act_1, act_2]).reshape(2 * pairs * steps, -1)
-        return self.member_rewards(member, obs, act).reshape(2, pairs, steps).sum(-1).t()
+        r = self.member_rewards(member, obs, act).reshape(2, pairs, steps)
+        return r[0], r[1]
 
-    def bradley_terry_loss(self, member: int, obs_1, act_1, obs_2, act_2, target: torch.Tensor
-                           ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Cross-entropy of P(second preferred) = softmax(R̂1, R̂2)[1] against soft targets; and hits."""
-        logits = self.pair_logits(member, obs_1, act_1, obs_2, act_2)
-        log_p = F.log_softmax(logits, dim=-1)
-        loss = -((1 - target) * log_p[:, 0] + target * log_p[:, 1]).mean()
-        decided = target != 0.5
-        hits = ((logits[:, 1] > logits[:, 0]).float() == target)[decided]
-        return loss, hits
+    def pair_logits(self, member: int, obs_1, act_1, obs_2, act_2) -> torch.Tensor:
+        """(pairs, 2) summed rewards R̂ of each segment: the Bradley–Terry logits."""
+        r1, r2 = self.pair_rewards(member, obs_1, act_1, obs_2, act_2)
+        return torch.stack([r1.sum(-1), r2.sum(-1)], dim=-1)
 
     def state_dict(self) -> dict:
         return {"members": self.members.state_dict(), "opt": self.opt.state_dict()}
@@ -112,3 +114,13 @@ class RewardEnsemble:
     def load_state_dict(self, state: dict) -> None:
         self.members.load_state_dict(state["members"])
         self.opt.load_state_dict(state["opt"])
+
+
+def bradley_terry(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Cross-entropy of P(second preferred) = softmax(R̂1, R̂2)[1] against soft targets {0, 0.5, 1}; and the
+    hits on decided (non-equal) pairs."""
+    log_p = F.log_softmax(logits, dim=-1)
+    loss = -((1 - target) * log_p[:, 0] + target * log_p[:, 1]).mean()
+    decided = target != 0.5
+    hits = ((logits[:, 1] > logits[:, 0]).float() == target)[decided]
+    return loss, hits

@@ -4,40 +4,47 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from drq_pref.preferences import PreferenceStore, crop_length, read_segments, temporal_crop
+from drq_pref.preferences import PreferenceStore, read_segments
 from drq_pref.replay import ReplayBuffer
-from drq_pref.reward import RewardEnsemble
+from drq_pref.reward import RewardEnsemble, bradley_terry
 from drq_pref.surf import SemiSupervised, pseudo_label_loss
+from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
 
 
 def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: ReplayBuffer, epochs: int,
                  batch_size: int, aug_ratio: int, crop: int, rng: np.random.Generator,
                  ssl: SemiSupervised | None = None) -> float:
-    """`epochs` passes over the labelled pairs (× `aug_ratio` crops each); returns the last epoch's accuracy.
+    """`epochs` passes over the labelled pairs, `batch_size` pairs a step; returns the last epoch's accuracy.
 
-    Each member sees its own shuffle (B-Pref's ensemble training); all members step one optimizer together.
-    With `ssl` (SURF) each minibatch adds the pseudo-label loss on μ× as many unlabelled pairs.
+    With temporal augmentation (a time shift or crop) each pair of a minibatch contributes `aug_ratio` crops
+    of its window, all from one forward pass. Each member sees its own shuffle (B-Pref's ensemble training);
+    all members step one optimizer together. With `ssl` (SURF) each minibatch adds the pseudo-label loss on
+    μ× as many unlabelled pairs.
     """
     pairs = store.held(buffer)
     if len(pairs) == 0:
         return float("nan")
+    augmented = bool(crop or store.time_shift)
+    repeats = aug_ratio if augmented else 1
+    window = window_length(store.segment, store.time_shift)
     accuracy = float("nan")
     for _ in range(epochs):
-        orders = [rng.permutation(np.repeat(pairs, aug_ratio)) for _ in range(len(ensemble))]
+        orders = [rng.permutation(pairs) for _ in range(len(ensemble))]
         hits, decided = 0.0, 0
-        for lo in range(0, len(orders[0]), batch_size):
-            length = crop_length(store.segment, store.time_shift, crop, rng) if crop else store.segment
+        for lo in range(0, len(pairs), batch_size):
             total_loss = 0.0
             for member, order in enumerate(orders):
                 chosen = order[lo:lo + batch_size]
-                s1, s2 = store.starts_1[chosen], store.starts_2[chosen]
-                if crop or store.time_shift:
-                    s1 = temporal_crop(s1, store.segment, store.time_shift, crop, length, rng)
-                    s2 = temporal_crop(s2, store.segment, store.time_shift, crop, length, rng)
-                obs_1, act_1 = read_segments(buffer, s1, length)
-                obs_2, act_2 = read_segments(buffer, s2, length)
-                target = torch.as_tensor(store.targets[chosen], device=ensemble.device)
-                loss, member_hits = ensemble.bradley_terry_loss(member, obs_1, act_1, obs_2, act_2, target)
+                r1, r2 = ensemble.pair_rewards(
+                    member, *read_segments(buffer, store.starts_1[chosen] - store.time_shift, window),
+                    *read_segments(buffer, store.starts_2[chosen] - store.time_shift, window))
+                if augmented:
+                    logits = cropped_logits(r1, r2, *crop_masks(len(chosen), store.segment, store.time_shift,
+                                                                crop, repeats, rng))
+                else:
+                    logits = torch.stack([r1.sum(-1), r2.sum(-1)], dim=-1)
+                target = torch.as_tensor(np.tile(store.targets[chosen], repeats), device=ensemble.device)
+                loss, member_hits = bradley_terry(logits, target)
                 total_loss = total_loss + loss
                 if ssl is not None:
                     total_loss = total_loss + pseudo_label_loss(ensemble, member, ssl, buffer, len(chosen), crop, rng)
@@ -63,6 +70,6 @@ def relabel(ensemble: RewardEnsemble, buffer: ReplayBuffer, start: int | None = 
             continue
         obs = buffer.observations(index)
         action = buffer.actions[(index + 1) % buffer.capacity]
-        buffer.set_rewards(index, ensemble.predict(obs, action, chunk=chunk))
+        buffer.set_rewards(index, ensemble.predict(obs, action))
         done += index.size
     return done

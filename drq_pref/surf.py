@@ -13,9 +13,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from drq_pref.preferences import PreferenceStore, crop_length, read_segments, temporal_crop
+from drq_pref.preferences import PreferenceStore, read_segments
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
+from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
 
 
 class SemiSupervised(NamedTuple):
@@ -27,21 +28,22 @@ class SemiSupervised(NamedTuple):
 
 def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised, buffer: ReplayBuffer,
                       batch_size: int, crop: int, rng: np.random.Generator) -> torch.Tensor:
+    """λ × the masked cross-entropy of one temporal crop against the member's own confident labels."""
     store = ssl.unlabeled
     held = store.held(buffer)
     if len(held) == 0:
         return torch.zeros((), device=ensemble.device)
     chosen = rng.choice(held, size=ssl.ratio * batch_size, replace=True)
-    s1, s2 = store.starts_1[chosen], store.starts_2[chosen]
-    with torch.no_grad():
-        logits = ensemble.pair_logits(member, *read_segments(buffer, s1, store.segment),
-                                      *read_segments(buffer, s2, store.segment))
-        probs = logits.softmax(-1)
-        confidence, label = probs.max(-1)
+    shift, window = store.time_shift, window_length(store.segment, store.time_shift)
+    r1, r2 = ensemble.pair_rewards(member, *read_segments(buffer, store.starts_1[chosen] - shift, window),
+                                   *read_segments(buffer, store.starts_2[chosen] - shift, window))
+    with torch.no_grad():  # pseudo-labels from the central, unaugmented segments
+        central = torch.stack([r1[:, shift:shift + store.segment].sum(-1), r2[:, shift:shift + store.segment].sum(-1)],
+                              dim=-1)
+        confidence, label = central.softmax(-1).max(-1)
         mask = (confidence >= ssl.threshold).float()
-    length = crop_length(store.segment, store.time_shift, crop, rng) if crop else store.segment
-    if crop or store.time_shift:
-        s1 = temporal_crop(s1, store.segment, store.time_shift, crop, length, rng)
-        s2 = temporal_crop(s2, store.segment, store.time_shift, crop, length, rng)
-    logits = ensemble.pair_logits(member, *read_segments(buffer, s1, length), *read_segments(buffer, s2, length))
+    if crop or shift:
+        logits = cropped_logits(r1, r2, *crop_masks(len(chosen), store.segment, shift, crop, 1, rng))
+    else:
+        logits = torch.stack([r1.sum(-1), r2.sum(-1)], dim=-1)
     return ssl.weight * (F.cross_entropy(logits, label, reduction="none") * mask).mean()

@@ -5,7 +5,8 @@ import torch
 
 from drq_pref import DrqPrefError, DrQV2Agent, ReplayBuffer, make_env
 from drq_pref.cer import CER
-from drq_pref.preferences import PreferenceStore, read_segments, read_true_returns, temporal_crop
+from drq_pref.preferences import PreferenceStore, read_segments, read_true_returns
+from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
 from drq_pref.reward import RewardEnsemble
 from drq_pref.reward_learning import relabel, train_reward
 from drq_pref.samplers import SamplerContext, candidate_pool, disagreement, pls, policy_loglik, uniform
@@ -114,11 +115,37 @@ def test_reward_training_learns_oracle_preferences(filled):
     assert last >= 0.75 and last >= first
 
 
-def test_temporal_crop_stays_in_the_window():
+def test_crop_masks_stay_in_the_window_with_lengths_in_range():
     rng = np.random.default_rng(0)
-    starts = np.full(1000, 100)
-    crops = temporal_crop(starts, segment=50, time_shift=5, crop=5, length=45, rng=rng)
-    assert crops.min() >= 95 and crops.max() + 45 <= 155 and len(set(crops)) == 16
+    m1, m2 = crop_masks(400, segment=50, time_shift=5, crop=5, repeats=3, rng=rng)
+    assert m1.shape == m2.shape == (3, 400, 60)
+    lengths = m1.sum(-1)
+    np.testing.assert_array_equal(lengths, m2.sum(-1))  # one length per crop, both segments
+    assert lengths.min() == 45 and lengths.max() == 55
+    for m in (m1, m2):  # one contiguous run of ones each
+        assert (np.abs(np.diff(m, axis=-1, prepend=0, append=0)).sum(-1) == 2).all()
+    first = m1.argmax(-1)
+    assert first.min() == 0 and (first + lengths).max() == 60 and len(set(first.ravel())) == 16
+
+
+def test_masked_window_logits_equal_each_crop_read_on_its_own(filled):
+    """One forward pass over the window, then masks, gives what reading every crop separately gives."""
+    ensemble = small_ensemble()
+    segment, shift, crop = 4, 2, 1
+    s1, s2 = np.array([10, 70, 130]), np.array([40, 100, 20])
+    window = window_length(segment, shift)
+    rng = np.random.default_rng(3)
+    m1, m2 = crop_masks(3, segment, shift, crop, repeats=2, rng=rng)
+    with torch.no_grad():
+        r1, r2 = ensemble.pair_rewards(0, *read_segments(filled, s1 - shift, window),
+                                       *read_segments(filled, s2 - shift, window))
+        logits = cropped_logits(r1, r2, m1, m2).numpy()
+        for k, (rep, pair) in enumerate(np.ndindex(2, 3)):
+            for col, (mask, starts) in enumerate(((m1, s1), (m2, s2))):
+                offset, length = int(mask[rep, pair].argmax()), int(mask[rep, pair].sum())
+                obs, act = read_segments(filled, starts[pair:pair + 1] - shift + offset, length)
+                direct = ensemble.member_rewards(0, obs[0], act[0]).sum().item()
+                assert logits[k, col] == pytest.approx(direct, rel=1e-4, abs=1e-4)
 
 
 def test_cer_resets_exactly_the_named_layers():
