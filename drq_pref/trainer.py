@@ -168,6 +168,10 @@ class Trainer:
         }
         path.write_text(json.dumps(info, indent=2) + "\n")
 
+    def write_timing(self) -> None:
+        self.timing_log.write({"frame": self.frame, "step": self.step, "updates": self.updates,
+                               "total_time": self.total_time(), **self.timer.row()})
+
     def total_time(self) -> float:
         return self.elapsed_before + time.time() - self._start
 
@@ -319,8 +323,8 @@ class Trainer:
                "buffer_size": len(self.replay), **stats.mean_metrics()}
         self.train_log.write(row)
         self.tb.write("train", row, self.frame)
-        self.timing_log.write({"frame": self.frame, "step": self.step, "updates": self.updates,
-                               "total_time": row["total_time"], **self.timer.row()})
+        if self.frame < self.cfg.num_train_frames:  # the run's last row comes after its final eval and checkpoint
+            self.write_timing()
         if self.frame - self.last_checkpoint_frame >= self.cfg.checkpoint_every_frames:
             self.save_checkpoint()
 
@@ -359,6 +363,7 @@ class Trainer:
             last_eval = self.evaluate()
         if self.frame != self.last_checkpoint_frame:
             self.save_checkpoint()
+        self.write_timing()
         bar.close()
         self.close()
         return last_eval

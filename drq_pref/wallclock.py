@@ -31,7 +31,6 @@ class Schedule:
     max_feedback: int = 0
     queries: int = 1
     epochs: int = 1
-    aug_ratio: int = 1
     cer: bool = False
     max_replay_ratio: int = 1
     reset_rate: float = 0.0
@@ -83,7 +82,8 @@ class Schedule:
         return sum(min(f // self.action_repeat, self.capacity) for f in self.session_frames())
 
     def reward_pair_epochs(self) -> int:
-        return sum(labels * self.epochs * self.aug_ratio for labels in self.labels_after())
+        """Labelled pairs × epochs over all sessions; τ crops of a pair share its forward pass, so τ adds none."""
+        return sum(labels * self.epochs for labels in self.labels_after())
 
     def expected_resets(self) -> float:
         return self.reset_rate * max(len(self.session_frames()) - 1, 0) if self.cer else 0.0
@@ -102,6 +102,7 @@ class UnitCosts:
     reward_pair_epoch: float = 0.0
     relabel_transition: float = 0.0
     reset: float = 0.0
+    other_step: float = 0.0  # what no phase timer covers (logging, bookkeeping), per agent step
 
 
 def project(units: UnitCosts, s: Schedule) -> dict[str, float]:
@@ -118,6 +119,7 @@ def project(units: UnitCosts, s: Schedule) -> dict[str, float]:
         "reward_train": units.reward_pair_epoch * s.reward_pair_epochs(),
         "relabel": units.relabel_transition * s.relabelled_transitions(),
         "reset": units.reset * s.expected_resets(),
+        "other": units.other_step * s.steps,
     }
 
 
@@ -130,7 +132,7 @@ def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = N
         eval_every=cfg["eval_every_frames"], eval_episodes=cfg["num_eval_episodes"], episode_length=episode_length,
         capacity=cfg["replay_buffer_size"], learned=learned, feedback_every=cfg["feedback"]["every_frames"],
         max_feedback=cfg["feedback"]["max_feedback"], queries=cfg["feedback"]["queries_per_session"],
-        epochs=cfg["reward"]["epochs"], aug_ratio=cfg["reward"]["aug_ratio"], cer=bool(cfg["cer"]["enabled"]),
+        epochs=cfg["reward"]["epochs"], cer=bool(cfg["cer"]["enabled"]),
         max_replay_ratio=cfg["cer"]["max_replay_ratio"], reset_rate=reset_rate)
 
 
@@ -159,6 +161,8 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     cfg = dict(info["config"], num_train_frames_full=full_frames)
     timing = _rows(run_dir / "timing.csv")[-1]
     seconds = {k[:-2]: float(v) for k, v in timing.items() if k.endswith("_s")}
+    # checkpoints are left out of the model: how often to write one is the user's choice, not the method's
+    other = float(timing["total_time"]) - sum(seconds.values())
     steps, updates = int(timing["step"]), int(timing["updates"])
     train = _rows(run_dir / "train.csv")
     episode_length = int(train[0]["episode_length"])
@@ -168,7 +172,7 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     schedule = schedule_of(cfg, episode_length, frames=int(timing["frame"]), reset_rate=reset_rate)
     evals = len(_rows(run_dir / "eval.csv"))
     labels = [int(r["labels_total"]) for r in sessions]
-    pair_epochs = sum(n * schedule.epochs * schedule.aug_ratio for n in labels)
+    pair_epochs = sum(n * schedule.epochs for n in labels)
     relabelled = sum(min(int(r["frame"]) // schedule.action_repeat, schedule.capacity) for r in sessions)
     per = lambda total, count: total / count if count else 0.0  # noqa: E731
     units = UnitCosts(
@@ -178,7 +182,8 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
         inference_step=per(seconds["reward_inference"], steps), sampling_session=per(seconds["sampling"], len(sessions)),
         labelling_session=per(seconds["labelling"], len(sessions)),
         reward_pair_epoch=per(seconds["reward_train"], pair_epochs),
-        relabel_transition=per(seconds["relabel"], relabelled), reset=per(seconds["reset"], resets))
+        relabel_transition=per(seconds["relabel"], relabelled), reset=per(seconds["reset"], resets),
+        other_step=per(max(other, 0.0), steps))
     return MeasuredRun(cfg, schedule, units, seconds, float(timing["total_time"]))
 
 

@@ -50,7 +50,7 @@ def train(method: str, threads: int) -> None:
     if finished(path):
         return
     resume = any((path / name / "meta.json").exists() for name in ("checkpoint", "checkpoint.old"))
-    cmd = [str(Path(sys.executable).with_name("drq-pref-train")), *COMMON, f"num_threads={threads}", f"method={method}",
+    cmd = [sys.executable, "-m", "drq_pref.cli.train", *COMMON, f"num_threads={threads}", f"method={method}",
            *(CPU_FEEDBACK if method != "drqv2" else []), f"run_dir={path}", f"resume={str(resume).lower()}"]
     print(" ".join(cmd), flush=True)
     subprocess.run(cmd, check=True)

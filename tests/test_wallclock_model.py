@@ -21,7 +21,7 @@ def test_drqv2_schedule_by_hand():
 
 
 def test_policer_schedule_by_hand():
-    s = Schedule(**BASE, learned=True, feedback_every=30_000, max_feedback=40, queries=10, epochs=20, aug_ratio=10,
+    s = Schedule(**BASE, learned=True, feedback_every=30_000, max_feedback=40, queries=10, epochs=20,
                  cer=True, max_replay_ratio=4, reset_rate=1.0)
     assert s.session_frames() == [4000, 34_000, 64_000, 94_000]
     assert s.labels_after() == [10, 20, 30, 40]
@@ -29,11 +29,11 @@ def test_policer_schedule_by_hand():
     # update steps: 0 before 4k; 30k frames at ratio 1, 2, 3; then 6k frames at 1 — each frame/4 updates
     assert s.updates() == pytest.approx(30_000 / 4 * (1 + 2 + 3) + 6000 / 4)
     assert s.relabelled_transitions() == 2000 + 17_000 + 32_000 + 47_000
-    assert s.reward_pair_epochs() == (10 + 20 + 30 + 40) * 20 * 10
+    assert s.reward_pair_epochs() == (10 + 20 + 30 + 40) * 20
     assert s.expected_resets() == 3.0
     cost = project(UnitCosts(relabel_transition=1e-3, reward_pair_epoch=0.01, reset=2.0, sampling_session=5.0,
                              inference_step=1e-4), s)
-    assert cost["relabel"] == pytest.approx(98.0) and cost["reward_train"] == pytest.approx(200.0)
+    assert cost["relabel"] == pytest.approx(98.0) and cost["reward_train"] == pytest.approx(20.0)
     assert cost["reset"] == 6.0 and cost["sampling"] == 20.0 and cost["reward_inference"] == pytest.approx(5.0)
 
 

@@ -19,7 +19,7 @@ from drq_pref.errors import DrqPrefError
 TASKS = ("walker_walk", "cheetah_run", "window_open")
 METHODS = ("drqv2", "pebble", "surf", "qpa", "policer")
 PHASES = ("env", "act", "update", "eval", "reward_inference", "sampling", "labelling", "reset", "reward_train",
-          "relabel")
+          "relabel", "other")
 
 
 def composed(task: str, method: str, overrides: list[str]) -> Any:
@@ -37,7 +37,7 @@ def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]
     if meta.exists() and json.loads(meta.read_text())["frame"] >= frames and (run_dir / "timing.csv").exists():
         return run_dir  # measured before: reuse
     resume = meta.exists()
-    cmd = [str(Path(sys.executable).with_name("drq-pref-train")), f"task={task}", f"method={method}",
+    cmd = [sys.executable, "-m", "drq_pref.cli.train", f"task={task}", f"method={method}",
            f"num_train_frames={frames}", f"run_dir={run_dir}", "checkpoint_every_frames=1000000000",
            "progress_bar=false", f"resume={str(resume).lower()}", *overrides]
     print(f"[wallclock] {task} {method}: {frames} frames", flush=True)

@@ -1,0 +1,94 @@
+"""One feedback session's reward work on real pixels: reward training and relabelling (issue 4, item 3).
+
+Fills a replay buffer with random-action pixel episodes, stores `--labels` oracle-labelled pairs and times,
+round by round, `train_reward` with the task's paper settings (epochs, batch 16, τ crops of the shifted window)
+and `relabel` of the whole buffer. Target: relabelling the whole buffer takes at most one session's reward
+training. `--code DIR` imports drq_pref from another checkout, for an A/B against an older commit:
+
+    python scripts/bench_reward.py --task walker_walk --labels 10 --out docs/results/reward_session.json
+    git worktree add /tmp/old <commit> && python scripts/bench_reward.py --code /tmp/old ...
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+# Paper settings (REFERENCE.md): segment, time shift, crop, epochs; τ = 10, batch 16, 3 members.
+TASKS = {"walker_walk": (50, 2, 2, 20), "cheetah_run": (50, 5, 5, 20), "window_open": (25, 2, 2, 40)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="walker_walk", choices=sorted(TASKS))
+    parser.add_argument("--labels", type=int, default=10)
+    parser.add_argument("--episodes", type=int, default=4)
+    parser.add_argument("--epochs", type=int, help="default: the task's")
+    parser.add_argument("--aug-ratio", type=int, default=10)
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--precision", default="bf16")
+    parser.add_argument("--code", type=Path, help="import drq_pref from this checkout instead")
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+    if args.code:
+        sys.path.insert(0, str(args.code.resolve()))
+    import numpy as np
+    import torch
+
+    import drq_pref
+    from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
+    from drq_pref.allocator import keep_freed_memory
+    from drq_pref.machine import cpu_name
+    from drq_pref.preferences import PreferenceStore, read_true_returns
+    from drq_pref.reward import RewardEnsemble
+    from drq_pref.reward_learning import relabel, train_reward
+
+    keep_freed_memory()
+    segment, shift, crop, epochs = TASKS[args.task]
+    epochs = args.epochs or epochs
+    rng = np.random.default_rng(1)
+    torch.manual_seed(1)
+    env = make_env(args.task, seed=1, render_quality="fast")
+    buffer = ReplayBuffer(args.episodes * (env.episode_length + 1), env.observation_spec().shape,
+                          env.action_spec().shape, 3, 1)
+    for _ in range(args.episodes):
+        ts = env.reset()
+        buffer.add(ts)
+        while not ts.last():
+            ts = env.step(rng.uniform(-1, 1, env.action_spec().shape).astype(np.float32))
+            buffer.add(ts)
+    episodes = buffer.episodes()
+    pick = rng.integers(0, len(episodes), size=2 * args.labels)
+    starts = np.array([episodes[i][0] + shift + rng.integers(0, episodes[i][1] - segment - 2 * shift + 1)
+                       for i in pick])
+    s1, s2 = starts[:args.labels], starts[args.labels:]
+    labels = ScriptedTeacher.preset("oracle").label(read_true_returns(buffer, s1, segment),
+                                                    read_true_returns(buffer, s2, segment))
+    store = PreferenceStore(segment, time_shift=shift)
+    store.add(s1[labels.kept], s2[labels.kept], labels.targets)
+    ensemble = RewardEnsemble(env.observation_spec().shape, env.action_spec().shape[0], torch.device("cpu"),
+                              precision=args.precision)
+    train_s, relabel_s = [], []
+    for _ in range(args.rounds):
+        start = time.perf_counter()
+        train_reward(ensemble, store, buffer, epochs, 16, args.aug_ratio, crop, rng)
+        train_s.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        relabelled = relabel(ensemble, buffer)
+        relabel_s.append(time.perf_counter() - start)
+    result = {"code": str(Path(drq_pref.__file__).parent), "cpu": cpu_name(), "torch_threads": torch.get_num_threads(),
+              "task": args.task, "labels": len(store), "epochs": epochs, "aug_ratio": args.aug_ratio,
+              "precision": args.precision, "relabelled_transitions": relabelled,
+              "reward_train_s": train_s, "relabel_s": relabel_s,
+              "median_reward_train_s": statistics.median(train_s), "median_relabel_s": statistics.median(relabel_s),
+              "relabel_ms_per_transition": 1e3 * statistics.median(relabel_s) / relabelled}
+    print(json.dumps({k: v for k, v in result.items() if not isinstance(v, list)}, indent=1))
+    if args.out:
+        args.out.write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
