@@ -23,6 +23,7 @@ from drq_pref.envs import TimeStep, make_env
 from drq_pref.errors import DrqPrefError
 from drq_pref.feedback import FEEDBACK_FIELDS, Feedback
 from drq_pref.machine import cpu_name
+from drq_pref.preemption import RunStopped, StopRequests
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, TensorBoard, progress_bar
 from drq_pref.replay import ReplayBuffer
 from drq_pref.timing import TIMING_FIELDS, PhaseTimer
@@ -90,6 +91,10 @@ class Trainer:
         self._resume_from = checkpoint.load(self.run_dir) if cfg.resume and checkpoint.find(self.run_dir) else None
         if self._resume_from is not None:
             self._check_checkpoint_fits(self._resume_from[2])
+            if self._resume_from[2]["frame"] >= cfg.num_train_frames:
+                raise DrqPrefError(f"{self.run_dir} already reached num_train_frames={cfg.num_train_frames} (frame "
+                                   f"{self._resume_from[2]['frame']}): nothing to resume; raise num_train_frames "
+                                   f"to train on")
         env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack, image_size=cfg.image_size,
                           render_quality=cfg.render_quality)
         self.train_env = make_env(cfg.task_name, cfg.seed, **env_kwargs)
@@ -335,37 +340,40 @@ class Trainer:
         bar = progress_bar(cfg.progress_bar, cfg.num_train_frames, self.frame)
         last_eval: dict[str, Any] = {}
         time_step = self._begin_episode()
-        while self.frame < cfg.num_train_frames:
-            if self.feedback is not None and self.feedback.due(self.frame):
-                self.feedback_session()
-            if self.step % (cfg.eval_every_frames // cfg.action_repeat or 1) == 0 and cfg.num_eval_episodes:
+        with StopRequests() as stop:
+            while self.frame < cfg.num_train_frames and stop.signum is None:
+                if self.feedback is not None and self.feedback.due(self.frame):
+                    self.feedback_session()
+                if self.step % (cfg.eval_every_frames // cfg.action_repeat or 1) == 0 and cfg.num_eval_episodes:
+                    last_eval = self.evaluate()
+                    bar.set_postfix(eval_return=f"{last_eval['episode_return']:.1f}", refresh=False)
+                with self.timer.phase("act"):
+                    action = self.agent.act(time_step.observation, self.step, eval_mode=False)
+                with self.timer.phase("update"):
+                    for _ in range(self.updates_due()):
+                        metrics = self.agent.update(self.sample_batch(), self.step)
+                        self.updates += 1
+                        if self.feedback is not None:
+                            self.feedback.observe_q(metrics["actor_q"])
+                        self.stats.add_metrics(metrics)
+                with self.timer.phase("env"):
+                    time_step = self.train_env.step(action)
+                    self.replay.add(time_step)
+                self.stats.add_step(time_step.reward)
+                self.step += 1
+                bar.update(cfg.action_repeat)
+                if time_step.last():
+                    self._end_episode(time_step)
+                    time_step = self._begin_episode()
+            if stop.signum is None and cfg.num_eval_episodes:
                 last_eval = self.evaluate()
-                bar.set_postfix(eval_return=f"{last_eval['episode_return']:.1f}", refresh=False)
-            with self.timer.phase("act"):
-                action = self.agent.act(time_step.observation, self.step, eval_mode=False)
-            with self.timer.phase("update"):
-                for _ in range(self.updates_due()):
-                    metrics = self.agent.update(self.sample_batch(), self.step)
-                    self.updates += 1
-                    if self.feedback is not None:
-                        self.feedback.observe_q(metrics["actor_q"])
-                    self.stats.add_metrics(metrics)
-            with self.timer.phase("env"):
-                time_step = self.train_env.step(action)
-                self.replay.add(time_step)
-            self.stats.add_step(time_step.reward)
-            self.step += 1
-            bar.update(cfg.action_repeat)
-            if time_step.last():
-                self._end_episode(time_step)
-                time_step = self._begin_episode()
-        if cfg.num_eval_episodes:
-            last_eval = self.evaluate()
-        if self.frame != self.last_checkpoint_frame:
-            self.save_checkpoint()
-        self.write_timing()
-        bar.close()
-        self.close()
+            if self.frame != self.last_checkpoint_frame:
+                self.save_checkpoint()
+            self.write_timing()
+            bar.close()
+            self.close()
+        if stop.signum is not None:
+            raise RunStopped(stop.signum, self.frame)
         return last_eval
 
     def close(self) -> None:

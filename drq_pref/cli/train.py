@@ -37,12 +37,16 @@ def _fail(exc: Exception) -> None:
 
 def _run(cfg) -> None:
     from drq_pref.errors import DrqPrefError
+    from drq_pref.preemption import EXIT_STATUS, RunStopped
     from drq_pref.trainer import Trainer
 
     try:
         result = Trainer(cfg).train()
     except DrqPrefError as exc:
         _fail(exc)
+    except RunStopped as stop:
+        print(f"drq-pref-train: {stop}", file=sys.stderr)
+        sys.exit(EXIT_STATUS)
     if result:
         print(f"final eval at frame {result['frame']}: return {result['episode_return']:.1f}"
               + (f", success {result['success']:.2f}" if result.get("success") is not None else ""))

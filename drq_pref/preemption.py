@@ -1,0 +1,49 @@
+"""Stopping on a signal without losing the run: SIGTERM (what SLURM and most schedulers send before they
+pre-empt or time out a job) and SIGUSR1 (what `sbatch --signal` is usually set to) ask the trainer to stop at
+the next step boundary, where it writes a checkpoint, flushes its logs and exits with status 143.
+
+A feedback session or a checkpoint write under way when the signal arrives is finished first, so no session is
+cut in half and no label asked for is lost.
+"""
+from __future__ import annotations
+
+import signal
+import threading
+from types import FrameType, TracebackType
+
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGUSR1)
+EXIT_STATUS = 128 + signal.SIGTERM  # 143: the shell's status for "terminated", also for SIGUSR1 here
+
+
+class RunStopped(Exception):
+    """Raised by the trainer after it checkpointed on a stop signal."""
+
+    def __init__(self, signum: int, frame: int):
+        self.signum, self.frame = signum, frame
+        super().__init__(f"stopped by {signal.Signals(signum).name} at frame {frame}; checkpoint written, "
+                         f"continue with the same command and resume=true")
+
+
+class StopRequests:
+    """While active, records the first stop signal instead of dying on it."""
+
+    def __init__(self, signals: tuple[int, ...] = STOP_SIGNALS):
+        self.signals = signals
+        self.signum: int | None = None
+        self._previous: dict[int, object] = {}
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self.signum is None:
+            self.signum = signum
+
+    def __enter__(self) -> "StopRequests":
+        if threading.current_thread() is threading.main_thread():  # handlers can only be set there
+            for sig in self.signals:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)
+        self._previous.clear()

@@ -1,0 +1,64 @@
+"""A stop signal (SIGTERM before pre-emption, SIGUSR1 from `sbatch --signal`) ends a run with a checkpoint,
+and resuming it finishes the run with no row lost or repeated."""
+import json
+import re
+import signal
+import subprocess
+import time
+
+from cli_helpers import one_line_error, rows, run
+from test_train_cli import TINY
+
+
+def stop_during_training(train_cmd, run_dir, sig, frames=40_000):
+    proc = subprocess.Popen([*train_cmd, *TINY, f"num_train_frames={frames}", f"run_dir={run_dir}",
+                             "checkpoint_every_frames=100000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.time() + 300
+    while not ((run_dir / "train.csv").exists() and len(rows(run_dir / "train.csv")) >= 1):
+        assert proc.poll() is None and time.time() < deadline, proc.communicate()[1][-2000:]
+        time.sleep(0.2)
+    proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=300)
+    return proc.returncode, stderr
+
+
+def stopped(train_cmd, run_dir, sig):
+    status, stderr = stop_during_training(train_cmd, run_dir, sig)
+    assert status == 143, stderr[-2000:]
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1, stderr[-2000:]
+    match = re.fullmatch(rf"drq-pref-train: stopped by {sig.name} at frame (\d+); checkpoint written, continue "
+                         r"with the same command and resume=true", lines[0])
+    assert match, lines[0]
+    stopped_at = int(match.group(1))
+    assert 1000 <= stopped_at < 40_000 and stopped_at % 4 == 0  # mid-run, at a step boundary
+    assert json.loads((run_dir / "checkpoint" / "meta.json").read_text())["frame"] == stopped_at
+    assert int(rows(run_dir / "timing.csv")[-1]["frame"]) == stopped_at
+    return stopped_at
+
+
+def test_sigusr1_stops_like_sigterm(tmp_path, train_cmd):
+    stopped(train_cmd, tmp_path / "run", signal.SIGUSR1)
+
+
+def test_sigterm_checkpoints_and_the_run_resumes_to_the_end(tmp_path, train_cmd):
+    run_dir = tmp_path / "run"
+    stopped_at = stopped(train_cmd, run_dir, signal.SIGTERM)
+
+    final = (stopped_at // 1000 + 2) * 1000  # at least one whole episode after the resume
+    out = run(train_cmd, *TINY, f"num_train_frames={final}", f"run_dir={run_dir}", "resume=true")
+    assert out.returncode == 0, out.stderr[-2000:]
+    train_frames = [int(r["frame"]) for r in rows(run_dir / "train.csv")]
+    # the interrupted episode is not continued (a resume starts a new one), so episodes end off the 1000 grid
+    assert train_frames == sorted(set(train_frames)) and train_frames[-1] > stopped_at
+    eval_frames = [int(r["frame"]) for r in rows(run_dir / "eval.csv")]
+    assert eval_frames == sorted(set(eval_frames)) and eval_frames[-1] == final
+    timing = [int(r["frame"]) for r in rows(run_dir / "timing.csv")]
+    assert timing == sorted(set(timing))
+
+    # and a finished run is not trained again, nor touched
+    snapshot = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    one_line_error(run(train_cmd, *TINY, f"num_train_frames={final}", f"run_dir={run_dir}", "resume=true"),
+                   r"already reached num_train_frames=\d+ .*nothing to resume")
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == snapshot
