@@ -70,6 +70,14 @@ replay_mixing:
   recent_ratio: 0.0        # QPA's omega: share of each batch from the most recent episodes
   recent_episodes: 10
 
+# guarded training (drq_pref/guards.py): what a NaN, a critic past the reward bound or a stuck reward model does
+on_divergence: stop        # stop | rollback (to the last checkpoint, with fresh random draws)
+guard:
+  q_margin: 1.5            # |Q| may reach q_margin * max step reward / (1 - discount)
+  max_rollbacks: 3
+  min_reward_acc: 0.5      # a session's reward accuracy on its own labels at or below this is "poor" ...
+  reward_patience: 3       # ... and this many poor sessions in a row is divergence
+
 paper_wallclock_hours: {}  # paper Table 15 (set by the paper's three tasks); read by drq-pref-wallclock
 
 # runtime

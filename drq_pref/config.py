@@ -7,6 +7,7 @@ from drq_pref.agent import PRECISIONS, resolve_device
 from drq_pref.envs import resolve_task
 from drq_pref.envs.rendering import check_render_quality
 from drq_pref.errors import DrqPrefError, require_int
+from drq_pref.guards import check_guard_config
 from drq_pref.networks import parse_schedule
 
 POSITIVE_INTS = ("num_train_frames", "action_repeat", "frame_stack", "image_size", "batch_size", "nstep",
@@ -29,6 +30,7 @@ def validate(cfg: Any) -> None:
             raise DrqPrefError(f"{key} must be a positive number, got {cfg[key]!r}")
     require_int("seed", cfg.seed, minimum=-(2**63))
     check_render_quality(cfg.render_quality)
+    check_guard_config(cfg)
     parse_schedule(cfg.stddev_schedule)
     resolve_task(cfg.task_name)
     resolve_device(cfg.device)

@@ -22,6 +22,7 @@ from drq_pref.config import validate
 from drq_pref.envs import TimeStep, make_env
 from drq_pref.errors import DrqPrefError
 from drq_pref.feedback import FEEDBACK_FIELDS, Feedback
+from drq_pref.guards import DIVERGENCE_FIELDS, DivergenceGuard, Diverged
 from drq_pref.machine import cpu_name
 from drq_pref.preemption import RunStopped, StopRequests
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, TensorBoard, progress_bar
@@ -125,6 +126,12 @@ class Trainer:
         if cfg.reward.learned:
             self.replay.auto_commit = False  # a step becomes sampleable once its predicted reward is in
             self.feedback = Feedback(cfg, self.replay, self.agent, cfg.seed, self.timer)
+        # one agent step's reward is bounded by the environment's, or by the ensemble's tanh
+        reward_bound = 1.0 if cfg.reward.learned else self.train_env.max_step_reward
+        self.guard = DivergenceGuard(cfg.guard.q_margin * reward_bound / (1 - cfg.discount),
+                                     cfg.guard.min_reward_acc, cfg.guard.reward_patience)
+        self.divergence_log: CSVLog | None = None
+        self.rollbacks = 0
         self.recent_returns: deque[float] = deque(maxlen=10)  # true returns, for the teacher's margin
         self.last_episode_length = 0
         self.step = self.episode = self.updates = 0
@@ -137,13 +144,40 @@ class Trainer:
         self.feedback_log = CSVLog(self.run_dir / "feedback.csv", FEEDBACK_FIELDS) if self.feedback else None
         self.timing_log = CSVLog(self.run_dir / "timing.csv", TIMING_FIELDS)
         if self._resume_from is not None:
-            self.train_log.truncate_after(self.frame)
-            self.timing_log.truncate_after(self.frame)
-            self.eval_log.truncate_after(self.frame - 1)  # the eval at this frame, if due, runs again
-            if self.feedback_log is not None:
-                self.feedback_log.truncate_after(self.frame - 1)
+            self._truncate_logs()
         self.tb = TensorBoard(self.run_dir / "tb" if cfg.use_tb else None)
         self._write_run_info()
+
+    def _truncate_logs(self) -> None:
+        """Drop the rows a resumed (or rolled back) run will write again."""
+        self.train_log.truncate_after(self.frame)
+        self.timing_log.truncate_after(self.frame)
+        self.eval_log.truncate_after(self.frame - 1)  # the eval at this frame, if due, runs again
+        if self.feedback_log is not None:
+            self.feedback_log.truncate_after(self.frame - 1)
+
+    # ------------------------------------------------------------------ guarded training
+    def _on_divergence(self, event: Diverged) -> TimeStep:
+        """Log it; then roll back to the last checkpoint with fresh random draws, or stop."""
+        found = checkpoint.find(self.run_dir)
+        rollback = (self.cfg.on_divergence == "rollback" and found is not None
+                    and self.rollbacks < self.cfg.guard.max_rollbacks)
+        if self.divergence_log is None:
+            self.divergence_log = CSVLog(self.run_dir / "divergence.csv", DIVERGENCE_FIELDS)
+        self.divergence_log.write({"frame": event.frame, "step": self.step, "reason": event.reason,
+                                   "action": "rollback" if rollback else "stop"})
+        if not rollback:
+            self.close()
+            kept = (f"the last checkpoint (frame {json.loads((found / 'meta.json').read_text())['frame']}) is kept"
+                    if found is not None else "no checkpoint had been written")
+            why = "" if self.cfg.on_divergence == "stop" else f" after {self.rollbacks} rollbacks"
+            raise DrqPrefError(f"{event}; stopped{why} (on_divergence={self.cfg.on_divergence}); {kept}")
+        self.rollbacks += 1
+        self._restore(*checkpoint.load(self.run_dir))
+        self._truncate_logs()
+        self._seed(self.cfg.seed + 7919 * self.rollbacks)  # the same draws would diverge the same way
+        self.replay.rng = np.random.default_rng(self.cfg.seed + 7919 * self.rollbacks)
+        return self._begin_episode()
 
     # ------------------------------------------------------------------ bookkeeping
     @property
@@ -306,6 +340,8 @@ class Trainer:
         row = self.feedback.session(self.frame, self.step, mean_return, self.last_episode_length or 1)
         self.feedback_log.write(row)
         self.tb.write("feedback", row, self.frame)
+        finite = all(bool(torch.isfinite(p).all()) for p in self.feedback.ensemble.members.parameters())
+        self.guard.check_reward(row["reward_acc"] if finite else float("nan"), finite, self.frame)
 
     def _begin_episode(self) -> TimeStep:
         with self.timer.phase("env"):
@@ -334,39 +370,23 @@ class Trainer:
             self.save_checkpoint()
 
     def train(self) -> dict[str, Any]:
-        """DrQ-v2's step order: (feedback session), evaluate, act, update, step the env, store."""
+        """Steps until the budget is spent or a stop signal arrives; a divergence stops or rolls back."""
         cfg = self.cfg
         self._start = time.time()
         bar = progress_bar(cfg.progress_bar, cfg.num_train_frames, self.frame)
-        last_eval: dict[str, Any] = {}
+        self.last_eval: dict[str, Any] = {}
         time_step = self._begin_episode()
         with StopRequests() as stop:
             while self.frame < cfg.num_train_frames and stop.signum is None:
-                if self.feedback is not None and self.feedback.due(self.frame):
-                    self.feedback_session()
-                if self.step % (cfg.eval_every_frames // cfg.action_repeat or 1) == 0 and cfg.num_eval_episodes:
-                    last_eval = self.evaluate()
-                    bar.set_postfix(eval_return=f"{last_eval['episode_return']:.1f}", refresh=False)
-                with self.timer.phase("act"):
-                    action = self.agent.act(time_step.observation, self.step, eval_mode=False)
-                with self.timer.phase("update"):
-                    for _ in range(self.updates_due()):
-                        metrics = self.agent.update(self.sample_batch(), self.step)
-                        self.updates += 1
-                        if self.feedback is not None:
-                            self.feedback.observe_q(metrics["actor_q"])
-                        self.stats.add_metrics(metrics)
-                with self.timer.phase("env"):
-                    time_step = self.train_env.step(action)
-                    self.replay.add(time_step)
-                self.stats.add_step(time_step.reward)
-                self.step += 1
-                bar.update(cfg.action_repeat)
-                if time_step.last():
-                    self._end_episode(time_step)
-                    time_step = self._begin_episode()
+                try:
+                    time_step = self._train_step(time_step)
+                except Diverged as event:
+                    time_step = self._on_divergence(event)
+                bar.update(self.frame - bar.n)
+                if self.last_eval:
+                    bar.set_postfix(eval_return=f"{self.last_eval['episode_return']:.1f}", refresh=False)
             if stop.signum is None and cfg.num_eval_episodes:
-                last_eval = self.evaluate()
+                self.last_eval = self.evaluate()
             if self.frame != self.last_checkpoint_frame:
                 self.save_checkpoint()
             self.write_timing()
@@ -374,11 +394,40 @@ class Trainer:
             self.close()
         if stop.signum is not None:
             raise RunStopped(stop.signum, self.frame)
-        return last_eval
+        return self.last_eval
+
+    def _train_step(self, time_step: TimeStep) -> TimeStep:
+        """DrQ-v2's step order: (feedback session), evaluate, act, update, step the env, store."""
+        cfg = self.cfg
+        if self.feedback is not None and self.feedback.due(self.frame):
+            self.feedback_session()
+        if self.step % (cfg.eval_every_frames // cfg.action_repeat or 1) == 0 and cfg.num_eval_episodes:
+            self.last_eval = self.evaluate()
+        with self.timer.phase("act"):
+            action = self.agent.act(time_step.observation, self.step, eval_mode=False)
+        with self.timer.phase("update"):
+            for _ in range(self.updates_due()):
+                metrics = self.agent.update(self.sample_batch(), self.step)
+                self.guard.check_update(metrics, self.frame)
+                self.updates += 1
+                if self.feedback is not None:
+                    self.feedback.observe_q(metrics["actor_q"])
+                self.stats.add_metrics(metrics)
+        with self.timer.phase("env"):
+            time_step = self.train_env.step(action)
+            self.replay.add(time_step)
+        self.stats.add_step(time_step.reward)
+        self.step += 1
+        if time_step.last():
+            self._end_episode(time_step)
+            time_step = self._begin_episode()
+        return time_step
 
     def close(self) -> None:
         if self.feedback_log is not None:
             self.feedback_log.close()
+        if self.divergence_log is not None:
+            self.divergence_log.close()
         self.timing_log.close()
         self.train_log.close()
         self.eval_log.close()
