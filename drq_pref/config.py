@@ -28,6 +28,8 @@ def validate(cfg: Any) -> None:
     for key in ("lr", "critic_target_tau", "stddev_clip", "discount"):
         if not isinstance(cfg[key], (int, float)) or cfg[key] <= 0:
             raise DrqPrefError(f"{key} must be a positive number, got {cfg[key]!r}")
+    if not 0 < cfg.discount <= 1:
+        raise DrqPrefError(f"discount must lie in (0, 1], got {cfg.discount}")
     require_int("seed", cfg.seed, minimum=-(2**63))
     check_render_quality(cfg.render_quality)
     check_guard_config(cfg)

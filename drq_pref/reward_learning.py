@@ -7,7 +7,7 @@ import torch
 from drq_pref.preferences import PreferenceStore, read_segments
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble, bradley_terry
-from drq_pref.surf import SemiSupervised, pseudo_label_loss
+from drq_pref.surf import SemiSupervised, draw_unlabeled, pseudo_label_loss
 from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
 
 
@@ -32,8 +32,9 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
         orders = [rng.permutation(pairs) for _ in range(len(ensemble))]
         hits, decided = 0.0, 0
         for lo in range(0, len(pairs), batch_size):
-            total_loss = 0.0
+            ensemble.opt.zero_grad(set_to_none=True)
             for member, order in enumerate(orders):
+                # each member's loss is backpropagated on its own: only one member's graph is alive at a time
                 chosen = order[lo:lo + batch_size]
                 r1, r2 = ensemble.pair_rewards(
                     member, *read_segments(buffer, store.starts_1[chosen] - store.time_shift, window),
@@ -45,13 +46,14 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
                     logits = torch.stack([r1.sum(-1), r2.sum(-1)], dim=-1)
                 target = torch.as_tensor(np.tile(store.targets[chosen], repeats), device=ensemble.device)
                 loss, member_hits = bradley_terry(logits, target)
-                total_loss = total_loss + loss
+                loss.backward()
                 if ssl is not None:
-                    total_loss = total_loss + pseudo_label_loss(ensemble, member, ssl, buffer, len(chosen), crop, rng)
+                    unlabeled = draw_unlabeled(ssl, buffer, ssl.ratio * len(chosen), rng)
+                    for part in np.array_split(unlabeled, -(-len(unlabeled) // batch_size)):  # bounded memory
+                        (pseudo_label_loss(ensemble, member, ssl, buffer, part, crop, rng)
+                         * (len(part) / len(unlabeled))).backward()
                 hits += member_hits.sum().item()
                 decided += member_hits.numel()
-            ensemble.opt.zero_grad(set_to_none=True)
-            total_loss.backward()
             ensemble.opt.step()
         accuracy = hits / decided if decided else float("nan")
     return accuracy

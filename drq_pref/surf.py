@@ -26,14 +26,19 @@ class SemiSupervised(NamedTuple):
     weight: float  # λ
 
 
+def draw_unlabeled(ssl: SemiSupervised, buffer: ReplayBuffer, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of `count` unlabelled pairs (with replacement) whose windows the buffer still holds."""
+    held = ssl.unlabeled.held(buffer)
+    return rng.choice(held, size=count, replace=True) if len(held) else held
+
+
 def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised, buffer: ReplayBuffer,
-                      batch_size: int, crop: int, rng: np.random.Generator) -> torch.Tensor:
-    """λ × the masked cross-entropy of one temporal crop against the member's own confident labels."""
+                      chosen: np.ndarray, crop: int, rng: np.random.Generator) -> torch.Tensor:
+    """λ × the masked cross-entropy of one temporal crop of each chosen pair against the member's own
+    confident labels (mean over the pairs)."""
     store = ssl.unlabeled
-    held = store.held(buffer)
-    if len(held) == 0:
+    if len(chosen) == 0:
         return torch.zeros((), device=ensemble.device)
-    chosen = rng.choice(held, size=ssl.ratio * batch_size, replace=True)
     shift, window = store.time_shift, window_length(store.segment, store.time_shift)
     r1, r2 = ensemble.pair_rewards(member, *read_segments(buffer, store.starts_1[chosen] - shift, window),
                                    *read_segments(buffer, store.starts_2[chosen] - shift, window))

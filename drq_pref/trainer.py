@@ -62,7 +62,13 @@ def prepare_run_dir(run_dir: Path, resume: bool) -> None:
             raise DrqPrefError(f"resume=true but {run_dir} holds no checkpoint to resume from")
     elif holds_run:
         raise DrqPrefError(f"{run_dir} already holds a run: pass resume=true to continue it, or choose another run_dir")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".write_test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise DrqPrefError(f"cannot write to run_dir {run_dir}: {exc.strerror or exc}") from None
 
 
 def versions() -> dict[str, str]:

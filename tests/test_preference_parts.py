@@ -186,7 +186,7 @@ def test_cer_rule_and_replay_ratio():
 
 
 def test_surf_pseudo_labels_only_confident_pairs(filled):
-    from drq_pref.surf import SemiSupervised, pseudo_label_loss
+    from drq_pref.surf import SemiSupervised, draw_unlabeled, pseudo_label_loss
 
     ensemble = small_ensemble()
     unlabeled = PreferenceStore(segment=4, time_shift=1)
@@ -195,8 +195,10 @@ def test_surf_pseudo_labels_only_confident_pairs(filled):
     rng = np.random.default_rng(0)
     sure = SemiSupervised(unlabeled, ratio=2, threshold=0.5, weight=1.0)  # every pair is "confident"
     never = SemiSupervised(unlabeled, ratio=2, threshold=1.0, weight=1.0)  # none is
-    assert pseudo_label_loss(ensemble, 0, sure, filled, 4, 1, rng).item() > 0
-    assert pseudo_label_loss(ensemble, 0, never, filled, 4, 1, rng).item() == 0
+    chosen = draw_unlabeled(sure, filled, 8, rng)
+    assert len(chosen) == 8 and set(chosen) <= set(range(7))
+    assert pseudo_label_loss(ensemble, 0, sure, filled, chosen, 1, rng).item() > 0
+    assert pseudo_label_loss(ensemble, 0, never, filled, chosen, 1, rng).item() == 0
 
 
 def test_cer_critic_scope_recreates_the_whole_critic():

@@ -30,6 +30,36 @@ def _rewrite_task(argv: list[str]) -> list[str]:
     return out
 
 
+def _preflight(overrides: list[str]) -> None:
+    """Compose the config once before Hydra's app does, so that an unknown key, a key added with `+` or a
+    malformed override is one line here rather than Hydra's multi-line report."""
+    from drq_pref.errors import DrqPrefError
+
+    if any(a in ("-m", "--multirun") or a.startswith("-") for a in overrides):
+        return  # sweeps and Hydra's own flags (--cfg, --help) go to Hydra as they are
+    plain = [a for a in overrides if not a.startswith(("hydra.", "hydra/", "~hydra", "+hydra"))]
+    for arg in plain:
+        if arg.startswith("+"):
+            raise DrqPrefError(f"{arg!r} adds a key the trainer does not read; set an existing key without '+' "
+                               f"(drq-pref-train --cfg job lists them)")
+        if arg.startswith("~"):
+            raise DrqPrefError(f"{arg!r} deletes a key the trainer needs; set it to another value instead")
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+            compose("config", plain)
+    except (HydraException, OmegaConfBaseException) as exc:
+        text = str(exc)
+        key = next((a.split("=", 1)[0].lstrip("~") for a in plain if f"'{a.split('=', 1)[0].lstrip('~')}'" in text),
+                   None)
+        if "not in struct" in text or "Could not override" in text or "Could not delete" in text:
+            raise DrqPrefError(f"unknown config key {key!r} (drq-pref-train --cfg job lists the keys)") from None
+        raise DrqPrefError(f"bad override: {text.strip().splitlines()[0]}") from None
+
+
 def _fail(exc: Exception) -> None:
     print(f"drq-pref-train: error: {exc}", file=sys.stderr)
     sys.exit(2)  # SystemExit passes through Hydra, which would print its own report for an Exception
@@ -47,6 +77,10 @@ def _run(cfg) -> None:
     except RunStopped as stop:
         print(f"drq-pref-train: {stop}", file=sys.stderr)
         sys.exit(EXIT_STATUS)
+    except OSError as exc:  # a full disk, a directory gone read-only: the last complete checkpoint is kept
+        where = f" {exc.filename}" if exc.filename else ""
+        _fail(DrqPrefError(f"could not write{where}: {exc.strerror or exc}; the last complete checkpoint in "
+                           f"{cfg.run_dir} is kept, resume=true continues from it once there is room"))
     if result:
         print(f"final eval at frame {result['frame']}: return {result['episode_return']:.1f}"
               + (f", success {result['success']:.2f}" if result.get("success") is not None else ""))
@@ -59,6 +93,7 @@ def main() -> None:
         sys.argv = [sys.argv[0], *_rewrite_task(sys.argv[1:])]
         if not (CONFIG_DIR / "config.yaml").exists():
             raise DrqPrefError(f"config directory {CONFIG_DIR} not found; set DRQ_PREF_CONFIG_DIR to the repo's configs/")
+        _preflight(sys.argv[1:])
         import hydra
 
         app = hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")(_run)

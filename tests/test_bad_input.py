@@ -1,0 +1,172 @@
+"""Bad input, tried wide: every malformed input ends in one clear line and a non-zero exit, and leaves any run
+directory as it was. Config mistakes go through the CLI in-process (each takes a fraction of a second); what
+involves the machine (unwritable directories, a full disk, damaged checkpoints) runs `drq-pref-train` for real.
+"""
+import io
+import json
+import os
+import re
+import shutil
+from contextlib import redirect_stderr, redirect_stdout
+
+import pytest
+from cli_helpers import one_line_error, run
+from test_train_cli import TINY
+
+from drq_pref.cli import train as train_cli
+
+CONFIG_MISTAKES = [
+    # unknown keys and malformed overrides
+    (["foo=1"], r"unknown config key 'foo'"),
+    (["feedback.segmnt=3"], r"unknown config key 'feedback.segmnt'"),
+    (["+bogus=1"], r"'\+bogus=1' adds a key the trainer does not read"),
+    (["~lr"], r"'~lr' deletes a key the trainer needs"),
+    (["lr=["], r"bad override: "),
+    # wrong types
+    (["batch_size=abc"], r"batch_size must be a positive integer, got 'abc'"),
+    (["batch_size=[1,2]"], r"batch_size must be a positive integer, got \[1, 2\]"),
+    (["batch_size=true"], r"batch_size must be a positive integer, got True"),
+    (["lr=fast"], r"lr must be a positive number, got 'fast'"),
+    (["seed=1.5"], r"seed must be an integer"),
+    # out-of-range values
+    (["num_train_frames=0"], r"num_train_frames must be a positive integer, got 0"),
+    (["frame_stack=0"], r"frame_stack must be a positive integer"),
+    (["action_repeat=-2"], r"action_repeat must be a positive integer"),
+    (["image_size=8"], r"image_size must be at least 16"),
+    (["nstep=0"], r"nstep must be a positive integer"),
+    (["num_seed_frames=-1"], r"num_seed_frames must be an integer >= 0"),
+    (["discount=1.5"], r"discount must lie in \(0, 1\], got 1.5"),
+    (["lr=-1"], r"lr must be a positive number, got -1"),
+    (["replay_mixing.recent_ratio=1.5"], r"replay_mixing.recent_ratio must be in \[0, 1\]"),
+    # unknown names
+    (["task=walker_wlak"], r"unknown task 'walker_wlak'.*valid tasks: .*walker_walk"),
+    (["method=dpo"], r"unknown method 'dpo': choose one of .*policer"),
+    (["precision=fp8"], r"unknown precision 'fp8'"),
+    (["render_quality=ultra"], r"unknown render_quality 'ultra'"),
+    (["stddev_schedule=linear(1,0.1)"], r"stddev_schedule"),
+    (["device=tpu"], r"device"),
+    # preference learning
+    (["method=policer", "cer.rho=1.5"], r"cer.rho must lie in \(0, 1\)"),
+    (["method=policer", "cer.scope=everything"], r"unknown cer.scope 'everything'"),
+    (["method=policer", "sampler.alpha=-1"], r"sampler.alpha must be non-negative"),
+    (["method=pebble", "sampler.name=greedy"], r"unknown sampler 'greedy'"),
+    (["method=pebble", "teacher.name=perfect"], r"unknown teacher 'perfect'"),
+    (["method=policer", "sampler.pool_scale=0"], r"cannot ask for more queries than it has candidates"),
+    (["method=pebble", "feedback.queries_per_session=0"], r"feedback.queries_per_session must be a positive"),
+    (["method=pebble", "reward.ensemble_size=0"], r"reward.ensemble_size must be a positive integer"),
+    (["method=surf", "reward.semi_supervised.threshold=2"], r"reward.semi_supervised needs"),
+    (["method=qpa", "reward.time_crop=60", "reward.time_shift=60"], r"time_crop < segment"),
+    (["method=policer", "feedback.segment=600"], r"longer than an episode of cartpole_balance \(500 agent steps\)"),
+    # guarded training
+    (["on_divergence=ignore"], r"unknown on_divergence 'ignore': choose one of stop, rollback"),
+    (["guard.q_margin=0"], r"guard.q_margin must be a positive number, got 0"),
+    (["guard.max_rollbacks=-1"], r"guard.max_rollbacks must be an integer >= 0"),
+    (["guard.reward_patience=0"], r"guard.reward_patience must be a positive integer"),
+]
+
+
+def cli(argv):
+    """drq-pref-train's own steps in this process (argv rewrite, pre-flight, compose, the app body), without
+    Hydra's process-wide logging setup: (exit status, stderr)."""
+    from hydra import compose, initialize_config_dir
+
+    from drq_pref.errors import DrqPrefError
+
+    err = io.StringIO()
+    with redirect_stderr(err), redirect_stdout(io.StringIO()):
+        try:
+            args = train_cli._rewrite_task(argv)
+            train_cli._preflight(args)
+            with initialize_config_dir(str(train_cli.CONFIG_DIR), version_base="1.3"):
+                cfg = compose("config", args)
+            train_cli._run(cfg)
+            status = 0
+        except DrqPrefError as exc:
+            try:
+                train_cli._fail(exc)
+            except SystemExit as stop:
+                status = stop.code
+        except SystemExit as stop:
+            status = stop.code
+    return status, err.getvalue()
+
+
+@pytest.mark.parametrize("args, pattern", CONFIG_MISTAKES, ids=[" ".join(a) for a, _ in CONFIG_MISTAKES])
+def test_config_mistake_is_one_line_and_writes_nothing(tmp_path, args, pattern):
+    run_dir = tmp_path / "run"
+    # a budget of one frame first, so that a mistake the checks missed fails the test fast instead of training
+    status, stderr = cli(["task=cartpole_balance", "num_train_frames=1", "num_eval_episodes=0", *args,
+                          f"run_dir={run_dir}", "num_threads=1"])
+    lines = stderr.strip().splitlines()
+    assert status == 2 and len(lines) == 1, stderr[-2000:]
+    assert re.match(r"drq-pref-train: error: ", lines[0]) and re.search(pattern, lines[0]), lines[0]
+    assert not run_dir.exists()
+
+
+def test_at_least_thirty_inputs_are_tried():
+    assert len(CONFIG_MISTAKES) + 6 >= 30  # + the machine-level cases below
+
+
+@pytest.mark.parametrize("place", ["/proc/drq_pref_run", "/etc/hostname/run"])
+def test_unwritable_run_directory(train_cmd, place):
+    one_line_error(run(train_cmd, *TINY, f"run_dir={place}"), rf"cannot write to run_dir {place}: ")
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory, train_cmd):
+    run_dir = tmp_path_factory.mktemp("bad") / "run"
+    out = run(train_cmd, *TINY, "num_train_frames=1000", f"run_dir={run_dir}")
+    assert out.returncode == 0, out.stderr[-2000:]
+    return run_dir
+
+
+def snapshot(run_dir):
+    return {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+
+
+@pytest.mark.parametrize("damage", ["truncated state", "truncated frames", "missing meta"])
+def test_damaged_checkpoint_is_one_line_and_left_alone(finished, tmp_path, train_cmd, damage):
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished, run_dir)
+    ckpt = run_dir / "checkpoint"
+    if damage == "truncated state":
+        (ckpt / "state.pt").write_bytes((ckpt / "state.pt").read_bytes()[:1000])
+    elif damage == "truncated frames":
+        (ckpt / "replay_frames.npy").write_bytes((ckpt / "replay_frames.npy").read_bytes()[:5000])
+    else:
+        (ckpt / "meta.json").unlink()
+    before = snapshot(run_dir)
+    out = run(train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "resume=true")
+    pattern = r"no checkpoint to resume from" if damage == "missing meta" else r"checkpoint .* is unreadable"
+    one_line_error(out, pattern)
+    assert snapshot(run_dir) == before
+
+
+def test_full_disk_keeps_the_last_checkpoint(finished, tmp_path, train_cmd):
+    """The disk fills up while the next checkpoint is written: one line, the previous checkpoint intact."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished, run_dir)
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    # Simulated: every write of a replay array after its first 64 kB fails as a full disk does.
+    (hook / "sitecustomize.py").write_text(
+        "import errno, numpy\n"
+        "_save = numpy.save\n"
+        "def save(file, arr, *a, **k):\n"
+        "    if 'replay_frames' in str(file):\n"
+        "        open(file, 'wb').write(b'\\0' * 65536)\n"
+        "        raise OSError(errno.ENOSPC, 'No space left on device', str(file))\n"
+        "    return _save(file, arr, *a, **k)\n"
+        "numpy.save = save\n")
+    before = json.loads((run_dir / "checkpoint" / "meta.json").read_text())
+    old_state = (run_dir / "checkpoint" / "state.pt").read_bytes()
+    env = dict(os.environ, PYTHONPATH=f"{hook}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    import subprocess
+
+    out = subprocess.run([*train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "resume=true"],
+                         capture_output=True, text=True, env=env, timeout=600)
+    one_line_error(out, r"could not write .*replay_frames.npy: No space left on device; the last complete "
+                        r"checkpoint in .* is kept")
+    assert json.loads((run_dir / "checkpoint" / "meta.json").read_text()) == before
+    assert (run_dir / "checkpoint" / "state.pt").read_bytes() == old_state
+    assert not (run_dir / "checkpoint.tmp").exists()
