@@ -163,7 +163,8 @@ def test_full_disk_keeps_the_last_checkpoint(finished, tmp_path, train_cmd):
     env = dict(os.environ, PYTHONPATH=f"{hook}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     import subprocess
 
-    out = subprocess.run([*train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "resume=true"],
+    out = subprocess.run([*train_cmd, *TINY, "num_train_frames=1100", "num_eval_episodes=0", f"run_dir={run_dir}",
+                          "resume=true"],
                          capture_output=True, text=True, env=env, timeout=600)
     one_line_error(out, r"could not write .*replay_frames.npy: No space left on device; the last complete "
                         r"checkpoint in .* is kept")

@@ -57,14 +57,3 @@ def test_rollback_retries_from_the_checkpoint_then_gives_up(tmp_path, train_cmd)
     assert [r["action"] for r in rows(run_dir / "divergence.csv")] == ["rollback", "rollback", "stop"]
     train = [int(r["frame"]) for r in rows(run_dir / "train.csv")]
     assert train == [1000]  # the rolled-back steps left no rows behind
-
-
-@pytest.mark.parametrize("override, pattern", [
-    ("on_divergence=ignore", r"unknown on_divergence 'ignore': choose one of stop, rollback"),
-    ("guard.q_margin=0", r"guard.q_margin must be a positive number, got 0"),
-    ("guard.max_rollbacks=-1", r"guard.max_rollbacks must be"),
-    ("guard.reward_patience=0", r"guard.reward_patience must be a positive integer"),
-])
-def test_bad_guard_settings(tmp_path, train_cmd, override, pattern):
-    one_line_error(run(train_cmd, *TINY, override, f"run_dir={tmp_path / 'run'}"), pattern)
-    assert not (tmp_path / "run").exists()

@@ -2,7 +2,7 @@
 import json
 
 import pytest
-from cli_helpers import one_line_error, rows, run
+from cli_helpers import rows, run
 
 # cartpole with action repeat 8: 125-step episodes; sessions at 1000 and 2000 frames
 TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "num_seed_frames=1000",
@@ -73,21 +73,3 @@ def test_paper_settings_resolve_per_task(train_cmd):
     pebble = yaml.safe_load(run(train_cmd, "task=cheetah_run", "method=pebble", "--cfg", "job").stdout)
     assert pebble["reward"]["time_shift"] == 0 and pebble["sampler"]["name"] == "disagreement"
     assert pebble["feedback"]["max_feedback"] == 1000 and pebble["nstep"] == 3
-
-
-
-@pytest.mark.parametrize("override, pattern", [
-    ("sampler.alpha=-1", r"sampler.alpha must be non-negative"),
-    ("cer.rho=1.5", r"cer.rho must lie in \(0, 1\)"),
-    ("feedback.segment=200", r"longer than an episode of cartpole_balance \(125 agent steps\)"),
-    ("sampler.pool_scale=0", r"cannot ask for more queries than it has candidates"),
-    ("sampler.name=greedy", r"unknown sampler 'greedy'"),
-    ("teacher.name=perfect", r"unknown teacher 'perfect'"),
-    ("method=dpo", r"unknown method 'dpo': choose one of .*policer"),
-    ("reward.semi_supervised.threshold=2", r"reward.semi_supervised needs"),
-])
-def test_bad_preference_settings(tmp_path, train_cmd, override, pattern):
-    method = [] if override.startswith("method=") else [
-        "method=surf" if override.startswith("reward.semi") else "method=policer"]
-    one_line_error(run(train_cmd, *TINY, *method, override, f"run_dir={tmp_path / 'r'}"), pattern)
-    assert not (tmp_path / "r").exists()

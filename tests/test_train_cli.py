@@ -70,22 +70,6 @@ def test_metaworld_run_logs_success(tmp_path, train_cmd):
     assert evals[0]["success"] in ("0.0", "1.0")
 
 
-
-@pytest.mark.parametrize("override, pattern", [
-    ("task=walker_wlak", r"unknown task 'walker_wlak'.*valid tasks: .*walker_walk"),
-    ("num_train_frames=0", r"num_train_frames must be a positive integer, got 0"),
-    ("frame_stack=0", r"frame_stack must be a positive integer"),
-    ("action_repeat=-2", r"action_repeat must be a positive integer"),
-    ("image_size=0", r"image_size must be a positive integer"),
-    ("precision=fp8", r"unknown precision 'fp8'"),
-    ("render_quality=ultra", r"unknown render_quality 'ultra'"),
-])
-def test_bad_input_is_one_line_and_writes_nothing(tmp_path, train_cmd, override, pattern):
-    run_dir = tmp_path / "run"
-    one_line_error(run(train_cmd, *TINY, override, f"run_dir={run_dir}"), pattern)
-    assert not run_dir.exists()
-
-
 def test_any_suite_task_by_name_reaches_the_config(tmp_path, train_cmd):
     # hopper_hop has no task file: it goes through task=dmc, resolves, and then fails on the bad frame count
     one_line_error(run(train_cmd, "task=hopper_hop", "num_train_frames=-5", f"run_dir={tmp_path / 'r'}"),
