@@ -4,19 +4,25 @@ Target: render_quality=fast >= 500 frames/s on the 2-core CPU (Mesa llvmpipe thr
 interleaved round by round in one process so that drift on a shared machine hits both alike; medians.
 
     python scripts/bench_render.py --rounds 5 --out docs/results/render_speed.json
+    python scripts/bench_render.py --tasks walker_walk cheetah_run --code /tmp/old   # A/B against a checkout
 """
 from __future__ import annotations
 
 import argparse
 import json
 import statistics
+import sys
 import time
 from pathlib import Path
 
-import numpy as np
+if "--code" in sys.argv:  # import drq_pref from another checkout (an A/B against an older commit)
+    sys.path.insert(0, str(Path(sys.argv[sys.argv.index("--code") + 1]).resolve()))
 
-from drq_pref.envs import make_env
-from drq_pref.machine import cpu_name
+import numpy as np  # noqa: E402
+
+import drq_pref  # noqa: E402
+from drq_pref.envs import make_env  # noqa: E402
+from drq_pref.machine import cpu_name  # noqa: E402
 
 TASKS = ("walker_walk", "cheetah_run", "window_open")
 
@@ -35,6 +41,7 @@ def main() -> None:
     parser.add_argument("--renders", type=int, default=300, help="renders per round")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS))
     parser.add_argument("--out", type=Path)
+    parser.add_argument("--code", type=Path, help="import drq_pref from this checkout instead")
     args = parser.parse_args()
     envs = {(t, q): make_env(t, seed=1, render_quality=q) for t in args.tasks for q in ("paper", "fast")}
     rng = np.random.default_rng(0)
@@ -51,7 +58,7 @@ def main() -> None:
         paper, fast = medians[f"{t} paper"], medians[f"{t} fast"]
         print(f"{t:14s} paper {paper:7.0f} fps   fast {fast:7.0f} fps   ({fast / paper:.1f}x)")
     if args.out:
-        args.out.write_text(json.dumps({"cpu": cpu_name(), "image_size": 84, "rounds": rounds, "median_fps": medians,
+        args.out.write_text(json.dumps({"code": str(Path(drq_pref.__file__).parent), "cpu": cpu_name(), "image_size": 84, "rounds": rounds, "median_fps": medians,
                                         "command": "python scripts/bench_render.py " + " ".join(
                                             f"--{k} {v}" for k, v in (("rounds", args.rounds),
                                                                       ("renders", args.renders)))}, indent=1))

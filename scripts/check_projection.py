@@ -23,8 +23,9 @@ from drq_pref.wallclock import measure, project
 def measured_seconds(run_dir: Path) -> dict[str, float]:
     with open(run_dir / "timing.csv", newline="") as f:
         last = list(csv.DictReader(f))[-1]
-    return {"total": float(last["total_time"]) - float(last["checkpoint_s"]),
-            **{k[:-2]: float(v) for k, v in last.items() if k.endswith("_s")}}
+    phases = {k[:-2]: float(v) for k, v in last.items() if k.endswith("_s")}
+    total = float(last["total_time"])
+    return {"total": total - phases["checkpoint"], "other": total - sum(phases.values()), **phases}
 
 
 def main() -> None:
