@@ -26,10 +26,12 @@ def test_wallclock_table_for_two_methods(tmp_path):
     for row in rows.values():
         assert int(row["full_frames"]) == 1_000_000
         phases = sum(float(row[k]) for k in row if k.endswith("_h") and k not in ("measured_h", "projected_h",
-                                                                                  "paper_h"))
+                                                                                  "paper_h", "projected_no_reset_h"))
         assert abs(phases - float(row["projected_h"])) < 1e-9 and float(row["projected_h"]) > 0
     assert float(rows["policer"]["relabel_h"]) > 0 and float(rows["drqv2"]["relabel_h"]) == 0
     assert float(rows["policer"]["reset_rate"]) == 1.0  # the forced resets were seen and projected
+    assert float(rows["policer"]["projected_no_reset_h"]) < float(rows["policer"]["projected_h"])
+    assert rows["policer"]["update_s_pooled"] == rows["drqv2"]["update_s_pooled"]  # one update cost per task
     md = (tmp_path / "wallclock.md").read_text()
     assert "| walker_walk | policer | 2500 |" in md and "CPU " in md
 
@@ -39,3 +41,5 @@ def test_wallclock_bad_input(tmp_path):
                                   text=True), r"unknown task 'hopper_hop' for the wall-clock table")
     one_line_error(subprocess.run([CMD, "--methods", "ppo", "--out", str(tmp_path)], capture_output=True,
                                   text=True), r"unknown method 'ppo'")
+    one_line_error(subprocess.run([CMD, "--reset-rate", "2", "--out", str(tmp_path)], capture_output=True,
+                                  text=True), r"--reset-rate must lie in \[0, 1\], got 2.0")

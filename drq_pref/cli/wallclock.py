@@ -61,11 +61,15 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="+", default=list(TASKS))
     parser.add_argument("--methods", nargs="+", default=list(METHODS))
     parser.add_argument("--out", type=Path, default=Path("runs/wallclock"))
+    parser.add_argument("--reset-rate", type=float, help="CER resets per session after the first, for the "
+                        "projection (default: the short run's, or 1 when it saw under two sessions)")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run, after --")
     args = parser.parse_args()
     try:
         if args.frames <= 0:
             raise DrqPrefError(f"--frames must be positive, got {args.frames}")
+        if args.reset_rate is not None and not 0 <= args.reset_rate <= 1:
+            raise DrqPrefError(f"--reset-rate must lie in [0, 1], got {args.reset_rate}")
         for task in args.tasks:
             if task not in TASKS:
                 raise DrqPrefError(f"unknown task {task!r} for the wall-clock table: choose from {', '.join(TASKS)}")
@@ -79,26 +83,45 @@ def main() -> None:
     write(args.out, rows)
 
 
+# The same computation in every method (same networks, batch, precision, renderer): pooled per task, so that a
+# noisy machine's drift between runs does not pass for a difference between methods.
+SHARED_UNITS = ("env_step", "act_step", "update", "eval_step", "other_step")
+
+
 def table(args: argparse.Namespace) -> list[dict[str, Any]]:
+    import statistics
+    from dataclasses import replace
+
     from drq_pref.wallclock import measure, project
 
     rows = []
     for task in args.tasks:
+        measured = {}
         for method in args.methods:
             cfg = composed(task, method, args.overrides)
             run_dir = run_one(args.out, task, method, args.frames, args.overrides)
-            run = measure(run_dir, full_frames=cfg.num_train_frames)
-            projected = project(run.units, run.full_budget())
+            measured[method] = (cfg, run_dir, measure(run_dir, full_frames=cfg.num_train_frames))
+        pooled = {u: statistics.median(getattr(run.units, u) for _, _, run in measured.values())
+                  for u in SHARED_UNITS}
+        for method, (cfg, run_dir, run) in measured.items():
+            units = replace(run.units, **pooled)
+            full = run.full_budget()
+            if args.reset_rate is not None:
+                full = replace(full, reset_rate=args.reset_rate)
+            projected = project(units, full)
+            no_resets = sum(project(units, replace(full, reset_rate=0.0)).values())
             paper = dict(cfg.paper_wallclock_hours).get(method)
             info = json.loads((run_dir / "run_info.json").read_text())
             rows.append({"task": task, "method": method, "frames_run": args.frames,
                          "measured_h": run.total_time / 3600, "full_frames": cfg.num_train_frames,
-                         "projected_h": sum(projected.values()) / 3600, "paper_h": paper,
-                         "reset_rate": run.schedule.reset_rate if run.schedule.cer else None,
+                         "projected_h": sum(projected.values()) / 3600, "projected_no_reset_h": no_resets / 3600,
+                         "paper_h": paper, "reset_rate": full.reset_rate if full.cer else None,
+                         "update_s_own": run.units.update, "update_s_pooled": pooled["update"],
                          "machine": machine(info), **{f"{k}_h": v / 3600 for k, v in projected.items()}})
     for row in rows:
         base = next((r for r in rows if r["task"] == row["task"] and r["method"] == "drqv2"), None)
         row["ratio_to_drqv2"] = row["projected_h"] / base["projected_h"] if base else None
+        row["ratio_no_reset"] = row["projected_no_reset_h"] / base["projected_h"] if base else None
         paper_base = composed(row["task"], "drqv2", []).paper_wallclock_hours.get("drqv2")
         row["paper_ratio"] = row["paper_h"] / paper_base if row["paper_h"] and paper_base else None
     return rows
@@ -113,11 +136,16 @@ def write(out: Path, rows: list[dict[str, Any]]) -> None:
     fmt = lambda v, spec=".2f": "–" if v is None else format(v, spec)  # noqa: E731
     lines = [f"# Wall-clock: measured short runs, projected full budgets, paper Table 15", "",
              f"Machine: {rows[0]['machine']}.", "",
-             "| task | method | frames run | measured h | full budget | projected h | × DrQ-v2 | paper h | paper × |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "Shared phases (env, act, update, eval) use each task's median unit cost over its runs; "
+             "CER's resets are projected at the rate in the `resets` column (resets per session after the first), "
+             "and `no resets` is the same projection with none.", "",
+             "| task | method | frames run | measured h | full budget | projected h | × DrQ-v2 | resets | "
+             "no resets: h (×) | paper h | paper × |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['task']} | {r['method']} | {r['frames_run']} | {fmt(r['measured_h'], '.3f')} | "
                      f"{r['full_frames']} | {fmt(r['projected_h'])} | {fmt(r['ratio_to_drqv2'])} | "
+                     f"{fmt(r['reset_rate'])} | {fmt(r['projected_no_reset_h'])} ({fmt(r['ratio_no_reset'])}) | "
                      f"{fmt(r['paper_h'])} | {fmt(r['paper_ratio'])} |")
     lines += ["", "Projected hours by phase:", "", "| task | method | " + " | ".join(PHASES) + " |",
               "|---|---|" + "---|" * len(PHASES)]
