@@ -42,7 +42,7 @@ def test_train_writes_csvs_checkpoint_and_run_info(finished_run):
     phases = {k: float(v) for k, v in timing.items() if k.endswith("_s")}
     assert phases["env_s"] > 0 and phases["update_s"] > 0 and phases["eval_s"] > 0 and phases["relabel_s"] == 0
     # the phases account for the run's wall time (what is left is CSV writing and bookkeeping)
-    assert 0.7 * float(timing["total_time"]) <= sum(phases.values()) <= 1.01 * float(timing["total_time"])
+    assert 0.95 * float(timing["total_time"]) <= sum(phases.values()) <= 1.001 * float(timing["total_time"])
 
 
 def test_resume_continues_from_the_checkpoint(finished_run, train_cmd):
