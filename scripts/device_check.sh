@@ -6,7 +6,8 @@
 #   scripts/device_check.sh OUT_DIR           # there: OUT_DIR gets wallclock.md/.csv, timing CSVs and the log
 #
 # Settings through the environment: FRAMES (frames per short run, default 20000), DEVICE (default cuda),
-# PYTHON (default python3), WHEELS (default .whl beside this repo), RUNS (scratch run dirs, default /tmp).
+# PYTHON (default python3), WHEELS (default .whl beside this repo), RUNS (scratch run dirs, default /tmp),
+# EXTRA (more Hydra overrides for both runs, e.g. "render_quality=fast" for a dry run on a CPU).
 set -uo pipefail
 out=${1:?usage: scripts/device_check.sh OUT_DIR}
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -46,7 +47,7 @@ PY
 rm -rf "$runs"
 # 7 minutes for both runs, whatever FRAMES says: a run cut off leaves no table, so keep FRAMES modest.
 timeout 420 "$py" -m drq_pref.cli.wallclock --frames "$frames" --tasks walker_walk --methods drqv2 policer \
-    --out "$runs" -- precision=bf16 "device=$device"
+    --out "$runs" -- precision=bf16 "device=$device" ${EXTRA:-}
 status=$?
 cp "$runs"/wallclock.md "$runs"/wallclock.csv "$out"/ 2>/dev/null
 for method in drqv2 policer; do
