@@ -45,6 +45,7 @@ def main() -> None:
     from drq_pref.preferences import PreferenceStore, read_true_returns
     from drq_pref.reward import RewardEnsemble
     from drq_pref.reward_learning import relabel, train_reward
+    from random_episodes import fill_with_random_episodes
 
     keep_freed_memory()
     segment, shift, crop, epochs = TASKS[args.task]
@@ -54,12 +55,7 @@ def main() -> None:
     env = make_env(args.task, seed=1, render_quality="fast")
     buffer = ReplayBuffer(args.episodes * (env.episode_length + 1), env.observation_spec().shape,
                           env.action_spec().shape, 3, 1)
-    for _ in range(args.episodes):
-        ts = env.reset()
-        buffer.add(ts)
-        while not ts.last():
-            ts = env.step(rng.uniform(-1, 1, env.action_spec().shape).astype(np.float32))
-            buffer.add(ts)
+    fill_with_random_episodes(env, buffer, args.episodes, rng)
     episodes = buffer.episodes()
     pick = rng.integers(0, len(episodes), size=2 * args.labels)
     starts = np.array([episodes[i][0] + shift + rng.integers(0, episodes[i][1] - segment - 2 * shift + 1)

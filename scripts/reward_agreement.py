@@ -24,6 +24,7 @@ from drq_pref.agent import resolve_device
 from drq_pref.preferences import PreferenceStore, read_segments, read_true_returns
 from drq_pref.reward import RewardEnsemble
 from drq_pref.reward_learning import train_reward
+from random_episodes import fill_with_random_episodes
 
 
 def main() -> None:
@@ -46,12 +47,7 @@ def main() -> None:
     buffer = ReplayBuffer(args.episodes * (env.episode_length + 1), env.observation_spec().shape,
                           env.action_spec().shape, 3, 1)
     start = time.time()
-    for _ in range(args.episodes):
-        ts = env.reset()
-        buffer.add(ts)
-        while not ts.last():
-            ts = env.step(rng.uniform(-1, 1, env.action_spec().shape).astype(np.float32))
-            buffer.add(ts)
+    fill_with_random_episodes(env, buffer, args.episodes, rng)
     collect_s = time.time() - start
 
     def pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
