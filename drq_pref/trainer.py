@@ -179,7 +179,10 @@ class Trainer:
             why = "" if self.cfg.on_divergence == "stop" else f" after {self.rollbacks} rollbacks"
             raise DrqPrefError(f"{event}; stopped{why} (on_divergence={self.cfg.on_divergence}); {kept}")
         self.rollbacks += 1
+        elapsed, phases = self.total_time(), self.timer.state_dict()  # time spent stays spent
         self._restore(*checkpoint.load(self.run_dir))
+        self.elapsed_before, self._start = elapsed, time.time()
+        self.timer.load_state_dict(phases)
         self._truncate_logs()
         self._seed(self.cfg.seed + 7919 * self.rollbacks)  # the same draws would diverge the same way
         self.replay.rng = np.random.default_rng(self.cfg.seed + 7919 * self.rollbacks)
