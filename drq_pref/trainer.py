@@ -387,12 +387,13 @@ class Trainer:
         time_step = self._begin_episode()
         with StopRequests() as stop:
             while self.frame < cfg.num_train_frames and stop.signum is None:
+                evaluated = self.last_eval
                 try:
                     time_step = self._train_step(time_step)
                 except Diverged as event:
                     time_step = self._on_divergence(event)
                 bar.update(self.frame - bar.n)
-                if self.last_eval:
+                if self.last_eval is not evaluated:  # only after an evaluation, not on every step
                     bar.set_postfix(eval_return=f"{self.last_eval['episode_return']:.1f}", refresh=False)
             if stop.signum is None and cfg.num_eval_episodes:
                 self.last_eval = self.evaluate()
