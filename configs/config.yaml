@@ -86,6 +86,7 @@ device: auto            # auto: cuda when present
 precision: fp32         # fp32 | bf16 (autocast; uses AMX on CPUs that have it)
 channels_last: true
 num_threads: null       # torch CPU threads; null keeps torch's default
+deterministic: false    # true: torch's deterministic algorithms, so a resumed run repeats an unbroken one
 tune_malloc: true       # keep freed memory in glibc's heap (faster CPU updates; see drq_pref/allocator.py)
 run_dir: runs/${task_name}/${method.name}/seed_${seed}
 resume: false

@@ -91,6 +91,11 @@ class ReplayBuffer:
             out.append((begin, end - 1 - begin))
         return out[-last:] if last else out
 
+    @property
+    def episode_open(self) -> bool:
+        """The newest step belongs to an episode still under way."""
+        return self.total > 0 and not self._ends_episode(self.total - 1)
+
     def _ends_episode(self, index: int) -> bool:
         return bool(self._last[index % self.capacity])
 

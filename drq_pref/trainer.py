@@ -51,6 +51,14 @@ class EpisodeStats:
     def mean_metrics(self) -> dict[str, float]:
         return {k: v / self.updates for k, v in self.metric_sums.items()} if self.updates else {}
 
+    def state_dict(self) -> dict[str, Any]:
+        return {"episode_return": self.episode_return, "length": self.length,
+                "metric_sums": dict(self.metric_sums), "updates": self.updates}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.episode_return, self.length = state["episode_return"], state["length"]
+        self.metric_sums, self.updates = dict(state["metric_sums"]), state["updates"]
+
 
 def prepare_run_dir(run_dir: Path, resume: bool) -> None:
     """Refuse to write into someone else's run; refuse to resume what has no checkpoint."""
@@ -89,6 +97,15 @@ def versions() -> dict[str, str]:
     return out
 
 
+def use_deterministic_algorithms() -> None:
+    """`deterministic=true`: the same seed gives the same run, bit for bit (on one machine, one thread count)."""
+    import os
+
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # cuBLAS needs it before its first call
+    torch.use_deterministic_algorithms(True)
+    torch.backends.cudnn.benchmark = False
+
+
 class Trainer:
     def __init__(self, cfg: DictConfig):
         validate(cfg)
@@ -114,6 +131,8 @@ class Trainer:
         prepare_run_dir(self.run_dir, cfg.resume)
         if cfg.num_threads:
             torch.set_num_threads(int(cfg.num_threads))
+        if cfg.deterministic:
+            use_deterministic_algorithms()
         self.malloc_tuned = keep_freed_memory() if cfg.tune_malloc else False
         self.device = resolve_device(cfg.device)
         self._seed(cfg.seed)
@@ -143,6 +162,8 @@ class Trainer:
         self.step = self.episode = self.updates = 0
         self.elapsed_before = 0.0  # wall time of earlier sessions of this run
         self.last_checkpoint_frame = 0
+        self.episode_start_rng: Any = None  # the train env's RNG as the episode under way began
+        self._open_episode: dict[str, Any] | None = None  # an unfinished episode a checkpoint holds
         if self._resume_from is not None:
             self._restore(*self._resume_from)
         self.train_log = CSVLog(self.run_dir / "train.csv", TRAIN_FIELDS)
@@ -186,7 +207,7 @@ class Trainer:
         self._truncate_logs()
         self._seed(self.cfg.seed + 7919 * self.rollbacks)  # the same draws would diverge the same way
         self.replay.rng = np.random.default_rng(self.cfg.seed + 7919 * self.rollbacks)
-        return self._begin_episode()
+        return self._continue_or_begin_episode()
 
     # ------------------------------------------------------------------ bookkeeping
     @property
@@ -237,6 +258,9 @@ class Trainer:
                          "total_time": self.total_time(),
                          "recent_returns": list(self.recent_returns), "last_episode_length": self.last_episode_length,
                          "phase_seconds": self.timer.state_dict()},
+            "open_episode": ({"start_rng": self.episode_start_rng, "stats": self.stats.state_dict()}
+                             if self.replay.episode_open else None),
+            "guard": self.guard.state_dict(),
             "feedback": self.feedback.state_dict() if self.feedback is not None else None,
             "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
                     "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
@@ -267,6 +291,7 @@ class Trainer:
             self.train_env.set_rng_state(rng["train_env"])
             self.eval_env.set_rng_state(rng["eval_env"])
             counters = state["counters"]
+            self.guard.load_state_dict(state.get("guard", {}))
             if self.feedback is not None:
                 self.feedback.load_state_dict(state["feedback"])
         except (KeyError, RuntimeError, ValueError) as exc:
@@ -278,6 +303,7 @@ class Trainer:
         self.last_episode_length = counters.get("last_episode_length", 0)
         self.timer.load_state_dict(counters.get("phase_seconds", {}))
         self.last_checkpoint_frame = self.frame
+        self._open_episode = state.get("open_episode")
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self) -> dict[str, Any]:
@@ -354,9 +380,28 @@ class Trainer:
 
     def _begin_episode(self) -> TimeStep:
         with self.timer.phase("env"):
+            self.episode_start_rng = self.train_env.get_rng_state()
             time_step = self.train_env.reset()
             self.replay.add(time_step)
         self.stats = EpisodeStats()
+        return time_step
+
+    def _continue_or_begin_episode(self) -> TimeStep:
+        """After a resume: carry on with the episode the checkpoint was written in, exactly where it stood."""
+        open_episode, self._open_episode = self._open_episode, None
+        if open_episode is None:
+            return self._begin_episode()
+        replay = self.replay
+        start, last = replay.episode_starts[-1], replay.total - 1
+        if start < replay.oldest:  # a buffer smaller than an episode: its actions are gone, start afresh
+            return self._begin_episode()
+        with self.timer.phase("env"):
+            actions = replay.actions[np.arange(start + 1, last + 1) % replay.capacity]
+            self.episode_start_rng = open_episode["start_rng"]
+            time_step = self.train_env.replay_episode(self.episode_start_rng, actions,
+                                                      replay.observations(np.array(last)))
+        self.stats = EpisodeStats()
+        self.stats.load_state_dict(open_episode["stats"])
         return time_step
 
     def _end_episode(self, time_step: TimeStep) -> None:
@@ -384,7 +429,7 @@ class Trainer:
         self._start = time.time()
         bar = progress_bar(cfg.progress_bar, cfg.num_train_frames, self.frame)
         self.last_eval: dict[str, Any] = {}
-        time_step = self._begin_episode()
+        time_step = self._continue_or_begin_episode()
         with StopRequests() as stop:
             while self.frame < cfg.num_train_frames and stop.signum is None:
                 evaluated = self.last_eval

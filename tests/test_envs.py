@@ -96,6 +96,31 @@ def test_same_seed_same_episode_other_seed_differs(task):
     assert not np.array_equal(a, c)
 
 
+@pytest.mark.parametrize("task", ["walker_walk", "window_open"])
+def test_replayed_episode_continues_bit_for_bit(task):
+    """An exact resume rebuilds an unfinished episode from its start RNG and actions, in a fresh env that has
+    not run the episodes before it (Meta-World keeps task state outside the physics)."""
+    rng = np.random.default_rng(0)
+    used, fresh = (make_env(task, seed=3, render_quality="fast", action_repeat=4) for _ in range(2))
+    shape = used.action_spec().shape
+    time_step = used.reset()
+    while not time_step.last():
+        time_step = used.step(rng.uniform(-1, 1, shape).astype(np.float32))
+    start_rng = used.get_rng_state()
+    used.reset()
+    actions = rng.uniform(-1, 1, (20, *shape)).astype(np.float32)
+    for action in actions:
+        time_step = used.step(action)
+    fresh_rng = fresh.get_rng_state()
+    replayed = fresh.replay_episode(start_rng, actions, time_step.observation)
+    assert replayed.mid() and replayed.reward == time_step.reward and replayed.success == time_step.success
+    assert np.array_equal(replayed.observation, time_step.observation)
+    assert repr(fresh.get_rng_state()) == repr(fresh_rng)  # its RNG is left where it stood
+    for action in rng.uniform(-1, 1, (10, *shape)).astype(np.float32):
+        a, b = used.step(action), fresh.step(action)
+        assert np.array_equal(a.observation, b.observation) and a.reward == b.reward
+
+
 def test_paper_and_fast_quality_render_the_same_scene_differently():
     paper = make_env("walker_walk", seed=1, render_quality="paper").reset().observation.astype(float)
     fast = make_env("walker_walk", seed=1, render_quality="fast").reset().observation.astype(float)

@@ -13,10 +13,6 @@ TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "nu
         "reward.hidden_dim=16", "sampler.pool_scale=2", "precision=bf16"]
 
 
-
-
-
-
 @pytest.mark.parametrize("method, extra", [
     ("pebble", []),
     ("surf", ["reward.semi_supervised.ratio=1", "reward.time_shift=1", "reward.time_crop=1"]),

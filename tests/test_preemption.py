@@ -50,8 +50,8 @@ def test_sigterm_checkpoints_and_the_run_resumes_to_the_end(tmp_path, train_cmd)
     out = run(train_cmd, *TINY, f"num_train_frames={final}", f"run_dir={run_dir}", "resume=true")
     assert out.returncode == 0, out.stderr[-2000:]
     train_frames = [int(r["frame"]) for r in rows(run_dir / "train.csv")]
-    # the interrupted episode is not continued (a resume starts a new one), so episodes end off the 1000 grid
-    assert train_frames == sorted(set(train_frames)) and train_frames[-1] > stopped_at
+    # the interrupted episode is continued where it stood, so every episode still lasts its 1000 frames
+    assert train_frames == list(range(1000, final + 1, 1000)) and train_frames[-1] > stopped_at
     eval_frames = [int(r["frame"]) for r in rows(run_dir / "eval.csv")]
     assert eval_frames == sorted(set(eval_frames)) and eval_frames[-1] == final
     timing = [int(r["frame"]) for r in rows(run_dir / "timing.csv")]

@@ -9,10 +9,6 @@ TINY = ["task=cartpole_balance", "action_repeat=4", "num_seed_frames=1000", "bat
         "replay_buffer_size=5000", "progress_bar=false", "num_threads=1"]
 
 
-
-
-
-
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory, train_cmd):
     run_dir = tmp_path_factory.mktemp("runs") / "cartpole"

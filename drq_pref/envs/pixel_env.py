@@ -96,6 +96,37 @@ class PixelEnv:
         success_flag = self._success if self.source.has_success else None
         return TimeStep(step_type, reward, discount, self._observation(), action, success_flag)
 
+    def replay_episode(self, start_rng: Any, actions: np.ndarray, observation: np.ndarray) -> TimeStep:
+        """Put the simulator back where an unfinished episode stood, for an exact resume.
+
+        Resets from the RNG state the episode began with and repeats its actions unrendered: MuJoCo is
+        deterministic, so physics, warm starts and whatever a task keeps outside the physics (targets, step
+        counters) come back bit for bit, for any DMC or Meta-World task. The frames come from the replay buffer
+        (`observation`, the stacked frames the agent saw last); the RNG ends where it stood before the call.
+        """
+        now = self.get_rng_state()
+        self.source.set_rng_state(start_rng)
+        self.source.reset()
+        self._success = 0.0
+        reward, discount = 0.0, 1.0
+        for action in np.asarray(actions, np.float32):
+            reward, discount = 0.0, 1.0
+            for _ in range(self.action_repeat):
+                r, d, last, success = self.source.step(action)
+                reward += r * discount
+                discount *= d
+                if success is not None:
+                    self._success = max(self._success, success)
+                if last:
+                    raise RuntimeError("the replayed episode ended early: the simulator did not replay exactly")
+        self._frames.clear()
+        self._frames.extend(observation.reshape(self.frame_stack, -1, *observation.shape[1:]))
+        self.source.set_rng_state(now)
+        step_type = dm_env.StepType.MID if len(actions) else dm_env.StepType.FIRST
+        action = actions[-1] if len(actions) else np.zeros(self.source.action_dim, np.float32)
+        success_flag = self._success if self.source.has_success else None
+        return TimeStep(step_type, reward, discount, self._observation(), action, success_flag)
+
     def render(self, size: int = 256) -> np.ndarray:
         """An (H, W, 3) frame for videos, larger than what the agent sees."""
         return self.source.render(size)

@@ -1,0 +1,102 @@
+"""Exact resume: with deterministic=true, a run stopped (SIGTERM, mid-episode, mid-feedback schedule) and resumed
+writes the same eval.csv, feedback.csv and train.csv as the same run unbroken, and ends with the same weights."""
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+from cli_helpers import rows
+from hydra import compose, initialize_config_dir
+from test_methods import TINY
+
+from drq_pref.cli.train import CONFIG_DIR
+from drq_pref.preemption import RunStopped
+from drq_pref.trainer import Trainer
+
+# wall-clock columns are the only ones allowed to differ
+CLOCK = {"total_time", "fps", "reward_train_s", "relabel_s"}
+FRAMES = 2500
+POLICER = [*TINY, "reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1",
+           "cer.beta0=-1000", "deterministic=true", "num_eval_episodes=1", "eval_every_frames=800",
+           f"num_train_frames={FRAMES}"]
+
+
+def config(run_dir, *extra, method="policer"):
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        return compose("config", [*POLICER, f"method={method}", f"run_dir={run_dir}", *extra])
+
+
+class StopAt(Trainer):
+    """Sends itself SIGTERM after the step that reaches `frame`, as a cluster would before pre-emption."""
+
+    stop_frame = -1
+
+    def _train_step(self, time_step):
+        time_step = super()._train_step(time_step)
+        if self.frame == self.stop_frame:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return time_step
+
+
+def logs(run_dir):
+    out = {}
+    for name in ("eval.csv", "feedback.csv", "train.csv"):
+        out[name] = [{k: v for k, v in row.items() if k not in CLOCK} for row in rows(run_dir / name)]
+    return out
+
+
+def weights(trainer):
+    state = {**trainer.agent.state_dict()["critic"], **trainer.feedback.ensemble.members.state_dict()}
+    return {k: v.clone() for k, v in state.items()}
+
+
+@pytest.fixture(scope="module")
+def unbroken(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("unbroken")
+    trainer = Trainer(config(run_dir))
+    trainer.train()
+    return logs(run_dir), weights(trainer)
+
+
+def test_stopped_and_resumed_run_equals_the_unbroken_one(tmp_path, unbroken):
+    expected_logs, expected_weights = unbroken
+    run_dir = tmp_path / "stopped"
+    # before the seed frames end; mid-episode between the sessions; at an episode's end, before the second
+    # session; and just after that session and its forced CER reset
+    stops = [520, 1480, 2000, 2008]
+    for i, frame in enumerate(stops):
+        trainer = StopAt(config(run_dir, f"resume={str(i > 0).lower()}"))
+        trainer.stop_frame = frame
+        with pytest.raises(RunStopped):
+            trainer.train()
+        assert trainer.frame == frame
+    trainer = Trainer(config(run_dir, "resume=true"))
+    trainer.train()
+
+    got = logs(run_dir)
+    assert [int(r["frame"]) for r in got["feedback.csv"]] == [1000, 2000]
+    assert [int(r["reset"]) for r in got["feedback.csv"]] == [0, 1]
+    for name, expected in expected_logs.items():
+        assert got[name] == expected, name
+    final = weights(trainer)
+    assert final.keys() == expected_weights.keys()
+    for name, value in final.items():
+        assert torch.equal(value, expected_weights[name]), name
+
+
+def test_the_resumed_episode_is_the_interrupted_one(tmp_path):
+    """The replayed simulator gives the frame the agent saw next in the unbroken run, not a new episode."""
+    run_dir = tmp_path / "run"
+    trainer = StopAt(config(run_dir, "num_train_frames=800", "num_eval_episodes=0", method="drqv2"))
+    trainer.stop_frame = 400  # step 50 of a 125-step episode
+    with pytest.raises(RunStopped):
+        trainer.train()
+    env, replay = trainer.train_env, trainer.replay
+    resumed = Trainer(config(run_dir, "num_train_frames=800", "num_eval_episodes=0", "resume=true",
+                               method="drqv2"))
+    time_step = resumed._continue_or_begin_episode()
+    assert not time_step.first() and resumed.stats.length == 50
+    assert np.array_equal(time_step.observation, replay.observations(np.array(replay.total - 1)))
+    action = np.full(env.action_spec().shape, 0.3, np.float32)
+    assert np.array_equal(resumed.train_env.step(action).observation, env.step(action).observation)
