@@ -9,6 +9,23 @@ TRAIN_FIELDS = ("frame", "step", "episode", "episode_return", "episode_length", 
                 "buffer_size", "critic_loss", "actor_loss", "actor_q", "batch_reward")
 EVAL_FIELDS = ("frame", "step", "episode", "episode_return", "success", "episode_length", "total_time", "critic_q",
                "reward_overestimation")
+# columns that measure wall time: the only ones a resumed deterministic run may write differently
+CLOCK_FIELDS = frozenset({"total_time", "fps", "reward_train_s", "relabel_s"})
+RESULT_LOGS = ("eval.csv", "feedback.csv", "train.csv")
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def clockless_logs(run_dir: Path) -> dict[str, list[dict[str, str]]]:
+    """A run's result logs without their wall-time columns: equal for a run stopped and resumed and the same
+    run unbroken (deterministic=true, same machine and thread count)."""
+    return {name: [{k: v for k, v in row.items() if k not in CLOCK_FIELDS} for row in read_rows(run_dir / name)]
+            for name in RESULT_LOGS}
 
 
 class CSVLog:

@@ -1,22 +1,25 @@
-"""Kill test (issue 6, item 2): SIGKILL a tiny policer run at random moments, resume it each time, and check
-that it finishes with every feedback session exactly once, the exact label count, and logs without duplicate
-or missing rows.
+"""Kill test (issue 6, items 1 and 2): SIGKILL a tiny policer run at random moments, resume it each time, and
+check that it finishes with every feedback session exactly once, the exact label count, and logs without
+duplicate or missing rows; then that its logs equal those of the same run never interrupted (deterministic=true;
+wall-time columns aside).
 
 Kills land at random times, and some are aimed: while a checkpoint is being written (`checkpoint.tmp/` exists)
-and inside a feedback session (between a session's start and its feedback.csv row).
+and inside a feedback session (between a session's start and its feedback.csv row). `--sigterms` more stops
+are SIGTERM at random moments (the run checkpoints mid-episode and exits 143).
 
     python scripts/kill_test.py --kills 12 --out docs/results/kill_test.json
 """
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import random
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from drq_pref.logs import clockless_logs, read_rows as rows
 
 FRAMES, EVERY, QUERIES, MAX_FEEDBACK, SEED_FRAMES = 6000, 1000, 4, 16, 1000
 RUN = ["task=cartpole_balance", "method=policer", "action_repeat=4", f"num_seed_frames={SEED_FRAMES}",
@@ -26,14 +29,7 @@ RUN = ["task=cartpole_balance", "method=policer", "action_repeat=4", f"num_seed_
        f"feedback.queries_per_session={QUERIES}", f"feedback.max_feedback={MAX_FEEDBACK}", "feedback.segment=10",
        "reward.ensemble_size=2", "reward.hidden_dim=16", "reward.epochs=2", "reward.aug_ratio=2",
        "reward.time_shift=1", "reward.time_crop=1", "sampler.pool_scale=2", "sampler.query_buffer_episodes=3",
-       "cer.beta0=-1000"]
-
-
-def rows(path: Path) -> list[dict[str, str]]:
-    if not path.exists():
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+       "cer.beta0=-1000", "deterministic=true"]
 
 
 def start(run_dir: Path) -> subprocess.Popen:
@@ -45,7 +41,7 @@ def start(run_dir: Path) -> subprocess.Popen:
 
 def kill_when(proc: subprocess.Popen, run_dir: Path, aim: str, rng: random.Random) -> str:
     """SIGKILL `proc` at a moment of the kind `aim`; returns what it hit ('finished' if the run ended first)."""
-    deadline = time.time() + (rng.uniform(2, 20) if aim == "random" else 120)
+    deadline = time.time() + (rng.uniform(2, 20) if aim in ("random", "sigterm") else 120)
     session_frames = [SEED_FRAMES + k * EVERY for k in range(MAX_FEEDBACK // QUERIES)]
     while proc.poll() is None:
         if aim == "checkpoint" and (run_dir / "checkpoint.tmp").exists():
@@ -62,6 +58,12 @@ def kill_when(proc: subprocess.Popen, run_dir: Path, aim: str, rng: random.Rando
         time.sleep(0.005)
     if proc.poll() is not None:
         return "finished"
+    if aim == "sigterm":
+        proc.terminate()
+        _, err = proc.communicate()
+        if proc.returncode not in (0, 143):
+            raise SystemExit(f"SIGTERM did not stop the run cleanly (exit {proc.returncode}): {err[-2000:]}")
+        return aim if proc.returncode == 143 else "finished"
     proc.kill()
     proc.wait()
     return aim
@@ -94,19 +96,25 @@ def check(run_dir: Path) -> dict[str, object]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--kills", type=int, default=12)
+    parser.add_argument("--sigterms", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--run-dir", type=Path, default=Path("runs/kill_test"))
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     rng = random.Random(args.seed)
-    if args.run_dir.exists():
-        import shutil
+    reference = args.run_dir.with_name(args.run_dir.name + "_unbroken")
+    import shutil
 
-        shutil.rmtree(args.run_dir)
-    aims = ["checkpoint", "session", *["random"] * max(args.kills - 2, 0)]
+    for path in (args.run_dir, reference):
+        shutil.rmtree(path, ignore_errors=True)
+    unbroken = start(reference)
+    _, err = unbroken.communicate()
+    if unbroken.returncode != 0:
+        raise SystemExit(f"the unbroken reference run failed: {err[-2000:]}")
+    aims = ["checkpoint", "session", *["random"] * max(args.kills - 2, 0), *["sigterm"] * args.sigterms]
     rng.shuffle(aims)
     hits: list[str] = []
-    while len([h for h in hits if h != "finished"]) < args.kills:
+    while len([h for h in hits if h != "finished"]) < len(aims):
         proc = start(args.run_dir)
         hit = kill_when(proc, args.run_dir, aims[len(hits) % len(aims)], rng)
         hits.append(hit)
@@ -122,8 +130,14 @@ def main() -> None:
         _, err = proc.communicate()
         if proc.returncode != 0:
             raise SystemExit(f"the final resume failed: {err[-2000:]}")
-    result = {"kills": [h for h in hits if h != "finished"], **check(args.run_dir),
+    result = {"kills": [h for h in hits if h not in ("finished", "sigterm")],
+              "sigterms": hits.count("sigterm"), **check(args.run_dir),
               "resumes": json.loads((args.run_dir / "run_info.json").read_text())["resumes"]}
+    got, expected = clockless_logs(args.run_dir), clockless_logs(reference)
+    result["equal_to_unbroken"] = {name: got[name] == expected[name] for name in expected}
+    result["rows_compared"] = {name: len(rows) for name, rows in expected.items()}
+    if not all(result["equal_to_unbroken"].values()):
+        result["problems"].append("logs differ from the unbroken run's")
     print(json.dumps(result, indent=1))
     if args.out:
         args.out.write_text(json.dumps(result, indent=1))

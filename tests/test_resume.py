@@ -6,16 +6,14 @@ import signal
 import numpy as np
 import pytest
 import torch
-from cli_helpers import rows
 from hydra import compose, initialize_config_dir
 from test_methods import TINY
 
 from drq_pref.cli.train import CONFIG_DIR
+from drq_pref.logs import clockless_logs
 from drq_pref.preemption import RunStopped
 from drq_pref.trainer import Trainer
 
-# wall-clock columns are the only ones allowed to differ
-CLOCK = {"total_time", "fps", "reward_train_s", "relabel_s"}
 FRAMES = 2500
 POLICER = [*TINY, "reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1",
            "cer.beta0=-1000", "deterministic=true", "num_eval_episodes=1", "eval_every_frames=800",
@@ -39,13 +37,6 @@ class StopAt(Trainer):
         return time_step
 
 
-def logs(run_dir):
-    out = {}
-    for name in ("eval.csv", "feedback.csv", "train.csv"):
-        out[name] = [{k: v for k, v in row.items() if k not in CLOCK} for row in rows(run_dir / name)]
-    return out
-
-
 def weights(trainer):
     state = {**trainer.agent.state_dict()["critic"], **trainer.feedback.ensemble.members.state_dict()}
     return {k: v.clone() for k, v in state.items()}
@@ -56,7 +47,7 @@ def unbroken(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("unbroken")
     trainer = Trainer(config(run_dir))
     trainer.train()
-    return logs(run_dir), weights(trainer)
+    return clockless_logs(run_dir), weights(trainer)
 
 
 def test_stopped_and_resumed_run_equals_the_unbroken_one(tmp_path, unbroken):
@@ -74,7 +65,7 @@ def test_stopped_and_resumed_run_equals_the_unbroken_one(tmp_path, unbroken):
     trainer = Trainer(config(run_dir, "resume=true"))
     trainer.train()
 
-    got = logs(run_dir)
+    got = clockless_logs(run_dir)
     assert [int(r["frame"]) for r in got["feedback.csv"]] == [1000, 2000]
     assert [int(r["reset"]) for r in got["feedback.csv"]] == [0, 1]
     for name, expected in expected_logs.items():
