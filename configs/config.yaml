@@ -55,7 +55,17 @@ sampler:
   pool_scale: 10           # L: candidates per query
   query_buffer_episodes: 20
 teacher:
-  name: oracle             # oracle | mistake | noisy | skip | myopic | equal (B-Pref)
+  name: oracle             # oracle | mistake | noisy | skip | myopic | equal (B-Pref) | human (a browser page)
+  human:                   # teacher=human (drq_pref/human/): people label clips while training waits
+    serve: true            # start the label service in the trainer; false: run `drq-pref-label RUN_DIR` yourself
+    host: 127.0.0.1        # any other address requires a token
+    port: 8765             # 0 picks a free port
+    token: null            # null: none on loopback, a random one elsewhere (printed in the page's address)
+    clip_size: 256         # pixels of one view in the clips people see (re-rendered from simulator states)
+    render_quality: paper
+    fps: 20                # a 50-step segment plays in 2.5 s, as in the paper's human study
+    poll_seconds: 0.5
+    criteria: [Prefer the clip that does the task better., "If both do it equally well (or badly), choose equal."]
 cer:
   enabled: false
   beta0: 25

@@ -7,6 +7,7 @@ A method is a choice of parts: the sampler, the teacher, whether CER runs, the t
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -14,13 +15,13 @@ import numpy as np
 from drq_pref.agent import DrQV2Agent
 from drq_pref.cer import CER
 from drq_pref.errors import DrqPrefError, require_int
-from drq_pref.preferences import PreferenceStore, read_true_returns
+from drq_pref.preferences import PreferenceStore
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
 from drq_pref.reward_learning import relabel, train_reward
 from drq_pref.samplers import SamplerContext, candidate_pool, get_sampler, policy_loglik
 from drq_pref.surf import SemiSupervised
-from drq_pref.teachers import ScriptedTeacher
+from drq_pref.teachers import Question, ScriptedTeacher
 from drq_pref.timing import PhaseTimer
 
 FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
@@ -49,14 +50,26 @@ def check_feedback_config(cfg: Any) -> None:
     if sp.query_buffer_episodes < 1:
         raise DrqPrefError(f"sampler.query_buffer_episodes must be >= 1, got {sp.query_buffer_episodes}")
     get_sampler(sp.name)
-    ScriptedTeacher.preset(cfg.teacher.name)
+    if cfg.teacher.name != "human":
+        ScriptedTeacher.preset(cfg.teacher.name)  # an unknown name stops here, with the valid ones
+
+
+def make_teacher(cfg: Any, seed: int, run_dir: Path | None) -> Any:
+    """B-Pref's scripted teachers by name, or `human`: people labelling in a browser (drq_pref/human/)."""
+    if cfg.teacher.name == "human":
+        if run_dir is None:
+            raise DrqPrefError("teacher=human needs a run directory for its label store")
+        from drq_pref.human.teacher import HumanTeacher
+
+        return HumanTeacher(cfg, run_dir)
+    return ScriptedTeacher.preset(cfg.teacher.name, seed=seed)
 
 
 class Feedback:
     """Everything preference learning adds to a DrQ-v2 run."""
 
     def __init__(self, cfg: Any, buffer: ReplayBuffer, agent: DrQV2Agent, seed: int,
-                 timer: PhaseTimer | None = None):
+                 timer: PhaseTimer | None = None, run_dir: Path | None = None):
         check_feedback_config(cfg)
         self.cfg, self.buffer, self.agent = cfg, buffer, agent
         self.timer = timer or PhaseTimer()
@@ -65,7 +78,7 @@ class Feedback:
         self.ensemble = RewardEnsemble(obs_shape, agent.action_dim, agent.device, rw.ensemble_size, rw.lr,
                                        rw.hidden_dim, agent.precision, agent.channels_last)
         self.store = PreferenceStore(cfg.feedback.segment, rw.time_shift)
-        self.teacher = ScriptedTeacher.preset(cfg.teacher.name, seed=seed)
+        self.teacher = make_teacher(cfg, seed, run_dir)
         self.sample = get_sampler(cfg.sampler.name)
         self.cer: CER | None = None
         if cfg.cer.enabled:
@@ -108,24 +121,27 @@ class Feedback:
         ctx = SamplerContext(self.buffer, self.agent, self.ensemble, step, self.rng, cfg.feedback.segment,
                              cfg.reward.time_shift, cfg.sampler.query_buffer_episodes, cfg.sampler.pool_scale,
                              cfg.sampler.alpha)
+        segment = cfg.feedback.segment
         with self.timer.phase("sampling"):
             query = self.sample(ctx, num_queries)
-            segment = cfg.feedback.segment
             uniform_draw = self.rng.choice(query.pool, size=min(2 * num_queries, len(query.pool)), replace=False)
-            chosen = np.concatenate([query.starts_1, query.starts_2])
-            query_ll = policy_loglik(self.agent, self.buffer, chosen, segment, step).mean()
-            uniform_ll = policy_loglik(self.agent, self.buffer, uniform_draw, segment, step).mean()
 
         with self.timer.phase("labelling"):
-            self.teacher.set_margin(mean_return, segment, episode_length)
-            labels = self.teacher.label(read_true_returns(self.buffer, query.starts_1, segment),
-                                        read_true_returns(self.buffer, query.starts_2, segment))
-            self.store.add(query.starts_1[labels.kept], query.starts_2[labels.kept], labels.targets)
+            # a human session resumed after a stop answers the pairs it published then, not a new draw
+            starts_1, starts_2, labels = self.teacher.answer(Question(
+                self.buffer, query.starts_1, query.starts_2, segment, self.sessions + 1, frame, mean_return,
+                episode_length))
+            self.store.add(starts_1[labels.kept], starts_2[labels.kept], labels.targets)
             if self.ssl is not None:  # SURF's unlabelled pairs: μ per query, uniform from the query buffer
                 pool = candidate_pool(ctx, 2 * self.ssl.ratio * num_queries)
                 half = len(pool) // 2
                 self.ssl.unlabeled.add(pool[:half], pool[half:], np.full(half, np.nan, np.float32))
             self.labels_total += num_queries  # a skipped query still costs the teacher's attention
+
+        with self.timer.phase("sampling"):
+            chosen = np.concatenate([starts_1, starts_2])
+            query_ll = policy_loglik(self.agent, self.buffer, chosen, segment, step).mean()
+            uniform_ll = policy_loglik(self.agent, self.buffer, uniform_draw, segment, step).mean()
 
         q_max = self.cer.q_max if self.cer is not None else float("nan")
         threshold = self.cer.threshold if self.cer is not None else float("nan")
@@ -167,7 +183,7 @@ class Feedback:
         return {"ensemble": self.ensemble.state_dict(), "store": self.store.state_dict(),
                 "unlabeled": self.ssl.unlabeled.state_dict() if self.ssl is not None else None,
                 "cer": self.cer.state_dict() if self.cer is not None else None,
-                "teacher_rng": self.teacher.rng.bit_generator.state, "rng": self.rng.bit_generator.state,
+                "teacher": self.teacher.state_dict(), "rng": self.rng.bit_generator.state,
                 "sessions": self.sessions, "labels_total": self.labels_total,
                 "last_session_frame": self.last_session_frame}
 
@@ -178,7 +194,7 @@ class Feedback:
             self.ssl.unlabeled.load_state_dict(state["unlabeled"])
         if self.cer is not None and state["cer"] is not None:
             self.cer.load_state_dict(state["cer"])
-        self.teacher.rng.bit_generator.state = state["teacher_rng"]
+        self.teacher.load_state_dict(state["teacher"] if "teacher" in state else {"rng": state["teacher_rng"]})
         self.rng.bit_generator.state = state["rng"]
         self.sessions, self.labels_total = state["sessions"], state["labels_total"]
         self.last_session_frame = state["last_session_frame"]

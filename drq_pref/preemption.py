@@ -24,6 +24,11 @@ class RunStopped(Exception):
                          f"continue with the same command and resume=true")
 
 
+class LabellingStopped(Exception):
+    """A stop signal arrived while people were labelling: their answers so far are in the label store, and the
+    checkpoint written as the session began is where a resume picks the session up again."""
+
+
 class StopRequests:
     """While active, records the first stop signal instead of dying on it."""
 

@@ -49,6 +49,9 @@ class ReplayBuffer:
         self.committed = 0
         self.auto_commit = True  # true-reward training: every step is final when added
         self.episode_starts: list[int] = []  # absolute index of each episode's first step
+        # the simulator state of each step, to re-render clips for people at their size (made at the first add)
+        self.physics: np.ndarray | None = None
+        self.scenes: dict[int, np.ndarray] = {}  # episode start -> the model fields its reset set
         self.rng = np.random.default_rng(seed)
 
     # ------------------------------------------------------------------ writing
@@ -65,10 +68,16 @@ class ReplayBuffer:
         self.step_in_episode[row] = step
         self.valid[row] = False
         self._last[row] = time_step.last()
+        if time_step.physics is not None:
+            if self.physics is None:
+                self.physics = np.zeros((self.capacity, len(time_step.physics)), np.float64)
+            self.physics[row] = time_step.physics
         if step >= self.nstep:
             self.valid[(t - self.nstep) % self.capacity] = True
         if step == 0:
             self.episode_starts.append(t)
+            if time_step.scene is not None:
+                self.scenes[t] = time_step.scene
             self.prune_episode_starts()
         self.total += 1
         if self.auto_commit:
@@ -111,7 +120,7 @@ class ReplayBuffer:
     @property
     def nbytes(self) -> int:
         arrays = (self.frames, self.actions, self.rewards, self.true_rewards, self.discounts, self.step_in_episode,
-                  self.valid, self._last)
+                  self.valid, self._last, *(() if self.physics is None else (self.physics,)))
         return int(sum(a.nbytes for a in arrays))
 
     def stack_indices(self, index: np.ndarray) -> np.ndarray:
@@ -170,7 +179,11 @@ class ReplayBuffer:
     def prune_episode_starts(self) -> None:
         """Forget starts of evicted episodes (keeps the list as long as the buffer holds episodes)."""
         while len(self.episode_starts) > 1 and self.episode_starts[1] <= self.oldest:
-            self.episode_starts.pop(0)
+            self.scenes.pop(self.episode_starts.pop(0), None)
+
+    def episode_start(self, index: int) -> int:
+        """Absolute index of the first step of the episode that step `index` belongs to."""
+        return int(index - self.step_in_episode[index % self.capacity])
 
     def segment(self, start: int, length: int) -> dict[str, np.ndarray]:
         """`length` consecutive transitions from absolute index `start`: stacked obs, actions, true rewards."""
@@ -202,8 +215,12 @@ class ReplayBuffer:
             "step_in_episode": self.step_in_episode[:n],
             "valid": self.valid[:n],
         }
+        if self.physics is not None:
+            arrays["physics"] = self.physics[:n]
+        if self.scenes:
+            arrays["scenes"] = np.stack(list(self.scenes.values()))
         state = {"total": self.total, "committed": self.committed, "capacity": self.capacity,
-                 "rng": self.rng.bit_generator.state}
+                 "rng": self.rng.bit_generator.state, "scene_starts": list(self.scenes)}
         return state, arrays
 
     def load_state_dict(self, state: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
@@ -211,6 +228,11 @@ class ReplayBuffer:
             raise DrqPrefError(
                 f"checkpoint replay capacity {state['capacity']} differs from replay_buffer_size {self.capacity}"
             )
+        arrays = dict(arrays)
+        scenes = arrays.pop("scenes", np.zeros((0, 0)))
+        self.scenes = dict(zip(state.get("scene_starts", []), scenes))
+        if "physics" in arrays and self.physics is None:
+            self.physics = np.zeros((self.capacity, arrays["physics"].shape[1]), np.float64)
         for name, value in arrays.items():
             getattr(self, name)[: len(value)] = value
         self.total = int(state["total"])

@@ -5,11 +5,14 @@ Order of operations (B-Pref's): skip → equal mask → myopic weighting → rat
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from drq_pref.errors import DrqPrefError
+from drq_pref.preferences import read_true_returns
+from drq_pref.replay import ReplayBuffer
 
 # (beta, gamma, eps_mistake, eps_skip, eps_equal), B-Pref's six teachers.
 PRESETS: dict[str, tuple[float, float, float, float, float]] = {
@@ -28,7 +31,22 @@ class Labels(NamedTuple):
     skipped: np.ndarray  # indices of the pairs the teacher declined
 
 
+@dataclass
+class Question:
+    """What a feedback session asks its teacher: which of each pair of segments is better."""
+
+    buffer: ReplayBuffer
+    starts_1: np.ndarray
+    starts_2: np.ndarray
+    segment: int
+    session: int  # 1, 2, ...
+    frame: int
+    mean_return: float  # of recent episodes, for the scripted teacher's margins
+    episode_length: int
+
+
 class ScriptedTeacher:
+    waits_for_people = False
     def __init__(self, beta: float = -1.0, gamma: float = 1.0, eps_mistake: float = 0.0, eps_skip: float = 0.0,
                  eps_equal: float = 0.0, seed: int = 0):
         if not 0.0 < gamma <= 1.0:
@@ -53,6 +71,23 @@ class ScriptedTeacher:
         margin = mean_episode_return * segment / episode_length
         self.thres_skip = margin * self.eps_skip
         self.thres_equal = margin * self.eps_equal
+
+    def answer(self, question: Question) -> tuple[np.ndarray, np.ndarray, Labels]:
+        """The pairs as asked, and their labels from the true rewards of the segments."""
+        q = question
+        self.set_margin(q.mean_return, q.segment, q.episode_length)
+        labels = self.label(read_true_returns(q.buffer, q.starts_1, q.segment),
+                            read_true_returns(q.buffer, q.starts_2, q.segment))
+        return q.starts_1, q.starts_2, labels
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rng"]
+
+    def close(self) -> None:
+        pass
 
     def label(self, rewards_1: np.ndarray, rewards_2: np.ndarray) -> Labels:
         """Labels for pairs of true-reward sequences, each (pairs, steps)."""

@@ -24,7 +24,7 @@ from drq_pref.errors import DrqPrefError
 from drq_pref.feedback import FEEDBACK_FIELDS, Feedback
 from drq_pref.guards import DIVERGENCE_FIELDS, DivergenceGuard, Diverged
 from drq_pref.machine import cpu_name
-from drq_pref.preemption import RunStopped, StopRequests
+from drq_pref.preemption import LabellingStopped, RunStopped, StopRequests
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, TensorBoard, progress_bar
 from drq_pref.replay import ReplayBuffer
 from drq_pref.timing import TIMING_FIELDS, PhaseTimer
@@ -150,7 +150,7 @@ class Trainer:
         self.feedback: Feedback | None = None
         if cfg.reward.learned:
             self.replay.auto_commit = False  # a step becomes sampleable once its predicted reward is in
-            self.feedback = Feedback(cfg, self.replay, self.agent, cfg.seed, self.timer)
+            self.feedback = Feedback(cfg, self.replay, self.agent, cfg.seed, self.timer, self.run_dir)
         # one agent step's reward is bounded by the environment's, or by the ensemble's tanh
         reward_bound = 1.0 if cfg.reward.learned else self.train_env.max_step_reward
         self.guard = DivergenceGuard(cfg.guard.q_margin * reward_bound / (1 - cfg.discount),
@@ -371,6 +371,8 @@ class Trainer:
         return self.replay.transitions(index)
 
     def feedback_session(self) -> None:
+        if self.feedback.teacher.waits_for_people and self.frame != self.last_checkpoint_frame:
+            self.save_checkpoint()  # people may take a while, and a stop while they label resumes from here
         mean_return = float(np.mean(self.recent_returns)) if self.recent_returns else 0.0
         row = self.feedback.session(self.frame, self.step, mean_return, self.last_episode_length or 1)
         self.feedback_log.write(row)
@@ -431,12 +433,16 @@ class Trainer:
         self.last_eval: dict[str, Any] = {}
         time_step = self._continue_or_begin_episode()
         with StopRequests() as stop:
+            if self.feedback is not None:
+                self.feedback.teacher.should_stop = lambda: stop.signum is not None
             while self.frame < cfg.num_train_frames and stop.signum is None:
                 evaluated = self.last_eval
                 try:
                     time_step = self._train_step(time_step)
                 except Diverged as event:
                     time_step = self._on_divergence(event)
+                except LabellingStopped:
+                    break  # the checkpoint written as the session began is where a resume picks it up
                 bar.update(self.frame - bar.n)
                 if self.last_eval is not evaluated:  # only after an evaluation, not on every step
                     bar.set_postfix(eval_return=f"{self.last_eval['episode_return']:.1f}", refresh=False)
@@ -487,3 +493,5 @@ class Trainer:
         self.train_log.close()
         self.eval_log.close()
         self.tb.close()
+        if self.feedback is not None:
+            self.feedback.teacher.close()

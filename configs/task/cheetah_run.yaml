@@ -10,3 +10,9 @@ reward: {epochs: 20, time_shift: 5, time_crop: 5, semi_supervised: {ratio: 5, we
 cer: {max_replay_ratio: 4}
 # Paper Table 15: wall-clock hours for the full budget on an RTX 4090 + i9-13900KF.
 paper_wallclock_hours: {drqv2: 2.53, pebble: 3.21, surf: 4.36, qpa: 3.28, policer: 4.68}
+# What people labelling clips are asked to judge, in priority order.
+teacher:
+  human:
+    criteria:
+      - Prefer the cheetah that runs forward (to the right) faster.
+      - At similar speed, prefer a running gait over flipping, sliding on its back or hopping in place.

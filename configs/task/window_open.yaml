@@ -10,3 +10,11 @@ reward: {epochs: 40, time_shift: 2, time_crop: 2, semi_supervised: {ratio: 10, w
 cer: {max_replay_ratio: 2}
 # Paper Table 15: wall-clock hours for the full budget on an RTX 4090 + i9-13900KF.
 paper_wallclock_hours: {drqv2: 7.24, pebble: 8.77, surf: 11.45, qpa: 8.22, policer: 9.35}
+# What people labelling clips are asked to judge, in priority order (after the paper's human study, D.6).
+# The clips show the corner view above the top-down view.
+teacher:
+  human:
+    criteria:
+      - While the window is still closed, prefer the arm whose gripper gets nearer to the handle.
+      - Once the handle is touched, prefer sliding it to the left until the window is fully open (corner view).
+      - All along, prefer smooth, direct motion over jitter and detours.

@@ -5,7 +5,7 @@ from typing import Any
 
 import numpy as np
 
-from drq_pref.envs.rendering import FAST_OFF_FLAGS
+from drq_pref.envs.rendering import FAST_OFF_FLAGS, scene_state, set_scene
 
 
 def dmc_task_names() -> dict[str, tuple[str, str]]:
@@ -57,6 +57,19 @@ class DMCSource:
 
             camera = self._cameras[size] = Camera(self._env.physics, size, size, self.camera_id)
         return camera.render(render_flag_overrides=self._flags)
+
+    def physics_state(self) -> np.ndarray:
+        return self._env.physics.get_state().copy()
+
+    def scene_state(self) -> np.ndarray:
+        return scene_state(self._env.physics.model.ptr)
+
+    def render_state(self, state: np.ndarray, scene: np.ndarray, size: int) -> np.ndarray:
+        physics = self._env.physics
+        set_scene(physics.model.ptr, scene)
+        with physics.reset_context():  # sets the state, then mj_forward so positions of bodies follow
+            physics.set_state(state)
+        return self.render(size)
 
     def get_rng_state(self) -> Any:
         return self._env.task.random.get_state()

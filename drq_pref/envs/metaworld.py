@@ -7,9 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from drq_pref.envs.rendering import FAST_OFF_FLAGS
+from drq_pref.envs.rendering import FAST_OFF_FLAGS, scene_state, set_scene
 
 CAMERA = "corner4"
+TOP_CAMERA = "topview"  # the second view of the paper's human study (Appendix D.6)
 
 
 def metaworld_task_names() -> list[str]:
@@ -71,10 +72,27 @@ class MetaWorldSource:
         # Time limit only: the episode is truncated, not terminated, so the discount stays 1.
         return float(reward), 1.0, self._t >= self.max_steps, float(info["success"])
 
-    def render(self, size: int | None = None) -> np.ndarray:
+    def render(self, size: int | None = None, camera: str = CAMERA) -> np.ndarray:
         renderer = self._renderer(size or self.image_size)
-        renderer.update_scene(self._env.data, camera=CAMERA)
+        renderer.update_scene(self._env.data, camera=camera)
         return renderer.render()
+
+    def physics_state(self) -> np.ndarray:
+        data = self._env.data
+        return np.concatenate([data.qpos, data.qvel, data.mocap_pos.ravel(), data.mocap_quat.ravel()])
+
+    def scene_state(self) -> np.ndarray:
+        return scene_state(self._env.model)
+
+    def render_state(self, state: np.ndarray, scene: np.ndarray, size: int) -> np.ndarray:
+        data, model = self._env.data, self._env.model
+        set_scene(model, scene)
+        sizes = np.cumsum([model.nq, model.nv, data.mocap_pos.size])
+        qpos, qvel, mocap_pos, mocap_quat = np.split(np.asarray(state, np.float64), sizes)
+        data.qpos[:], data.qvel[:] = qpos, qvel
+        data.mocap_pos[:], data.mocap_quat[:] = mocap_pos.reshape(-1, 3), mocap_quat.reshape(-1, 4)
+        self._mujoco.mj_forward(model, data)
+        return np.concatenate([self.render(size, CAMERA), self.render(size, TOP_CAMERA)], axis=0)
 
     def get_rng_state(self) -> Any:
         return self._env.np_random.bit_generator.state

@@ -25,6 +25,9 @@ class FrameSource(Protocol):
     def reset(self) -> None: ...
     def step(self, action: np.ndarray) -> tuple[float, float, bool, float | None]: ...
     def render(self, size: int | None = None) -> np.ndarray: ...
+    def physics_state(self) -> np.ndarray: ...
+    def scene_state(self) -> np.ndarray: ...
+    def render_state(self, state: np.ndarray, scene: np.ndarray, size: int) -> np.ndarray: ...
     def get_rng_state(self) -> Any: ...
     def set_rng_state(self, state: Any) -> None: ...
     def close(self) -> None: ...
@@ -78,7 +81,8 @@ class PixelEnv:
         self._success = 0.0
         action = np.zeros(self.source.action_dim, np.float32)
         success = 0.0 if self.source.has_success else None
-        return TimeStep(dm_env.StepType.FIRST, 0.0, 1.0, self._observation(), action, success)
+        return TimeStep(dm_env.StepType.FIRST, 0.0, 1.0, self._observation(), action, success,
+                        self.source.physics_state(), self.source.scene_state())
 
     def step(self, action: np.ndarray) -> TimeStep:
         action = np.asarray(action, dtype=np.float32)
@@ -94,7 +98,8 @@ class PixelEnv:
         self._frames.append(self._frame())
         step_type = dm_env.StepType.LAST if last else dm_env.StepType.MID
         success_flag = self._success if self.source.has_success else None
-        return TimeStep(step_type, reward, discount, self._observation(), action, success_flag)
+        return TimeStep(step_type, reward, discount, self._observation(), action, success_flag,
+                        self.source.physics_state())
 
     def replay_episode(self, start_rng: Any, actions: np.ndarray, observation: np.ndarray) -> TimeStep:
         """Put the simulator back where an unfinished episode stood, for an exact resume.
@@ -125,11 +130,18 @@ class PixelEnv:
         step_type = dm_env.StepType.MID if len(actions) else dm_env.StepType.FIRST
         action = actions[-1] if len(actions) else np.zeros(self.source.action_dim, np.float32)
         success_flag = self._success if self.source.has_success else None
-        return TimeStep(step_type, reward, discount, self._observation(), action, success_flag)
+        return TimeStep(step_type, reward, discount, self._observation(), action, success_flag,
+                        self.source.physics_state())
 
     def render(self, size: int = 256) -> np.ndarray:
         """An (H, W, 3) frame for videos, larger than what the agent sees."""
         return self.source.render(size)
+
+    def render_state(self, state: np.ndarray, scene: np.ndarray, size: int = 256) -> np.ndarray:
+        """An (H, W, 3) frame of a stored step (its physics and its episode's scene), at a size people can
+        judge (labelling clips). Meta-World shows two views stacked, corner above top-down, as the paper's
+        human study did."""
+        return self.source.render_state(state, scene, size)
 
     def get_rng_state(self) -> Any:
         return self.source.get_rng_state()

@@ -8,6 +8,8 @@ from __future__ import annotations
 import ctypes.util
 import os
 
+import numpy as np
+
 from drq_pref.errors import DrqPrefError
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -72,3 +74,24 @@ def check_gl() -> None:
             f"could not start {backend} rendering ({type(exc).__name__}: {str(exc) or 'no message'}); {hint}"
         ) from None
     _checked = True
+
+
+# Model fields a task may change when it starts an episode (Meta-World moves the window body and the goal
+# site, DMC's reacher moves and resizes its target): with the per-step physics state they pin down a frame.
+SCENE_FIELDS = ("body_pos", "body_quat", "geom_pos", "geom_quat", "geom_size", "geom_rgba", "site_pos",
+                "site_quat", "site_size", "site_rgba")
+
+
+def scene_state(model) -> np.ndarray:
+    """The episode's scene, flat: what `set_scene` needs to re-render its steps in another env."""
+    return np.concatenate([np.asarray(getattr(model, name), np.float64).ravel() for name in SCENE_FIELDS])
+
+
+def set_scene(model, scene: np.ndarray) -> None:
+    offset = 0
+    for name in SCENE_FIELDS:
+        field = getattr(model, name)
+        field[...] = np.asarray(scene[offset:offset + field.size]).reshape(field.shape)
+        offset += field.size
+    if offset != len(scene):
+        raise ValueError(f"a scene of {len(scene)} numbers does not fit this model ({offset})")

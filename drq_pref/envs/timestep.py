@@ -14,6 +14,8 @@ class TimeStep(NamedTuple):
     observation: np.ndarray  # uint8, (3 * frame_stack, H, W)
     action: np.ndarray  # the action that led here; zeros on the first step
     success: Optional[float] = None  # Meta-World only: max of the per-step flag so far this episode
+    physics: Optional[np.ndarray] = None  # the simulator state after this step, to re-render it for people
+    scene: Optional[np.ndarray] = None  # first steps only: the model fields the episode's start set (rendering.py)
 
     def first(self) -> bool:
         return self.step_type == dm_env.StepType.FIRST

@@ -1,0 +1,36 @@
+"""Clips people can judge: a segment re-rendered from its stored simulator states at a human size, not the
+agent's 84x84 frames blown up. A clip is one JPEG filmstrip (frames side by side), so the page can play two
+clips in lockstep from one timer and needs no video codec."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from drq_pref.envs import PixelEnv
+from drq_pref.errors import DrqPrefError
+from drq_pref.replay import ReplayBuffer
+
+
+def render_clip(env: PixelEnv, buffer: ReplayBuffer, start: int, length: int, size: int) -> np.ndarray:
+    """(length, H, W, 3): the state each of the segment's `length` actions led to."""
+    if buffer.physics is None:
+        raise DrqPrefError("the replay buffer holds no simulator states to render clips from")
+    scene = buffer.scenes.get(buffer.episode_start(start))
+    if scene is None:
+        raise DrqPrefError(f"the episode of segment {start} is no longer held in the replay buffer")
+    rows = np.arange(start + 1, start + length + 1) % buffer.capacity
+    return np.stack([env.render_state(buffer.physics[row], scene, size) for row in rows])
+
+
+def write_filmstrip(frames: np.ndarray, path: Path, quality: int = 88) -> None:
+    """Frames left to right in one JPEG, written to a temporary name and renamed: never half a file."""
+    strip = np.concatenate(list(frames), axis=1)
+    ok, data = cv2.imencode(".jpg", cv2.cvtColor(strip, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise DrqPrefError(f"could not encode clip {path}")
+    tmp = path.with_suffix(".tmp")
+    tmp.write_bytes(data.tobytes())
+    os.replace(tmp, path)

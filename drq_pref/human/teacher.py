@@ -1,0 +1,100 @@
+"""`teacher=human`: a feedback session's pairs go to people in a browser, and training waits for their answers.
+
+The session's clips are rendered, its pairs published to the run's label store, and the trainer polls the store
+until every pair has an answer; skipped pairs are left out, as a skipping teacher's are. A session that was
+published before the run stopped is found again on resume: its answered pairs are reused, only the open ones
+are waited for.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from drq_pref.envs import make_env
+from drq_pref.human.clips import render_clip, write_filmstrip
+from drq_pref.human.label_db import TARGETS, LabelDB
+from drq_pref.human.service import LabelService, label_dir
+from drq_pref.preemption import LabellingStopped
+from drq_pref.teachers import Labels, Question
+
+
+class HumanTeacher:
+    waits_for_people = True
+
+    def __init__(self, cfg: Any, run_dir: Path):
+        self.cfg, self.human = cfg, cfg.teacher.human
+        self.dir = label_dir(run_dir)
+        (self.dir / "clips").mkdir(parents=True, exist_ok=True)
+        self.db = LabelDB(self.dir / "labels.sqlite")
+        self.db.set_meta(task=cfg.task_name, method=cfg.method.name, fps=self.human.fps,
+                         segment=cfg.feedback.segment, max_feedback=cfg.feedback.max_feedback,
+                         criteria=json.dumps(list(self.human.criteria)))
+        self.service = (LabelService(run_dir, self.human.host, self.human.port, self.human.token).start()
+                        if self.human.serve else None)
+        self.should_stop: Callable[[], bool] = lambda: False
+        self._env = None  # made at the first session: a second simulator, only for rendering clips
+
+    @property
+    def url(self) -> str:
+        if self.service is not None:
+            return self.service.url
+        announced = self.dir / "service.json"
+        if announced.exists():
+            return json.loads(announced.read_text())["url"]
+        return f"the page of `drq-pref-label {self.dir.parent}` (not started yet)"
+
+    def _clips(self, question: Question) -> list[tuple[int, int, str, str]]:
+        if self._env is None:
+            self._env = make_env(self.cfg.task_name, self.cfg.seed, action_repeat=self.cfg.action_repeat,
+                                 frame_stack=self.cfg.frame_stack, image_size=self.cfg.image_size,
+                                 render_quality=self.human.render_quality)
+        pairs = []
+        for i, (a, b) in enumerate(zip(question.starts_1, question.starts_2)):
+            names = []
+            for side, start in ((1, a), (2, b)):
+                name = f"s{question.session:04d}_{i:03d}_{side}.jpg"
+                frames = render_clip(self._env, question.buffer, int(start), question.segment, self.human.clip_size)
+                write_filmstrip(frames, self.dir / "clips" / name)
+                names.append(name)
+            pairs.append((int(a), int(b), *names))
+        return pairs
+
+    def answer(self, question: Question) -> tuple[np.ndarray, np.ndarray, Labels]:
+        pairs = self.db.pairs(question.session)
+        if not pairs:  # a new session (a resumed one keeps the pairs it published)
+            pairs = self.db.publish(question.session, question.frame, self._clips(question))
+        waiting = -1
+        while True:
+            answers = self.db.answers(question.session)
+            if len(answers) >= len(pairs):
+                break
+            if len(pairs) - len(answers) != waiting:
+                waiting = len(pairs) - len(answers)
+                print(f"feedback session {question.session} (frame {question.frame}): waiting for {waiting} "
+                      f"labels at {self.url}", file=sys.stderr, flush=True)
+            if self.should_stop():
+                raise LabellingStopped
+            time.sleep(self.human.poll_seconds)
+        self.db.close_session(question.session)
+        kept = np.array([p.idx for p in pairs if answers[p.idx] != "skip"], np.int64)
+        skipped = np.array([p.idx for p in pairs if answers[p.idx] == "skip"], np.int64)
+        targets = np.array([TARGETS[answers[i]] for i in kept], np.float32)
+        starts_1 = np.array([p.start_1 for p in pairs], np.int64)
+        starts_2 = np.array([p.start_2 for p in pairs], np.int64)
+        return starts_1, starts_2, Labels(targets, kept, skipped)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        pass
+
+    def close(self) -> None:
+        if self.service is not None:
+            self.service.stop()
+            self.service = None
