@@ -1,0 +1,135 @@
+"""teacher=human end to end: a person (headless Chromium, driven with the keyboard) labels every session of a
+tiny run in the page; and killing the service or the trainer at any point loses no submitted label."""
+import json
+import os
+import re
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+from cli_helpers import rows
+from playwright import sync_api
+from test_methods import TINY
+
+CHROMIUM = "/usr/bin/chromium"
+# the flags a closed network needs (REFERENCE: without them Chromium keeps calling out and failing)
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+HUMAN = [*TINY, "method=pebble", "teacher.name=human", "teacher.human.port=0", "teacher.human.clip_size=96",
+         "teacher.human.poll_seconds=0.2"]
+
+
+def wait_for(predicate, proc, timeout=240, what="the run"):
+    deadline = time.time() + timeout
+    while not predicate():
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"{what} ended early ({proc.returncode}): {proc.stderr.read()[-3000:]}")
+        assert time.time() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.2)
+
+
+def answers(run_dir):
+    with sqlite3.connect(run_dir / "labels" / "labels.sqlite") as db:
+        return db.execute("SELECT p.session, p.idx, l.choice, l.annotator FROM labels l JOIN pairs p "
+                          "ON p.id = l.pair_id ORDER BY p.session, p.idx").fetchall()
+
+
+def post_label(url, pair_id, choice, who="bot"):
+    req = urllib.request.Request(url + "api/label", headers={"Content-Type": "application/json"},
+                                 data=json.dumps({"pair_id": pair_id, "choice": choice, "annotator": who}).encode())
+    return urllib.request.urlopen(req, timeout=10).status
+
+
+def open_pair(url, who="bot"):
+    return json.load(urllib.request.urlopen(url + f"api/next?annotator={who}", timeout=10))["pair"]
+
+
+def trainer(train_cmd, run_dir, *extra):
+    return subprocess.Popen([*train_cmd, *HUMAN, f"run_dir={run_dir}", *extra], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def test_a_person_labels_every_session_in_the_browser(tmp_path, train_cmd):
+    assert Path(CHROMIUM).exists(), "the browser test needs Debian's chromium: scripts/setup.sh installs it"
+    run_dir = tmp_path / "run"
+    proc = trainer(train_cmd, run_dir)
+    try:
+        wait_for(lambda: (run_dir / "labels" / "service.json").exists(), proc)
+        url = json.loads((run_dir / "labels" / "service.json").read_text())["url"]
+        keys = ["ArrowLeft", "ArrowRight", "ArrowUp", "s", "=", "ArrowLeft"]
+        with sync_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1000, "height": 720})
+            page.goto(url)
+            page.fill("#annotator", "tester")
+            page.press("#annotator", "Tab")
+            for i, key in enumerate(keys):
+                session, idx = i // 3 + 1, i % 3
+                page.wait_for_selector(f"#status:has-text('pair {idx + 1} of session {session}')", timeout=240_000)
+                assert "Judge by" in page.inner_text("#criteria") and "upright" in page.inner_text("#criteria")
+                assert page.eval_on_selector("#canvas-left", "c => c.width") == 96
+                if i == 0:
+                    page.wait_for_timeout(400)  # let the clips play a little
+                    assert page.eval_on_selector("#scrub", "s => Number(s.value)") > 0
+                    page.screenshot(path=os.environ.get("DRQ_PREF_SCREENSHOT", str(tmp_path / "page.png")))
+                page.keyboard.press(key)
+            page.wait_for_selector("#waiting:not([hidden])", timeout=60_000)
+            browser.close()
+        _, err = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err[-3000:]
+    assert [(s, i, c) for s, i, c, _ in answers(run_dir)] == [
+        (1, 0, "left"), (1, 1, "right"), (1, 2, "equal"), (2, 0, "skip"), (2, 1, "equal"), (2, 2, "left")]
+    assert {who for *_, who in answers(run_dir)} == {"tester"}
+    sessions = rows(run_dir / "feedback.csv")
+    assert [int(r["labels_total"]) for r in sessions] == [3, 6]
+    assert [int(r["labels_session"]) for r in sessions] == [3, 2] and [int(r["skipped"]) for r in sessions] == [0, 1]
+    assert re.search(r"waiting for 3 labels at http://127\.0\.0\.1:\d+/", err)
+
+
+def test_killing_the_service_or_the_trainer_loses_no_label(tmp_path, train_cmd):
+    run_dir = tmp_path / "run"
+    args = ["num_train_frames=1500", "feedback.max_feedback=3", "teacher.human.serve=false"]
+    proc = trainer(train_cmd, run_dir, *args)
+    label_cmd = [str(Path(sys.executable).parent / "drq-pref-label"), str(run_dir), "--port", "0"]
+    service = None
+    try:
+        # the trainer publishes session 1 and waits; a separate service takes two labels, then both are killed
+        wait_for(lambda: (run_dir / "labels" / "labels.sqlite").exists() and "waiting for 3" in
+                 (proc.stderr.readline() if proc.poll() is None else ""), proc, what="the first session")
+        service = subprocess.Popen(label_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        url = re.search(r"at (http://\S+)", service.stdout.readline()).group(1)
+        assert post_label(url, open_pair(url)["id"], "left") == 200
+        assert post_label(url, open_pair(url)["id"], "right") == 200
+        service.send_signal(signal.SIGKILL)
+        proc.send_signal(signal.SIGKILL)
+        service.wait(), proc.wait()
+        assert [c for *_, c, _ in answers(run_dir)] == ["left", "right"]
+
+        # restarted, both find the answered pairs: only the open one is asked again
+        service = subprocess.Popen(label_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        url = re.search(r"at (http://\S+)", service.stdout.readline()).group(1)
+        proc = trainer(train_cmd, run_dir, *args, "resume=true")
+        wait_for(lambda: "waiting for 1 labels" in (proc.stderr.readline() if proc.poll() is None else ""), proc,
+                 what="the resumed session")
+        last = open_pair(url)
+        assert last["idx"] == 2 and open_pair(url, "someone_else") is None
+        assert post_label(url, last["id"], "equal") == 200
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err[-3000:]
+    finally:
+        for p in (proc, service):
+            if p is not None:
+                p.kill()
+    assert [(s, i, c) for s, i, c, _ in answers(run_dir)] == [(1, 0, "left"), (1, 1, "right"), (1, 2, "equal")]
+    with sqlite3.connect(run_dir / "labels" / "labels.sqlite") as db:
+        assert db.execute("SELECT COUNT(*) FROM pairs").fetchone() == (3,)  # the session was not drawn again
+    assert [int(r["labels_session"]) for r in rows(run_dir / "feedback.csv")] == [3]
+    export = tmp_path / "labels.csv"
+    out = subprocess.run([*label_cmd[:2], "--export", str(export)], capture_output=True, text=True)
+    assert out.returncode == 0 and len(rows(export)) == 3

@@ -1,0 +1,155 @@
+"""The label service's API, against the real service on a real socket, with clips rendered from a real task."""
+import json
+import sqlite3
+import urllib.error
+import urllib.request
+
+import cv2
+import numpy as np
+import pytest
+
+from drq_pref import ReplayBuffer, make_env
+from drq_pref.errors import DrqPrefError
+from drq_pref.human.clips import render_clip, write_filmstrip
+from drq_pref.human.label_db import LabelDB
+from drq_pref.human.service import LabelService
+
+SEGMENT = 5
+
+
+def request(url, body=None, raw=None, headers=None):
+    data = raw if raw is not None else (json.dumps(body).encode() if body is not None else None)
+    req = urllib.request.Request(url, data=data, headers={"Content-Type": "application/json", **(headers or {})})
+    try:
+        with urllib.request.urlopen(req, timeout=10) as res:
+            return res.status, res.read()
+    except urllib.error.HTTPError as err:
+        return err.code, err.read()
+
+
+@pytest.fixture(scope="module")
+def episode():
+    env = make_env("cartpole_balance", seed=1, render_quality="fast", image_size=32, action_repeat=8)
+    buffer = ReplayBuffer(200, env.observation_spec().shape, env.action_spec().shape)
+    rng = np.random.default_rng(0)
+    buffer.add(env.reset())
+    for _ in range(30):
+        buffer.add(env.step(rng.uniform(-1, 1, env.action_spec().shape).astype(np.float32)))
+    return env, buffer
+
+
+@pytest.fixture
+def service(tmp_path, episode):
+    env, buffer = episode
+    clips = tmp_path / "labels" / "clips"
+    clips.mkdir(parents=True)
+    db = LabelDB(tmp_path / "labels" / "labels.sqlite")
+    db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=SEGMENT, criteria=json.dumps(["upright"]))
+    pairs = []
+    for i, (a, b) in enumerate([(0, 10), (5, 20)]):
+        names = [f"s0001_{i:03d}_{side}.jpg" for side in (1, 2)]
+        for name, start in zip(names, (a, b)):
+            write_filmstrip(render_clip(env, buffer, start, SEGMENT, 48), clips / name)
+        pairs.append((a, b, *names))
+    db.publish(1, 1000, pairs)
+    svc = LabelService(tmp_path, port=0).start()
+    yield svc, db, tmp_path
+    svc.stop()
+
+
+def next_pair(svc, who="ana"):
+    status, body = request(svc.url + f"api/next?annotator={who}")
+    assert status == 200
+    return json.loads(body)
+
+
+def test_a_clip_is_a_filmstrip_of_the_segment_at_human_size(service):
+    svc, _, _ = service
+    pair = next_pair(svc)["pair"]
+    status, data = request(svc.url.rstrip("/") + pair["clip_1"])
+    assert status == 200
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    assert image.shape == (48, 48 * SEGMENT, 3) and image.std() > 5  # SEGMENT real frames, not a blank
+
+
+def test_labels_are_stored_with_who_and_when_and_progress_counts_them(service):
+    svc, db, _ = service
+    body = next_pair(svc)
+    assert body["meta"]["task"] == "cartpole_balance" and json.loads(body["meta"]["criteria"]) == ["upright"]
+    assert body["progress"]["published"] == 2 and body["progress"]["answered"] == 0
+    first = body["pair"]
+    assert request(svc.url + "api/label", {"pair_id": first["id"], "choice": "right", "annotator": "ana"})[0] == 200
+    second = next_pair(svc, "ben")["pair"]
+    assert second["id"] != first["id"]
+    assert request(svc.url + "api/label", {"pair_id": second["id"], "choice": "skip", "annotator": "ben"})[0] == 200
+    assert db.answers(1) == {0: "right", 1: "skip"}
+    with sqlite3.connect(db.path) as con:
+        rows = con.execute("SELECT annotator, submitted FROM labels ORDER BY pair_id").fetchall()
+    assert [r[0] for r in rows] == ["ana", "ben"] and all(r[1] > 1e9 for r in rows)
+    assert next_pair(svc)["pair"] is None
+    status, csv_text = request(svc.url + "api/export.csv")
+    assert status == 200 and csv_text.decode().splitlines()[1].startswith("1,1000,0,0,10,right,ana,")
+
+
+def test_two_annotators_get_different_pairs(service):
+    svc, _, _ = service
+    assert next_pair(svc, "ana")["pair"]["id"] != next_pair(svc, "ben")["pair"]["id"]
+    assert next_pair(svc, "cy")["pair"] is None  # both open pairs are held by someone
+
+
+@pytest.mark.parametrize("body, status, reason", [
+    ({"pair_id": 1, "choice": "maybe", "annotator": "ana"}, 400, "choice must be one of"),
+    ({"pair_id": "1", "choice": "left", "annotator": "ana"}, 400, "pair_id must be an integer"),
+    ({"pair_id": 99, "choice": "left", "annotator": "ana"}, 404, "no pair 99"),
+    ({"pair_id": 1, "choice": "left", "annotator": ""}, 400, "annotator must be"),
+    ({"pair_id": 1, "choice": "left", "annotator": "ana", "extra": 1}, 400, "JSON object"),
+    ([1, 2], 400, "JSON object"),
+])
+def test_bad_submissions_are_4xx_and_change_nothing(service, body, status, reason):
+    svc, db, _ = service
+    got, text = request(svc.url + "api/label", body)
+    assert got == status and reason in json.loads(text)["error"]
+    assert db.answers(1) == {}
+
+
+def test_duplicate_late_and_garbled_submissions(service):
+    svc, db, _ = service
+    label = {"pair_id": 1, "choice": "left", "annotator": "ana"}
+    assert request(svc.url + "api/label", label)[0] == 200
+    status, text = request(svc.url + "api/label", {**label, "choice": "right"})
+    assert status == 409 and "already labelled" in json.loads(text)["error"]
+    db.close_session(1)
+    status, text = request(svc.url + "api/label", {"pair_id": 2, "choice": "left", "annotator": "ana"})
+    assert status == 409 and "closed" in json.loads(text)["error"]
+    assert request(svc.url + "api/label", raw=b"{not json")[0] == 400
+    assert request(svc.url + "api/label", raw=b"x" * 5000)[0] == 413
+    assert db.answers(1) == {0: "left"}
+
+
+@pytest.mark.parametrize("path", ["clips/../labels.sqlite", "clips/%2e%2e/labels.sqlite", "clips/s0001_000_1.jpg/..",
+                                  "clips/nothing.jpg", "labels/labels.sqlite", "api/nothing"])
+def test_nothing_outside_the_clips_is_served(service, path):
+    svc, _, _ = service
+    assert request(svc.url + path)[0] == 404
+
+
+def test_any_other_address_needs_the_token(tmp_path):
+    svc = LabelService(tmp_path, host="0.0.0.0", port=0).start()
+    try:
+        assert svc.token and f"?token={svc.token}" in svc.url
+        base = svc.url.split("?")[0].replace("0.0.0.0", "127.0.0.1")
+        assert request(base + "api/progress")[0] == 401
+        assert request(base + "api/progress?token=wrong")[0] == 401
+        assert request(base + "api/progress", headers={"X-Label-Token": svc.token})[0] == 200
+        assert request(base + f"?token={svc.token}")[0] == 200
+    finally:
+        svc.stop()
+
+
+def test_a_taken_port_is_one_clear_error(tmp_path):
+    svc = LabelService(tmp_path, port=0).start()
+    try:
+        with pytest.raises(DrqPrefError, match="cannot listen on 127.0.0.1"):
+            LabelService(tmp_path, port=svc.server.server_address[1])
+    finally:
+        svc.stop()
