@@ -121,6 +121,24 @@ def test_replayed_episode_continues_bit_for_bit(task):
         assert np.array_equal(a.observation, b.observation) and a.reward == b.reward
 
 
+@pytest.mark.parametrize("task", ["walker_walk", "reacher_easy", "window_open"])
+def test_a_stored_step_renders_again_in_another_env(task):
+    """Clips for people are re-rendered from a step's physics and its episode's scene (reacher moves its target,
+    Meta-World its window), in an env with another seed: at the agent's size that is the agent's frame."""
+    env, other = make_env(task, seed=1, render_quality="fast"), make_env(task, seed=2, render_quality="fast")
+    first = time_step = env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(15):
+        time_step = env.step(rng.uniform(-1, 1, env.action_spec().shape).astype(np.float32))
+    assert first.scene is not None and time_step.scene is None
+    frame = other.render_state(time_step.physics, first.scene, 84)
+    seen = time_step.observation[-3:].transpose(1, 2, 0)
+    if task == "window_open":  # corner view (upright for people) above the top-down view
+        assert frame.shape == (168, 84, 3)
+        frame = np.flipud(frame[:84])
+    assert np.array_equal(frame, seen)
+
+
 def test_paper_and_fast_quality_render_the_same_scene_differently():
     paper = make_env("walker_walk", seed=1, render_quality="paper").reset().observation.astype(float)
     fast = make_env("walker_walk", seed=1, render_quality="fast").reset().observation.astype(float)

@@ -15,10 +15,8 @@ from cli_helpers import rows
 from playwright import sync_api
 from test_methods import TINY
 
-CHROMIUM = "/usr/bin/chromium"
-# the flags a closed network needs (REFERENCE: without them Chromium keeps calling out and failing)
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+from drq_pref.human.browser import launch
+
 HUMAN = [*TINY, "method=pebble", "teacher.name=human", "teacher.human.port=0", "teacher.human.clip_size=96",
          "teacher.human.poll_seconds=0.2"]
 
@@ -54,7 +52,6 @@ def trainer(train_cmd, run_dir, *extra):
 
 
 def test_a_person_labels_every_session_in_the_browser(tmp_path, train_cmd):
-    assert Path(CHROMIUM).exists(), "the browser test needs Debian's chromium: scripts/setup.sh installs it"
     run_dir = tmp_path / "run"
     proc = trainer(train_cmd, run_dir)
     try:
@@ -62,7 +59,7 @@ def test_a_person_labels_every_session_in_the_browser(tmp_path, train_cmd):
         url = json.loads((run_dir / "labels" / "service.json").read_text())["url"]
         keys = ["ArrowLeft", "ArrowRight", "ArrowUp", "s", "=", "ArrowLeft"]
         with sync_api.sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            browser = launch(pw)
             page = browser.new_page(viewport={"width": 1000, "height": 720})
             page.goto(url)
             page.fill("#annotator", "tester")

@@ -92,7 +92,9 @@ class MetaWorldSource:
         data.qpos[:], data.qvel[:] = qpos, qvel
         data.mocap_pos[:], data.mocap_quat[:] = mocap_pos.reshape(-1, 3), mocap_quat.reshape(-1, 4)
         self._mujoco.mj_forward(model, data)
-        return np.concatenate([self.render(size, CAMERA), self.render(size, TOP_CAMERA)], axis=0)
+        # Meta-World's corner cameras were set up for mujoco-py's bottom-up rows: upright for people needs a
+        # flip (the agent's frames are left as they are: it does not care, and earlier runs saw them so)
+        return np.concatenate([np.flipud(self.render(size, CAMERA)), self.render(size, TOP_CAMERA)], axis=0)
 
     def get_rng_state(self) -> Any:
         return self._env.np_random.bit_generator.state
