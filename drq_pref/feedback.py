@@ -50,8 +50,28 @@ def check_feedback_config(cfg: Any) -> None:
     if sp.query_buffer_episodes < 1:
         raise DrqPrefError(f"sampler.query_buffer_episodes must be >= 1, got {sp.query_buffer_episodes}")
     get_sampler(sp.name)
-    if cfg.teacher.name != "human":
+    if cfg.teacher.name == "human":
+        check_human_config(cfg.teacher.human)
+    else:
         ScriptedTeacher.preset(cfg.teacher.name)  # an unknown name stops here, with the valid ones
+
+
+def check_human_config(human: Any) -> None:
+    from drq_pref.envs.rendering import check_render_quality
+
+    def whole(value: Any) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool)
+
+    if not whole(human.port) or not 0 <= human.port <= 65535:
+        raise DrqPrefError(f"teacher.human.port must be an integer in 0..65535, got {human.port!r}")
+    if not whole(human.clip_size) or human.clip_size < 32:
+        raise DrqPrefError(f"teacher.human.clip_size must be an integer of at least 32 pixels, got {human.clip_size!r}")
+    for key in ("fps", "poll_seconds"):
+        if not isinstance(human[key], (int, float)) or human[key] <= 0:
+            raise DrqPrefError(f"teacher.human.{key} must be a positive number, got {human[key]!r}")
+    if isinstance(human.criteria, str) or not all(isinstance(c, str) for c in human.criteria):
+        raise DrqPrefError("teacher.human.criteria must be a list of sentences")
+    check_render_quality(human.render_quality)
 
 
 def make_teacher(cfg: Any, seed: int, run_dir: Path | None) -> Any:

@@ -62,6 +62,11 @@ CONFIG_MISTAKES = [
     (["guard.q_margin=0"], r"guard.q_margin must be a positive number, got 0"),
     (["guard.max_rollbacks=-1"], r"guard.max_rollbacks must be an integer >= 0"),
     (["guard.reward_patience=0"], r"guard.reward_patience must be a positive integer"),
+    # people in the loop
+    (["method=pebble", "teacher.name=human", "teacher.human.port=70000"], r"teacher.human.port must be an integer"),
+    (["method=pebble", "teacher.name=human", "teacher.human.clip_size=8"], r"clip_size must be an integer of at"),
+    (["method=pebble", "teacher.name=human", "teacher.human.fps=0"], r"teacher.human.fps must be a positive"),
+    (["method=pebble", "teacher.name=human", "teacher.human.criteria=walk"], r"criteria must be a list"),
 ]
 
 
