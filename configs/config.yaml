@@ -98,8 +98,8 @@ channels_last: true
 num_threads: null       # torch CPU threads; null keeps torch's default
 deterministic: false    # true: torch's deterministic algorithms, so a resumed run repeats an unbroken one
 tune_malloc: true       # keep freed memory in glibc's heap (faster CPU updates; see drq_pref/allocator.py)
-run_dir: runs/${task_name}/${method.name}/seed_${seed}
-resume: false
+run_dir: runs/${task_name}/${method.name}/seed_${seed}   # in a sweep (-m): the job's own directory in it
+resume: false           # in a sweep: true wherever the job's directory holds a checkpoint (a requeued job)
 use_tb: false
 save_video: false
 progress_bar: true
@@ -107,6 +107,9 @@ progress_bar: true
 hydra:
   run:
     dir: .
+  sweep:                   # -m: each run in <dir>/<subdir>, which becomes its run_dir
+    dir: sweeps/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${task_name}/${method.name}/seed_${seed}
   output_subdir: null
   job:
     chdir: false

@@ -1,6 +1,10 @@
 """Stopping on a signal without losing the run: SIGTERM (what SLURM and most schedulers send before they
-pre-empt or time out a job) and SIGUSR1 (what `sbatch --signal` is usually set to) ask the trainer to stop at
-the next step boundary, where it writes a checkpoint, flushes its logs and exits with status 143.
+pre-empt or time out a job), SIGUSR1 (what `sbatch --signal` is usually set to) and SIGUSR2 (what submitit
+asks SLURM for) ask the trainer to stop at the next step boundary, where it writes a checkpoint, flushes its
+logs and exits with status 143.
+
+A handler that was there before (submitit's, which requeues the job) gets the signal after the checkpoint is
+written, so a pre-empted sweep job comes back and resumes from it.
 
 A feedback session or a checkpoint write under way when the signal arrives is finished first, so no session is
 cut in half and no label asked for is lost.
@@ -11,7 +15,7 @@ import signal
 import threading
 from types import FrameType, TracebackType
 
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGUSR1)
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2)
 EXIT_STATUS = 128 + signal.SIGTERM  # 143: the shell's status for "terminated", also for SIGUSR1 here
 
 
@@ -51,4 +55,7 @@ class StopRequests:
                  tb: TracebackType | None) -> None:
         for sig, previous in self._previous.items():
             signal.signal(sig, previous)
+        chained = self._previous.get(self.signum) if self.signum is not None else None
         self._previous.clear()
+        if callable(chained):  # e.g. submitit's requeue: now that the checkpoint is on disk
+            chained(self.signum, None)

@@ -17,10 +17,17 @@ def _rewrite_task(argv: list[str]) -> list[str]:
 
     out = []
     for arg in argv:
-        if arg.startswith("method=") and not (CONFIG_DIR / "method" / f"{arg[7:]}.yaml").exists():
+        unknown = [m for m in arg[7:].split(",") if not (CONFIG_DIR / "method" / f"{m}.yaml").exists()]
+        if arg.startswith("method=") and unknown:
             names = sorted(p.stem for p in (CONFIG_DIR / "method").glob("*.yaml"))
-            raise DrqPrefError(f"unknown method {arg[7:]!r}: choose one of {', '.join(names)}")
-        if arg.startswith("task=") and not (CONFIG_DIR / "task" / f"{arg[5:]}.yaml").exists():
+            raise DrqPrefError(f"unknown method {unknown[0]!r}: choose one of {', '.join(names)}")
+        if arg.startswith("task=") and "," in arg:  # a sweep over tasks: each needs a file of its own
+            missing = [t for t in arg[5:].split(",") if not (CONFIG_DIR / "task" / f"{t}.yaml").exists()]
+            if missing:
+                raise DrqPrefError(f"a sweep over tasks takes tasks with a file in {CONFIG_DIR / 'task'}; add "
+                                   f"one for {', '.join(missing)} (copy dmc.yaml or metaworld.yaml, set task_name)")
+            out.append(arg)
+        elif arg.startswith("task=") and not (CONFIG_DIR / "task" / f"{arg[5:]}.yaml").exists():
             from drq_pref.envs import resolve_task
 
             suite, _ = resolve_task(arg[5:])  # an unknown name stops here with the list of valid ones
@@ -65,12 +72,43 @@ def _fail(exc: Exception) -> None:
     sys.exit(2)  # SystemExit passes through Hydra, which would print its own report for an Exception
 
 
+def _sweep_job(cfg) -> None:
+    """A run of a sweep (-m) trains in its own directory of the sweep, and a job that SLURM requeued after
+    pre-emption resumes from the checkpoint its first attempt wrote there."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    from drq_pref import checkpoint
+
+    hydra_cfg = HydraConfig.get()
+    if hydra_cfg.mode != RunMode.MULTIRUN:
+        return
+    given = {override.split("=", 1)[0] for override in hydra_cfg.overrides.task}
+    if "run_dir" not in given:
+        cfg.run_dir = hydra_cfg.runtime.output_dir
+    run_dir = Path(cfg.run_dir)
+    if "resume" in given:
+        return
+    if checkpoint.find(run_dir) is not None:
+        cfg.resume = True
+    elif run_dir.is_dir() and any(run_dir.iterdir()):
+        # requeued before its first checkpoint: start again, keeping the first attempt's files aside
+        import time
+
+        aside = run_dir / f"attempt-before-{time.strftime('%Y%m%d-%H%M%S')}"
+        aside.mkdir()
+        for path in list(run_dir.iterdir()):
+            if path != aside and not path.name.startswith("attempt-before-"):
+                path.rename(aside / path.name)
+
+
 def _run(cfg) -> None:
     from drq_pref.errors import DrqPrefError
     from drq_pref.preemption import EXIT_STATUS, RunStopped
     from drq_pref.trainer import Trainer
 
     try:
+        _sweep_job(cfg)
         result = Trainer(cfg).train()
     except DrqPrefError as exc:
         _fail(exc)

@@ -12,9 +12,27 @@ import numpy as np
 
 from drq_pref.errors import DrqPrefError
 
+
+
+def egl_device_of_job(env: dict[str, str]) -> str | None:
+    """The EGL device of the GPU a cluster job was given. EGL lists every GPU of the node whatever
+    CUDA_VISIBLE_DEVICES says, so without this every job of a node would render on GPU 0. SLURM_JOB_GPUS holds
+    physical indices (EGL's order); CUDA_VISIBLE_DEVICES is the fallback. An explicit MUJOCO_EGL_DEVICE_ID wins."""
+    if "MUJOCO_EGL_DEVICE_ID" in env:
+        return None
+    for key in ("SLURM_STEP_GPUS", "SLURM_JOB_GPUS", "CUDA_VISIBLE_DEVICES"):
+        first = env.get(key, "").split(",")[0].strip()
+        if first.isdigit():
+            return first
+    return None
+
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 if os.environ["MUJOCO_GL"] == "egl":
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    _device = egl_device_of_job(dict(os.environ))
+    if _device is not None:
+        os.environ["MUJOCO_EGL_DEVICE_ID"] = _device
 
 RENDER_QUALITIES = ("paper", "fast")
 GL_BACKENDS = ("egl", "osmesa", "glfw")
