@@ -1,0 +1,122 @@
+"""`drq-pref-report SWEEP_DIR`: a markdown report with PNG figures of every run under SWEEP_DIR.
+
+Learning curves per task (mean ± std over seeds, the last feedback session dashed), critic output and reward
+overestimation, PLS against uniform query likelihood, CER's resets, and the paper's aggregate metrics (IQM,
+median, mean, optimality gap of DrQ-v2-normalised final scores, 95 % stratified bootstrap, through rliable).
+It works on a sweep still running and says what is missing. Writes SWEEP_DIR/report/ (or --out).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="drq-pref-report", description=__doc__.splitlines()[0])
+    parser.add_argument("sweep_dir", type=Path)
+    parser.add_argument("--out", type=Path, help="default: SWEEP_DIR/report")
+    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
+    parser.add_argument("--baseline", default="drqv2", help="the method scores are normalised by")
+    args = parser.parse_args(argv)
+    from drq_pref.errors import DrqPrefError
+
+    try:
+        print(f"report written to {write_report(args.sweep_dir, args.out, args.reps, args.baseline)}")
+    except DrqPrefError as exc:
+        print(f"drq-pref-report: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+def _fmt(value: float) -> str:
+    return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
+
+
+def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) -> Path:
+    from drq_pref.errors import DrqPrefError
+    from drq_pref.report import figures
+    from drq_pref.report.aggregates import METRICS, interval_estimates, normalised_scores
+    from drq_pref.report.runs import expected_grid, find_runs
+
+    if not sweep_dir.is_dir():
+        raise DrqPrefError(f"{sweep_dir} is not a directory")
+    runs, notes = find_runs(sweep_dir)
+    if not runs:
+        raise DrqPrefError(f"no runs under {sweep_dir} (a run is a directory with run_info.json)")
+    out = out or sweep_dir / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    lines = [f"# Report: {sweep_dir}", "", f"{len(runs)} runs, read {time.strftime('%Y-%m-%d %H:%M')}.", ""]
+
+    expected = expected_grid(sweep_dir)
+    found = {(r.task, r.method, r.seed) for r in runs}
+    missing = sorted(expected - found) if expected else []
+    unfinished = sorted((r for r in runs if not r.finished), key=lambda r: (r.task, r.method, r.seed))
+    if missing or unfinished or notes:
+        lines += ["## Missing", ""]
+        lines += [f"- not started: {t} / {m} / seed {s}" for t, m, s in missing]
+        lines += [f"- unfinished: {r.task} / {r.method} / seed {r.seed} at frame {r.frame} of {r.num_train_frames}"
+                  for r in unfinished]
+        lines += [f"- {note}" for note in notes]
+        lines.append("")
+
+    finals: dict[tuple[str, str], list[float]] = defaultdict(list)
+    for run in runs:
+        if run.final_score is not None:
+            finals[run.task, run.method].append(run.final_score)
+    tasks = sorted({t for t, _ in finals})
+    methods = [m for m in figures.METHOD_ORDER if any((t, m) in finals for t in tasks)]
+    methods += sorted({m for _, m in finals} - set(methods))
+    lines += ["## Final scores", "", "Last evaluation of each run (return; success rate on Meta-World), mean ± std "
+              "over seeds (n).", "", "| method | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
+    for method in methods:
+        cells = []
+        for task in tasks:
+            v = finals.get((task, method))
+            cells.append(f"{_fmt(float(np.mean(v)))} ± {_fmt(float(np.std(v)))} ({len(v)})"
+                         if v else "–")
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    lines.append("")
+
+    scores, agg_tasks, agg_notes = normalised_scores(runs, baseline)
+    estimates = interval_estimates(scores, reps=reps) if scores else {}
+    lines += ["## Aggregate metrics", "", f"Final scores divided by {baseline}'s mean on each task "
+              f"({', '.join(agg_tasks) or 'none'}); point estimate [95 % stratified bootstrap interval, {reps} "
+              f"resamples], by rliable.", ""]
+    if estimates:
+        lines += ["| method | runs | " + " | ".join(METRICS) + " |", "|---" * (len(METRICS) + 2) + "|"]
+        for method, values in estimates.items():
+            cells = [f"{_fmt(p)} [{_fmt(lo)}, {_fmt(hi)}]" for p, lo, hi in (values[k] for k in METRICS)]
+            lines.append(f"| {method} | {scores[method].shape[0]}×{scores[method].shape[1]} | " + " | ".join(cells) + " |")
+        figures.aggregates(estimates, out / "aggregates.png")
+        lines += ["", "![aggregate metrics](aggregates.png)"]
+    lines += [f"- {note}" for note in agg_notes] + [""]
+
+    lines += ["## Curves", ""]
+    figures.curves(runs, [("score", "score")], out / "learning_curves.png")
+    lines += ["Learning curves (mean ± std over seeds; dashed: the last feedback session).", "",
+              "![learning curves](learning_curves.png)", ""]
+    figures.curves(runs, [("critic_q", "mean critic Q"), ("reward_overestimation", "(R̂ − R) / R")],
+                   out / "critic_and_overestimation.png")
+    lines += ["Critic output on evaluation episodes, and the learned reward's overestimation of the return.", "",
+              "![critic and overestimation](critic_and_overestimation.png)", ""]
+    if figures.query_likelihood(runs, out / "query_loglik.png"):
+        lines += ["Mean log-likelihood under the current policy of the queried segments (solid) and of a uniform "
+                  "draw from the same pool (dotted), per feedback session.", "", "![query likelihood](query_loglik.png)", ""]
+    if figures.resets(runs, out / "resets.png"):
+        lines += ["CER's resets so far, per run.", "", "![resets](resets.png)", ""]
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+    summary = {"runs": len(runs), "missing": [list(m) for m in missing],
+               "unfinished": [[r.task, r.method, r.seed, r.frame] for r in unfinished],
+               "final_scores": {f"{t}/{m}": v for (t, m), v in finals.items()},
+               "aggregate_tasks": agg_tasks, "aggregates": estimates}
+    (out / "report.json").write_text(json.dumps(summary, indent=1) + "\n")
+    return out / "report.md"
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,151 @@
+"""The report's figures, each a PNG: learning curves as the paper's Figure 8 (mean ± std over seeds, the last
+feedback session marked), critic output and reward overestimation, PLS against uniform query likelihood,
+CER's resets over time, and the aggregate intervals (rliable's own plot)."""
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from drq_pref.report.runs import Run
+
+METHOD_ORDER = ("drqv2", "pebble", "surf", "qpa", "policer")
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _by_task_method(runs: Iterable[Run]) -> dict[str, dict[str, list[Run]]]:
+    out: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
+    for run in runs:
+        out[run.task][run.method].append(run)
+    order = {m: i for i, m in enumerate(METHOD_ORDER)}
+    return {t: dict(sorted(ms.items(), key=lambda kv: (order.get(kv[0], 99), kv[0]))) for t, ms in sorted(out.items())}
+
+
+def mean_std(series: list[tuple[list[float], list[float]]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Frames, mean, std and count at every frame any seed reached (an unfinished seed stops counting)."""
+    values: dict[float, list[float]] = defaultdict(list)
+    for frames, ys in series:
+        for f, y in zip(frames, ys):
+            values[f].append(y)
+    frames = np.array(sorted(values))
+    stats = [(np.mean(values[f]), np.std(values[f]), len(values[f])) for f in frames]
+    mean, std, count = (np.array(c) for c in zip(*stats)) if stats else (np.array([]),) * 3
+    return frames, mean, std, count
+
+
+def last_feedback_frame(runs: list[Run]) -> float | None:
+    frames = [row["frame"] for run in runs for row in run.feedback if row.get("frame") is not None]
+    return max(frames) if frames else None
+
+
+def _grid(plt, n: int, rows: int = 1):
+    fig, axes = plt.subplots(rows, n, figsize=(4.2 * n, 3.2 * rows), squeeze=False)
+    return fig, axes
+
+
+def curves(runs: list[Run], columns: list[tuple[str, str]], out: Path) -> Path:
+    """One row per (column, label), one subplot per task, one band per method."""
+    plt = _plt()
+    grouped = _by_task_method(runs)
+    fig, axes = _grid(plt, len(grouped), len(columns))
+    for j, (task, methods) in enumerate(grouped.items()):
+        feedback_end = last_feedback_frame([r for rs in methods.values() for r in rs])
+        for i, (column, label) in enumerate(columns):
+            ax = axes[i][j]
+            metric = column if column != "score" else next(iter(methods.values()))[0].metric
+            for method, group in methods.items():
+                frames, mean, std, _ = mean_std([r.curve(metric) for r in group])
+                if len(frames):
+                    ax.plot(frames, mean, label=f"{method} ({len(group)})")
+                    ax.fill_between(frames, mean - std, mean + std, alpha=0.2)
+            if feedback_end is not None:
+                ax.axvline(feedback_end, color="grey", linestyle="--", linewidth=1)
+            ax.set_title(task if i == 0 else "")
+            ax.set_xlabel("frames")
+            ax.set_ylabel(label if column != "score" else ("success rate" if metric == "success" else "return"))
+            ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def query_likelihood(runs: list[Run], out: Path) -> Path | None:
+    """Mean log-likelihood of the queried segments under the policy, and of a uniform draw from the same pool."""
+    with_feedback = [r for r in runs if r.feedback]
+    if not with_feedback:
+        return None
+    plt = _plt()
+    grouped = _by_task_method(with_feedback)
+    fig, axes = _grid(plt, len(grouped))
+    for j, (task, methods) in enumerate(grouped.items()):
+        ax = axes[0][j]
+        for method, group in methods.items():
+            for column, style in (("query_loglik", "-"), ("uniform_loglik", ":")):
+                frames, mean, _, _ = mean_std([([row["frame"] for row in r.feedback], [row[column] for row in r.feedback])
+                                               for r in group])
+                ax.plot(frames, mean, style, label=f"{method} {'query' if column == 'query_loglik' else 'uniform'}")
+        ax.set_title(task)
+        ax.set_xlabel("frames")
+        ax.set_ylabel("mean log-likelihood")
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def resets(runs: list[Run], out: Path) -> Path | None:
+    """CER's resets so far at each feedback session, one line per run."""
+    cer_runs = [r for r in runs if any(row.get("reset") for row in r.feedback) or r.config.get("cer", {}).get("enabled")]
+    if not cer_runs:
+        return None
+    plt = _plt()
+    grouped = _by_task_method(cer_runs)
+    fig, axes = _grid(plt, len(grouped))
+    for j, (task, methods) in enumerate(grouped.items()):
+        ax = axes[0][j]
+        for method, group in methods.items():
+            for run in group:
+                frames = [row["frame"] for row in run.feedback]
+                ax.step(frames, np.cumsum([row.get("reset") or 0 for row in run.feedback]), where="post",
+                        label=f"{method} seed {run.seed}")
+        ax.set_title(task)
+        ax.set_xlabel("frames")
+        ax.set_ylabel("resets so far")
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def aggregates(estimates: dict[str, dict[str, tuple[float, float, float]]], out: Path) -> Path:
+    plt = _plt()
+    from rliable import plot_utils
+
+    from drq_pref.report.aggregates import METRICS
+
+    methods = [m for m in METHOD_ORDER if m in estimates] + sorted(set(estimates) - set(METHOD_ORDER))
+    points = {m: np.array([estimates[m][k][0] for k in METRICS]) for m in methods}
+    intervals = {m: np.array([[estimates[m][k][1] for k in METRICS], [estimates[m][k][2] for k in METRICS]])
+                 for m in methods}
+    fig, _ = plot_utils.plot_interval_estimates(points, intervals, metric_names=list(METRICS), algorithms=methods,
+                                                xlabel="DrQ-v2-normalised score", row_height=0.5,
+                                                xlabel_y_coordinate=-0.4)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return out

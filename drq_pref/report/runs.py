@@ -1,0 +1,93 @@
+"""A sweep's runs read back from their directories, and what the sweep asked for but does not (yet) hold."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from drq_pref.logs import read_rows
+
+
+def _number(value: str) -> float | None:
+    try:
+        return float(value) if value not in ("", None) else None
+    except ValueError:
+        return None
+
+
+@dataclass
+class Run:
+    path: Path
+    task: str
+    method: str
+    seed: int
+    num_train_frames: int
+    frame: int  # of its newest checkpoint: where it stands
+    config: dict[str, Any]
+    eval: list[dict[str, float | None]] = field(default_factory=list)
+    feedback: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def finished(self) -> bool:
+        return self.frame >= self.num_train_frames
+
+    @property
+    def metric(self) -> str:
+        """Meta-World is scored by success rate, DMC by episode return (the paper's figures)."""
+        return "success" if any(row.get("success") is not None for row in self.eval) else "episode_return"
+
+    def curve(self, column: str) -> tuple[list[float], list[float]]:
+        rows = [r for r in self.eval if r.get(column) is not None]
+        return [r["frame"] for r in rows], [r[column] for r in rows]
+
+    @property
+    def final_score(self) -> float | None:
+        _, values = self.curve(self.metric)
+        return values[-1] if values else None
+
+
+def load_run(path: Path) -> Run:
+    info = json.loads((path / "run_info.json").read_text())
+    cfg = info["config"]
+    meta_path = next((path / n / "meta.json" for n in ("checkpoint", "checkpoint.old")
+                      if (path / n / "meta.json").exists()), None)
+    frame = json.loads(meta_path.read_text())["frame"] if meta_path else 0
+    evals = [{k: _number(v) for k, v in row.items()} for row in read_rows(path / "eval.csv")]
+    feedback = [{k: (v if k == "sampler" else _number(v)) for k, v in row.items()}
+                for row in read_rows(path / "feedback.csv")]
+    return Run(path, cfg["task_name"], cfg["method"]["name"], int(cfg["seed"]), int(cfg["num_train_frames"]), frame,
+               cfg, evals, feedback)
+
+
+def find_runs(root: Path) -> tuple[list[Run], list[str]]:
+    """Every run under `root` (a directory with run_info.json), and a note for each that cannot be read."""
+    runs, notes = [], []
+    for info in sorted(root.rglob("run_info.json")):
+        try:
+            runs.append(load_run(info.parent))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            notes.append(f"{info.parent}: unreadable ({type(exc).__name__}: {exc})")
+    return runs, notes
+
+
+def expected_grid(root: Path) -> set[tuple[str, str, int]] | None:
+    """(task, method, seed) the sweep asked for, from Hydra's multirun.yaml; None when there is none."""
+    path = root / "multirun.yaml"
+    if not path.exists():
+        return None
+    import itertools
+
+    import yaml
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    multirun = yaml.safe_load(path.read_text())
+    overrides = OverridesParser.create().parse_overrides(multirun["hydra"]["overrides"]["task"])
+    values: dict[str, list[str]] = {"task": [multirun.get("task_name", "")], "method": [multirun["method"]["name"]],
+                                    "seed": [str(multirun["seed"])]}
+    for override in overrides:
+        key = override.get_key_element()
+        if key in ("task", "method", "seed"):
+            values[key] = (list(override.sweep_string_iterator()) if override.is_sweep_override()
+                           else [override.get_value_element_as_str()])
+    return {(t, m, int(s)) for t, m, s in itertools.product(values["task"], values["method"], values["seed"])}

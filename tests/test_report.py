@@ -1,0 +1,101 @@
+"""drq-pref-report on synthetic run directories: its numbers against a direct computation, and what it says
+of an incomplete sweep."""
+import csv
+import json
+
+import numpy as np
+import pytest
+import scipy.stats
+import yaml
+
+from drq_pref.cli.report import main as report_main
+
+TASKS = {"walker_walk": "episode_return", "window_open": "success"}
+METHODS = ("drqv2", "pebble", "policer")
+FRAMES = [0, 5000, 10000]
+
+
+def final_score(task, method, seed):
+    base = {"walker_walk": 500.0, "window_open": 0.5}[task]
+    return base * (1 + 0.2 * METHODS.index(method)) + (7.0 if task == "walker_walk" else 0.05) * seed
+
+
+def write_run(root, task, method, seed, frame=10000):
+    run = root / task / method / f"seed_{seed}"
+    (run / "checkpoint").mkdir(parents=True)
+    cfg = {"task_name": task, "seed": seed, "num_train_frames": 10000, "method": {"name": method},
+           "cer": {"enabled": method == "policer"}}
+    (run / "run_info.json").write_text(json.dumps({"config": cfg}))
+    (run / "checkpoint" / "meta.json").write_text(json.dumps({"frame": frame}))
+    metric = TASKS[task]
+    with open(run / "eval.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, ["frame", "episode_return", "success", "critic_q", "reward_overestimation"])
+        w.writeheader()
+        for i, fr in enumerate(x for x in FRAMES if x <= frame):
+            value = final_score(task, method, seed) * i / (len(FRAMES) - 1)
+            w.writerow({"frame": fr, "episode_return": value if metric == "episode_return" else 10 * i,
+                        "success": value if metric == "success" else "", "critic_q": 3 * i,
+                        "reward_overestimation": 0.1 * i if method != "drqv2" else ""})
+    if method != "drqv2":
+        with open(run / "feedback.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, ["frame", "sampler", "query_loglik", "uniform_loglik", "reset"])
+            w.writeheader()
+            for k, fr in enumerate([2000, 4000, 6000]):
+                w.writerow({"frame": fr, "sampler": "pls" if method == "policer" else "disagreement",
+                            "query_loglik": -1.0 - k * 0.1, "uniform_loglik": -1.5 - k * 0.1,
+                            "reset": int(method == "policer" and k > 0)})
+
+
+@pytest.fixture
+def sweep(tmp_path):
+    root = tmp_path / "sweep"
+    for task in TASKS:
+        for method in METHODS:
+            for seed in (1, 2, 3):
+                if (task, method, seed) == ("window_open", "policer", 3):
+                    continue  # not started
+                write_run(root, task, method, seed, frame=5000 if (task, method, seed) == ("walker_walk", "pebble", 2)
+                          else 10000)
+    multirun = {"task_name": "walker_walk", "seed": 1, "method": {"name": "drqv2"},
+                "hydra": {"overrides": {"task": ["task=walker_walk,window_open", "method=drqv2,pebble,policer",
+                                                 "seed=range(1,4)", "num_train_frames=10000"]}}}
+    (root / "multirun.yaml").write_text(yaml.safe_dump(multirun))
+    return root
+
+
+def test_report_numbers_match_a_direct_computation(sweep, capsys):
+    report_main([str(sweep), "--reps", "300"])
+    out = sweep / "report"
+    summary = json.loads((out / "report.json").read_text())
+    assert summary["missing"] == [["window_open", "policer", 3]]
+    assert summary["unfinished"] == [["walker_walk", "pebble", 2, 5000]]
+    # pebble seed 2 on walker stopped at 5000 frames: its last evaluation is its score
+    assert summary["final_scores"]["walker_walk/pebble"][1] == pytest.approx(final_score("walker_walk", "pebble", 2) / 2)
+    assert summary["aggregate_tasks"] == ["walker_walk", "window_open"]
+    finals = {(t, m, s): summary["final_scores"][f"{t}/{m}"][s - 1] for t in TASKS for m in METHODS
+              for s in (1, 2, 3) if not (t, m, s) == ("window_open", "policer", 3)}
+    for method in METHODS:
+        seeds = [1, 2] if method == "policer" else [1, 2, 3]  # a full matrix: seeds with every task
+        base = {t: np.mean([finals[t, "drqv2", s] for s in (1, 2, 3)]) for t in TASKS}
+        matrix = np.array([[finals[t, method, s] / base[t] for t in TASKS] for s in seeds])
+        # rliable (and the paper): IQM over all runs and tasks, median of the per-task means
+        direct = {"IQM": scipy.stats.trim_mean(matrix, 0.25, axis=None), "Median": np.median(matrix.mean(0)),
+                  "Mean": matrix.mean(), "Optimality gap": 1 - np.minimum(matrix, 1).mean()}
+        for name, value in direct.items():
+            point, low, high = summary["aggregates"][method][name]
+            assert point == pytest.approx(value, abs=1e-9), (method, name)
+            assert low <= point + 1e-12 and point <= high + 1e-12
+    text = (out / "report.md").read_text()
+    assert "not started: window_open / policer / seed 3" in text
+    assert "unfinished: walker_walk / pebble / seed 2 at frame 5000 of 10000" in text
+    for png in ("learning_curves", "critic_and_overestimation", "query_loglik", "resets", "aggregates"):
+        assert (out / f"{png}.png").read_bytes()[:4] == b"\x89PNG" and f"({png}.png)" in text
+
+
+def test_report_of_nothing_is_one_line(tmp_path, capsys):
+    for target in (tmp_path / "absent", tmp_path):
+        with pytest.raises(SystemExit) as exit_info:
+            report_main([str(target)])
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("drq-pref-report: error:")
