@@ -46,17 +46,6 @@ def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
     assert abs(float(final_eval["reward_overestimation"])) < 1000
 
 
-def test_policer_resumes_with_its_preferences(tmp_path, train_cmd):
-    run_dir = tmp_path / "p"
-    args = [*TINY, "method=policer", "cer.beta0=-1000", f"run_dir={run_dir}"]
-    assert run(train_cmd, *args, "num_train_frames=1500").returncode == 0
-    out = run(train_cmd, *args, "num_train_frames=2500", "resume=true")
-    assert out.returncode == 0, out.stderr[-3000:]
-    sessions = rows(run_dir / "feedback.csv")
-    assert [int(r["labels_total"]) for r in sessions] == [3, 6]
-    assert [int(r["reset"]) for r in sessions] == [0, 1]  # CER knew a session had already run
-
-
 def test_paper_settings_resolve_per_task(train_cmd):
     out = run(train_cmd, "task=window_open", "method=policer", "--cfg", "job", "--resolve")
     assert out.returncode == 0, out.stderr

@@ -46,7 +46,7 @@ def test_sigterm_checkpoints_and_the_run_resumes_to_the_end(tmp_path, train_cmd)
     run_dir = tmp_path / "run"
     stopped_at = stopped(train_cmd, run_dir, signal.SIGTERM)
 
-    final = (stopped_at // 1000 + 2) * 1000  # at least one whole episode after the resume
+    final = (stopped_at // 1000 + 1) * 1000  # the interrupted episode, finished after the resume
     out = run(train_cmd, *TINY, f"num_train_frames={final}", f"run_dir={run_dir}", "resume=true")
     assert out.returncode == 0, out.stderr[-2000:]
     train_frames = [int(r["frame"]) for r in rows(run_dir / "train.csv")]

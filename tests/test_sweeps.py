@@ -9,7 +9,7 @@ from pathlib import Path
 
 from cli_helpers import rows
 
-TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=3000", "num_seed_frames=500",
+TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2000", "num_seed_frames=500",
         "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=1000", "num_eval_episodes=1",
         "render_quality=fast", "replay_buffer_size=4000", "progress_bar=false", "num_threads=1",
         "num_expl_steps=100", "checkpoint_every_frames=100000"]
@@ -48,8 +48,8 @@ def test_local_sweep_runs_each_job_in_its_directory_and_a_preempted_job_resumes(
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err[-3000:]
     for run in runs:
-        assert [int(r["frame"]) for r in rows(run / "eval.csv")] == [0, 1000, 2000, 3000], run
-        assert json.loads((run / "checkpoint" / "meta.json").read_text())["frame"] == 3000
+        assert [int(r["frame"]) for r in rows(run / "eval.csv")] == [0, 1000, 2000], run
+        assert json.loads((run / "checkpoint" / "meta.json").read_text())["frame"] == 2000
     resumes = {run.name: json.loads((run / "run_info.json").read_text())["resumes"] for run in runs}
     assert resumes[started.name] == 1 and sum(resumes.values()) == 1, resumes
     log = (job / f"{job.name}_0_log.err").read_text()

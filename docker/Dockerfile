@@ -1,0 +1,34 @@
+# drq_pref on an NVIDIA GPU, rendering headless with EGL. See docker/README.md for build and run commands.
+#   BASE    the base image: a CUDA runtime by default (any Debian/Ubuntu image with Python >= 3.10 works)
+#   TORCH   what pip installs for torch: PyPI's torch 2.13.0 is a CUDA build
+#   WHEELS  a folder of the build context that pip looks in first (e.g. .whl with a CPU torch wheel)
+ARG BASE=nvidia/cuda:12.8.1-cudnn-runtime-ubuntu24.04
+FROM ${BASE}
+ARG TORCH=torch==2.13.0
+ARG WHEELS=
+ENV DEBIAN_FRONTEND=noninteractive \
+    PIP_NO_CACHE_DIR=1 \
+    MUJOCO_GL=egl \
+    PYOPENGL_PLATFORM=egl \
+    NVIDIA_VISIBLE_DEVICES=all \
+    NVIDIA_DRIVER_CAPABILITIES=compute,utility,graphics
+# glvnd's libEGL dispatches to a vendor: NVIDIA's (libEGL_nvidia.so.0, mounted by the container toolkit when
+# `graphics` is among the capabilities) through the vendor file below, else Mesa's software EGL.
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends python3 python3-venv python3-pip ca-certificates \
+      libglvnd0 libegl1 libgl1 libopengl0 libegl-mesa0 libgl1-mesa-dri \
+ && rm -rf /var/lib/apt/lists/* \
+ && mkdir -p /usr/share/glvnd/egl_vendor.d \
+ && printf '{"file_format_version": "1.0.0", "ICD": {"library_path": "libEGL_nvidia.so.0"}}\n' \
+      > /usr/share/glvnd/egl_vendor.d/10_nvidia.json
+WORKDIR /opt/drq_pref
+COPY . .
+# torch first (the CUDA build, or a wheel from WHEELS), then the README's setup command, without the browser
+RUN python3 -m venv .venv \
+ && .venv/bin/pip install ${WHEELS:+--find-links "$WHEELS"} "$TORCH" \
+ && SETUP_BROWSER=0 scripts/setup.sh \
+ && rm -rf .whl
+ENV PATH=/opt/drq_pref/.venv/bin:$PATH
+WORKDIR /runs
+ENTRYPOINT ["drq-pref-train"]
+CMD ["task=walker_walk", "method=policer", "run_dir=/runs/walker_walk/policer/seed_1"]
