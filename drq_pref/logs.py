@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import os
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -46,13 +47,18 @@ class CSVLog:
         self._file.flush()
 
     def truncate_after(self, frame: int) -> None:
+        """Rewritten beside and renamed over: a kill half-way leaves the whole old log, never half of it."""
         self._file.close()
         with open(self.path, newline="") as f:
             rows = [r for r in csv.DictReader(f) if r.get("frame") and int(float(r["frame"])) <= frame]
-        with open(self.path, "w", newline="") as f:
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
             writer.writeheader()
             writer.writerows(rows)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)
         self._file = open(self.path, "a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
 

@@ -28,6 +28,28 @@ class RunStopped(Exception):
                          f"continue with the same command and resume=true")
 
 
+class StoppedWhileStarting(BaseException):
+    """A stop signal before the training loop listened for it: nothing half-written, one line, status 143.
+    A BaseException, as KeyboardInterrupt is, so no `except Exception` on the way reads it as a failure."""
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        super().__init__(f"stopped by {signal.Signals(signum).name} while starting, before training; the run "
+                         f"directory is as its last checkpoint left it")
+
+
+def _stop_while_starting(signum: int, frame: FrameType | None) -> None:
+    raise StoppedWhileStarting(signum)
+
+
+def stop_cleanly_while_starting() -> None:
+    """From the entry point on, a stop signal ends the process through Python (files closed, a log being
+    rewritten finished by its rename), not by the default action; a scheduler's own handler is left alone."""
+    for sig in STOP_SIGNALS:
+        if signal.getsignal(sig) is signal.SIG_DFL:
+            signal.signal(sig, _stop_while_starting)
+
+
 class LabellingStopped(Exception):
     """A stop signal arrived while people were labelling: their answers so far are in the label store, and the
     checkpoint written as the session began is where a resume picks the session up again."""
@@ -57,5 +79,6 @@ class StopRequests:
             signal.signal(sig, previous)
         chained = self._previous.get(self.signum) if self.signum is not None else None
         self._previous.clear()
-        if callable(chained):  # e.g. submitit's requeue: now that the checkpoint is on disk
+        if callable(chained) and chained is not _stop_while_starting:  # submitit's requeue, now that the
+            # checkpoint is on disk
             chained(self.signum, None)

@@ -68,6 +68,9 @@ def prepare_run_dir(run_dir: Path, resume: bool) -> None:
     if resume:
         if checkpoint.find(run_dir) is None:
             raise DrqPrefError(f"resume=true but {run_dir} holds no checkpoint to resume from")
+    elif holds_run and checkpoint.find(run_dir) is None:
+        raise DrqPrefError(f"{run_dir} holds a run that stopped before its first checkpoint: delete it (nothing in "
+                           f"it can be resumed) or choose another run_dir")
     elif holds_run:
         raise DrqPrefError(f"{run_dir} already holds a run: pass resume=true to continue it, or choose another run_dir")
     try:

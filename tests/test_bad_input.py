@@ -108,6 +108,15 @@ def test_config_mistake_is_one_line_and_writes_nothing(tmp_path, args, pattern):
     assert not run_dir.exists()
 
 
+def test_a_run_that_never_checkpointed_is_named_as_such(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "run_info.json").write_text("{}")
+    status, stderr = cli(["task=cartpole_balance", "num_train_frames=1", f"run_dir={run_dir}", "num_threads=1"])
+    assert status == 2 and "holds a run that stopped before its first checkpoint: delete it" in stderr
+    assert [p.name for p in run_dir.iterdir()] == ["run_info.json"]
+
+
 def test_at_least_thirty_inputs_are_tried():
     assert len(CONFIG_MISTAKES) + 6 >= 30  # + the machine-level cases below
 

@@ -38,6 +38,17 @@ def stopped(train_cmd, run_dir, sig):
     return stopped_at
 
 
+def test_sigterm_while_starting_is_one_line_and_no_crash(tmp_path, train_cmd):
+    proc = subprocess.Popen([*train_cmd, *TINY, "num_train_frames=4000", f"run_dir={tmp_path / 'run'}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.5)  # inside the start: config, environments, networks
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, (proc.returncode, stderr[-2000:])
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and re.match(r"drq-pref-train: stopped by SIGTERM (while starting|at frame)", lines[0])
+
+
 def test_sigusr1_stops_like_sigterm(tmp_path, train_cmd):
     stopped(train_cmd, tmp_path / "run", signal.SIGUSR1)
 

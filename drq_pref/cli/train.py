@@ -80,6 +80,8 @@ def _sweep_job(cfg) -> None:
 
     from drq_pref import checkpoint
 
+    if not HydraConfig.initialized():  # composed by a caller, not run by Hydra's app
+        return
     hydra_cfg = HydraConfig.get()
     if hydra_cfg.mode != RunMode.MULTIRUN:
         return
@@ -104,7 +106,7 @@ def _sweep_job(cfg) -> None:
 
 def _run(cfg) -> None:
     from drq_pref.errors import DrqPrefError
-    from drq_pref.preemption import EXIT_STATUS, RunStopped
+    from drq_pref.preemption import EXIT_STATUS, RunStopped, StoppedWhileStarting
     from drq_pref.trainer import Trainer
 
     try:
@@ -112,7 +114,7 @@ def _run(cfg) -> None:
         result = Trainer(cfg).train()
     except DrqPrefError as exc:
         _fail(exc)
-    except RunStopped as stop:
+    except (RunStopped, StoppedWhileStarting) as stop:
         print(f"drq-pref-train: {stop}", file=sys.stderr)
         sys.exit(EXIT_STATUS)
     except OSError as exc:  # a full disk, a directory gone read-only: the last complete checkpoint is kept
@@ -127,6 +129,9 @@ def _run(cfg) -> None:
 def main() -> None:
     from drq_pref.errors import DrqPrefError
 
+    from drq_pref.preemption import EXIT_STATUS, StoppedWhileStarting, stop_cleanly_while_starting
+
+    stop_cleanly_while_starting()
     try:
         sys.argv = [sys.argv[0], *_rewrite_task(sys.argv[1:])]
         if not (CONFIG_DIR / "config.yaml").exists():
@@ -138,6 +143,9 @@ def main() -> None:
         app()
     except DrqPrefError as exc:
         _fail(exc)
+    except StoppedWhileStarting as stop:
+        print(f"drq-pref-train: {stop}", file=sys.stderr)
+        sys.exit(EXIT_STATUS)
     except KeyboardInterrupt:
         print("drq-pref-train: interrupted; resume with the same command and resume=true", file=sys.stderr)
         sys.exit(130)
