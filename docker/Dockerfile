@@ -2,10 +2,12 @@
 #   BASE    the base image: a CUDA runtime by default (any Debian/Ubuntu image with Python >= 3.10 works)
 #   TORCH   what pip installs for torch: PyPI's torch 2.13.0 is a CUDA build
 #   WHEELS  a folder of the build context that pip looks in first (e.g. .whl with a CPU torch wheel)
+#   PIP_CERT  a CA bundle in the build context for pip to trust (behind a TLS-inspecting proxy)
 ARG BASE=nvidia/cuda:12.8.1-cudnn-runtime-ubuntu24.04
 FROM ${BASE}
 ARG TORCH=torch==2.13.0
 ARG WHEELS=
+ARG PIP_CERT=
 ENV DEBIAN_FRONTEND=noninteractive \
     PIP_NO_CACHE_DIR=1 \
     MUJOCO_GL=egl \
@@ -24,7 +26,8 @@ RUN apt-get update \
 WORKDIR /opt/drq_pref
 COPY . .
 # torch first (the CUDA build, or a wheel from WHEELS), then the README's setup command, without the browser
-RUN python3 -m venv .venv \
+RUN if [ -n "$PIP_CERT" ]; then export PIP_CERT="$PWD/$PIP_CERT"; else unset PIP_CERT; fi \
+ && python3 -m venv .venv \
  && .venv/bin/pip install ${WHEELS:+--find-links "$WHEELS"} "$TORCH" \
  && SETUP_BROWSER=0 scripts/setup.sh \
  && rm -rf .whl
