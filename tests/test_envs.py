@@ -202,6 +202,26 @@ def test_mujoco_gl_defaults_to_egl():
     assert out.returncode == 0 and out.stdout.strip() == "egl"
 
 
+@pytest.mark.parametrize("job_env, device", [
+    ({}, None),
+    ({"CUDA_VISIBLE_DEVICES": "3"}, "3"),
+    ({"CUDA_VISIBLE_DEVICES": "2,5", "SLURM_JOB_GPUS": "6,7"}, "6"),  # physical indices first: EGL lists all GPUs
+    ({"SLURM_STEP_GPUS": "1", "SLURM_JOB_GPUS": "0,1"}, "1"),
+    ({"CUDA_VISIBLE_DEVICES": "GPU-8e3f-uuid"}, None),  # a UUID says nothing about EGL's order
+    ({"CUDA_VISIBLE_DEVICES": "3", "MUJOCO_EGL_DEVICE_ID": "0"}, None),  # the user's choice stands
+])
+def test_egl_renders_on_the_gpu_the_job_was_given(job_env, device):
+    from drq_pref.envs.rendering import egl_device_of_job
+
+    assert egl_device_of_job(job_env) == device
+
+
+def test_egl_device_is_set_before_mujoco_loads():
+    out = _run_python("import drq_pref, os; print(os.environ.get('MUJOCO_EGL_DEVICE_ID'))",
+                      SLURM_JOB_GPUS="0", CUDA_VISIBLE_DEVICES="0")
+    assert out.returncode == 0 and out.stdout.strip() == "0"
+
+
 @pytest.mark.parametrize("env, message", [
     ({"MUJOCO_GL": "egl", "MUJOCO_EGL_DEVICE_ID": "7"}, "could not start egl rendering.*MUJOCO_EGL_DEVICE_ID"),
     ({"MUJOCO_GL": "egl", "MUJOCO_EGL_DEVICE_ID": "gpu0"}, "MUJOCO_EGL_DEVICE_ID must be a GPU index"),
