@@ -76,8 +76,9 @@ class StopRequests:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         for sig, previous in self._previous.items():
-            signal.signal(sig, previous)
-        chained = self._previous.get(self.signum) if self.signum is not None else None
+            if previous is not None:  # None: a handler set outside Python, which cannot be put back
+                signal.signal(sig, previous)
+        chained = self._previous.get(self.signum) if self.signum is not None and exc_type is None else None
         self._previous.clear()
         if callable(chained) and chained is not _stop_while_starting:  # submitit's requeue, now that the
             # checkpoint is on disk

@@ -7,6 +7,7 @@ from collections import deque
 import random
 import socket
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -202,9 +203,10 @@ class Trainer:
                     if found is not None else "no checkpoint had been written")
             why = "" if self.cfg.on_divergence == "stop" else f" after {self.rollbacks} rollbacks"
             raise DrqPrefError(f"{event}; stopped{why} (on_divergence={self.cfg.on_divergence}); {kept}")
-        self.rollbacks += 1
+        rollbacks = self.rollbacks + 1  # counted across the checkpoints it goes back to
         elapsed, phases = self.total_time(), self.timer.state_dict()  # time spent stays spent
         self._restore(*checkpoint.load(self.run_dir))
+        self.rollbacks = rollbacks
         self.elapsed_before, self._start = elapsed, time.time()
         self.timer.load_state_dict(phases)
         self._truncate_logs()
@@ -260,6 +262,7 @@ class Trainer:
             "counters": {"step": self.step, "episode": self.episode, "updates": self.updates,
                          "total_time": self.total_time(),
                          "recent_returns": list(self.recent_returns), "last_episode_length": self.last_episode_length,
+                         "rollbacks": self.rollbacks,
                          "phase_seconds": self.timer.state_dict()},
             "open_episode": ({"start_rng": self.episode_start_rng, "stats": self.stats.state_dict()}
                              if self.replay.episode_open else None),
@@ -302,7 +305,9 @@ class Trainer:
         self.step, self.episode = counters["step"], counters["episode"]
         self.updates = counters.get("updates", 0)
         self.elapsed_before = counters["total_time"]
+        self.recent_returns.clear()  # a rollback drops the returns of the timeline it abandons
         self.recent_returns.extend(counters.get("recent_returns", []))
+        self.rollbacks = counters.get("rollbacks", self.rollbacks)
         self.last_episode_length = counters.get("last_episode_length", 0)
         self.timer.load_state_dict(counters.get("phase_seconds", {}))
         self.last_checkpoint_frame = self.frame
@@ -399,6 +404,8 @@ class Trainer:
         replay = self.replay
         start, last = replay.episode_starts[-1], replay.total - 1
         if start < replay.oldest:  # a buffer smaller than an episode: its actions are gone, start afresh
+            print(f"drq-pref-train: warning: the episode under way at frame {self.frame} is no longer held in the "
+                  f"replay buffer; a new one begins (this resume is not exact)", file=sys.stderr, flush=True)
             return self._begin_episode()
         with self.timer.phase("env"):
             actions = replay.actions[np.arange(start + 1, last + 1) % replay.capacity]

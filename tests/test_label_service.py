@@ -99,7 +99,7 @@ def test_two_annotators_get_different_pairs(service):
 
 @pytest.mark.parametrize("body, status, reason", [
     ({"pair_id": 1, "choice": "maybe", "annotator": "ana"}, 400, "choice must be one of"),
-    ({"pair_id": "1", "choice": "left", "annotator": "ana"}, 400, "pair_id must be an integer"),
+    ({"pair_id": "1", "choice": "left", "annotator": "ana"}, 400, "pair_id must be a positive integer"),
     ({"pair_id": 99, "choice": "left", "annotator": "ana"}, 404, "no pair 99"),
     ({"pair_id": 1, "choice": "left", "annotator": ""}, 400, "annotator must be"),
     ({"pair_id": 1, "choice": "left", "annotator": "ana", "extra": 1}, 400, "JSON object"),
@@ -153,3 +153,41 @@ def test_a_taken_port_is_one_clear_error(tmp_path):
             LabelService(tmp_path, port=svc.server.server_address[1])
     finally:
         svc.stop()
+
+
+def raw(svc, method, path, body=b"", headers=()):
+    """One request with exactly these headers (http.client adds no Content-Type or Host of its own)."""
+    import http.client
+
+    host, port = svc.server.server_address[:2]
+    con = http.client.HTTPConnection(host, port, timeout=10)
+    con.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
+    for name, value in headers:
+        con.putheader(name, value)
+    con.endheaders(body)
+    res = con.getresponse()
+    return res.status, res.read()
+
+
+LOCAL = ("Host", "127.0.0.1")
+JSON = ("Content-Type", "application/json")
+
+
+@pytest.mark.parametrize("method, path, body, headers, status", [
+    ("POST", "/api/label", b'{"pair_id": 1, "choice": "left", "annotator": "a"}', [LOCAL, ("Content-Type", "text/plain"),
+                                                                                  ("Content-Length", "50")], 415),
+    ("POST", "/api/label", b"[" * 3000, [LOCAL, JSON, ("Content-Length", "3000")], 400),  # nested past recursion
+    ("POST", "/api/label", b"{}", [LOCAL, JSON, ("Content-Length", "\u00b2")], 411),
+    ("POST", "/api/label", json.dumps({"pair_id": 2**70, "choice": "left", "annotator": "a"}).encode(),
+     [LOCAL, JSON], 400),
+    ("GET", "/clips/a%00.jpg", b"", [LOCAL], 404),
+    ("GET", "/api/progress", b"", [("Host", "evil.example:80")], 403),  # DNS rebinding
+])
+def test_odd_requests_get_an_answer_not_a_crash(service, method, path, body, headers, status):
+    svc, db, _ = service
+    if method == "POST" and not any(k == "Content-Length" for k, _ in headers):
+        headers = [*headers, ("Content-Length", str(len(body)))]
+    got, text = raw(svc, method, path, body, headers)
+    assert got == status and "error" in json.loads(text)
+    assert db.answers(1) == {}
+    assert raw(svc, "GET", "/api/progress", headers=[LOCAL])[0] == 200  # and it still serves

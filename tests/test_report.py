@@ -60,6 +60,9 @@ def sweep(tmp_path):
                 "hydra": {"overrides": {"task": ["task=walker_walk,window_open", "method=drqv2,pebble,policer",
                                                  "seed=range(1,4)", "num_train_frames=10000"]}}}
     (root / "multirun.yaml").write_text(yaml.safe_dump(multirun))
+    # a requeued job's first attempt, set aside: not a run of its own
+    write_run(root / "walker_walk" / "drqv2" / "seed_1" / "attempt-before-20261215-100000", "walker_walk", "drqv2", 1,
+              frame=0)
     return root
 
 
@@ -69,15 +72,13 @@ def test_report_numbers_match_a_direct_computation(sweep, capsys):
     summary = json.loads((out / "report.json").read_text())
     assert summary["missing"] == [["window_open", "policer", 3]]
     assert summary["unfinished"] == [["walker_walk", "pebble", 2, 5000]]
-    # pebble seed 2 on walker stopped at 5000 frames: its last evaluation is its score
-    assert summary["final_scores"]["walker_walk/pebble"][1] == pytest.approx(final_score("walker_walk", "pebble", 2) / 2)
+    assert len(summary["final_scores"]["walker_walk/pebble"]) == 2  # unfinished runs are not at a final score
     assert summary["aggregate_tasks"] == ["walker_walk", "window_open"]
-    finals = {(t, m, s): summary["final_scores"][f"{t}/{m}"][s - 1] for t in TASKS for m in METHODS
-              for s in (1, 2, 3) if not (t, m, s) == ("window_open", "policer", 3)}
+    absent = {("window_open", "policer", 3), ("walker_walk", "pebble", 2)}  # not started; unfinished
     for method in METHODS:
-        seeds = [1, 2] if method == "policer" else [1, 2, 3]  # a full matrix: seeds with every task
-        base = {t: np.mean([finals[t, "drqv2", s] for s in (1, 2, 3)]) for t in TASKS}
-        matrix = np.array([[finals[t, method, s] / base[t] for t in TASKS] for s in seeds])
+        seeds = [s for s in (1, 2, 3) if all((t, method, s) not in absent for t in TASKS)]  # a full matrix
+        base = {t: np.mean([final_score(t, "drqv2", s) for s in (1, 2, 3)]) for t in TASKS}
+        matrix = np.array([[final_score(t, method, s) / base[t] for t in TASKS] for s in seeds])
         # rliable (and the paper): IQM over all runs and tasks, median of the per-task means
         direct = {"IQM": scipy.stats.trim_mean(matrix, 0.25, axis=None), "Median": np.median(matrix.mean(0)),
                   "Mean": matrix.mean(), "Optimality gap": 1 - np.minimum(matrix, 1).mean()}

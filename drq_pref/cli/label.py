@@ -20,9 +20,11 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     from drq_pref.errors import DrqPrefError
 
+    import sqlite3
+
     try:
         run(args)
-    except DrqPrefError as exc:
+    except (DrqPrefError, sqlite3.Error, OSError) as exc:
         print(f"drq-pref-label: error: {exc}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:

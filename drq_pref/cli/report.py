@@ -65,19 +65,19 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
         lines.append("")
 
     finals: dict[tuple[str, str], list[float]] = defaultdict(list)
-    for run in runs:
-        if run.final_score is not None:
+    for run in sorted(runs, key=lambda r: r.seed):
+        if run.finished and run.final_score is not None:
             finals[run.task, run.method].append(run.final_score)
     tasks = sorted({t for t, _ in finals})
     methods = [m for m in figures.METHOD_ORDER if any((t, m) in finals for t in tasks)]
     methods += sorted({m for _, m in finals} - set(methods))
-    lines += ["## Final scores", "", "Last evaluation of each run (return; success rate on Meta-World), mean ± std "
-              "over seeds (n).", "", "| method | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
+    lines += ["## Final scores", "", "Last evaluation of each finished run (return; success rate on Meta-World), "
+              "mean ± sample std over seeds (n).", "", "| method | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
     for method in methods:
         cells = []
         for task in tasks:
             v = finals.get((task, method))
-            cells.append(f"{_fmt(float(np.mean(v)))} ± {_fmt(float(np.std(v)))} ({len(v)})"
+            cells.append(f"{_fmt(float(np.mean(v)))} ± {_fmt(float(np.std(v, ddof=1 if len(v) > 1 else 0)))} ({len(v)})"
                          if v else "–")
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     lines.append("")
@@ -98,7 +98,8 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
 
     lines += ["## Curves", ""]
     figures.curves(runs, [("score", "score")], out / "learning_curves.png")
-    lines += ["Learning curves (mean ± std over seeds; dashed: the last feedback session).", "",
+    lines += ["Learning curves (mean ± sample std over seeds, unfinished runs as far as they got; dashed: the "
+              "last feedback session).", "",
               "![learning curves](learning_curves.png)", ""]
     figures.curves(runs, [("critic_q", "mean critic Q"), ("reward_overestimation", "(R̂ − R) / R")],
                    out / "critic_and_overestimation.png")

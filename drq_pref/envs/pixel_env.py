@@ -14,6 +14,7 @@ import numpy as np
 from dm_env import specs
 
 from drq_pref.envs.timestep import TimeStep
+from drq_pref.errors import DrqPrefError
 
 
 class FrameSource(Protocol):
@@ -123,7 +124,8 @@ class PixelEnv:
                 if success is not None:
                     self._success = max(self._success, success)
                 if last:
-                    raise RuntimeError("the replayed episode ended early: the simulator did not replay exactly")
+                    raise DrqPrefError("the replayed episode ended early: the simulator did not replay exactly "
+                                       "(another mujoco build than the one that wrote the checkpoint?)")
         self._frames.clear()
         self._frames.extend(observation.reshape(self.frame_stack, -1, *observation.shape[1:]))
         self.source.set_rng_state(now)

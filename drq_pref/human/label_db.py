@@ -7,6 +7,7 @@ A session published before a crash is found again by number on resume, with the 
 from __future__ import annotations
 
 import csv
+import io
 import sqlite3
 import time
 from contextlib import closing, contextmanager
@@ -116,8 +117,8 @@ class LabelDB:
 
     # ------------------------------------------------------------------ the annotators' side
     def submit(self, pair_id: Any, choice: Any, annotator: Any) -> None:
-        if not isinstance(pair_id, int) or isinstance(pair_id, bool):
-            raise Rejected(400, "pair_id must be an integer")
+        if not isinstance(pair_id, int) or isinstance(pair_id, bool) or not 0 < pair_id < 2**63:
+            raise Rejected(400, "pair_id must be a positive integer")
         if choice not in CHOICES:
             raise Rejected(400, f"choice must be one of {', '.join(CHOICES)}")
         if not isinstance(annotator, str) or not 0 < len(annotator.strip()) <= 64:
@@ -154,13 +155,18 @@ class LabelDB:
 
     def export_csv(self, out: Path) -> int:
         """Every answer with its pair, who gave it and when; returns the number of rows."""
+        text = self.export_csv_text()
+        out.write_text(text)
+        return text.count("\n") - 1
+
+    def export_csv_text(self) -> str:
         with self._connect() as db:
             rows = db.execute(
                 "SELECT p.session, s.frame, p.idx, p.start_1, p.start_2, l.choice, l.annotator, l.submitted "
                 "FROM labels l JOIN pairs p ON p.id = l.pair_id JOIN sessions s ON s.session = p.session "
                 "ORDER BY p.session, p.idx").fetchall()
-        with open(out, "w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(["session", "frame", "pair", "start_1", "start_2", "choice", "annotator", "submitted"])
-            writer.writerows(rows)
-        return len(rows)
+        buffer = io.StringIO(newline="")
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(["session", "frame", "pair", "start_1", "start_2", "choice", "annotator", "submitted"])
+        writer.writerows(rows)
+        return buffer.getvalue()

@@ -46,15 +46,15 @@ class LabelService:
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / "clips").mkdir(exist_ok=True)
         self.db = LabelDB(self.dir / "labels.sqlite")
+        self.host = host
         self.token = token or (None if host in LOOPBACK else secrets.token_urlsafe(18))
         self._leases: dict[int, tuple[str, float]] = {}
         self._lock = threading.Lock()
         self._page = files("drq_pref.human").joinpath("page.html").read_bytes()
         try:
-            self.server = ThreadingHTTPServer((host, port), _handler(self))
+            self.server = _QuietServer((host, port), _handler(self))
         except OSError as exc:
             raise DrqPrefError(f"label service cannot listen on {host}:{port}: {exc.strerror or exc}") from None
-        self.server.daemon_threads = True
         shown = f"[{host}]" if ":" in host else host
         self.url = f"http://{shown}:{self.server.server_address[1]}/" + (f"?token={self.token}" if self.token else "")
         self._thread: threading.Thread | None = None
@@ -81,13 +81,14 @@ class LabelService:
             self._thread.join(timeout=5)
 
     # ------------------------------------------------------------------ what the routes do
-    def next_pair(self, annotator: str) -> dict[str, Any] | None:
+    def next_pair(self, client: str) -> dict[str, Any] | None:
+        """The first open pair nobody else holds; `client` is one browser page (its own random id)."""
         now = time.time()
         with self._lock:
             for pair in self.db.open_pairs():
-                holder, since = self._leases.get(pair.id, (annotator, 0.0))
-                if holder == annotator or now - since > LEASE_SECONDS:
-                    self._leases[pair.id] = (annotator, now)
+                holder, since = self._leases.get(pair.id, (client, 0.0))
+                if holder == client or now - since > LEASE_SECONDS:
+                    self._leases[pair.id] = (client, now)
                     out = asdict(pair)
                     out["clip_1"], out["clip_2"] = f"/clips/{pair.clip_1}", f"/clips/{pair.clip_2}"
                     return out
@@ -101,10 +102,19 @@ class LabelService:
             self._leases.pop(body["pair_id"], None)
 
     def clip(self, name: str) -> bytes:
+        if not CLIP_NAME.fullmatch(name):  # a plain file name: no separators, dots or NULs to resolve
+            raise Rejected(404, "no such clip")
         path = (self.dir / "clips" / name).resolve()
-        if not CLIP_NAME.fullmatch(name) or path.parent != (self.dir / "clips").resolve() or not path.is_file():
+        if path.parent != (self.dir / "clips").resolve() or not path.is_file():
             raise Rejected(404, "no such clip")
         return path.read_bytes()
+
+    def host_allowed(self, host: str | None) -> bool:
+        """On loopback, only loopback names: a web page elsewhere cannot reach the service by DNS rebinding."""
+        if self.token is not None or self.host not in LOOPBACK:
+            return True
+        name = (host or "").rsplit(":", 1)[0] if not (host or "").startswith("[") else (host or "").split("]")[0] + "]"
+        return name in ("127.0.0.1", "localhost", "[::1]")
 
     def authorised(self, query: dict[str, list[str]], header: str | None) -> bool:
         if self.token is None:
@@ -113,9 +123,17 @@ class LabelService:
         return hmac.compare_digest(given.encode(), self.token.encode())
 
 
+class _QuietServer(ThreadingHTTPServer):
+    daemon_threads = True
+
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        pass  # a request that broke before routing (a timeout, a reset): nothing for the trainer's terminal
+
+
 def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
         server_version = "drq-pref-label"
+        timeout = 30  # a client that promises a body and never sends it does not hold a thread for ever
 
         def log_message(self, format: str, *args: Any) -> None:  # quiet: the trainer's terminal is shared
             pass
@@ -132,41 +150,50 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
             self._send(status, json.dumps(value).encode())
 
         def _route(self, method: str) -> None:
+            try:
+                self._answer(method)
+            except Rejected as rejected:
+                self._json(rejected.status, {"error": rejected.reason})
+            except (BrokenPipeError, ConnectionResetError):
+                pass  # the client went away
+            except Exception as exc:  # never a traceback in the trainer's terminal, never a silent hang-up
+                self._json(500, {"error": f"{type(exc).__name__}: {exc}"})
+
+        def _answer(self, method: str) -> None:
             url = urlsplit(self.path)
             query = parse_qs(url.query)
+            if not service.host_allowed(self.headers.get("Host")):
+                raise Rejected(403, "the service answers to 127.0.0.1 and localhost only")
             if not service.authorised(query, self.headers.get("X-Label-Token")):
-                return self._json(HTTPStatus.UNAUTHORIZED, {"error": "a valid token is required"})
-            try:
-                if method == "GET" and url.path == "/":
-                    return self._send(200, service._page, "text/html; charset=utf-8")
-                if method == "GET" and url.path == "/api/next":
-                    annotator = (query.get("annotator") or ["anonymous"])[0][:64] or "anonymous"
-                    return self._json(200, {"pair": service.next_pair(annotator), "meta": service.db.meta(),
-                                            "progress": service.db.progress()})
-                if method == "GET" and url.path == "/api/progress":
-                    return self._json(200, service.db.progress())
-                if method == "GET" and url.path == "/api/export.csv":
-                    out = service.dir / "export.csv"
-                    service.db.export_csv(out)
-                    return self._send(200, out.read_bytes(), "text/csv")
-                if method == "GET" and url.path.startswith("/clips/"):
-                    return self._send(200, service.clip(url.path.removeprefix("/clips/")), "image/jpeg")
-                if method == "POST" and url.path == "/api/label":
-                    length = self.headers.get("Content-Length") or "0"
-                    if not length.isdigit():
-                        raise Rejected(411, "a label needs a Content-Length")
-                    length = int(length)
-                    if length > MAX_BODY:
-                        raise Rejected(413, f"a label is at most {MAX_BODY} bytes")
-                    try:
-                        body = json.loads(self.rfile.read(length) or b"null")
-                    except (json.JSONDecodeError, UnicodeDecodeError):
-                        raise Rejected(400, "the body is not JSON") from None
-                    service.submit(body)
-                    return self._json(200, {"ok": True})
-                raise Rejected(404 if method == "GET" else 405, f"no route {method} {url.path}")
-            except Rejected as rejected:
-                return self._json(rejected.status, {"error": rejected.reason})
+                raise Rejected(HTTPStatus.UNAUTHORIZED, "a valid token is required")
+            if method == "GET" and url.path == "/":
+                return self._send(200, service._page, "text/html; charset=utf-8")
+            if method == "GET" and url.path == "/api/next":
+                client = (query.get("client") or query.get("annotator") or ["anonymous"])[0][:64] or "anonymous"
+                return self._json(200, {"pair": service.next_pair(client), "meta": service.db.meta(),
+                                        "progress": service.db.progress()})
+            if method == "GET" and url.path == "/api/progress":
+                return self._json(200, service.db.progress())
+            if method == "GET" and url.path == "/api/export.csv":
+                return self._send(200, service.db.export_csv_text().encode(), "text/csv")
+            if method == "GET" and url.path.startswith("/clips/"):
+                return self._send(200, service.clip(url.path.removeprefix("/clips/")), "image/jpeg")
+            if method == "POST" and url.path == "/api/label":
+                # a JSON content type makes a browser on another site ask first (CORS), and it is never let
+                if (self.headers.get("Content-Type") or "").split(";")[0].strip() != "application/json":
+                    raise Rejected(415, "a label is sent as application/json")
+                length = self.headers.get("Content-Length") or ""
+                if not (length.isascii() and length.isdigit()):
+                    raise Rejected(411, "a label needs a Content-Length")
+                if int(length) > MAX_BODY:
+                    raise Rejected(413, f"a label is at most {MAX_BODY} bytes")
+                try:
+                    body = json.loads(self.rfile.read(int(length)) or b"null")
+                except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
+                    raise Rejected(400, "the body is not JSON") from None
+                service.submit(body)
+                return self._json(200, {"ok": True})
+            raise Rejected(404 if method == "GET" else 405, f"no route {method} {url.path}")
 
         def do_GET(self) -> None:
             self._route("GET")

@@ -15,11 +15,11 @@ BASELINE = "drqv2"
 def normalised_scores(runs: list[Run], baseline: str = BASELINE) -> tuple[dict[str, np.ndarray], list[str], list[str]]:
     """method -> (seeds x tasks) final scores divided by the baseline's mean final score on each task.
 
-    A task enters when the baseline has a non-zero score there; a method enters with the seeds it has on every
+    Only finished runs count. A task enters when the baseline has a non-zero score there; a method enters with the seeds it has on every
     task (rliable needs a full matrix). Returns the matrices, the tasks, and notes on what was left out."""
     finals: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)
     for run in runs:
-        if run.final_score is not None:
+        if run.finished and run.final_score is not None:  # a run under way is not at its final score yet
             finals[run.task, run.method][run.seed] = run.final_score
     notes, tasks = [], []
     for task in sorted({t for t, _ in finals}):

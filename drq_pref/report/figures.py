@@ -38,7 +38,8 @@ def mean_std(series: list[tuple[list[float], list[float]]]) -> tuple[np.ndarray,
         for f, y in zip(frames, ys):
             values[f].append(y)
     frames = np.array(sorted(values))
-    stats = [(np.mean(values[f]), np.std(values[f]), len(values[f])) for f in frames]
+    stats = [(np.mean(values[f]), np.std(values[f], ddof=1 if len(values[f]) > 1 else 0), len(values[f]))
+             for f in frames]
     mean, std, count = (np.array(c) for c in zip(*stats)) if stats else (np.array([]),) * 3
     return frames, mean, std, count
 

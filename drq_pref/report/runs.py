@@ -64,6 +64,8 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
     """Every run under `root` (a directory with run_info.json), and a note for each that cannot be read."""
     runs, notes = [], []
     for info in sorted(root.rglob("run_info.json")):
+        if any(part.startswith("attempt-before-") for part in info.relative_to(root).parts):
+            continue  # a requeued job's first attempt, set aside before it restarted
         try:
             runs.append(load_run(info.parent))
         except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -87,6 +89,7 @@ def expected_grid(root: Path) -> set[tuple[str, str, int]] | None:
                                     "seed": [str(multirun["seed"])]}
     for override in overrides:
         key = override.get_key_element()
+        key = "task" if key == "task_name" else key  # a task without a file of its own: task=dmc task_name=X
         if key in ("task", "method", "seed"):
             values[key] = (list(override.sweep_string_iterator()) if override.is_sweep_override()
                            else [override.get_value_element_as_str()])
