@@ -1,13 +1,21 @@
-"""drq_pref: preference-based RL from pixels (DrQ-v2 backbone, PEBBLE, SURF, QPA, PoLiCER)."""
+"""drq_pref: preference-based RL from pixels (DrQ-v2 backbone, PEBBLE, SURF, QPA, PoLiCER).
+
+The public names load on first use, so that `import drq_pref.cli.train` is quick: the entry point listens for a
+stop signal before torch and the simulators are even imported.
+"""
+from importlib import import_module
+from typing import Any
+
 from drq_pref.envs import rendering as _rendering  # noqa: F401  (MUJOCO_GL=egl before mujoco loads)
-from drq_pref.agent import DrQV2Agent
-from drq_pref.cer import cer_threshold, selective_reset
-from drq_pref.envs import TimeStep, make_env
-from drq_pref.errors import DrqPrefError
-from drq_pref.pls import pls_probabilities
-from drq_pref.replay import ReplayBuffer
-from drq_pref.teachers import ScriptedTeacher
 
 __version__ = "0.1.0"
-__all__ = ["make_env", "TimeStep", "ReplayBuffer", "DrQV2Agent", "DrqPrefError", "ScriptedTeacher",
-           "pls_probabilities", "cer_threshold", "selective_reset", "__version__"]
+_WHERE = {"make_env": "drq_pref.envs", "TimeStep": "drq_pref.envs", "ReplayBuffer": "drq_pref.replay",
+          "DrQV2Agent": "drq_pref.agent", "DrqPrefError": "drq_pref.errors", "ScriptedTeacher": "drq_pref.teachers",
+          "pls_probabilities": "drq_pref.pls", "cer_threshold": "drq_pref.cer", "selective_reset": "drq_pref.cer"}
+__all__ = [*_WHERE, "__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(import_module(_WHERE[name]), name)
+    raise AttributeError(f"module 'drq_pref' has no attribute {name!r}")

@@ -5,6 +5,7 @@ import re
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 from cli_helpers import one_line_error, rows, run
 from test_train_cli import TINY
@@ -38,10 +39,24 @@ def stopped(train_cmd, run_dir, sig):
     return stopped_at
 
 
+def caught(pid, sig):
+    """Whether process `pid` has a handler installed for `sig`."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    mask = int(next(line.split()[1] for line in status.splitlines() if line.startswith("SigCgt:")), 16)
+    return bool(mask >> (sig - 1) & 1)
+
+
 def test_sigterm_while_starting_is_one_line_and_no_crash(tmp_path, train_cmd):
     proc = subprocess.Popen([*train_cmd, *TINY, "num_train_frames=4000", f"run_dir={tmp_path / 'run'}"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.5)  # inside the start: config, environments, networks
+    # as soon as the entry point catches SIGTERM (its bit in /proc's SigCgt mask), well before training begins
+    deadline = time.time() + 60
+    while not caught(proc.pid, signal.SIGTERM):
+        assert proc.poll() is None and time.time() < deadline, proc.communicate()[1][-2000:]
+        time.sleep(0.01)
     proc.send_signal(signal.SIGTERM)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 143, (proc.returncode, stderr[-2000:])
