@@ -1,5 +1,5 @@
-"""A stop signal (SIGTERM before pre-emption, SIGUSR1 from `sbatch --signal`) ends a run with a checkpoint,
-and resuming it finishes the run with no row lost or repeated."""
+"""A stop signal (SIGTERM before pre-emption, SIGUSR1 from `sbatch --signal`, SIGUSR2 from submitit) ends a run
+with a checkpoint, and resuming it finishes the run with no row lost or repeated."""
 import json
 import re
 import signal
@@ -7,8 +7,12 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
 from cli_helpers import one_line_error, rows, run
+from test_resume import StopAt, config
 from test_train_cli import TINY
+
+from drq_pref.preemption import RunStopped
 
 
 def stop_during_training(train_cmd, run_dir, sig, frames=40_000):
@@ -64,8 +68,22 @@ def test_sigterm_while_starting_is_one_line_and_no_crash(tmp_path, train_cmd):
     assert len(lines) == 1 and re.match(r"drq-pref-train: stopped by SIGTERM (while starting|at frame)", lines[0])
 
 
-def test_sigusr1_stops_like_sigterm(tmp_path, train_cmd):
-    stopped(train_cmd, tmp_path / "run", signal.SIGUSR1)
+@pytest.mark.parametrize("sig", [signal.SIGUSR1, signal.SIGUSR2])
+def test_user_signals_stop_like_sigterm_and_reach_a_handler_set_before(tmp_path, sig):
+    """SIGUSR1 (`sbatch --signal`) and SIGUSR2 (submitit's) stop like SIGTERM; a handler that was there before
+    (submitit's requeue) gets the signal once the checkpoint is on disk."""
+    run_dir = tmp_path / "run"
+    seen = []
+    previous = signal.signal(sig, lambda signum, frame: seen.append((signum, json.loads(
+        (run_dir / "checkpoint" / "meta.json").read_text())["frame"])))
+    try:
+        trainer = StopAt(config(run_dir, "num_train_frames=800", "num_eval_episodes=0", method="drqv2"))
+        trainer.stop_frame, trainer.stop_signal = 320, sig
+        with pytest.raises(RunStopped, match=rf"stopped by {sig.name} at frame 320"):
+            trainer.train()
+    finally:
+        signal.signal(sig, previous)
+    assert seen == [(sig, 320)]
 
 
 def test_sigterm_checkpoints_and_the_run_resumes_to_the_end(tmp_path, train_cmd):

@@ -29,11 +29,12 @@ class StopAt(Trainer):
     """Sends itself SIGTERM after the step that reaches `frame`, as a cluster would before pre-emption."""
 
     stop_frame = -1
+    stop_signal = signal.SIGTERM
 
     def _train_step(self, time_step):
         time_step = super()._train_step(time_step)
         if self.frame == self.stop_frame:
-            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), self.stop_signal)
         return time_step
 
 

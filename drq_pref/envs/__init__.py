@@ -28,10 +28,11 @@ def resolve_task(task_name: str) -> tuple[str, str]:
     """('dmc', 'walker_walk') or ('metaworld', 'window-open-v3'); an unknown name lists the valid ones."""
     check_gl()  # importing the suites starts their GL backends: a broken one must fail here, in one line
     from drq_pref.envs.dmc import dmc_task_names
-    from drq_pref.envs.metaworld import metaworld_task_names
 
     if task_name in dmc_task_names():
         return "dmc", task_name
+    from drq_pref.envs.metaworld import metaworld_task_names  # only now: Meta-World takes a while to import
+
     mw = task_name.replace("_", "-")
     mw = mw if mw.endswith("-v3") else f"{mw}-v3"
     if mw in metaworld_task_names():
