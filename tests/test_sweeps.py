@@ -54,3 +54,12 @@ def test_local_sweep_runs_each_job_in_its_directory_and_a_preempted_job_resumes(
     assert resumes[started.name] == 1 and sum(resumes.values()) == 1, resumes
     log = (job / f"{job.name}_0_log.err").read_text()
     assert "Caught signal SIGUSR2" in log and "preempted" in log
+
+
+def test_a_failing_run_does_not_end_the_sweep(tmp_path, train_cmd):
+    sweep = tmp_path / "sweep"
+    out = subprocess.run([*train_cmd, "-m", "discount=1.5,0.99", *TINY, "num_train_frames=500", "num_eval_episodes=0",
+                          "hydra.sweep.subdir=${hydra.job.num}", f"hydra.sweep.dir={sweep}"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode != 0 and "drq-pref-train: error: discount must lie in (0, 1], got 1.5" in out.stderr
+    assert json.loads((sweep / "1" / "checkpoint" / "meta.json").read_text())["frame"] >= 500  # the next one ran

@@ -67,24 +67,34 @@ def _preflight(overrides: list[str]) -> None:
         raise DrqPrefError(f"bad override: {text.strip().splitlines()[0]}") from None
 
 
+class JobFailed(Exception):
+    """One run of a sweep failed: the sweep's other runs go on (Hydra records it and reports it at the end)."""
+
+
 def _fail(exc: Exception) -> None:
     print(f"drq-pref-train: error: {exc}", file=sys.stderr)
+    if _in_sweep():
+        raise JobFailed(str(exc)) from None  # a SystemExit would end every run still to come
     sys.exit(2)  # SystemExit passes through Hydra, which would print its own report for an Exception
+
+
+def _in_sweep() -> bool:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
 def _sweep_job(cfg) -> None:
     """A run of a sweep (-m) trains in its own directory of the sweep, and a job that SLURM requeued after
     pre-emption resumes from the checkpoint its first attempt wrote there."""
     from hydra.core.hydra_config import HydraConfig
-    from hydra.types import RunMode
 
     from drq_pref import checkpoint
 
-    if not HydraConfig.initialized():  # composed by a caller, not run by Hydra's app
+    if not _in_sweep():
         return
     hydra_cfg = HydraConfig.get()
-    if hydra_cfg.mode != RunMode.MULTIRUN:
-        return
     given = {override.split("=", 1)[0] for override in hydra_cfg.overrides.task}
     if "run_dir" not in given:
         cfg.run_dir = hydra_cfg.runtime.output_dir

@@ -59,7 +59,7 @@ class DMCSource:
         return camera.render(render_flag_overrides=self._flags)
 
     def physics_state(self) -> np.ndarray:
-        return self._env.physics.get_state().copy()
+        return self._env.physics.get_state()  # a fresh array every call
 
     def scene_state(self) -> np.ndarray:
         return scene_state(self._env.physics.model.ptr)
