@@ -8,7 +8,8 @@ python3 -m venv .venv
 .venv/bin/pip install -e '.[test]'
 if [ "${SETUP_BROWSER:-1}" = 1 ] && ! [ -x /usr/bin/chromium ]; then  # SETUP_BROWSER=0: no browser (containers)
   if [ "$(id -u)" = 0 ] && command -v apt-get > /dev/null; then
-    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium > /dev/null
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium > /dev/null; } \
+      || echo "setup: apt-get could not install chromium; the browser test will say so" >&2
   else
     echo "setup: /usr/bin/chromium is missing; the browser test needs it (apt-get install chromium)" >&2
   fi
