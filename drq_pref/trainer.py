@@ -456,6 +456,8 @@ class Trainer:
                 bar.update(self.frame - bar.n)
                 if self.last_eval is not evaluated:  # only after an evaluation, not on every step
                     bar.set_postfix(eval_return=f"{self.last_eval['episode_return']:.1f}", refresh=False)
+            if self.frame >= cfg.num_train_frames:
+                stop.signum = None  # a stop after the last step: the run finishes (its final eval and checkpoint)
             if stop.signum is None and cfg.num_eval_episodes:
                 self.last_eval = self.evaluate()
             if self.frame != self.last_checkpoint_frame:

@@ -55,6 +55,13 @@ def test_local_sweep_runs_each_job_in_its_directory_and_a_preempted_job_resumes(
     log = (job / f"{job.name}_0_log.err").read_text()
     assert "Caught signal SIGUSR2" in log and "preempted" in log
 
+    # the same sweep started again finds its runs finished and leaves them as they are
+    before = {p: p.read_bytes() for run in runs for p in run.rglob("*") if p.is_file()}
+    again = subprocess.run([*train_cmd, "-m", "seed=1,2", *TINY, f"hydra.sweep.dir={sweep}"], capture_output=True,
+                           text=True, timeout=300)
+    assert again.returncode == 0 and again.stderr.count("has already finished") == 2, again.stderr[-2000:]
+    assert {p: p.read_bytes() for run in runs for p in run.rglob("*") if p.is_file()} == before
+
 
 def test_a_failing_run_does_not_end_the_sweep(tmp_path, train_cmd):
     sweep = tmp_path / "sweep"

@@ -5,6 +5,7 @@ rewritten to the generic `task=dmc task_name=<name>` (or `metaworld`) before Hyd
 """
 from __future__ import annotations
 
+import json
 import os
 import sys
 from pathlib import Path
@@ -85,23 +86,27 @@ def _in_sweep() -> bool:
     return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
-def _sweep_job(cfg) -> None:
+def _sweep_job(cfg) -> bool:
     """A run of a sweep (-m) trains in its own directory of the sweep, and a job that SLURM requeued after
-    pre-emption resumes from the checkpoint its first attempt wrote there."""
+    pre-emption resumes from the checkpoint its first attempt wrote there. False: the run is already done."""
     from hydra.core.hydra_config import HydraConfig
 
     from drq_pref import checkpoint
 
     if not _in_sweep():
-        return
+        return True
     hydra_cfg = HydraConfig.get()
     given = {override.split("=", 1)[0] for override in hydra_cfg.overrides.task}
     if "run_dir" not in given:
         cfg.run_dir = hydra_cfg.runtime.output_dir
     run_dir = Path(cfg.run_dir)
     if "resume" in given:
-        return
-    if checkpoint.find(run_dir) is not None:
+        return True
+    found = checkpoint.find(run_dir)
+    if found is not None:
+        if json.loads((found / "meta.json").read_text())["frame"] >= cfg.num_train_frames:
+            print(f"drq-pref-train: {run_dir} has already finished", file=sys.stderr)
+            return False  # a sweep started again, or a job requeued after its end: nothing left to train
         cfg.resume = True
     elif run_dir.is_dir() and any(run_dir.iterdir()):
         # requeued before its first checkpoint: start again, keeping the first attempt's files aside
@@ -112,6 +117,7 @@ def _sweep_job(cfg) -> None:
         for path in list(run_dir.iterdir()):
             if path != aside and not path.name.startswith("attempt-before-"):
                 path.rename(aside / path.name)
+    return True
 
 
 def _run(cfg) -> None:
@@ -120,7 +126,8 @@ def _run(cfg) -> None:
     from drq_pref.trainer import Trainer
 
     try:
-        _sweep_job(cfg)
+        if not _sweep_job(cfg):
+            return
         result = Trainer(cfg).train()
     except DrqPrefError as exc:
         _fail(exc)
