@@ -85,8 +85,8 @@ class PixelEnv:
         return TimeStep(dm_env.StepType.FIRST, 0.0, 1.0, self._observation(), action, success,
                         self.source.physics_state(), self.source.scene_state())
 
-    def step(self, action: np.ndarray) -> TimeStep:
-        action = np.asarray(action, dtype=np.float32)
+    def _repeat(self, action: np.ndarray) -> tuple[float, float, bool]:
+        """`action_repeat` simulator steps, unrendered: the reward summed (discount-weighted), the discount."""
         reward, discount, last = 0.0, 1.0, False
         for _ in range(self.action_repeat):
             r, d, last, success = self.source.step(action)
@@ -96,6 +96,11 @@ class PixelEnv:
                 self._success = max(self._success, success)
             if last:
                 break
+        return reward, discount, last
+
+    def step(self, action: np.ndarray) -> TimeStep:
+        action = np.asarray(action, dtype=np.float32)
+        reward, discount, last = self._repeat(action)
         self._frames.append(self._frame())
         step_type = dm_env.StepType.LAST if last else dm_env.StepType.MID
         success_flag = self._success if self.source.has_success else None
@@ -116,16 +121,10 @@ class PixelEnv:
         self._success = 0.0
         reward, discount = 0.0, 1.0
         for action in np.asarray(actions, np.float32):
-            reward, discount = 0.0, 1.0
-            for _ in range(self.action_repeat):
-                r, d, last, success = self.source.step(action)
-                reward += r * discount
-                discount *= d
-                if success is not None:
-                    self._success = max(self._success, success)
-                if last:
-                    raise DrqPrefError("the replayed episode ended early: the simulator did not replay exactly "
-                                       "(another mujoco build than the one that wrote the checkpoint?)")
+            reward, discount, last = self._repeat(action)
+            if last:
+                raise DrqPrefError("the replayed episode ended early: the simulator did not replay exactly "
+                                   "(another mujoco build than the one that wrote the checkpoint?)")
         self._frames.clear()
         self._frames.extend(observation.reshape(self.frame_stack, -1, *observation.shape[1:]))
         self.source.set_rng_state(now)

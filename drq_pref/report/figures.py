@@ -54,6 +54,21 @@ def _grid(plt, n: int, rows: int = 1):
     return fig, axes
 
 
+def _label(ax, title: str, ylabel: str) -> None:
+    ax.set_title(title)
+    ax.set_xlabel("frames")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+
+
+def _save(plt, fig, axes, out: Path, legend_size: int = 7) -> Path:
+    axes[0][-1].legend(fontsize=legend_size)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def curves(runs: list[Run], columns: list[tuple[str, str]], out: Path) -> Path:
     """One row per (column, label), one subplot per task, one band per method."""
     plt = _plt()
@@ -71,15 +86,9 @@ def curves(runs: list[Run], columns: list[tuple[str, str]], out: Path) -> Path:
                     ax.fill_between(frames, mean - std, mean + std, alpha=0.2)
             if feedback_end is not None:
                 ax.axvline(feedback_end, color="grey", linestyle="--", linewidth=1)
-            ax.set_title(task if i == 0 else "")
-            ax.set_xlabel("frames")
-            ax.set_ylabel(label if column != "score" else ("success rate" if metric == "success" else "return"))
-            ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+            _label(ax, task if i == 0 else "",
+                   label if column != "score" else ("success rate" if metric == "success" else "return"))
+    return _save(plt, fig, axes, out, legend_size=8)
 
 
 def query_likelihood(runs: list[Run], out: Path) -> Path | None:
@@ -97,15 +106,8 @@ def query_likelihood(runs: list[Run], out: Path) -> Path | None:
                 frames, mean, _, _ = mean_std([([row["frame"] for row in r.feedback], [row[column] for row in r.feedback])
                                                for r in group])
                 ax.plot(frames, mean, style, label=f"{method} {'query' if column == 'query_loglik' else 'uniform'}")
-        ax.set_title(task)
-        ax.set_xlabel("frames")
-        ax.set_ylabel("mean log-likelihood")
-        ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+        _label(ax, task, "mean log-likelihood")
+    return _save(plt, fig, axes, out)
 
 
 def resets(runs: list[Run], out: Path) -> Path | None:
@@ -123,15 +125,8 @@ def resets(runs: list[Run], out: Path) -> Path | None:
                 frames = [row["frame"] for row in run.feedback]
                 ax.step(frames, np.cumsum([row.get("reset") or 0 for row in run.feedback]), where="post",
                         label=f"{method} seed {run.seed}")
-        ax.set_title(task)
-        ax.set_xlabel("frames")
-        ax.set_ylabel("resets so far")
-        ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+        _label(ax, task, "resets so far")
+    return _save(plt, fig, axes, out)
 
 
 def aggregates(estimates: dict[str, dict[str, tuple[float, float, float]]], out: Path) -> Path:
