@@ -192,8 +192,8 @@ class Feedback:
         return float(((predicted + 1.0) / 2.0 * env.max_step_reward).sum())
 
     def finish_episode(self) -> None:
-        """Predict the rewards of every step stored since the last commit (the episode just ended, and any
-        episode cut short by a stop) in one batched pass, then let updates sample them."""
+        """Predict the rewards of every step stored since the last commit (the episode just ended, and the
+        steps of one a resume could not continue) in one batched pass, then let updates sample them."""
         with self.timer.phase("reward_inference"):
             relabel(self.ensemble, self.buffer, start=max(self.buffer.committed - 1, 0))
         self.buffer.commit()
