@@ -69,6 +69,9 @@ def test_a_person_labels_every_session_in_the_browser(tmp_path, train_cmd):
                 page.wait_for_selector(f"#status:has-text('pair {idx + 1} of session {session}')", timeout=240_000)
                 assert "Judge by" in page.inner_text("#criteria") and "upright" in page.inner_text("#criteria")
                 assert page.eval_on_selector("#canvas-left", "c => c.width") == 96
+                # progress of the session and of the run's label budget (TINY: 8)
+                assert re.fullmatch(rf"session {session}: {idx} / 3 · {i} labels of 8 in all",
+                                    page.inner_text("#progress")), page.inner_text("#progress")
                 if i == 0:
                     page.wait_for_timeout(400)  # let the clips play a little
                     assert page.eval_on_selector("#scrub", "s => Number(s.value)") > 0
