@@ -54,6 +54,13 @@ def _grid(plt, n: int, rows: int = 1):
     return fig, axes
 
 
+def _per_task(plt, runs: list[Run]):
+    """A figure with one panel per task: (fig, axes, [(ax, task, {method: runs})])."""
+    grouped = _by_task_method(runs)
+    fig, axes = _grid(plt, len(grouped))
+    return fig, axes, [(axes[0][j], task, methods) for j, (task, methods) in enumerate(grouped.items())]
+
+
 def _label(ax, title: str, ylabel: str) -> None:
     ax.set_title(title)
     ax.set_xlabel("frames")
@@ -97,10 +104,8 @@ def query_likelihood(runs: list[Run], out: Path) -> Path | None:
     if not with_feedback:
         return None
     plt = _plt()
-    grouped = _by_task_method(with_feedback)
-    fig, axes = _grid(plt, len(grouped))
-    for j, (task, methods) in enumerate(grouped.items()):
-        ax = axes[0][j]
+    fig, axes, panels = _per_task(plt, with_feedback)
+    for ax, task, methods in panels:
         for method, group in methods.items():
             for column, style in (("query_loglik", "-"), ("uniform_loglik", ":")):
                 frames, mean, _, _ = mean_std([([row["frame"] for row in r.feedback], [row[column] for row in r.feedback])
@@ -116,10 +121,8 @@ def resets(runs: list[Run], out: Path) -> Path | None:
     if not cer_runs:
         return None
     plt = _plt()
-    grouped = _by_task_method(cer_runs)
-    fig, axes = _grid(plt, len(grouped))
-    for j, (task, methods) in enumerate(grouped.items()):
-        ax = axes[0][j]
+    fig, axes, panels = _per_task(plt, cer_runs)
+    for ax, task, methods in panels:
         for method, group in methods.items():
             for run in group:
                 frames = [row["frame"] for row in run.feedback]
