@@ -73,8 +73,9 @@ def test_a_person_labels_every_session_in_the_browser(tmp_path, train_cmd):
                 assert re.fullmatch(rf"session {session}: {idx} / 3 · {i} labels of 8 in all",
                                     page.inner_text("#progress")), page.inner_text("#progress")
                 if i == 0:
-                    page.wait_for_timeout(400)  # let the clips play a little
-                    assert page.eval_on_selector("#scrub", "s => Number(s.value)") > 0
+                    # the clips play: the shared scrubber moves on by itself (a loaded machine may take a while)
+                    page.wait_for_function("() => Number(document.getElementById('scrub').value) > 0",
+                                           timeout=30_000)
                     page.screenshot(path=os.environ.get("DRQ_PREF_SCREENSHOT", str(tmp_path / "page.png")))
                 page.keyboard.press(key)
             page.wait_for_selector("#waiting:not([hidden])", timeout=60_000)
