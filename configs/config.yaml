@@ -44,6 +44,7 @@ reward:
   aug_ratio: 1             # tau: temporal crops per labelled pair
   time_shift: 0            # a stored segment's window is segment + 2 * time_shift
   time_crop: 0             # crops are segment +- time_crop long
+  image_shift: 0           # DrQ random-shift pad applied to reward-training frames (0 = none, the paper's setting)
   semi_supervised:         # SURF: confident pseudo-labels on unlabelled pairs
     enabled: false
     ratio: 5               # mu: unlabelled pairs per labelled pair

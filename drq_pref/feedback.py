@@ -35,6 +35,7 @@ def check_feedback_config(cfg: Any) -> None:
         require_int(f"feedback.{key}", fb[key])
     for key in ("ensemble_size", "batch_size", "epochs", "aug_ratio"):
         require_int(f"reward.{key}", rw[key])
+    require_int("reward.image_shift", rw.image_shift, minimum=0)
     if not 0 <= rw.time_crop <= rw.time_shift or rw.time_crop >= fb.segment:
         raise DrqPrefError(f"need 0 <= reward.time_crop <= reward.time_shift and time_crop < segment, "
                            f"got crop {rw.time_crop}, shift {rw.time_shift}, segment {fb.segment}")
@@ -96,7 +97,7 @@ class Feedback:
         obs_shape = (buffer.frame_shape[0] * buffer.frame_stack, *buffer.frame_shape[1:])
         rw = cfg.reward
         self.ensemble = RewardEnsemble(obs_shape, agent.action_dim, agent.device, rw.ensemble_size, rw.lr,
-                                       rw.hidden_dim, agent.precision, agent.channels_last)
+                                       rw.hidden_dim, agent.precision, agent.channels_last, rw.image_shift)
         self.store = PreferenceStore(cfg.feedback.segment, rw.time_shift)
         self.teacher = make_teacher(cfg, seed, run_dir)
         self.sample = get_sampler(cfg.sampler.name)

@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from drq_pref.networks import Encoder, weight_init
+from drq_pref.networks import Encoder, random_shift, weight_init
 
 
 class RewardMember(nn.Module):
@@ -34,8 +34,10 @@ class RewardMember(nn.Module):
 
 class RewardEnsemble:
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int, device: torch.device, ensemble_size: int = 3,
-                 lr: float = 3e-5, hidden_dim: int = 256, precision: str = "fp32", channels_last: bool = True):
+                 lr: float = 3e-5, hidden_dim: int = 256, precision: str = "fp32", channels_last: bool = True,
+                 image_shift: int = 0):
         self.device = device
+        self.image_shift = image_shift  # DrQ's random-shift pad for training inputs; 0 = none
         self.precision = precision
         self.channels_last = channels_last
         self.members = nn.ModuleList(RewardMember(obs_shape, action_dim, hidden_dim) for _ in range(ensemble_size))
@@ -59,9 +61,12 @@ class RewardEnsemble:
             obs_t = obs_t.contiguous(memory_format=torch.channels_last)
         return obs_t, torch.as_tensor(action, device=self.device).float()
 
-    def member_rewards(self, member: int, obs, action) -> torch.Tensor:
-        """r̂ of one member for a flat batch of (obs, action), with gradients."""
+    def member_rewards(self, member: int, obs, action, augment: bool = False) -> torch.Tensor:
+        """r̂ of one member for a flat batch of (obs, action), with gradients; `augment` shifts each frame stack
+        at random by up to `image_shift` pixels (a regulariser for a conv net fitted to a few hundred labels)."""
         obs_t, action_t = self._inputs(obs, action)
+        if augment and self.image_shift > 0:
+            obs_t = random_shift(obs_t, self.image_shift)
         with self.autocast():
             return self.members[member](obs_t, action_t)
 
@@ -95,12 +100,13 @@ class RewardEnsemble:
         r2 = self.rewards(flat(obs_2), flat(act_2)).reshape(len(self), pairs, steps).sum(-1)
         return 1.0 / (1.0 + np.exp(r1 - r2))
 
-    def pair_rewards(self, member: int, obs_1, act_1, obs_2, act_2) -> tuple[torch.Tensor, torch.Tensor]:
+    def pair_rewards(self, member: int, obs_1, act_1, obs_2, act_2, augment: bool = False
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-step rewards (pairs, steps) of both segments of each pair, in one forward pass, with gradients."""
         pairs, steps = obs_1.shape[:2]
         obs = np.concatenate([obs_1, obs_2]).reshape(2 * pairs * steps, *obs_1.shape[2:])
         act = np.concatenate([act_1, act_2]).reshape(2 * pairs * steps, -1)
-        r = self.member_rewards(member, obs, act).reshape(2, pairs, steps)
+        r = self.member_rewards(member, obs, act, augment).reshape(2, pairs, steps)
         return r[0], r[1]
 
     def pair_logits(self, member: int, obs_1, act_1, obs_2, act_2) -> torch.Tensor:

@@ -38,7 +38,7 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
                 chosen = order[lo:lo + batch_size]
                 r1, r2 = ensemble.pair_rewards(
                     member, *read_segments(buffer, store.starts_1[chosen] - store.time_shift, window),
-                    *read_segments(buffer, store.starts_2[chosen] - store.time_shift, window))
+                    *read_segments(buffer, store.starts_2[chosen] - store.time_shift, window), augment=True)
                 if augmented:
                     logits = cropped_logits(r1, r2, *crop_masks(len(chosen), store.segment, store.time_shift,
                                                                 crop, repeats, rng))

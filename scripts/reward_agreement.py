@@ -1,9 +1,16 @@
 """Issue 3, 9a: does the pixel reward ensemble learn the oracle's preferences?
 
-Fills a replay buffer with pixel walker_walk episodes (random actions, as the seed frames of a run), draws
-`--labels` training pairs and as many held-out pairs of `--segment`-step segments, labels both with the oracle
-teacher, trains the ensemble for `--epochs` passes on the training pairs, and reports how often the ensemble's
-preference agrees with the oracle on the held-out pairs (equal-preference pairs left out). Target: >= 80 %.
+Fills a replay buffer with pixel episodes (random actions, as the seed frames of a run), draws `--labels`
+training pairs and as many held-out pairs of `--segment`-step segments, labels both with the oracle teacher,
+trains the ensemble for `--epochs` passes on the training pairs, and reports how often the ensemble's preference
+agrees with the oracle on the held-out pairs (equal-preference pairs left out), every `--eval-every` epochs and
+split by how far apart the two true returns lie. Target: >= 80 %.
+
+Training regularisers, each a flag: the paper's temporal augmentation (`--aug-ratio` τ crops of a window
+`--time-shift` wider on each side, `--crop` steps of length jitter) and DrQ's random image shift
+(`--image-shift` pad, the trainer's `reward.image_shift`). With `--checkpoint FILE` the ensemble, its optimizer
+and the RNG are saved at every evaluation and a rerun with the same arguments continues from there (the buffer
+and the pairs are rebuilt bit for bit from the seed).
 
     python scripts/reward_agreement.py --out docs/results/reward_agreement.json
     python scripts/reward_agreement.py --labels 20 --episodes 4 --epochs 2   # a quick look
@@ -19,27 +26,54 @@ import numpy as np
 import torch
 
 from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
-from drq_pref.allocator import keep_freed_memory
 from drq_pref.agent import resolve_device
+from drq_pref.allocator import keep_freed_memory
 from drq_pref.preferences import PreferenceStore, read_segments, read_true_returns
 from drq_pref.reward import RewardEnsemble
 from drq_pref.reward_learning import train_reward
 from random_episodes import fill_with_random_episodes
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="walker_walk")
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--labels", type=int, default=200)
     parser.add_argument("--segment", type=int, default=50)
     parser.add_argument("--epochs", type=int, default=20)
+    parser.add_argument("--eval-every", type=int, default=5, help="epochs between held-out evaluations")
+    parser.add_argument("--members", type=int, default=3)
+    parser.add_argument("--aug-ratio", type=int, default=10, help="tau; 1 with shift and crop 0 = no temporal aug")
+    parser.add_argument("--time-shift", type=int, default=2)
+    parser.add_argument("--crop", type=int, default=2)
+    parser.add_argument("--image-shift", type=int, default=4, help="random-shift pad; 0 = none")
     parser.add_argument("--precision", default="bf16")
     parser.add_argument("--device", default="auto")
+    parser.add_argument("--threads", type=int, default=0, help="torch threads; 0 = torch's default")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--checkpoint", type=Path)
     parser.add_argument("--out", type=Path)
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def agreement_by_gap(p_second: np.ndarray, targets: np.ndarray, gaps: np.ndarray) -> dict:
+    """Agreement on decided pairs, overall and per quartile of the true-return gap |R1 - R2|."""
+    decided = targets != 0.5
+    hits = (p_second[decided] > 0.5) == (targets[decided] == 1.0)
+    gaps = gaps[decided]
+    edges = np.quantile(gaps, [0, 0.25, 0.5, 0.75, 1.0])
+    quartiles = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        inside = (gaps >= lo) & (gaps <= hi)
+        quartiles.append({"gap_from": float(lo), "gap_to": float(hi), "agreement": float(hits[inside].mean())})
+    return {"agreement": float(hits.mean()), "pairs": int(decided.sum()), "by_gap_quartile": quartiles}
+
+
+def main() -> None:
+    args = parse_args()
     keep_freed_memory()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
     torch.manual_seed(args.seed)
 
@@ -49,37 +83,66 @@ def main() -> None:
     start = time.time()
     fill_with_random_episodes(env, buffer, args.episodes, rng)
     collect_s = time.time() - start
+    shift, window = args.time_shift, args.segment + 2 * args.time_shift
 
     def pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
         episodes = buffer.episodes()
         pick = rng.integers(0, len(episodes), size=2 * n)
-        starts = np.array([episodes[i][0] + rng.integers(0, episodes[i][1] - args.segment + 1) for i in pick])
+        starts = np.array([episodes[i][0] + shift + rng.integers(0, episodes[i][1] - window + 1) for i in pick])
         return starts[:n], starts[n:]
 
     teacher = ScriptedTeacher.preset("oracle")
     train_1, train_2 = pairs(args.labels)
     labels = teacher.label(read_true_returns(buffer, train_1, args.segment),
                            read_true_returns(buffer, train_2, args.segment))
-    store = PreferenceStore(args.segment)
+    store = PreferenceStore(args.segment, shift)
     store.add(train_1[labels.kept], train_2[labels.kept], labels.targets)
     test_1, test_2 = pairs(args.labels)
+    returns_1 = read_true_returns(buffer, test_1, args.segment).sum(-1)
+    returns_2 = read_true_returns(buffer, test_2, args.segment).sum(-1)
     truth = teacher.label(read_true_returns(buffer, test_1, args.segment),
                           read_true_returns(buffer, test_2, args.segment))
     test_1, test_2 = test_1[truth.kept], test_2[truth.kept]
+    gaps = np.abs(returns_1 - returns_2)[truth.kept]
+    held_out = (*read_segments(buffer, test_1, args.segment), *read_segments(buffer, test_2, args.segment))
 
     ensemble = RewardEnsemble(env.observation_spec().shape, env.action_spec().shape[0], resolve_device(args.device),
-                              precision=args.precision)
-    start = time.time()
-    train_acc = train_reward(ensemble, store, buffer, args.epochs, 16, 1, 0, rng)
-    train_s = time.time() - start
-    p_second = ensemble.preference_probabilities(*read_segments(buffer, test_1, args.segment),
-                                                 *read_segments(buffer, test_2, args.segment)).mean(0)
-    decided = truth.targets != 0.5
-    agreement = float(np.mean((p_second[decided] > 0.5) == (truth.targets[decided] == 1.0)))
+                              ensemble_size=args.members, precision=args.precision, image_shift=args.image_shift)
+    # what the checkpoint must agree on: more epochs, another evaluation step or thread count may continue it
+    same = {k: str(v) for k, v in vars(args).items() if k not in ("checkpoint", "out", "epochs", "eval_every", "threads")}
+    curve, done_epochs, train_s = [], 0, 0.0
+    if args.checkpoint and args.checkpoint.exists():
+        state = torch.load(args.checkpoint, weights_only=False)
+        if state["args"] != same:
+            raise SystemExit(f"{args.checkpoint} was made with other arguments: {state['args']}")
+        ensemble.load_state_dict(state["ensemble"])
+        rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        curve, done_epochs, train_s = state["curve"], state["epochs"], state["train_s"]
+        print(f"resumed at epoch {done_epochs}")
+    while done_epochs < args.epochs:
+        epochs = min(args.eval_every, args.epochs - done_epochs)
+        start = time.time()
+        train_acc = train_reward(ensemble, store, buffer, epochs, 16, args.aug_ratio, args.crop, rng)
+        train_s += time.time() - start
+        done_epochs += epochs
+        point = {"epoch": done_epochs, "train_accuracy": train_acc, "train_s": train_s,
+                 **agreement_by_gap(ensemble.preference_probabilities(*held_out).mean(0), truth.targets, gaps)}
+        curve.append(point)
+        print(json.dumps({k: v for k, v in point.items() if k != "by_gap_quartile"}), flush=True)
+        if args.checkpoint:
+            tmp = args.checkpoint.with_suffix(".tmp")
+            torch.save({"args": same,
+                        "ensemble": ensemble.state_dict(), "rng": rng.bit_generator.state,
+                        "torch_rng": torch.get_rng_state(), "curve": curve, "epochs": done_epochs,
+                        "train_s": train_s}, tmp)
+            tmp.replace(args.checkpoint)
+    final = curve[-1]
     result = {"command": "python scripts/reward_agreement.py " + " ".join(
-                  f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out"),
-              "task": args.task, "train_pairs": len(store), "held_out_pairs": int(decided.sum()),
-              "train_accuracy": train_acc, "held_out_agreement": agreement, "collect_s": collect_s,
+                  f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k not in ("out", "checkpoint")),
+              "task": args.task, "train_pairs": len(store), "held_out_pairs": final["pairs"],
+              "train_accuracy": final["train_accuracy"], "held_out_agreement": final["agreement"],
+              "by_gap_quartile": final["by_gap_quartile"], "curve": curve, "collect_s": collect_s,
               "train_s": train_s, "device": str(ensemble.device), "threads": torch.get_num_threads()}
     print(json.dumps(result, indent=2))
     if args.out:

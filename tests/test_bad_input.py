@@ -56,6 +56,7 @@ CONFIG_MISTAKES = [
     (["method=pebble", "reward.ensemble_size=0"], r"reward.ensemble_size must be a positive integer"),
     (["method=surf", "reward.semi_supervised.threshold=2"], r"reward.semi_supervised needs"),
     (["method=qpa", "reward.time_crop=60", "reward.time_shift=60"], r"time_crop < segment"),
+    (["method=pebble", "reward.image_shift=-2"], r"reward.image_shift must be an integer >= 0, got -2"),
     (["method=policer", "feedback.segment=600"], r"longer than an episode of cartpole_balance \(500 agent steps\)"),
     # guarded training
     (["on_divergence=ignore"], r"unknown on_divergence 'ignore': choose one of stop, rollback"),

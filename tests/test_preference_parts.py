@@ -5,6 +5,7 @@ import torch
 
 from drq_pref import DrqPrefError, DrQV2Agent, ReplayBuffer, make_env
 from drq_pref.cer import CER
+from drq_pref.networks import random_shift
 from drq_pref.preferences import PreferenceStore, read_segments, read_true_returns
 from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
 from drq_pref.reward import RewardEnsemble
@@ -113,6 +114,29 @@ def test_reward_training_learns_oracle_preferences(filled):
     first = train_reward(ensemble, store, filled, epochs=1, batch_size=8, aug_ratio=1, crop=0, rng=rng)
     last = train_reward(ensemble, store, filled, epochs=10, batch_size=8, aug_ratio=2, crop=1, rng=rng)
     assert last >= 0.75 and last >= first
+
+
+def test_image_shift_augments_only_reward_training_inputs(filled):
+    """`image_shift` shifts the frames a member trains on (DrQ's shift, per frame stack) and nothing else:
+    inference, relabelling and preference probabilities see the frames as stored."""
+    obs, act = read_segments(filled, np.array([5]), 8)
+    obs, act = obs[0], act[0]
+    plain = small_ensemble(members=1)
+    shifted = small_ensemble(members=1)
+    shifted.image_shift = 4
+    shifted.members.load_state_dict(plain.members.state_dict())
+    with torch.no_grad():
+        base = plain.member_rewards(0, obs, act).numpy()
+        np.testing.assert_array_equal(plain.member_rewards(0, obs, act, augment=True).numpy(), base)  # pad 0
+        np.testing.assert_array_equal(shifted.rewards(obs, act)[0], plain.rewards(obs, act)[0])
+        torch.manual_seed(0)
+        augmented = shifted.member_rewards(0, obs, act, augment=True).numpy()
+        assert not np.allclose(augmented, base)
+        torch.manual_seed(0)
+        shift = torch.randint(0, 9, (len(obs), 2))  # the draw random_shift makes for pad 4
+        expected = plain.members[0](random_shift(torch.as_tensor(obs).float(), 4, shift),
+                                    torch.as_tensor(act)).numpy()
+    np.testing.assert_allclose(augmented, expected, rtol=1e-5, atol=1e-6)
 
 
 def test_crop_masks_stay_in_the_window_with_lengths_in_range():
