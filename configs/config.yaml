@@ -96,6 +96,7 @@ seed: 1
 device: auto            # auto: cuda when present
 precision: fp32         # fp32 | bf16 (autocast; uses AMX on CPUs that have it)
 channels_last: true
+compile: false          # torch.compile the encoder, actor and critics (first updates take a minute to compile)
 num_threads: null       # torch CPU threads; null keeps torch's default
 deterministic: false    # true: torch's deterministic algorithms, so a resumed run repeats an unbroken one
 tune_malloc: true       # keep freed memory in glibc's heap (faster CPU updates; see drq_pref/allocator.py)

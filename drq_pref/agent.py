@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 
 from drq_pref.errors import DrqPrefError
-from drq_pref.networks import Actor, Critic, Encoder, random_shift, schedule_value
+from drq_pref.networks import Actor, Critic, Encoder, TruncatedNormal, random_shift, schedule_value
 
 PRECISIONS = ("fp32", "bf16")
 
@@ -46,6 +46,7 @@ class DrQV2Agent:
         stddev_clip: float = 0.3,
         precision: str = "fp32",
         channels_last: bool = True,
+        compile: bool = False,
         seed: int = 0,
     ):
         if precision not in PRECISIONS:
@@ -73,6 +74,10 @@ class DrQV2Agent:
         self.encoder_opt = torch.optim.Adam(self.encoder.parameters(), lr=lr)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr)
+        self.compiled = compile
+        if compile:  # in place (state_dict keys unchanged), so checkpoints and CER's resets work as they are
+            for module in (self.encoder, self.actor, self.critic, self.critic_target):
+                module.compile()
         self.train()
         self.critic_target.train()
 
@@ -98,6 +103,11 @@ class DrQV2Agent:
     def stddev(self, step: int) -> float:
         return schedule_value(self.stddev_schedule, step)
 
+    def policy(self, features: torch.Tensor, step: int) -> TruncatedNormal:
+        """π(·|s) at the scheduled std of `step` (a tensor when compiled: a float would recompile each step)."""
+        std = self.stddev(step)
+        return self.actor(features, torch.tensor(std, device=self.device) if self.compiled else std)
+
     def param_counts(self) -> dict[str, int]:
         count = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
         return {"encoder": count(self.encoder), "actor": count(self.actor), "critic": count(self.critic)}
@@ -107,7 +117,7 @@ class DrQV2Agent:
     def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
         obs_t = torch.as_tensor(obs, device=self.device).unsqueeze(0)
         with self.autocast():
-            dist = self.actor(self.encode(obs_t), self.stddev(step))
+            dist = self.policy(self.encode(obs_t), step)
         if eval_mode:
             action = dist.mean
         else:
@@ -130,7 +140,7 @@ class DrQV2Agent:
     # ------------------------------------------------------------------ learning
     def update_critic(self, obs, action, reward, discount, next_obs, step: int) -> dict[str, float]:
         with torch.no_grad(), self.autocast():
-            dist = self.actor(next_obs, self.stddev(step))
+            dist = self.policy(next_obs, step)
             next_action = dist.sample(clip=self.stddev_clip)
             target_q1, target_q2 = self.critic_target(next_obs, next_action)
             target_q = reward + discount * torch.min(target_q1, target_q2)
@@ -146,7 +156,7 @@ class DrQV2Agent:
 
     def update_actor(self, obs: torch.Tensor, step: int) -> dict[str, float]:
         with self.autocast():
-            dist = self.actor(obs, self.stddev(step))
+            dist = self.policy(obs, step)
             action = dist.sample(clip=self.stddev_clip)
             q1, q2 = self.critic(obs, action)
         q = torch.min(q1, q2)

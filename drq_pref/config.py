@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from omegaconf import OmegaConf
+
 from drq_pref.agent import PRECISIONS, resolve_device
 from drq_pref.envs import resolve_task
 from drq_pref.envs.rendering import check_render_quality
@@ -14,6 +16,9 @@ POSITIVE_INTS = ("num_train_frames", "action_repeat", "frame_stack", "image_size
                  "replay_buffer_size", "eval_every_frames", "checkpoint_every_frames", "update_every_steps",
                  "feature_dim", "hidden_dim")
 NON_NEGATIVE_INTS = ("num_seed_frames", "num_eval_episodes", "num_expl_steps")
+SWITCHES = ("channels_last", "compile", "deterministic", "tune_malloc", "resume", "use_tb", "save_video",
+            "progress_bar", "reward.learned", "cer.enabled", "reward.semi_supervised.enabled",
+            "teacher.human.serve")
 
 
 def validate(cfg: Any) -> None:
@@ -21,6 +26,10 @@ def validate(cfg: Any) -> None:
         require_int(key, cfg[key])
     for key in NON_NEGATIVE_INTS:
         require_int(key, cfg[key], minimum=0)
+    for key in SWITCHES:  # a string such as 'maybe' would otherwise read as true
+        value = OmegaConf.select(cfg, key)
+        if not isinstance(value, bool):
+            raise DrqPrefError(f"{key} must be true or false, got {value!r}")
     if cfg.image_size < 16:
         raise DrqPrefError(f"image_size must be at least 16 for the conv encoder, got {cfg.image_size}")
     if cfg.precision not in PRECISIONS:

@@ -96,9 +96,10 @@ class Actor(nn.Module):
         self.policy = mlp(feature_dim, hidden_dim, action_dim)
         self.apply(weight_init)
 
-    def forward(self, features: torch.Tensor, std: float) -> TruncatedNormal:
+    def forward(self, features: torch.Tensor, std: float | torch.Tensor) -> TruncatedNormal:
+        """`std` may be a 0-dim tensor: a compiled actor then keeps one graph while the schedule moves."""
         mu = torch.tanh(fp32_output(self.policy, self.trunk(features)))
-        return TruncatedNormal(mu, torch.full_like(mu, std))
+        return TruncatedNormal(mu, torch.ones_like(mu) * std)
 
 
 class Critic(nn.Module):

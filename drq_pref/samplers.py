@@ -67,8 +67,7 @@ def policy_loglik(agent: DrQV2Agent, buffer: ReplayBuffer, starts: np.ndarray, l
     out = np.empty(len(obs), np.float64)
     for lo in range(0, len(obs), chunk):
         with agent.autocast():
-            dist = agent.actor(agent.encode(torch.as_tensor(obs[lo:lo + chunk], device=agent.device)),
-                               agent.stddev(step))
+            dist = agent.policy(agent.encode(torch.as_tensor(obs[lo:lo + chunk], device=agent.device)), step)
         a = torch.as_tensor(actions[lo:lo + chunk], device=agent.device)
         out[lo:lo + chunk] = dist.log_prob(a).mean(-1).double().cpu().numpy()
     agent.train(was_training)

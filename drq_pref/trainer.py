@@ -148,7 +148,8 @@ class Trainer:
             obs_shape, action_shape, self.device, lr=cfg.lr, feature_dim=cfg.feature_dim, hidden_dim=cfg.hidden_dim,
             critic_target_tau=cfg.critic_target_tau, num_expl_steps=cfg.num_expl_steps,
             update_every_steps=cfg.update_every_steps, stddev_schedule=cfg.stddev_schedule,
-            stddev_clip=cfg.stddev_clip, precision=cfg.precision, channels_last=cfg.channels_last, seed=cfg.seed,
+            stddev_clip=cfg.stddev_clip, precision=cfg.precision, channels_last=cfg.channels_last,
+            compile=cfg.compile, seed=cfg.seed,
         )
         self.timer = PhaseTimer()
         self.feedback: Feedback | None = None

@@ -141,3 +141,26 @@ def test_bad_precision_and_device():
     if not torch.cuda.is_available():
         with pytest.raises(DrqPrefError, match="no CUDA GPU"):
             DrQV2Agent(OBS, (2,), "cuda")
+
+
+def test_compiled_agent_learns_like_the_eager_one_without_recompiling():
+    """compile=true: same state_dict keys (checkpoints interchange), the same updates up to float error, and
+    no new graph while the exploration std moves along its schedule (a float std would cost a recompile)."""
+    from torch._dynamo.utils import counters
+
+    eager, compiled = small_agent(seed=3), small_agent(seed=3, compile=True)
+    assert list(compiled.state_dict()["critic"]) == list(eager.state_dict()["critic"])
+    graphs = []
+    for step in (10_000, 10_002):
+        torch.manual_seed(step)
+        m_eager = eager.update(batch(seed=step), step)
+        torch.manual_seed(step)
+        m_compiled = compiled.update(batch(seed=step), step)
+        graphs.append(counters["stats"]["unique_graphs"])
+        assert m_compiled["critic_loss"] == pytest.approx(m_eager["critic_loss"], rel=1e-3, abs=1e-5)
+    for p_eager, p_compiled in zip(eager.critic.parameters(), compiled.critic.parameters()):
+        torch.testing.assert_close(p_compiled, p_eager, atol=1e-4, rtol=1e-3)
+    for step in (20_000, 60_000):
+        compiled.update(batch(seed=step), step)
+        graphs.append(counters["stats"]["unique_graphs"])
+    assert graphs[0] > 0 and len(set(graphs)) == 1, graphs

@@ -18,6 +18,9 @@ TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "nu
     ("surf", ["reward.semi_supervised.ratio=1", "reward.time_shift=1", "reward.time_crop=1"]),
     ("qpa", ["reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1"]),
     ("policer", ["reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1", "cer.beta0=-1000"]),
+    # the speed and regularisation switches on: a compiled agent through PLS, a forced reset and checkpoints
+    ("policer", ["reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1", "cer.beta0=-1000",
+                 "compile=true", "reward.image_shift=2"]),
 ])
 def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
     run_dir = tmp_path / method
