@@ -20,7 +20,9 @@ from drq_pref import DrQV2Agent
 from drq_pref.allocator import keep_freed_memory
 from drq_pref.machine import cpu_name
 
-BUILDS = {"fp32_nchw (baseline)": ("fp32", False), "fp32_channels_last": ("fp32", True), "bf16_channels_last": ("bf16", True)}
+BUILDS = {"fp32_nchw (baseline)": ("fp32", False, False), "fp32_channels_last": ("fp32", True, False),
+          "bf16_channels_last": ("bf16", True, False)}
+COMPILED = {"bf16_channels_last_compiled": ("bf16", True, True)}  # with --compile
 
 
 def synthetic_batch(batch_size: int, action_dim: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -42,31 +44,39 @@ def main() -> None:
     parser.add_argument("--updates-per-round", type=int, default=3)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--default-malloc", action="store_true", help="leave glibc malloc as it is")
+    parser.add_argument("--compile", action="store_true", help="add the torch.compile build (compile=true)")
+    parser.add_argument("--threads", type=int, default=0, help="torch threads; 0 = torch's default")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     malloc_tuned = False if args.default_malloc else keep_freed_memory()
+    if args.threads:
+        torch.set_num_threads(args.threads)
 
     rng = np.random.default_rng(0)
     batch = synthetic_batch(args.batch_size, args.action_dim, rng)
     agents = {
-        name: DrQV2Agent((9, 84, 84), (args.action_dim,), args.device, precision=p, channels_last=cl)
-        for name, (p, cl) in BUILDS.items()
+        name: DrQV2Agent((9, 84, 84), (args.action_dim,), args.device, precision=p, channels_last=cl, compile=c)
+        for name, (p, cl, c) in (BUILDS | (COMPILED if args.compile else {})).items()
     }
-    for agent in agents.values():  # warm-up: allocator, oneDNN primitive caches
+    for agent in agents.values():  # warm-up: allocator, oneDNN primitive caches, compilation
         agent.update(batch, 10_000)
+        agent.update(batch, 10_001)
     seconds: dict[str, list[float]] = {name: [] for name in agents}
+    step = 10_002  # the step moves as in training, so the exploration std changes between updates
     for _ in range(args.rounds):
         for name, agent in agents.items():
             start = time.perf_counter()
             for _ in range(args.updates_per_round):
-                agent.update(batch, 10_000)
+                agent.update(batch, step)
+                step += 1
             if agent.device.type == "cuda":
                 torch.cuda.synchronize()
             seconds[name].append((time.perf_counter() - start) / args.updates_per_round)
     base = statistics.median(seconds["fp32_nchw (baseline)"])
     result = {
         "command": f"python scripts/bench_update.py --batch-size {args.batch_size} --rounds {args.rounds}"
-                   + (" --default-malloc" if args.default_malloc else ""),
+                   + (" --default-malloc" if args.default_malloc else "") + (" --compile" if args.compile else "")
+                   + (f" --threads {args.threads}" if args.threads else ""),
         "malloc_tuned": malloc_tuned,
         "machine": {"cpu": cpu_name(), "threads": torch.get_num_threads(), "device": str(next(iter(agents.values())).device),
                     "torch": torch.__version__},
