@@ -11,9 +11,10 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from drq_pref.errors import DrqPrefError
-from drq_pref.networks import Actor, Critic, Encoder, TruncatedNormal, random_shift, schedule_value
+from drq_pref.networks import Actor, Critic, Encoder, StateEncoder, TruncatedNormal, random_shift, schedule_value
 
 PRECISIONS = ("fp32", "bf16")
 
@@ -59,19 +60,20 @@ class DrQV2Agent:
         self.stddev_schedule = stddev_schedule
         self.stddev_clip = stddev_clip
         self.precision = precision
-        self.channels_last = channels_last
+        self.pixels = len(obs_shape) == 3  # a 1-d obs_shape is a state vector: no conv encoder, no image shift
+        self.channels_last = channels_last and self.pixels
         self.lr = lr
         schedule_value(stddev_schedule, 0)  # a bad schedule fails here, not mid-run
 
         torch.manual_seed(seed)
-        self.encoder = Encoder(obs_shape).to(self.device)
+        self.encoder = (Encoder if self.pixels else StateEncoder)(obs_shape).to(self.device)
         self.actor = Actor(self.encoder.repr_dim, self.action_dim, feature_dim, hidden_dim).to(self.device)
         self.critic = Critic(self.encoder.repr_dim, self.action_dim, feature_dim, hidden_dim).to(self.device)
         self.critic_target = Critic(self.encoder.repr_dim, self.action_dim, feature_dim, hidden_dim).to(self.device)
         self.critic_target.load_state_dict(self.critic.state_dict())
-        if channels_last:
+        if self.channels_last:
             self.encoder.to(memory_format=torch.channels_last)
-        self.encoder_opt = torch.optim.Adam(self.encoder.parameters(), lr=lr)
+        self.encoder_opt = torch.optim.Adam(self.encoder.parameters() if self.pixels else [nn.Parameter(torch.zeros(0))], lr=lr)  # states: nothing to learn
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr)
         self.compiled = compile
@@ -176,9 +178,10 @@ class DrQV2Agent:
     def update(self, batch: dict[str, np.ndarray], step: int) -> dict[str, float]:
         """One DrQ-v2 update from a replay batch (the caller decides when: every `update_every_steps`)."""
         b = self.to_batch(batch)
-        obs = self.encode(random_shift(b["obs"]))
+        augment = random_shift if self.pixels else (lambda x: x)
+        obs = self.encode(augment(b["obs"]))
         with torch.no_grad():
-            next_obs = self.encode(random_shift(b["next_obs"]))
+            next_obs = self.encode(augment(b["next_obs"]))
         metrics = self.update_critic(obs, b["action"], b["reward"], b["discount"], next_obs, step)
         metrics.update(self.update_actor(obs.detach(), step))
         self.soft_update_target()

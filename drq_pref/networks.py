@@ -47,6 +47,18 @@ class Encoder(nn.Module):
         return h.flatten(1)
 
 
+class StateEncoder(nn.Module):
+    """No encoder: a flat state vector is its own representation (DrQ-v2's networks on simulator states, used
+    by diagnostics that need a policy fast, e.g. scripts/behaviour_policies.py)."""
+
+    def __init__(self, obs_shape: tuple[int, ...]):
+        super().__init__()
+        self.repr_dim = int(obs_shape[0])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs
+
+
 def trunk(repr_dim: int, feature_dim: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(repr_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh())
 

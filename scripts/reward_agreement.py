@@ -6,6 +6,12 @@ trains the ensemble for `--epochs` passes on the training pairs, and reports how
 agrees with the oracle on the held-out pairs (equal-preference pairs left out), every `--eval-every` epochs and
 split by how far apart the two true returns lie. Target: >= 80 %.
 
+`--behaviour FILE` (from `scripts/behaviour_policies.py`) fills the buffer from a mix of random episodes and
+episodes of state-based policies saved at several points of their training, like the replay of a run whose
+policy has started to move; without it every episode is random actions. `--state-reference` also fits a small
+MLP Bradley–Terry model on the simulator states of the same pairs: an estimate of how learnable the labelled
+set is for a learner that sees everything the reward depends on.
+
 Training regularisers, each a flag: the paper's temporal augmentation (`--aug-ratio` τ crops of a window
 `--time-shift` wider on each side, `--crop` steps of length jitter) and DrQ's random image shift
 (`--image-shift` pad, the trainer's `reward.image_shift`). With `--checkpoint FILE` the ensemble, its optimizer
@@ -51,6 +57,8 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--device", default="auto")
     parser.add_argument("--threads", type=int, default=0, help="torch threads; 0 = torch's default")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--behaviour", type=Path, help="policy snapshots from scripts/behaviour_policies.py")
+    parser.add_argument("--state-reference", action="store_true")
     parser.add_argument("--checkpoint", type=Path)
     parser.add_argument("--out", type=Path)
     return parser.parse_args()
@@ -69,6 +77,43 @@ def agreement_by_gap(p_second: np.ndarray, targets: np.ndarray, gaps: np.ndarray
     return {"agreement": float(hits.mean()), "pairs": int(decided.sum()), "by_gap_quartile": quartiles}
 
 
+def episode_returns(buffer: ReplayBuffer) -> list[float]:
+    return [float(buffer.true_rewards[(start + 1 + np.arange(length)) % buffer.capacity].sum())
+            for start, length in buffer.episodes()]
+
+
+def state_reference(buffer: ReplayBuffer, store: PreferenceStore, test_1: np.ndarray, test_2: np.ndarray,
+                    test_targets: np.ndarray, segment: int, seed: int, epochs: int = 20) -> dict:
+    """Held-out agreement of an MLP (256-256-1, tanh) Bradley–Terry model fitted to the same training pairs from
+    the simulator state after each transition (what the true reward is computed from)."""
+    torch.manual_seed(seed)
+    states = lambda starts: torch.as_tensor(buffer.physics[(np.asarray(starts)[:, None] + 1 + np.arange(segment))  # noqa: E731
+                                                           % buffer.capacity], dtype=torch.float32)
+    x1, x2 = states(store.starts_1), states(store.starts_2)
+    mean, std = x1.flatten(0, 1).mean(0), x1.flatten(0, 1).std(0) + 1e-6
+    net = torch.nn.Sequential(torch.nn.Linear(x1.shape[-1], 256), torch.nn.ReLU(), torch.nn.Linear(256, 256),
+                              torch.nn.ReLU(), torch.nn.Linear(256, 1), torch.nn.Tanh())
+    opt = torch.optim.Adam(net.parameters(), lr=3e-4)
+    returns = lambda x: net((x - mean) / std).sum((1, 2))  # noqa: E731
+    target = torch.as_tensor(store.targets)
+    curve = []
+    for epoch in range(1, epochs + 1):
+        order = torch.randperm(len(target))
+        for lo in range(0, len(order), 16):
+            i = order[lo:lo + 16]
+            logits = torch.stack([returns(x1[i]), returns(x2[i])], -1)
+            loss = -(torch.log_softmax(logits, -1) * torch.stack([1 - target[i], target[i]], -1)).sum(-1).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        if epoch % 5 == 0:
+            with torch.no_grad():
+                second = (returns(states(test_2)) > returns(states(test_1))).numpy()
+            decided = test_targets != 0.5
+            curve.append({"epoch": epoch, "agreement": float(np.mean(second[decided] == (test_targets[decided] == 1)))})
+    return {"model": "MLP 256-256-1 on simulator states, Adam 3e-4, batch 16", "curve": curve}
+
+
 def main() -> None:
     args = parse_args()
     keep_freed_memory()
@@ -80,8 +125,15 @@ def main() -> None:
     env = make_env(args.task, seed=args.seed, render_quality="fast")
     buffer = ReplayBuffer(args.episodes * (env.episode_length + 1), env.observation_spec().shape,
                           env.action_spec().shape, 3, 1)
+    policies = [None]
+    if args.behaviour:
+        from behaviour_policies import load_policies, state_features
+
+        def acting(agent):  # the snapshot's policy at its smallest exploration noise
+            return lambda ts: agent.act(state_features(ts.physics), 10**9, eval_mode=False)
+        policies += [acting(agent) for agent in load_policies(args.behaviour).values()]
     start = time.time()
-    fill_with_random_episodes(env, buffer, args.episodes, rng)
+    episode_policy = fill_with_random_episodes(env, buffer, args.episodes, rng, policies)
     collect_s = time.time() - start
     shift, window = args.time_shift, args.segment + 2 * args.time_shift
 
@@ -106,6 +158,8 @@ def main() -> None:
     gaps = np.abs(returns_1 - returns_2)[truth.kept]
     held_out = (*read_segments(buffer, test_1, args.segment), *read_segments(buffer, test_2, args.segment))
 
+    reference = (state_reference(buffer, store, test_1, test_2, truth.targets, args.segment, args.seed)
+                 if args.state_reference else None)
     ensemble = RewardEnsemble(env.observation_spec().shape, env.action_spec().shape[0], resolve_device(args.device),
                               ensemble_size=args.members, precision=args.precision, image_shift=args.image_shift)
     # what the checkpoint must agree on: more epochs, another evaluation step or thread count may continue it
@@ -142,7 +196,9 @@ def main() -> None:
                   f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k not in ("out", "checkpoint")),
               "task": args.task, "train_pairs": len(store), "held_out_pairs": final["pairs"],
               "train_accuracy": final["train_accuracy"], "held_out_agreement": final["agreement"],
-              "by_gap_quartile": final["by_gap_quartile"], "curve": curve, "collect_s": collect_s,
+              "by_gap_quartile": final["by_gap_quartile"], "curve": curve, "state_reference": reference,
+              "episode_returns": [float(r) for r in episode_returns(buffer)], "episode_policy": episode_policy,
+              "collect_s": collect_s,
               "train_s": train_s, "device": str(ensemble.device), "threads": torch.get_num_threads()}
     print(json.dumps(result, indent=2))
     if args.out:

@@ -164,3 +164,19 @@ def test_compiled_agent_learns_like_the_eager_one_without_recompiling():
         compiled.update(batch(seed=step), step)
         graphs.append(counters["stats"]["unique_graphs"])
     assert graphs[0] > 0 and len(set(graphs)) == 1, graphs
+
+
+def test_state_vector_agent_has_no_encoder_and_learns():
+    """A 1-d obs_shape (simulator states, for diagnostics) uses the same actor and critic with no conv encoder
+    and no image shift."""
+    agent = DrQV2Agent((5,), (2,), "cpu", feature_dim=16, hidden_dim=32, seed=0)
+    assert agent.param_counts()["encoder"] == 0 and agent.encoder.repr_dim == 5
+    rng = np.random.default_rng(0)
+    states = {"obs": rng.normal(size=(8, 5)).astype(np.float32), "next_obs": rng.normal(size=(8, 5)).astype(np.float32),
+              "action": rng.uniform(-1, 1, (8, 2)).astype(np.float32), "reward": np.ones(8, np.float32),
+              "discount": np.full(8, 0.99, np.float32)}
+    before = snapshot(agent.critic)
+    metrics = agent.update(states, step=10_000)
+    assert all(np.isfinite(v) for v in metrics.values())
+    assert any(not torch.equal(a, b) for a, b in zip(before, snapshot(agent.critic)))
+    assert agent.act(states["obs"][0], step=10_000, eval_mode=True).shape == (2,)
