@@ -73,7 +73,8 @@ class DrQV2Agent:
         self.critic_target.load_state_dict(self.critic.state_dict())
         if self.channels_last:
             self.encoder.to(memory_format=torch.channels_last)
-        self.encoder_opt = torch.optim.Adam(self.encoder.parameters() if self.pixels else [nn.Parameter(torch.zeros(0))], lr=lr)  # states: nothing to learn
+        # a state encoder has nothing to learn; an empty stand-in keeps the update code one path
+        self.encoder_opt = torch.optim.Adam(list(self.encoder.parameters()) or [nn.Parameter(torch.zeros(0))], lr=lr)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr)
         self.compiled = compile
