@@ -46,7 +46,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--labels", type=int, default=200)
     parser.add_argument("--segment", type=int, default=50)
-    parser.add_argument("--epochs", type=int, default=20)
+    parser.add_argument("--epochs", type=int, default=20, help="0: only collect, label and --state-reference")
     parser.add_argument("--eval-every", type=int, default=5, help="epochs between held-out evaluations")
     parser.add_argument("--members", type=int, default=3)
     parser.add_argument("--aug-ratio", type=int, default=10, help="tau; 1 with shift and crop 0 = no temporal aug")
@@ -191,12 +191,12 @@ def main() -> None:
                         "torch_rng": torch.get_rng_state(), "curve": curve, "epochs": done_epochs,
                         "train_s": train_s}, tmp)
             tmp.replace(args.checkpoint)
-    final = curve[-1]
+    final = curve[-1] if curve else {"pairs": int((truth.targets != 0.5).sum())}  # --epochs 0: the reference only
     result = {"command": "python scripts/reward_agreement.py " + " ".join(
                   f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k not in ("out", "checkpoint")),
               "task": args.task, "train_pairs": len(store), "held_out_pairs": final["pairs"],
-              "train_accuracy": final["train_accuracy"], "held_out_agreement": final["agreement"],
-              "by_gap_quartile": final["by_gap_quartile"], "curve": curve, "state_reference": reference,
+              "train_accuracy": final.get("train_accuracy"), "held_out_agreement": final.get("agreement"),
+              "by_gap_quartile": final.get("by_gap_quartile"), "curve": curve, "state_reference": reference,
               "episode_returns": [float(r) for r in episode_returns(buffer)], "episode_policy": episode_policy,
               "collect_s": collect_s,
               "train_s": train_s, "device": str(ensemble.device), "threads": torch.get_num_threads()}
