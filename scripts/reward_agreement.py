@@ -192,8 +192,9 @@ def main() -> None:
                         "train_s": train_s}, tmp)
             tmp.replace(args.checkpoint)
     final = curve[-1] if curve else {"pairs": int((truth.targets != 0.5).sum())}  # --epochs 0: the reference only
-    result = {"command": "python scripts/reward_agreement.py " + " ".join(
-                  f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k not in ("out", "checkpoint")),
+    flags = [f"--{k.replace('_', '-')}" + ("" if v is True else f" {v}") for k, v in vars(args).items()
+             if k not in ("out", "checkpoint") and v is not None and v is not False]
+    result = {"command": "python scripts/reward_agreement.py " + " ".join(flags),
               "task": args.task, "train_pairs": len(store), "held_out_pairs": final["pairs"],
               "train_accuracy": final.get("train_accuracy"), "held_out_agreement": final.get("agreement"),
               "by_gap_quartile": final.get("by_gap_quartile"), "curve": curve, "state_reference": reference,
