@@ -18,7 +18,10 @@ Training regularisers, each a flag: the paper's temporal augmentation (`--aug-ra
 and the RNG are saved at every evaluation and a rerun with the same arguments continues from there (the buffer
 and the pairs are rebuilt bit for bit from the seed).
 
-    python scripts/reward_agreement.py --out docs/results/reward_agreement.json
+    python scripts/behaviour_policies.py --task walker_walk --steps 60000 --out runs/behaviour/walker_walk.pt
+    python scripts/reward_agreement.py --behaviour runs/behaviour/walker_walk.pt --image-shift 0 \
+        --out docs/results/reward_agreement.json                       # the paper's setting, mixed replay
+    python scripts/reward_agreement.py --epochs 0 --state-reference    # random episodes: how learnable?
     python scripts/reward_agreement.py --labels 20 --episodes 4 --epochs 2   # a quick look
 """
 from __future__ import annotations
@@ -52,7 +55,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--aug-ratio", type=int, default=10, help="tau; 1 with shift and crop 0 = no temporal aug")
     parser.add_argument("--time-shift", type=int, default=2)
     parser.add_argument("--crop", type=int, default=2)
-    parser.add_argument("--image-shift", type=int, default=4, help="random-shift pad; 0 = none")
+    parser.add_argument("--image-shift", type=int, default=0, help="random-shift pad (reward.image_shift); 0 = none")
     parser.add_argument("--precision", default="bf16")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--threads", type=int, default=0, help="torch threads; 0 = torch's default")
@@ -167,7 +170,8 @@ def main() -> None:
     curve, done_epochs, train_s = [], 0, 0.0
     if args.checkpoint and args.checkpoint.exists():
         state = torch.load(args.checkpoint, weights_only=False)
-        if state["args"] != same:
+        saved = state["args"]  # flags added since the checkpoint was made count as off
+        if saved != {k: v for k, v in same.items() if k in saved or v not in ("None", "False")}:
             raise SystemExit(f"{args.checkpoint} was made with other arguments: {state['args']}")
         ensemble.load_state_dict(state["ensemble"])
         rng.bit_generator.state = state["rng"]
