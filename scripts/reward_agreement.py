@@ -38,7 +38,7 @@ from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
 from drq_pref.agent import resolve_device
 from drq_pref.allocator import keep_freed_memory
 from drq_pref.preferences import PreferenceStore, read_segments, read_true_returns
-from drq_pref.reward import RewardEnsemble
+from drq_pref.reward import RewardEnsemble, bradley_terry
 from drq_pref.reward_learning import train_reward
 from random_episodes import fill_with_random_episodes
 
@@ -105,7 +105,7 @@ def state_reference(buffer: ReplayBuffer, store: PreferenceStore, test_1: np.nda
         for lo in range(0, len(order), 16):
             i = order[lo:lo + 16]
             logits = torch.stack([returns(x1[i]), returns(x2[i])], -1)
-            loss = -(torch.log_softmax(logits, -1) * torch.stack([1 - target[i], target[i]], -1)).sum(-1).mean()
+            loss, _ = bradley_terry(logits, target[i])
             opt.zero_grad()
             loss.backward()
             opt.step()
