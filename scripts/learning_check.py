@@ -53,7 +53,11 @@ def train(method: str, threads: int) -> None:
     cmd = [sys.executable, "-m", "drq_pref.cli.train", *COMMON, f"num_threads={threads}", f"method={method}",
            *(CPU_FEEDBACK if method != "drqv2" else []), f"run_dir={path}", f"resume={str(resume).lower()}"]
     print(" ".join(cmd), flush=True)
-    subprocess.run(cmd, check=True)
+    code = subprocess.run(cmd).returncode
+    if code == 143:  # stopped by a signal after a checkpoint: the next invocation resumes
+        raise SystemExit(f"the {method} run stopped at a checkpoint; run this script again to resume it")
+    if code != 0:
+        raise SystemExit(f"the {method} run failed (exit {code}); its output is above")
 
 
 def read(path: Path, x: str, y: str) -> list[tuple[float, float]]:
