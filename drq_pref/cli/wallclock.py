@@ -42,6 +42,8 @@ def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]
            "progress_bar=false", f"resume={str(resume).lower()}", *overrides]
     print(f"[wallclock] {task} {method}: {frames} frames", flush=True)
     done = subprocess.run(cmd, text=True, capture_output=True)
+    if done.returncode == 143:  # a stop signal: the run checkpointed, and the next invocation resumes it
+        raise DrqPrefError(f"the {method} run on {task} was stopped at a checkpoint; run the same command to resume")
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
         raise DrqPrefError(f"the {method} run on {task} failed: {last}")
