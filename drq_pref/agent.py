@@ -62,6 +62,7 @@ class DrQV2Agent:
         self.precision = precision
         self.pixels = len(obs_shape) == 3  # a 1-d obs_shape is a state vector: no conv encoder, no image shift
         self.channels_last = channels_last and self.pixels
+        self.augment = random_shift if self.pixels else (lambda obs: obs)  # DrQ's shift is for images only
         self.lr = lr
         schedule_value(stddev_schedule, 0)  # a bad schedule fails here, not mid-run
 
@@ -179,10 +180,9 @@ class DrQV2Agent:
     def update(self, batch: dict[str, np.ndarray], step: int) -> dict[str, float]:
         """One DrQ-v2 update from a replay batch (the caller decides when: every `update_every_steps`)."""
         b = self.to_batch(batch)
-        augment = random_shift if self.pixels else (lambda x: x)
-        obs = self.encode(augment(b["obs"]))
+        obs = self.encode(self.augment(b["obs"]))
         with torch.no_grad():
-            next_obs = self.encode(augment(b["next_obs"]))
+            next_obs = self.encode(self.augment(b["next_obs"]))
         metrics = self.update_critic(obs, b["action"], b["reward"], b["discount"], next_obs, step)
         metrics.update(self.update_actor(obs.detach(), step))
         self.soft_update_target()

@@ -23,6 +23,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from drq_pref.preemption import EXIT_STATUS
+
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs" / "learning_check"
 OUT = ROOT / "docs" / "results"
@@ -54,7 +56,7 @@ def train(method: str, threads: int) -> None:
            *(CPU_FEEDBACK if method != "drqv2" else []), f"run_dir={path}", f"resume={str(resume).lower()}"]
     print(" ".join(cmd), flush=True)
     code = subprocess.run(cmd).returncode
-    if code == 143:  # stopped by a signal after a checkpoint: the next invocation resumes
+    if code == EXIT_STATUS:  # stopped by a signal after a checkpoint: the next invocation resumes
         raise SystemExit(f"the {method} run stopped at a checkpoint; run this script again to resume it")
     if code != 0:
         raise SystemExit(f"the {method} run failed (exit {code}); its output is above")

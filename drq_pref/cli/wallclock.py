@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from drq_pref.errors import DrqPrefError
+from drq_pref.preemption import EXIT_STATUS
 
 TASKS = ("walker_walk", "cheetah_run", "window_open")
 METHODS = ("drqv2", "pebble", "surf", "qpa", "policer")
@@ -42,7 +43,7 @@ def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]
            "progress_bar=false", f"resume={str(resume).lower()}", *overrides]
     print(f"[wallclock] {task} {method}: {frames} frames", flush=True)
     done = subprocess.run(cmd, text=True, capture_output=True)
-    if done.returncode == 143:  # a stop signal: the run checkpointed, and the next invocation resumes it
+    if done.returncode == EXIT_STATUS:  # a stop signal: the run checkpointed, and the next invocation resumes it
         raise DrqPrefError(f"the {method} run on {task} was stopped at a checkpoint; run the same command to resume")
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
