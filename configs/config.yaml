@@ -71,7 +71,7 @@ cer:
   enabled: false
   beta0: 25
   rho: 0.9
-  delta: null              # null: delta_numerator / |A|
+  delta: ${cer_delta:${cer.delta_numerator},${task_name}}  # δ = delta_numerator / |A| (paper C.2)
   delta_numerator: 30
   max_replay_ratio: 4
   reset_layers: 3

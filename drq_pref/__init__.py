@@ -15,6 +15,24 @@ _WHERE = {"make_env": "drq_pref.envs", "TimeStep": "drq_pref.envs", "ReplayBuffe
 __all__ = [*_WHERE, "__version__"]
 
 
+def _register_config_resolvers() -> None:
+    """`${cer_delta:30,walker_walk}` = 30 / |A|, so that `--cfg job --resolve` shows the δ a run will use."""
+    try:
+        from omegaconf import OmegaConf
+    except ImportError:  # the package without its config layer (e.g. a bare `pip install --no-deps`)
+        return
+
+    def cer_delta(numerator: float, task_name: str) -> float:
+        from drq_pref.envs import action_dim
+
+        return float(numerator) / action_dim(str(task_name))
+
+    OmegaConf.register_new_resolver("cer_delta", cer_delta, replace=True)
+
+
+_register_config_resolvers()
+
+
 def __getattr__(name: str) -> Any:
     if name in _WHERE:
         return getattr(import_module(_WHERE[name]), name)

@@ -6,9 +6,11 @@ from typing import Any
 from omegaconf import OmegaConf
 
 from drq_pref.agent import PRECISIONS, resolve_device
+from drq_pref.cer import CER, check_rho
 from drq_pref.envs import resolve_task
 from drq_pref.envs.rendering import check_render_quality
 from drq_pref.errors import DrqPrefError, require_int
+from drq_pref.feedback import check_feedback_config
 from drq_pref.guards import check_guard_config
 from drq_pref.networks import parse_schedule
 
@@ -45,15 +47,13 @@ def validate(cfg: Any) -> None:
     parse_schedule(cfg.stddev_schedule)
     resolve_task(cfg.task_name)
     resolve_device(cfg.device)
-    if cfg.reward.learned:
-        from drq_pref.feedback import check_feedback_config
-
-        check_feedback_config(cfg)
+    check_feedback_config(cfg)  # for drqv2 too: a misspelt sampler or teacher is an error, not silently unused
     if not 0.0 <= cfg.replay_mixing.recent_ratio <= 1.0:
         raise DrqPrefError(f"replay_mixing.recent_ratio must be in [0, 1], got {cfg.replay_mixing.recent_ratio}")
+    check_rho(cfg.cer.rho)
+    delta = cfg.cer.delta
+    if delta is not None and (isinstance(delta, bool) or not isinstance(delta, (int, float)) or delta <= 0):
+        raise DrqPrefError(f"cer.delta must be a positive number (or null for delta_numerator / |A|), got {delta!r}")
     if cfg.cer.enabled:
-        from drq_pref.cer import CER, check_rho
-
-        check_rho(cfg.cer.rho)
         if cfg.cer.scope not in CER.SCOPES:
             raise DrqPrefError(f"unknown cer.scope {cfg.cer.scope!r}: choose one of {', '.join(CER.SCOPES)}")

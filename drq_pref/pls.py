@@ -16,8 +16,9 @@ def pls_probabilities(log_likelihoods: np.ndarray, alpha: float = 1.0) -> np.nda
     ll = np.asarray(log_likelihoods, np.float64).reshape(-1)
     if ll.size == 0 or not np.all(np.isfinite(ll)):
         raise DrqPrefError("PLS needs at least one finite log-likelihood")
-    order = np.argsort(-ll, kind="stable")  # most likely first; ties keep candidate order
-    rank = np.empty(ll.size, np.float64)
-    rank[order] = np.arange(1, ll.size + 1)
+    # rank 1 + (how many are more likely): equal likelihoods share a rank, so the order of the pool cannot favour
+    # one of two equally likely candidates (a pool drawn with replacement can hold the same segment twice)
+    ascending = np.sort(ll)
+    rank = 1.0 + (ll.size - np.searchsorted(ascending, ll, side="right"))
     weights = rank ** -alpha
     return weights / weights.sum()

@@ -42,17 +42,22 @@ class Query(NamedTuple):
 
 
 def candidate_pool(ctx: SamplerContext, size: int) -> np.ndarray:
-    """`size` segment starts drawn uniformly from the query buffer; each window fits inside its episode."""
+    """`size` distinct segment starts drawn uniformly from the query buffer; each window fits inside its episode.
+
+    Distinct, so that no query compares a segment with itself; only a query buffer with fewer windows than
+    `size` (a tiny test run) repeats some."""
     episodes = ctx.buffer.episodes(last=ctx.query_buffer_episodes)
     window = ctx.segment + 2 * ctx.time_shift
     room = [(begin, n - window + 1) for begin, n in episodes if n >= window]
     if not room:
         longest = max((n for _, n in episodes), default=0)
         raise DrqPrefError(f"segment window of {window} steps is longer than any held episode ({longest} steps)")
-    pick = ctx.rng.integers(0, len(room), size=size)
-    begins = np.array([room[i][0] for i in pick], np.int64)
-    offsets = np.array([ctx.rng.integers(0, room[i][1]) for i in pick], np.int64)
-    return begins + ctx.time_shift + offsets
+    begins = np.array([begin for begin, _ in room], np.int64)
+    ends = np.cumsum([count for _, count in room])  # windows of episodes 0..i, numbered consecutively
+    flat = ctx.rng.choice(int(ends[-1]), size=size, replace=size > ends[-1])
+    episode = np.searchsorted(ends, flat, side="right")
+    offsets = flat - np.concatenate([[0], ends[:-1]])[episode]
+    return begins[episode] + ctx.time_shift + offsets
 
 
 @torch.no_grad()

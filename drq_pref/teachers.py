@@ -95,7 +95,9 @@ class ScriptedTeacher:
         if r1.shape != r2.shape or r1.ndim != 2:
             raise DrqPrefError(f"teacher needs two (pairs, steps) reward arrays of one shape, got {r1.shape} and {r2.shape}")
         sum_1, sum_2 = r1.sum(1), r2.sum(1)
-        kept = np.flatnonzero(np.maximum(sum_1, sum_2) > self.thres_skip)  # 1. skip
+        kept = np.arange(len(r1))
+        if self.thres_skip > 0:  # 1. skip (B-Pref skips nothing at threshold 0, all-zero pairs included)
+            kept = np.flatnonzero(np.maximum(sum_1, sum_2) > self.thres_skip)
         skipped = np.setdiff1d(np.arange(len(r1)), kept)
         r1, r2, sum_1, sum_2 = r1[kept], r2[kept], sum_1[kept], sum_2[kept]
         equal = np.abs(sum_1 - sum_2) < self.thres_equal  # 2. equal mask (undiscounted)

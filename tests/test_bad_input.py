@@ -51,6 +51,9 @@ CONFIG_MISTAKES = [
     (["method=policer", "sampler.alpha=-1"], r"sampler.alpha must be non-negative"),
     (["method=pebble", "sampler.name=greedy"], r"unknown sampler 'greedy'"),
     (["method=pebble", "teacher.name=perfect"], r"unknown teacher 'perfect'"),
+    (["sampler.name=greedy"], r"unknown sampler 'greedy'"),  # drqv2 does not sample, but a typo is still one
+    (["teacher.name=perfect"], r"unknown teacher 'perfect'"),
+    (["method=policer", "cer.delta=-5"], r"cer.delta must be a positive number"),
     (["method=policer", "sampler.pool_scale=0"], r"cannot ask for more queries than it has candidates"),
     (["method=pebble", "feedback.queries_per_session=0"], r"feedback.queries_per_session must be a positive"),
     (["method=pebble", "reward.ensemble_size=0"], r"reward.ensemble_size must be a positive integer"),

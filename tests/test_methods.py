@@ -58,6 +58,9 @@ def test_paper_settings_resolve_per_task(train_cmd):
     assert cfg["feedback"] == {"max_feedback": 800, "queries_per_session": 20, "every_frames": 10000, "segment": 25}
     assert cfg["reward"]["epochs"] == 40 and cfg["reward"]["aug_ratio"] == 10 and cfg["reward"]["lr"] == 3e-5
     assert cfg["cer"]["max_replay_ratio"] == 2 and cfg["batch_size"] == 512 and cfg["num_train_frames"] == 800000
+    assert cfg["cer"]["delta"] == 7.5  # 30 / |A|, Meta-World's 4 action dimensions
+    walker = yaml.safe_load(run(train_cmd, "task=walker_walk", "method=policer", "--cfg", "job", "--resolve").stdout)
+    assert walker["cer"]["delta"] == 5.0 and walker["cer"]["max_replay_ratio"] == 4
     pebble = yaml.safe_load(run(train_cmd, "task=cheetah_run", "method=pebble", "--cfg", "job").stdout)
     assert pebble["reward"]["time_shift"] == 0 and pebble["sampler"]["name"] == "disagreement"
     assert pebble["feedback"]["max_feedback"] == 1000 and pebble["nstep"] == 3

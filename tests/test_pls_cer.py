@@ -20,6 +20,12 @@ def test_pls_inverse_rank_weights():
         pls_probabilities(ll, alpha=-1)
 
 
+def test_pls_equal_likelihoods_share_a_rank():
+    # ranks 1, 1, 3: the order in which equally likely candidates sit in the pool does not matter
+    np.testing.assert_allclose(pls_probabilities([0.0, 0.0, -1.0]), np.array([1, 1, 1 / 3]) / (7 / 3))
+    np.testing.assert_allclose(pls_probabilities([-1.0, 0.0, 0.0]), np.array([1 / 3, 1, 1]) / (7 / 3))
+
+
 def test_cer_threshold_schedule():
     assert cer_threshold(25, 5.0, 0.9, 0) == 25
     assert cer_threshold(25, 5.0, 0.9, 1) == pytest.approx(30.0)

@@ -54,6 +54,11 @@ def test_candidate_windows_lie_inside_episodes(filled):
         inside = (pool >= begin) & (pool < begin + n)
         assert np.all(pool[inside] - 3 >= begin) and np.all(pool[inside] + 10 + 3 <= begin + n)
     assert pool.min() >= 61  # only the 2 most recent episodes
+    # 2 episodes x 45 windows: a pool no larger than that holds no segment twice, so none is paired with itself
+    assert len(np.unique(candidate_pool(ctx, 40))) == 40
+    every = candidate_pool(ctx, 90)
+    expected = [begin + 3 + k for begin, n in filled.episodes(last=2) for k in range(n - 16 + 1)]
+    np.testing.assert_array_equal(np.sort(every), expected)
     ctx.segment = 61
     with pytest.raises(DrqPrefError, match="longer than any held episode"):
         candidate_pool(ctx, 4)

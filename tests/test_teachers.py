@@ -16,12 +16,12 @@ def test_presets_are_b_prefs():
     assert (t.beta, t.gamma, t.eps_mistake, t.eps_skip, t.eps_equal) == (-1, 0.9, 0, 0, 0)
 
 
-def test_oracle_prefers_the_larger_sum_and_skips_all_zero_pairs():
+def test_oracle_prefers_the_larger_sum_and_skips_nothing():
     labels = ScriptedTeacher.preset("oracle").label(R1, R2)
-    # B-Pref's skip rule with threshold 0 drops pairs whose best sum is not > 0
-    np.testing.assert_array_equal(labels.kept, [0, 1, 2])
-    np.testing.assert_array_equal(labels.skipped, [3])
-    np.testing.assert_array_equal(labels.targets, [1.0, 0.0, 1.0])
+    # B-Pref applies its skip rule only for a positive threshold: an all-zero pair is kept (and ties go to 0)
+    np.testing.assert_array_equal(labels.kept, [0, 1, 2, 3])
+    assert labels.skipped.size == 0
+    np.testing.assert_array_equal(labels.targets, [1.0, 0.0, 1.0, 0.0])
 
 
 def test_skip_threshold_uses_the_margin():
@@ -36,7 +36,7 @@ def test_equal_pairs_get_half():
     t = ScriptedTeacher.preset("equal")
     t.set_margin(mean_episode_return=1000.0, segment=1, episode_length=1000)  # margin 1, threshold 0.1
     labels = t.label(R1, R2)
-    np.testing.assert_array_equal(labels.targets, [1.0, 0.0, 0.5])
+    np.testing.assert_array_equal(labels.targets, [1.0, 0.0, 0.5, 0.5])  # both-zero: equal
 
 
 def test_myopic_weights_the_latest_step_most():
@@ -58,7 +58,6 @@ def test_mistake_flips_about_a_tenth():
 def test_noisy_follows_the_boltzmann_probability():
     r1 = np.zeros((40_000, 2))
     r2 = np.tile([0.5, 0.5], (40_000, 1))  # sums 0 and 1, β = 1: P(second) = e / (1 + e)
-    r1[:, 0] = 1e-9  # keep every pair past the skip rule
     targets = ScriptedTeacher.preset("noisy", seed=2).label(r1, r2).targets
     assert targets.mean() == pytest.approx(np.e / (1 + np.e), abs=0.01)
 

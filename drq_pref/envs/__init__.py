@@ -7,6 +7,7 @@ Naming: DMC tasks are `<domain>_<task>` as in DrQ-v2 (`walker_walk`, `cheetah_ru
 from __future__ import annotations
 
 import difflib
+import functools
 
 from drq_pref.envs import rendering  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from drq_pref.envs.pixel_env import PixelEnv
@@ -14,7 +15,7 @@ from drq_pref.envs.rendering import check_gl, check_render_quality
 from drq_pref.envs.timestep import TimeStep
 from drq_pref.errors import DrqPrefError, require_int
 
-__all__ = ["make_env", "resolve_task", "task_names", "PixelEnv", "TimeStep"]
+__all__ = ["action_dim", "make_env", "resolve_task", "task_names", "PixelEnv", "TimeStep"]
 
 
 def task_names() -> list[str]:
@@ -41,6 +42,25 @@ def resolve_task(task_name: str) -> tuple[str, str]:
     close = difflib.get_close_matches(str(task_name), names, n=3)
     hint = f" (did you mean {', '.join(close)}?)" if close else ""
     raise DrqPrefError(f"unknown task {task_name!r}{hint}; valid tasks: {', '.join(names)}")
+
+
+@functools.cache
+def action_dim(task_name: str) -> int:
+    """|A| of a task without rendering anything: CER's default step size δ = 30/|A| needs it in the config."""
+    suite, name = resolve_task(task_name)
+    if suite == "dmc":
+        from dm_control import suite as dmc_suite
+
+        from drq_pref.envs.dmc import dmc_task_names
+
+        return int(dmc_suite.load(*dmc_task_names()[name]).action_spec().shape[0])
+    from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+
+    env = ALL_V3_ENVIRONMENTS[name]()
+    try:
+        return int(env.action_space.shape[0])
+    finally:
+        env.close()
 
 
 def make_env(
