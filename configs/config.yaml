@@ -40,7 +40,8 @@ reward:
   lr: 3e-5
   batch_size: 16
   hidden_dim: 256
-  epochs: 20               # passes over the preference store each session
+  epochs: 20               # most passes over the preference store each session ...
+  stop_accuracy: 0.97      # ... ending after an epoch above this accuracy, as the official code does (null: never)
   aug_ratio: 1             # tau: temporal crops per labelled pair
   time_shift: 0            # a stored segment's window is segment + 2 * time_shift
   time_crop: 0             # crops are segment +- time_crop long

@@ -25,7 +25,7 @@ from drq_pref.teachers import Question, ScriptedTeacher
 from drq_pref.timing import PhaseTimer
 
 FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
-                   "uniform_loglik", "reward_acc", "q_max", "threshold", "reset", "replay_ratio",
+                   "uniform_loglik", "reward_acc", "reward_epochs", "q_max", "threshold", "reset", "replay_ratio",
                    "reward_train_s", "relabel_s")
 
 
@@ -36,6 +36,9 @@ def check_feedback_config(cfg: Any) -> None:
     for key in ("ensemble_size", "batch_size", "epochs", "aug_ratio"):
         require_int(f"reward.{key}", rw[key])
     require_int("reward.image_shift", rw.image_shift, minimum=0)
+    stop = rw.stop_accuracy
+    if stop is not None and (isinstance(stop, bool) or not isinstance(stop, (int, float)) or not 0 < stop <= 1):
+        raise DrqPrefError(f"reward.stop_accuracy must be a number in (0, 1] or null, got {stop!r}")
     if not 0 <= rw.time_crop <= rw.time_shift or rw.time_crop >= fb.segment:
         raise DrqPrefError(f"need 0 <= reward.time_crop <= reward.time_shift and time_crop < segment, "
                            f"got crop {rw.time_crop}, shift {rw.time_shift}, segment {fb.segment}")
@@ -100,7 +103,6 @@ class Feedback:
                                        rw.hidden_dim, agent.precision, agent.channels_last, rw.image_shift)
         self.store = PreferenceStore(cfg.feedback.segment, rw.time_shift)
         self.teacher = make_teacher(cfg, seed, run_dir)
-        self.sample = get_sampler(cfg.sampler.name)
         self.cer: CER | None = None
         if cfg.cer.enabled:
             delta = cfg.cer.delta if cfg.cer.delta is not None else cfg.cer.delta_numerator / agent.action_dim
@@ -143,8 +145,10 @@ class Feedback:
                              cfg.reward.time_shift, cfg.sampler.query_buffer_episodes, cfg.sampler.pool_scale,
                              cfg.sampler.alpha)
         segment = cfg.feedback.segment
+        # PEBBLE asks its first queries uniformly: an ensemble that has seen no label disagrees at random
+        sampler = "uniform" if cfg.sampler.name == "disagreement" and len(self.store) == 0 else cfg.sampler.name
         with self.timer.phase("sampling"):
-            query = self.sample(ctx, num_queries)
+            query = get_sampler(sampler)(ctx, num_queries)
             uniform_draw = self.rng.choice(query.pool, size=min(2 * num_queries, len(query.pool)), replace=False)
 
         with self.timer.phase("labelling"):
@@ -173,17 +177,18 @@ class Feedback:
                 self.cer.reset_critic(self.agent)
 
         with self.timer.phase("reward_train"):
-            accuracy = train_reward(self.ensemble, self.store, self.buffer, cfg.reward.epochs,
+            training = train_reward(self.ensemble, self.store, self.buffer, cfg.reward.epochs,
                                     cfg.reward.batch_size, cfg.reward.aug_ratio, cfg.reward.time_crop, self.rng,
-                                    self.ssl)
+                                    self.ssl, cfg.reward.stop_accuracy)
         with self.timer.phase("relabel"):
             relabel(self.ensemble, self.buffer)
         self.buffer.commit()
         self.sessions += 1
         self.last_session_frame = frame
         return {"frame": frame, "session": self.sessions, "labels_total": self.labels_total,
-                "labels_session": len(labels.kept), "skipped": len(labels.skipped), "sampler": cfg.sampler.name,
-                "query_loglik": float(query_ll), "uniform_loglik": float(uniform_ll), "reward_acc": accuracy,
+                "labels_session": len(labels.kept), "skipped": len(labels.skipped), "sampler": sampler,
+                "query_loglik": float(query_ll), "uniform_loglik": float(uniform_ll),
+                "reward_acc": training.accuracy, "reward_epochs": training.epochs,
                 "q_max": q_max, "threshold": threshold, "reset": int(reset), "replay_ratio": self.replay_ratio(),
                 "reward_train_s": self.timer.last["reward_train"], "relabel_s": self.timer.last["relabel"]}
 

@@ -1,6 +1,8 @@
 """Training the reward ensemble on the preference store, and relabelling the replay buffer with it."""
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 
@@ -11,10 +13,19 @@ from drq_pref.surf import SemiSupervised, draw_unlabeled, pseudo_label_loss
 from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
 
 
+class RewardTraining(NamedTuple):
+    accuracy: float  # of the last epoch, on its own minibatches (with τ crops: over the crops)
+    epochs: int  # epochs run: fewer than asked when `stop_accuracy` was passed
+
+
 def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: ReplayBuffer, epochs: int,
                  batch_size: int, aug_ratio: int, crop: int, rng: np.random.Generator,
-                 ssl: SemiSupervised | None = None) -> float:
-    """`epochs` passes over the labelled pairs, `batch_size` pairs a step; returns the last epoch's accuracy.
+                 ssl: SemiSupervised | None = None, stop_accuracy: float | None = None) -> RewardTraining:
+    """At most `epochs` passes over the labelled pairs, `batch_size` pairs a step.
+
+    With `stop_accuracy`, training ends after the first epoch whose accuracy exceeds it, as the official
+    PEBBLE, SURF and PoLiCER code does at 0.97: more passes over labels the ensemble already orders would
+    only cost time and fit the early labels harder (the primacy bias CER counters).
 
     With temporal augmentation (a time shift or crop) each pair of a minibatch contributes `aug_ratio` crops
     of its window, all from one forward pass. Each member sees its own shuffle (B-Pref's ensemble training);
@@ -23,12 +34,12 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
     """
     pairs = store.held(buffer)
     if len(pairs) == 0:
-        return float("nan")
+        return RewardTraining(float("nan"), 0)
     augmented = bool(crop or store.time_shift)
     repeats = aug_ratio if augmented else 1
     window = window_length(store.segment, store.time_shift)
-    accuracy = float("nan")
-    for _ in range(epochs):
+    accuracy, done = float("nan"), 0
+    for done in range(1, epochs + 1):
         orders = [rng.permutation(pairs) for _ in range(len(ensemble))]
         hits, decided = 0.0, 0
         for lo in range(0, len(pairs), batch_size):
@@ -56,7 +67,9 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
                 decided += member_hits.numel()
             ensemble.opt.step()
         accuracy = hits / decided if decided else float("nan")
-    return accuracy
+        if stop_accuracy is not None and accuracy > stop_accuracy:
+            break
+    return RewardTraining(accuracy, done)
 
 
 def relabel(ensemble: RewardEnsemble, buffer: ReplayBuffer, start: int | None = None, end: int | None = None,

@@ -34,6 +34,7 @@ class Schedule:
     cer: bool = False
     max_replay_ratio: int = 1
     reset_rate: float = 0.0
+    epoch_fraction: float = 1.0  # reward epochs run / epochs allowed (training stops early at reward.stop_accuracy)
 
     @property
     def steps(self) -> int:
@@ -81,9 +82,11 @@ class Schedule:
     def relabelled_transitions(self) -> int:
         return sum(min(f // self.action_repeat, self.capacity) for f in self.session_frames())
 
-    def reward_pair_epochs(self) -> int:
-        """Labelled pairs × epochs over all sessions; τ crops of a pair share its forward pass, so τ adds none."""
-        return sum(labels * self.epochs for labels in self.labels_after())
+    def reward_pair_epochs(self) -> float:
+        """Labelled pairs × epochs run over all sessions; τ crops of a pair share its forward pass, so τ adds
+        none. Epochs run are `epoch_fraction` of those allowed: the short run's share, since early stopping
+        depends on how the labels fit, which no schedule knows."""
+        return sum(labels * self.epochs * self.epoch_fraction for labels in self.labels_after())
 
     def expected_resets(self) -> float:
         return self.reset_rate * max(len(self.session_frames()) - 1, 0) if self.cer else 0.0
@@ -124,7 +127,7 @@ def project(units: UnitCosts, s: Schedule) -> dict[str, float]:
 
 
 def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = None,
-                reset_rate: float = 0.0) -> Schedule:
+                reset_rate: float = 0.0, epoch_fraction: float = 1.0) -> Schedule:
     learned = bool(cfg["reward"]["learned"])
     return Schedule(
         frames=frames or cfg["num_train_frames"], action_repeat=cfg["action_repeat"],
@@ -133,7 +136,7 @@ def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = N
         capacity=cfg["replay_buffer_size"], learned=learned, feedback_every=cfg["feedback"]["every_frames"],
         max_feedback=cfg["feedback"]["max_feedback"], queries=cfg["feedback"]["queries_per_session"],
         epochs=cfg["reward"]["epochs"], cer=bool(cfg["cer"]["enabled"]),
-        max_replay_ratio=cfg["cer"]["max_replay_ratio"], reset_rate=reset_rate)
+        max_replay_ratio=cfg["cer"]["max_replay_ratio"], reset_rate=reset_rate, epoch_fraction=epoch_fraction)
 
 
 def _rows(path: Path) -> list[dict[str, str]]:
@@ -169,10 +172,14 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     sessions = _rows(run_dir / "feedback.csv")
     resets = sum(int(r["reset"]) for r in sessions)
     reset_rate = resets / (len(sessions) - 1) if len(sessions) >= 2 else 1.0
-    schedule = schedule_of(cfg, episode_length, frames=int(timing["frame"]), reset_rate=reset_rate)
-    evals = len(_rows(run_dir / "eval.csv"))
     labels = [int(r["labels_total"]) for r in sessions]
-    pair_epochs = sum(n * schedule.epochs for n in labels)
+    max_epochs = int(cfg["reward"]["epochs"])
+    run_epochs = [int(r["reward_epochs"]) if r.get("reward_epochs") else max_epochs for r in sessions]
+    pair_epochs = sum(n * e for n, e in zip(labels, run_epochs))
+    allowed = sum(labels) * max_epochs
+    schedule = schedule_of(cfg, episode_length, frames=int(timing["frame"]), reset_rate=reset_rate,
+                           epoch_fraction=pair_epochs / allowed if allowed else 1.0)
+    evals = len(_rows(run_dir / "eval.csv"))
     relabelled = sum(min(int(r["frame"]) // schedule.action_repeat, schedule.capacity) for r in sessions)
     per = lambda total, count: total / count if count else 0.0  # noqa: E731
     units = UnitCosts(

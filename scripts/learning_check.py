@@ -67,6 +67,29 @@ def read(path: Path, x: str, y: str) -> list[tuple[float, float]]:
         return [(float(r[x]), float(r[y])) for r in csv.DictReader(f) if r.get(y)]
 
 
+def summary(methods: list[str]) -> dict[str, dict]:
+    """Per method: eval returns by frame and, for a learned reward, each session's query vs uniform
+    log-likelihood under the policy (issue 3, 9b: PLS's queries should be the more likely at every session)."""
+    out = {}
+    for method in methods:
+        path = run_dir(method)
+        if not (path / "eval.csv").exists():
+            continue
+        entry = {"frames_done": json.loads((path / "checkpoint" / "meta.json").read_text())["frame"]
+                 if (path / "checkpoint" / "meta.json").exists() else None,
+                 "eval_return": {int(f): r for f, r in read(path / "eval.csv", "frame", "episode_return")}}
+        if (path / "feedback.csv").exists():
+            with open(path / "feedback.csv", newline="") as f:
+                sessions = [{k: r[k] for k in ("frame", "sampler", "query_loglik", "uniform_loglik", "reward_acc",
+                                               "q_max", "threshold", "reset", "replay_ratio")} for r in csv.DictReader(f)]
+            entry["sessions"] = sessions
+            entry["query_above_uniform_every_session"] = all(
+                float(r["query_loglik"]) > float(r["uniform_loglik"]) for r in sessions)
+            entry["resets"] = sum(int(r["reset"]) for r in sessions)
+        out[method] = entry
+    return out
+
+
 def plot(methods: list[str]) -> None:
     import matplotlib
 
@@ -75,12 +98,13 @@ def plot(methods: list[str]) -> None:
     import numpy as np
 
     OUT.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, (ax, lik) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [3, 2]})
     if ANCHOR.exists():
         rows = read(ANCHOR, "frame", "episode_reward")
         frames = sorted({f for f, _ in rows if f <= 100_000})
         ax.plot(frames, [np.mean([r for f2, r in rows if f2 == f]) for f in frames], "k--",
                 label="DrQ-v2 published (mean of 10 seeds)")
+    colour = {m: f"C{i}" for i, m in enumerate(("drqv2", "pebble", "surf", "qpa", "policer"))}
     for method in methods:
         path = run_dir(method)
         if not (path / "eval.csv").exists():
@@ -88,15 +112,30 @@ def plot(methods: list[str]) -> None:
         shutil.copy(path / "eval.csv", OUT / f"learning_check_cartpole_balance_{method}_eval.csv")
         if (path / "feedback.csv").exists():
             shutil.copy(path / "feedback.csv", OUT / f"learning_check_cartpole_balance_{method}_feedback.csv")
+            query = read(path / "feedback.csv", "frame", "query_loglik")
+            uniform = read(path / "feedback.csv", "frame", "uniform_loglik")
+            lik.plot([f for f, _ in query], [v for _, v in query], "o-", color=colour[method],
+                     label=f"{method}: its queries")
+            lik.plot([f for f, _ in uniform], [v for _, v in uniform], "x:", color=colour[method],
+                     label=f"{method}: a uniform draw, same pool")
         ours = read(path / "eval.csv", "frame", "episode_return")
-        ax.plot([f for f, _ in ours], [r for _, r in ours], "o-", label=f"drq_pref {method}, seed 1")
+        ax.plot([f for f, _ in ours], [r for _, r in ours], "o-", color=colour[method], label=f"drq_pref {method}, seed 1")
         print(method, "  ".join(f"{int(f)}:{r:.0f}" for f, r in ours))
     ax.axhline(800, color="grey", lw=0.8, ls=":", label="target 800 at 60k (drqv2)")
     ax.set(xlabel="frames", ylabel="mean eval return (10 episodes)", xlim=(0, FRAMES + 2000),
            title="pixel cartpole_balance, 2-core CPU (bf16, fast render)")
     ax.legend(loc="lower right", fontsize=8)
+    lik.set(xlabel="frame of the feedback session", ylabel="mean log π(a|s) of the queried segments",
+            title="queries' likelihood under the current policy")
+    lik.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(OUT / "learning_check_cartpole_balance.png", dpi=120)
+    result = summary(methods)
+    (OUT / "learning_check_cartpole_balance.json").write_text(json.dumps(result, indent=1) + "\n")
+    for method, entry in result.items():
+        if "sessions" in entry:
+            print(f"{method}: {len(entry['sessions'])} sessions, {entry['resets']} resets, queries more likely than "
+                  f"a uniform draw at every session: {entry['query_above_uniform_every_session']}")
 
 
 if __name__ == "__main__":

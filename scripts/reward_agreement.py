@@ -181,7 +181,7 @@ def main() -> None:
     while done_epochs < args.epochs:
         epochs = min(args.eval_every, args.epochs - done_epochs)
         start = time.time()
-        train_acc = train_reward(ensemble, store, buffer, epochs, 16, args.aug_ratio, args.crop, rng)
+        train_acc = train_reward(ensemble, store, buffer, epochs, 16, args.aug_ratio, args.crop, rng).accuracy
         train_s += time.time() - start
         done_epochs += epochs
         point = {"epoch": done_epochs, "train_accuracy": train_acc, "train_s": train_s,

@@ -53,6 +53,7 @@ CONFIG_MISTAKES = [
     (["method=pebble", "teacher.name=perfect"], r"unknown teacher 'perfect'"),
     (["sampler.name=greedy"], r"unknown sampler 'greedy'"),  # drqv2 does not sample, but a typo is still one
     (["teacher.name=perfect"], r"unknown teacher 'perfect'"),
+    (["method=pebble", "reward.stop_accuracy=1.5"], r"reward.stop_accuracy must be a number in \(0, 1\] or null"),
     (["method=policer", "cer.delta=-5"], r"cer.delta must be a positive number"),
     (["method=policer", "sampler.pool_scale=0"], r"cannot ask for more queries than it has candidates"),
     (["method=pebble", "feedback.queries_per_session=0"], r"feedback.queries_per_session must be a positive"),

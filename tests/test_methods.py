@@ -30,7 +30,10 @@ def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
     assert [int(r["frame"]) for r in sessions] == [1000, 2000]
     assert [int(r["labels_total"]) for r in sessions] == [3, 6]
     expected_sampler = {"pebble": "disagreement", "surf": "disagreement", "qpa": "recent", "policer": "pls"}[method]
-    assert all(r["sampler"] == expected_sampler for r in sessions)
+    # PEBBLE and SURF ask their first queries uniformly (no label yet: the ensemble's disagreement is noise)
+    first = "uniform" if expected_sampler == "disagreement" else expected_sampler
+    assert [r["sampler"] for r in sessions] == [first, expected_sampler]
+    assert all(int(r["reward_epochs"]) == 1 for r in sessions)  # reward.epochs=1
     assert all(float(r["reward_acc"]) >= 0 or r["reward_acc"] == "nan" for r in sessions)
     info = json.loads((run_dir / "run_info.json").read_text())["config"]
     if method == "policer":

@@ -118,7 +118,15 @@ def test_reward_training_learns_oracle_preferences(filled):
     ensemble = small_ensemble(precision="bf16")
     first = train_reward(ensemble, store, filled, epochs=1, batch_size=8, aug_ratio=1, crop=0, rng=rng)
     last = train_reward(ensemble, store, filled, epochs=10, batch_size=8, aug_ratio=2, crop=1, rng=rng)
-    assert last >= 0.75 and last >= first
+    assert first.epochs == 1 and last.epochs == 10
+    assert last.accuracy >= 0.75 and last.accuracy >= first.accuracy
+    # the official code's early stop: the first epoch above the accuracy ends the session's training
+    stopped = train_reward(ensemble, store, filled, epochs=10, batch_size=8, aug_ratio=2, crop=1, rng=rng,
+                           stop_accuracy=0.5)
+    assert stopped.epochs == 1 and stopped.accuracy > 0.5
+    never = train_reward(ensemble, store, filled, epochs=3, batch_size=8, aug_ratio=2, crop=1, rng=rng,
+                         stop_accuracy=1.0)  # accuracy cannot exceed 1: every epoch runs
+    assert never.epochs == 3
 
 
 def test_image_shift_augments_only_reward_training_inputs(filled):

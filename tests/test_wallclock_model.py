@@ -1,4 +1,6 @@
 """The wall-clock cost model against hand computations on synthetic unit costs."""
+from dataclasses import replace
+
 import pytest
 
 from drq_pref.wallclock import Schedule, UnitCosts, project
@@ -35,6 +37,10 @@ def test_policer_schedule_by_hand():
                              inference_step=1e-4), s)
     assert cost["relabel"] == pytest.approx(98.0) and cost["reward_train"] == pytest.approx(20.0)
     assert cost["reset"] == 6.0 and cost["sampling"] == 20.0 and cost["reward_inference"] == pytest.approx(5.0)
+    # reward training that stopped early after a quarter of its epochs in the short run: a quarter of the pairs' cost
+    early = replace(s, epoch_fraction=0.25)
+    assert early.reward_pair_epochs() == (10 + 20 + 30 + 40) * 20 * 0.25
+    assert project(UnitCosts(reward_pair_epoch=0.01), early)["reward_train"] == pytest.approx(5.0)
 
 
 def test_budget_that_ends_before_the_feedback_keeps_the_raised_ratio():

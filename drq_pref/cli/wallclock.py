@@ -119,6 +119,7 @@ def table(args: argparse.Namespace) -> list[dict[str, Any]]:
                          "measured_h": run.total_time / 3600, "full_frames": cfg.num_train_frames,
                          "projected_h": sum(projected.values()) / 3600, "projected_no_reset_h": no_resets / 3600,
                          "paper_h": paper, "reset_rate": full.reset_rate if full.cer else None,
+                         "reward_epoch_fraction": full.epoch_fraction if full.learned else None,
                          "update_s_own": run.units.update, "update_s_pooled": pooled["update"],
                          "machine": machine(info), **{f"{k}_h": v / 3600 for k, v in projected.items()}})
     for row in rows:
