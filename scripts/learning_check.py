@@ -32,9 +32,12 @@ ANCHOR = ROOT.parent / "shared" / "anchors" / "dmc_cartpole_balance.csv"
 FRAMES = 60_000
 COMMON = ["task=cartpole_balance", "seed=1", f"num_train_frames={FRAMES}", "render_quality=fast", "precision=bf16",
           "eval_every_frames=10000", "num_eval_episodes=10", "checkpoint_every_frames=10000", "progress_bar=false"]
-# Six sessions of 10 oracle labels (4k, 14k, ..., 54k frames), 25-step segments, fewer epochs and crops.
-CPU_FEEDBACK = ["feedback.every_frames=10000", "feedback.max_feedback=60", "feedback.queries_per_session=10",
-                "feedback.segment=25", "reward.epochs=5", "reward.aug_ratio=2"]
+# Six sessions of 20 oracle labels (4k, 14k, ..., 54k frames), 25-step segments; reward training as in the paper
+# (up to 20 epochs, stopping above 97 % accuracy; PoLiCER's τ = 10). A first version with 10 labels a session and
+# 5 epochs (no early stop) left the reward model at 0.73 agreement with the true reward by 26k frames, and
+# neither method learned (runs/learning_check_v1, docs/results/README.md).
+CPU_FEEDBACK = ["feedback.every_frames=10000", "feedback.max_feedback=120", "feedback.queries_per_session=20",
+                "feedback.segment=25"]
 
 
 def run_dir(method: str) -> Path:

@@ -1,5 +1,8 @@
 """Every method end to end on real pixel cartpole with tiny budgets; bad preference settings in one line."""
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 from cli_helpers import rows, run
@@ -50,6 +53,14 @@ def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
     final_eval = rows(run_dir / "eval.csv")[-1]
     assert float(final_eval["critic_q"]) == float(final_eval["critic_q"])  # a number, not NaN
     assert abs(float(final_eval["reward_overestimation"])) < 1000
+    if method == "pebble":  # the diagnosis script reads the finished run's buffer and refits a tiny ensemble
+        script = Path(__file__).resolve().parents[1] / "scripts" / "reward_diagnosis.py"
+        out = subprocess.run([sys.executable, str(script), str(run_dir), "--pairs", "40", "--refit", "4:1"],
+                             capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr[-2000:]
+        report = json.loads(out.stdout)
+        assert report["method"] == "pebble" and 0 <= report["stored_reward_agreement"] <= 1
+        assert [r["labels"] for r in report["refits"]] == [4] and 0 <= report["refits"][0]["held_out_agreement"] <= 1
 
 
 def test_paper_settings_resolve_per_task(train_cmd):

@@ -1,0 +1,118 @@
+"""Is a run's learned reward the bottleneck? Read a run's checkpoint and measure, on random segment pairs of its
+own replay buffer, how often the stored (learned) reward orders them as the true reward does; optionally refit a
+fresh ensemble on N oracle labels from the same buffer to see what that many labels can teach.
+
+    python scripts/reward_diagnosis.py runs/learning_check/cartpole_balance_policer_seed1
+    python scripts/reward_diagnosis.py RUN_DIR --refit 30:20 60:20 --out docs/results/reward_diagnosis.json
+
+`--refit L:E`: L labelled pairs, E epochs (no early stop), the run's reward settings (members, lr, batch, τ, time
+shift and crop); agreement is measured on the same held-out pairs as the stored reward.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from drq_pref.errors import DrqPrefError
+
+
+def random_starts(buffer, count: int, segment: int, shift: int, rng: np.random.Generator) -> np.ndarray:
+    room = [(begin, n - segment - 2 * shift + 1) for begin, n in buffer.episodes() if n >= segment + 2 * shift]
+    if not room:
+        raise DrqPrefError(f"no episode in the buffer holds a {segment}-step segment")
+    pick = rng.integers(0, len(room), count)
+    return np.array([room[i][0] + shift + rng.integers(0, room[i][1]) for i in pick], np.int64)
+
+
+def agreement(pred_1: np.ndarray, pred_2: np.ndarray, true_1: np.ndarray, true_2: np.ndarray) -> float:
+    decided = true_1 != true_2
+    return float(np.mean((pred_2[decided] > pred_1[decided]) == (true_2[decided] > true_1[decided])))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--pairs", type=int, default=2000, help="held-out segment pairs")
+    parser.add_argument("--refit", nargs="*", default=[], help="LABELS:EPOCHS for a fresh ensemble")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+    try:
+        report = diagnose(args)
+    except DrqPrefError as exc:
+        print(f"reward_diagnosis: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    print(json.dumps(report, indent=1))
+    if args.out:
+        args.out.write_text(json.dumps(report, indent=1) + "\n")
+
+
+def diagnose(args: argparse.Namespace) -> dict:
+    import torch
+
+    from drq_pref import checkpoint
+    from drq_pref.preferences import PreferenceStore, read_segments, read_true_returns
+    from drq_pref.replay import ReplayBuffer
+    from drq_pref.reward import RewardEnsemble
+    from drq_pref.reward_learning import train_reward
+    from drq_pref.teachers import ScriptedTeacher
+
+    info_path = args.run_dir / "run_info.json"
+    if not info_path.exists():
+        raise DrqPrefError(f"{args.run_dir} is not a run directory (no run_info.json)")
+    cfg = json.loads(info_path.read_text())["config"]
+    state, arrays, meta = checkpoint.load(args.run_dir)
+    torch.set_num_threads(args.threads)
+    replay = state["replay"]
+    frames = arrays["replay_frames"]
+    stack = cfg["frame_stack"]
+    buffer = ReplayBuffer(replay["capacity"], (frames.shape[1] * stack, *frames.shape[2:]),
+                          arrays["replay_actions"].shape[1:], stack, cfg["nstep"], cfg["discount"])
+    buffer.load_state_dict(replay, {k.removeprefix("replay_"): v for k, v in arrays.items()})
+    segment, rw = cfg["feedback"]["segment"], cfg["reward"]
+    rng = np.random.default_rng(args.seed)
+    s1, s2 = (random_starts(buffer, args.pairs, segment, rw["time_shift"], rng) for _ in range(2))
+    true_1, true_2 = read_true_returns(buffer, s1, segment).sum(1), read_true_returns(buffer, s2, segment).sum(1)
+    stored = lambda s: buffer.rewards[(s[:, None] + 1 + np.arange(segment)) % buffer.capacity].sum(1)  # noqa: E731
+    learned_1, learned_2 = stored(s1), stored(s2)
+    held = np.arange(buffer.oldest, buffer.committed - 1)  # steps after `committed` await their prediction
+    step_r = buffer.rewards[(held + 1) % buffer.capacity].ravel()
+    step_t = buffer.true_rewards[(held + 1) % buffer.capacity].ravel()
+    report = {"run_dir": str(args.run_dir), "frame": meta["frame"], "method": meta["method"],
+              "transitions": int(len(held)), "segment": segment, "held_out_pairs": args.pairs,
+              "stored_reward_agreement": agreement(learned_1, learned_2, true_1, true_2),
+              "stored_reward_pearson_step": float(np.corrcoef(step_r, step_t)[0, 1]),
+              "stored_reward_pearson_segment": float(np.corrcoef(np.r_[learned_1, learned_2],
+                                                                 np.r_[true_1, true_2])[0, 1]),
+              "refits": []}
+    obs_1, act_1 = read_segments(buffer, s1, segment)
+    obs_2, act_2 = read_segments(buffer, s2, segment)
+    for spec in args.refit:
+        try:
+            labels, epochs = (int(v) for v in spec.split(":"))
+        except ValueError:
+            raise DrqPrefError(f"--refit takes LABELS:EPOCHS, got {spec!r}") from None
+        torch.manual_seed(args.seed)
+        a, b = (random_starts(buffer, labels, segment, rw["time_shift"], rng) for _ in range(2))
+        answer = ScriptedTeacher.preset("oracle").label(read_true_returns(buffer, a, segment),
+                                                        read_true_returns(buffer, b, segment))
+        store = PreferenceStore(segment, rw["time_shift"])
+        store.add(a[answer.kept], b[answer.kept], answer.targets)
+        obs_shape = (buffer.frame_shape[0] * stack, *buffer.frame_shape[1:])
+        ensemble = RewardEnsemble(obs_shape, buffer.actions.shape[1], torch.device("cpu"),
+                                  rw["ensemble_size"], rw["lr"], rw["hidden_dim"], cfg["precision"])
+        fit = train_reward(ensemble, store, buffer, epochs, rw["batch_size"], rw["aug_ratio"], rw["time_crop"], rng)
+        p = ensemble.preference_probabilities(obs_1, act_1, obs_2, act_2).mean(0)
+        report["refits"].append({"labels": labels, "epochs": epochs, "train_accuracy": fit.accuracy,
+                                 "held_out_agreement": agreement(np.zeros_like(p), p - 0.5, true_1, true_2)})
+        print(json.dumps(report["refits"][-1]), file=sys.stderr, flush=True)
+    return report
+
+
+if __name__ == "__main__":
+    main()
