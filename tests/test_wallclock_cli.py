@@ -34,6 +34,14 @@ def test_wallclock_table_for_two_methods(tmp_path):
     assert rows["policer"]["update_s_pooled"] == rows["drqv2"]["update_s_pooled"]  # one update cost per task
     md = (tmp_path / "wallclock.md").read_text()
     assert "| walker_walk | policer | 2500 |" in md and "CPU " in md
+    assert 0 < float(rows["policer"]["reward_epoch_fraction"]) <= 1
+    # --table-only trains nothing: the finished runs are tabulated again, the one never run is listed as missing
+    again = subprocess.run([CMD, "--frames", "2500", "--tasks", "walker_walk", "--methods", "drqv2", "policer", "qpa",
+                            "--out", str(tmp_path), "--table-only", "--", *TINY], capture_output=True, text=True,
+                           timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert not (tmp_path / "walker_walk" / "qpa").exists()
+    assert "Not measured yet: walker_walk qpa." in (tmp_path / "wallclock.md").read_text()
 
 
 def test_wallclock_bad_input(tmp_path):

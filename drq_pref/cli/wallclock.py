@@ -32,10 +32,15 @@ def composed(task: str, method: str, overrides: list[str]) -> Any:
         return compose("config", [f"task={task}", f"method={method}", *overrides])
 
 
+def finished(run_dir: Path, frames: int) -> bool:
+    meta = run_dir / "checkpoint" / "meta.json"
+    return meta.exists() and json.loads(meta.read_text())["frame"] >= frames and (run_dir / "timing.csv").exists()
+
+
 def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]) -> Path:
     run_dir = out / task / method
     meta = run_dir / "checkpoint" / "meta.json"
-    if meta.exists() and json.loads(meta.read_text())["frame"] >= frames and (run_dir / "timing.csv").exists():
+    if finished(run_dir, frames):
         return run_dir  # measured before: reuse
     resume = meta.exists()
     cmd = [sys.executable, "-m", "drq_pref.cli.train", f"task={task}", f"method={method}",
@@ -66,6 +71,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/wallclock"))
     parser.add_argument("--reset-rate", type=float, help="CER resets per session after the first, for the "
                         "projection (default: the short run's, or 1 when it saw under two sessions)")
+    parser.add_argument("--table-only", action="store_true", help="train nothing: tabulate the runs of --out "
+                        "that have finished, and list the others as not measured")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run, after --")
     args = parser.parse_args()
     try:
@@ -79,11 +86,13 @@ def main() -> None:
         for method in args.methods:
             if method not in METHODS:
                 raise DrqPrefError(f"unknown method {method!r}: choose from {', '.join(METHODS)}")
-        rows = table(args)
+        rows, missing = table(args)
+        if not rows:
+            raise DrqPrefError(f"no finished run of {args.frames} frames in {args.out} to tabulate")
     except DrqPrefError as exc:
         print(f"drq-pref-wallclock: error: {exc}", file=sys.stderr)
         sys.exit(2)
-    write(args.out, rows)
+    write(args.out, rows, missing)
 
 
 # The same computation in every method (same networks, batch, precision, renderer): pooled per task, so that a
@@ -91,19 +100,24 @@ def main() -> None:
 SHARED_UNITS = ("env_step", "act_step", "update", "eval_step", "other_step")
 
 
-def table(args: argparse.Namespace) -> list[dict[str, Any]]:
+def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str]]:
     import statistics
     from dataclasses import replace
 
     from drq_pref.wallclock import measure, project
 
-    rows = []
+    rows, missing = [], []
     for task in args.tasks:
         measured = {}
         for method in args.methods:
+            if args.table_only and not finished(args.out / task / method, args.frames):
+                missing.append(f"{task} {method}")
+                continue
             cfg = composed(task, method, args.overrides)
             run_dir = run_one(args.out, task, method, args.frames, args.overrides)
             measured[method] = (cfg, run_dir, measure(run_dir, full_frames=cfg.num_train_frames))
+        if not measured:
+            continue
         pooled = {u: statistics.median(getattr(run.units, u) for _, _, run in measured.values())
                   for u in SHARED_UNITS}
         for method, (cfg, run_dir, run) in measured.items():
@@ -128,10 +142,10 @@ def table(args: argparse.Namespace) -> list[dict[str, Any]]:
         row["ratio_no_reset"] = row["projected_no_reset_h"] / base["projected_h"] if base else None
         paper_base = composed(row["task"], "drqv2", []).paper_wallclock_hours.get("drqv2")
         row["paper_ratio"] = row["paper_h"] / paper_base if row["paper_h"] and paper_base else None
-    return rows
+    return rows, missing
 
 
-def write(out: Path, rows: list[dict[str, Any]]) -> None:
+def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> None:
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "wallclock.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -151,6 +165,8 @@ def write(out: Path, rows: list[dict[str, Any]]) -> None:
                      f"{r['full_frames']} | {fmt(r['projected_h'])} | {fmt(r['ratio_to_drqv2'])} | "
                      f"{fmt(r['reset_rate'])} | {fmt(r['projected_no_reset_h'])} ({fmt(r['ratio_no_reset'])}) | "
                      f"{fmt(r['paper_h'])} | {fmt(r['paper_ratio'])} |")
+    if missing:
+        lines += ["", f"Not measured yet: {', '.join(missing)}."]
     lines += ["", "Projected hours by phase:", "", "| task | method | " + " | ".join(PHASES) + " |",
               "|---|---|" + "---|" * len(PHASES)]
     for r in rows:
