@@ -9,7 +9,7 @@ from drq_pref.agent import PRECISIONS, resolve_device
 from drq_pref.cer import CER, check_rho
 from drq_pref.envs import resolve_task
 from drq_pref.envs.rendering import check_render_quality
-from drq_pref.errors import DrqPrefError, require_int
+from drq_pref.errors import DrqPrefError, is_number, require_int
 from drq_pref.feedback import check_feedback_config
 from drq_pref.guards import check_guard_config
 from drq_pref.networks import parse_schedule
@@ -52,7 +52,7 @@ def validate(cfg: Any) -> None:
         raise DrqPrefError(f"replay_mixing.recent_ratio must be in [0, 1], got {cfg.replay_mixing.recent_ratio}")
     check_rho(cfg.cer.rho)
     delta = cfg.cer.delta
-    if delta is not None and (isinstance(delta, bool) or not isinstance(delta, (int, float)) or delta <= 0):
+    if delta is not None and not (is_number(delta) and delta > 0):
         raise DrqPrefError(f"cer.delta must be a positive number (or null for delta_numerator / |A|), got {delta!r}")
     if cfg.cer.enabled:
         if cfg.cer.scope not in CER.SCOPES:

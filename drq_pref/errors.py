@@ -11,3 +11,8 @@ def require_int(name: str, value: object, minimum: int = 1) -> int:
         kind = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
         raise DrqPrefError(f"{name} must be {kind}, got {value!r}")
     return value
+
+
+def is_number(value: object) -> bool:
+    """An int or float from the config, not a bool (YAML's true would otherwise pass as 1)."""
+    return not isinstance(value, bool) and isinstance(value, (int, float))

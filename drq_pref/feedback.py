@@ -14,7 +14,7 @@ import numpy as np
 
 from drq_pref.agent import DrQV2Agent
 from drq_pref.cer import CER
-from drq_pref.errors import DrqPrefError, require_int
+from drq_pref.errors import DrqPrefError, is_number, require_int
 from drq_pref.preferences import PreferenceStore
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
@@ -37,7 +37,7 @@ def check_feedback_config(cfg: Any) -> None:
         require_int(f"reward.{key}", rw[key])
     require_int("reward.image_shift", rw.image_shift, minimum=0)
     stop = rw.stop_accuracy
-    if stop is not None and (isinstance(stop, bool) or not isinstance(stop, (int, float)) or not 0 < stop <= 1):
+    if stop is not None and not (is_number(stop) and 0 < stop <= 1):
         raise DrqPrefError(f"reward.stop_accuracy must be a number in (0, 1] or null, got {stop!r}")
     if not 0 <= rw.time_crop <= rw.time_shift or rw.time_crop >= fb.segment:
         raise DrqPrefError(f"need 0 <= reward.time_crop <= reward.time_shift and time_crop < segment, "
