@@ -21,11 +21,11 @@ from drq_pref.errors import DrqPrefError
 
 
 def random_starts(buffer, count: int, segment: int, shift: int, rng: np.random.Generator) -> np.ndarray:
-    room = [(begin, n - segment - 2 * shift + 1) for begin, n in buffer.episodes() if n >= segment + 2 * shift]
-    if not room:
-        raise DrqPrefError(f"no episode in the buffer holds a {segment}-step segment")
-    pick = rng.integers(0, len(room), count)
-    return np.array([room[i][0] + shift + rng.integers(0, room[i][1]) for i in pick], np.int64)
+    """Segment starts drawn as a feedback session draws its candidates, over every episode the buffer holds."""
+    from drq_pref.samplers import SamplerContext, candidate_pool
+
+    ctx = SamplerContext(buffer, None, None, 0, rng, segment, shift, query_buffer_episodes=len(buffer.episodes()))
+    return candidate_pool(ctx, count)
 
 
 def agreement(pred_1: np.ndarray, pred_2: np.ndarray, true_1: np.ndarray, true_2: np.ndarray) -> float:
