@@ -65,6 +65,19 @@ def train(method: str, threads: int) -> None:
         raise SystemExit(f"the {method} run failed (exit {code}); its output is above")
 
 
+def record(method: str) -> tuple[Path, Path]:
+    """The committed copies of a run's eval.csv and feedback.csv, refreshed from the run where it exists: the
+    figure and summary read these, so a machine without runs/ (a fresh clone) still redraws every method."""
+    path, copies = run_dir(method), []
+    for name in ("eval", "feedback"):
+        copy = OUT / f"learning_check_cartpole_balance_{method}_{name}.csv"
+        if (path / f"{name}.csv").exists():
+            OUT.mkdir(parents=True, exist_ok=True)
+            shutil.copy(path / f"{name}.csv", copy)
+        copies.append(copy)
+    return copies[0], copies[1]
+
+
 def read(path: Path, x: str, y: str) -> list[tuple[float, float]]:
     with open(path, newline="") as f:
         return [(float(r[x]), float(r[y])) for r in csv.DictReader(f) if r.get(y)]
@@ -75,14 +88,16 @@ def summary(methods: list[str]) -> dict[str, dict]:
     log-likelihood under the policy (issue 3, 9b: PLS's queries should be the more likely at every session)."""
     out = {}
     for method in methods:
-        path = run_dir(method)
-        if not (path / "eval.csv").exists():
+        evals, feedback = record(method)
+        if not evals.exists():
             continue
-        entry = {"frames_done": json.loads((path / "checkpoint" / "meta.json").read_text())["frame"]
-                 if (path / "checkpoint" / "meta.json").exists() else None,
-                 "eval_return": {int(f): r for f, r in read(path / "eval.csv", "frame", "episode_return")}}
-        if (path / "feedback.csv").exists():
-            with open(path / "feedback.csv", newline="") as f:
+        meta = run_dir(method) / "checkpoint" / "meta.json"
+        returns = {int(f): r for f, r in read(evals, "frame", "episode_return")}
+        # without the run (a fresh clone), the last evaluation is as far as the record goes
+        entry = {"frames_done": json.loads(meta.read_text())["frame"] if meta.exists() else max(returns, default=0),
+                 "eval_return": returns}
+        if feedback.exists():
+            with open(feedback, newline="") as f:
                 sessions = [{k: r[k] for k in ("frame", "sampler", "query_loglik", "uniform_loglik", "reward_acc",
                                                "q_max", "threshold", "reset", "replay_ratio")} for r in csv.DictReader(f)]
             entry["sessions"] = sessions
@@ -109,19 +124,17 @@ def plot(methods: list[str]) -> None:
                 label="DrQ-v2 published (mean of 10 seeds)")
     colour = {m: f"C{i}" for i, m in enumerate(("drqv2", "pebble", "surf", "qpa", "policer"))}
     for method in methods:
-        path = run_dir(method)
-        if not (path / "eval.csv").exists():
+        evals, feedback = record(method)
+        if not evals.exists():
             continue
-        shutil.copy(path / "eval.csv", OUT / f"learning_check_cartpole_balance_{method}_eval.csv")
-        if (path / "feedback.csv").exists():
-            shutil.copy(path / "feedback.csv", OUT / f"learning_check_cartpole_balance_{method}_feedback.csv")
-            query = read(path / "feedback.csv", "frame", "query_loglik")
-            uniform = read(path / "feedback.csv", "frame", "uniform_loglik")
+        if feedback.exists():
+            query = read(feedback, "frame", "query_loglik")
+            uniform = read(feedback, "frame", "uniform_loglik")
             lik.plot([f for f, _ in query], [v for _, v in query], "o-", color=colour[method],
                      label=f"{method}: its queries")
             lik.plot([f for f, _ in uniform], [v for _, v in uniform], "x:", color=colour[method],
                      label=f"{method}: a uniform draw, same pool")
-        ours = read(path / "eval.csv", "frame", "episode_return")
+        ours = read(evals, "frame", "episode_return")
         ax.plot([f for f, _ in ours], [r for _, r in ours], "o-", color=colour[method], label=f"drq_pref {method}, seed 1")
         print(method, "  ".join(f"{int(f)}:{r:.0f}" for f, r in ours))
     ax.axhline(800, color="grey", lw=0.8, ls=":", label="target 800 at 60k (drqv2)")
