@@ -15,8 +15,10 @@ CMD = str(Path(sys.executable).with_name("drq-pref-wallclock"))
 
 
 def test_wallclock_table_for_two_methods(tmp_path):
+    records = tmp_path / "records"
     out = subprocess.run([CMD, "--frames", "2500", "--tasks", "walker_walk", "--methods", "drqv2", "policer",
-                          "--out", str(tmp_path), "--", *TINY], capture_output=True, text=True, timeout=600)
+                          "--out", str(tmp_path), "--records", str(records), "--", *TINY], capture_output=True,
+                         text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     with open(tmp_path / "wallclock.csv", newline="") as f:
         rows = {r["method"]: r for r in csv.DictReader(f)}
@@ -42,6 +44,15 @@ def test_wallclock_table_for_two_methods(tmp_path):
     assert again.returncode == 0, again.stderr[-3000:]
     assert not (tmp_path / "walker_walk" / "qpa").exists()
     assert "Not measured yet: walker_walk qpa." in (tmp_path / "wallclock.md").read_text()
+    # the records (logs and timing, no checkpoint) are enough to draw the same table again
+    assert not any(records.rglob("*.pt")) and not any(records.rglob("*.npy"))
+    redrawn = subprocess.run([CMD, "--frames", "2500", "--tasks", "walker_walk", "--methods", "drqv2", "policer",
+                              "--out", str(records), "--table-only", "--", *TINY], capture_output=True, text=True,
+                             timeout=300)
+    assert redrawn.returncode == 0, redrawn.stderr[-3000:]
+    with open(records / "wallclock.csv", newline="") as f:
+        again_rows = {r["method"]: r for r in csv.DictReader(f)}
+    assert {m: r["projected_h"] for m, r in again_rows.items()} == {m: r["projected_h"] for m, r in rows.items()}
 
 
 def test_wallclock_bad_input(tmp_path):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -32,9 +33,26 @@ def composed(task: str, method: str, overrides: list[str]) -> Any:
         return compose("config", [f"task={task}", f"method={method}", *overrides])
 
 
+# What the cost model reads of a run: a few kB, against the checkpoint's hundreds of MB. A copy of these files
+# (`--records`) is a run as far as `--table-only` is concerned, so a table can be redrawn from a clean clone.
+RECORD_FILES = ("run_info.json", "timing.csv", "train.csv", "eval.csv", "feedback.csv")
+
+
 def finished(run_dir: Path, frames: int) -> bool:
-    meta = run_dir / "checkpoint" / "meta.json"
-    return meta.exists() and json.loads(meta.read_text())["frame"] >= frames and (run_dir / "timing.csv").exists()
+    """timing.csv's last row comes after the run's final evaluation; a stopped run's last row is short of it."""
+    timing = run_dir / "timing.csv"
+    if not timing.exists() or not (run_dir / "run_info.json").exists():
+        return False
+    with open(timing, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return bool(rows) and int(rows[-1]["frame"]) >= frames
+
+
+def keep_record(run_dir: Path, dest: Path) -> None:
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in RECORD_FILES:
+        if (run_dir / name).exists():
+            shutil.copy(run_dir / name, dest / name)
 
 
 def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]) -> Path:
@@ -73,6 +91,8 @@ def main() -> None:
                         "projection (default: the short run's, or 1 when it saw under two sessions)")
     parser.add_argument("--table-only", action="store_true", help="train nothing: tabulate the runs of --out "
                         "that have finished, and list the others as not measured")
+    parser.add_argument("--records", type=Path, help="also copy each finished run's timing and logs (a few kB) "
+                        "to RECORDS/TASK/METHOD, where a later `--table-only --out RECORDS` tabulates them again")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run, after --")
     args = parser.parse_args()
     try:
@@ -116,6 +136,8 @@ def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str]]:
             cfg = composed(task, method, args.overrides)
             run_dir = run_one(args.out, task, method, args.frames, args.overrides)
             measured[method] = (cfg, run_dir, measure(run_dir, full_frames=cfg.num_train_frames))
+            if args.records is not None and args.records.resolve() != args.out.resolve():
+                keep_record(run_dir, args.records / task / method)
         if not measured:
             continue
         pooled = {u: statistics.median(getattr(run.units, u) for _, _, run in measured.values())
