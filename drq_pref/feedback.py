@@ -26,7 +26,7 @@ from drq_pref.timing import PhaseTimer
 
 FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
                    "uniform_loglik", "reward_acc", "reward_epochs", "q_max", "threshold", "reset", "replay_ratio",
-                   "reward_train_s", "relabel_s")
+                   "reward_train_s", "relabel_s", "pseudo_label_share")
 
 
 def check_feedback_config(cfg: Any) -> None:
@@ -190,7 +190,8 @@ class Feedback:
                 "query_loglik": float(query_ll), "uniform_loglik": float(uniform_ll),
                 "reward_acc": training.accuracy, "reward_epochs": training.epochs,
                 "q_max": q_max, "threshold": threshold, "reset": int(reset), "replay_ratio": self.replay_ratio(),
-                "reward_train_s": self.timer.last["reward_train"], "relabel_s": self.timer.last["relabel"]}
+                "reward_train_s": self.timer.last["reward_train"], "relabel_s": self.timer.last["relabel"],
+                "pseudo_label_share": training.pseudo_label_share}
 
     def scaled_return(self, obs: np.ndarray, action: np.ndarray, env: Any) -> float:
         """R̂ of an episode on the true reward's scale: tanh outputs mapped from [-1, 1] to [0, max step reward]."""

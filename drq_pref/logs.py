@@ -36,6 +36,9 @@ class CSVLog:
         self.path = path
         self.fields = list(fields)
         new = not path.exists() or path.stat().st_size == 0
+        if not new:  # a run resumed by a newer version keeps its file's columns: rows stay under their header
+            with open(path, newline="") as f:
+                self.fields = next(csv.reader(f), None) or self.fields
         self._file = open(path, "a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
         if new:

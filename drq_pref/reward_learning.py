@@ -16,6 +16,7 @@ from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_le
 class RewardTraining(NamedTuple):
     accuracy: float  # of the last epoch, on its own minibatches (with τ crops: over the crops)
     epochs: int  # epochs run: fewer than asked when `stop_accuracy` was passed
+    pseudo_label_share: float = float("nan")  # SURF: share of the last epoch's unlabelled pairs pseudo-labelled
 
 
 def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: ReplayBuffer, epochs: int,
@@ -42,6 +43,7 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
     for done in range(1, epochs + 1):
         orders = [rng.permutation(pairs) for _ in range(len(ensemble))]
         hits, decided = 0.0, 0
+        confident, unlabelled = 0, 0
         for lo in range(0, len(pairs), batch_size):
             ensemble.opt.zero_grad(set_to_none=True)
             for member, order in enumerate(orders):
@@ -58,18 +60,20 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
                 target = torch.as_tensor(np.tile(store.targets[chosen], repeats), device=ensemble.device)
                 loss, member_hits = bradley_terry(logits, target)
                 loss.backward()
-                if ssl is not None:
+                if ssl is not None and len(ssl.unlabeled):
                     unlabeled = draw_unlabeled(ssl, buffer, ssl.ratio * len(chosen), rng)
                     for part in np.array_split(unlabeled, -(-len(unlabeled) // batch_size)):  # bounded memory
-                        (pseudo_label_loss(ensemble, member, ssl, buffer, part, crop, rng)
-                         * (len(part) / len(unlabeled))).backward()
+                        pseudo = pseudo_label_loss(ensemble, member, ssl, buffer, part, crop, rng)
+                        if pseudo.loss is not None:
+                            (pseudo.loss * (len(part) / len(unlabeled))).backward()
+                        confident, unlabelled = confident + pseudo.confident, unlabelled + len(part)
                 hits += member_hits.sum().item()
                 decided += member_hits.numel()
             ensemble.opt.step()
         accuracy = hits / decided if decided else float("nan")
         if stop_accuracy is not None and accuracy > stop_accuracy:
             break
-    return RewardTraining(accuracy, done)
+    return RewardTraining(accuracy, done, confident / unlabelled if unlabelled else float("nan"))
 
 
 def relabel(ensemble: RewardEnsemble, buffer: ReplayBuffer, start: int | None = None, end: int | None = None,

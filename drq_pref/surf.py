@@ -32,23 +32,42 @@ def draw_unlabeled(ssl: SemiSupervised, buffer: ReplayBuffer, count: int, rng: n
     return rng.choice(held, size=count, replace=True) if len(held) else held
 
 
+class PseudoLabels(NamedTuple):
+    loss: torch.Tensor | None  # None when no pair is confident: nothing to backpropagate
+    confident: int  # pairs of those chosen that got a pseudo-label
+
+
 def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised, buffer: ReplayBuffer,
-                      chosen: np.ndarray, crop: int, rng: np.random.Generator) -> torch.Tensor:
-    """λ × the masked cross-entropy of one temporal crop of each chosen pair against the member's own
-    confident labels (mean over the pairs)."""
+                      chosen: np.ndarray, crop: int, rng: np.random.Generator) -> PseudoLabels:
+    """λ × the cross-entropy of one temporal crop of each chosen pair against the member's own confident
+    labels, summed over the confident pairs and divided by all chosen (a mask over the chosen pairs).
+
+    The labels come from a pass without gradients; only the confident pairs go through the pass that is
+    backpropagated. Unconfident pairs carry no gradient, and at a 0.99 threshold most pairs are unconfident
+    for much of training, so this saves most of the backward work at the same loss.
+    """
     store = ssl.unlabeled
     if len(chosen) == 0:
-        return torch.zeros((), device=ensemble.device)
+        return PseudoLabels(None, 0)
     shift, window = store.time_shift, window_length(store.segment, store.time_shift)
-    r1, r2 = ensemble.pair_rewards(member, *read_segments(buffer, store.starts_1[chosen] - shift, window),
-                                   *read_segments(buffer, store.starts_2[chosen] - shift, window))
+
+    def windows(pairs: np.ndarray) -> tuple[np.ndarray, ...]:
+        return (*read_segments(buffer, store.starts_1[pairs] - shift, window),
+                *read_segments(buffer, store.starts_2[pairs] - shift, window))
+
+    masks = crop_masks(len(chosen), store.segment, shift, crop, 1, rng) if crop or shift else None
     with torch.no_grad():  # pseudo-labels from the central, unaugmented segments
+        r1, r2 = ensemble.pair_rewards(member, *windows(chosen))
         central = torch.stack([r1[:, shift:shift + store.segment].sum(-1), r2[:, shift:shift + store.segment].sum(-1)],
                               dim=-1)
         confidence, label = central.softmax(-1).max(-1)
-        mask = (confidence >= ssl.threshold).float()
-    if crop or shift:
-        logits = cropped_logits(r1, r2, *crop_masks(len(chosen), store.segment, shift, crop, 1, rng))
+    confident = (confidence >= ssl.threshold).cpu().numpy()
+    if not confident.any():
+        return PseudoLabels(None, 0)
+    r1, r2 = ensemble.pair_rewards(member, *windows(chosen[confident]))
+    if masks is not None:
+        logits = cropped_logits(r1, r2, masks[0][:, confident], masks[1][:, confident])
     else:
         logits = torch.stack([r1.sum(-1), r2.sum(-1)], dim=-1)
-    return ssl.weight * (F.cross_entropy(logits, label, reduction="none") * mask).mean()
+    loss = ssl.weight * F.cross_entropy(logits, label[confident], reduction="sum") / len(chosen)
+    return PseudoLabels(loss, int(confident.sum()))

@@ -46,6 +46,9 @@ def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
         assert info["cer"]["enabled"] and info["sampler"]["query_buffer_episodes"] == 30
     if method == "surf":
         assert info["reward"]["semi_supervised"] == {"enabled": True, "ratio": 1, "threshold": 0.99, "weight": 0.1}
+        assert all(0 <= float(r["pseudo_label_share"]) <= 1 for r in sessions)
+    else:
+        assert all(r["pseudo_label_share"] == "nan" for r in sessions)
     if method == "qpa":
         assert info["replay_mixing"]["recent_ratio"] == 0.5
     meta = json.loads((run_dir / "checkpoint" / "meta.json").read_text())

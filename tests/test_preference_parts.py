@@ -234,8 +234,46 @@ def test_surf_pseudo_labels_only_confident_pairs(filled):
     never = SemiSupervised(unlabeled, ratio=2, threshold=1.0, weight=1.0)  # none is
     chosen = draw_unlabeled(sure, filled, 8, rng)
     assert len(chosen) == 8 and set(chosen) <= set(range(7))
-    assert pseudo_label_loss(ensemble, 0, sure, filled, chosen, 1, rng).item() > 0
-    assert pseudo_label_loss(ensemble, 0, never, filled, chosen, 1, rng).item() == 0
+    assert pseudo_label_loss(ensemble, 0, sure, filled, chosen, 1, rng).loss.item() > 0
+    assert pseudo_label_loss(ensemble, 0, sure, filled, chosen, 1, rng).confident == 8
+    assert pseudo_label_loss(ensemble, 0, never, filled, chosen, 1, rng) == (None, 0)
+
+
+def test_surf_loss_backpropagates_the_confident_pairs_only_with_the_masked_mean_gradient(filled):
+    """Forwarding only the confident pairs with gradients gives the gradient of the masked mean over all."""
+    import torch.nn.functional as F
+
+    from drq_pref.preferences import read_segments
+    from drq_pref.surf import SemiSupervised, pseudo_label_loss
+    from drq_pref.temporal_augmentation import crop_masks, cropped_logits
+
+    ensemble = small_ensemble()
+    unlabeled = PreferenceStore(segment=4, time_shift=1)
+    starts = np.array([b + 2 + o for b, _ in filled.episodes() for o in range(0, 50, 5)])
+    unlabeled.add(starts[:15], starts[15:30], np.full(15, np.nan, np.float32))
+    chosen = np.arange(15)
+    windows = (*read_segments(filled, unlabeled.starts_1 - 1, 6), *read_segments(filled, unlabeled.starts_2 - 1, 6))
+    with torch.no_grad():
+        r1, r2 = ensemble.pair_rewards(0, *windows)
+        confidence = torch.stack([r1[:, 1:5].sum(-1), r2[:, 1:5].sum(-1)], -1).softmax(-1).max(-1).values
+    threshold = confidence.median().item()  # about half the pairs are confident
+    ssl = SemiSupervised(unlabeled, ratio=1, threshold=threshold, weight=0.5)
+    pseudo = pseudo_label_loss(ensemble, 0, ssl, filled, chosen, 1, np.random.default_rng(3))
+    pseudo.loss.backward()
+    grads = [p.grad.clone() for p in ensemble.members[0].parameters()]
+    ensemble.opt.zero_grad()
+
+    rng = np.random.default_rng(3)  # the reference: every pair forwarded with gradients, then masked
+    masks = crop_masks(15, 4, 1, 1, 1, rng)
+    r1, r2 = ensemble.pair_rewards(0, *windows)
+    central = torch.stack([r1[:, 1:5].sum(-1), r2[:, 1:5].sum(-1)], -1).detach()
+    sure, label = central.softmax(-1).max(-1)
+    assert 0 < int((sure >= threshold).sum()) == pseudo.confident < 15
+    loss = 0.5 * (F.cross_entropy(cropped_logits(r1, r2, *masks), label, reduction="none")
+                  * (sure >= threshold).float()).mean()
+    loss.backward()
+    for got, want in zip(grads, ensemble.members[0].parameters()):
+        torch.testing.assert_close(got, want.grad, rtol=1e-4, atol=1e-7)
 
 
 def test_cer_critic_scope_recreates_the_whole_critic():

@@ -92,3 +92,22 @@ def test_the_resumed_episode_is_the_interrupted_one(tmp_path):
     assert np.array_equal(time_step.observation, replay.observations(np.array(replay.total - 1)))
     action = np.full(env.action_spec().shape, 0.3, np.float32)
     assert np.array_equal(resumed.train_env.step(action).observation, env.step(action).observation)
+
+
+def test_a_log_resumed_with_new_columns_keeps_its_header(tmp_path):
+    """A run resumed by a version that logs more columns appends rows under the file's own header."""
+    import csv
+
+    from drq_pref.logs import CSVLog
+
+    path = tmp_path / "feedback.csv"
+    old = CSVLog(path, ["frame", "reward_acc"])
+    old.write({"frame": 1000, "reward_acc": 0.9})
+    old.close()
+    new = CSVLog(path, ["frame", "reward_acc", "pseudo_label_share"])
+    new.write({"frame": 2000, "reward_acc": 0.95, "pseudo_label_share": 0.3})
+    new.truncate_after(2000)
+    new.close()
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows == [["frame", "reward_acc"], ["1000", "0.9"], ["2000", "0.95"]]
