@@ -60,10 +60,11 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
                 target = torch.as_tensor(np.tile(store.targets[chosen], repeats), device=ensemble.device)
                 loss, member_hits = bradley_terry(logits, target)
                 loss.backward()
-                if ssl is not None and len(ssl.unlabeled):
-                    unlabeled = draw_unlabeled(ssl, buffer, ssl.ratio * len(chosen), rng)
+                unlabeled = draw_unlabeled(ssl, buffer, ssl.ratio * len(chosen), rng) if ssl is not None else ()
+                if len(unlabeled):
                     for part in np.array_split(unlabeled, -(-len(unlabeled) // batch_size)):  # bounded memory
-                        pseudo = pseudo_label_loss(ensemble, member, ssl, buffer, part, crop, rng)
+                        pseudo = pseudo_label_loss(ensemble, member, ssl, buffer, part, crop, rng,
+                                                   expected_share=confident / unlabelled if unlabelled else 0.0)
                         if pseudo.loss is not None:
                             (pseudo.loss * (len(part) / len(unlabeled))).backward()
                         confident, unlabelled = confident + pseudo.confident, unlabelled + len(part)

@@ -37,14 +37,22 @@ class PseudoLabels(NamedTuple):
     confident: int  # pairs of those chosen that got a pseudo-label
 
 
+# A pass without gradients costs about half of one with them (the reward encoder in bf16 on one CPU thread: 0.18
+# against 0.36 s for 240 frames), so labelling first and forwarding the confident pairs again pays while under
+# about half of the pairs are confident.
+TWO_PASS_BELOW = 0.5
+
+
 def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised, buffer: ReplayBuffer,
-                      chosen: np.ndarray, crop: int, rng: np.random.Generator) -> PseudoLabels:
+                      chosen: np.ndarray, crop: int, rng: np.random.Generator,
+                      expected_share: float = 0.0) -> PseudoLabels:
     """λ × the cross-entropy of one temporal crop of each chosen pair against the member's own confident
     labels, summed over the confident pairs and divided by all chosen (a mask over the chosen pairs).
 
-    The labels come from a pass without gradients; only the confident pairs go through the pass that is
-    backpropagated. Unconfident pairs carry no gradient, and at a 0.99 threshold most pairs are unconfident
-    for much of training, so this saves most of the backward work at the same loss.
+    Unconfident pairs carry no gradient. While few pairs are expected to be confident (`expected_share`, the
+    caller's running estimate; at a 0.99 threshold, much of training) the labels come from a pass without
+    gradients and only the confident pairs are forwarded again and backpropagated; otherwise one pass with
+    gradients serves both. The loss and its gradient are the same either way.
     """
     store = ssl.unlabeled
     if len(chosen) == 0:
@@ -56,15 +64,20 @@ def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised
                 *read_segments(buffer, store.starts_2[pairs] - shift, window))
 
     masks = crop_masks(len(chosen), store.segment, shift, crop, 1, rng) if crop or shift else None
-    with torch.no_grad():  # pseudo-labels from the central, unaugmented segments
+    two_pass = expected_share < TWO_PASS_BELOW
+    with torch.set_grad_enabled(not two_pass):
         r1, r2 = ensemble.pair_rewards(member, *windows(chosen))
+    with torch.no_grad():  # pseudo-labels from the central, unaugmented segments
         central = torch.stack([r1[:, shift:shift + store.segment].sum(-1), r2[:, shift:shift + store.segment].sum(-1)],
                               dim=-1)
         confidence, label = central.softmax(-1).max(-1)
     confident = (confidence >= ssl.threshold).cpu().numpy()
     if not confident.any():
         return PseudoLabels(None, 0)
-    r1, r2 = ensemble.pair_rewards(member, *windows(chosen[confident]))
+    if two_pass:
+        r1, r2 = ensemble.pair_rewards(member, *windows(chosen[confident]))
+    else:
+        r1, r2 = r1[confident], r2[confident]
     if masks is not None:
         logits = cropped_logits(r1, r2, masks[0][:, confident], masks[1][:, confident])
     else:

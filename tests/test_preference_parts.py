@@ -239,8 +239,9 @@ def test_surf_pseudo_labels_only_confident_pairs(filled):
     assert pseudo_label_loss(ensemble, 0, never, filled, chosen, 1, rng) == (None, 0)
 
 
-def test_surf_loss_backpropagates_the_confident_pairs_only_with_the_masked_mean_gradient(filled):
-    """Forwarding only the confident pairs with gradients gives the gradient of the masked mean over all."""
+@pytest.mark.parametrize("expected_share", [0.0, 1.0])  # two passes (label, then the confident) or one
+def test_surf_loss_backpropagates_the_confident_pairs_only_with_the_masked_mean_gradient(filled, expected_share):
+    """However it is computed, the pseudo-label loss has the gradient of the masked mean over all pairs."""
     import torch.nn.functional as F
 
     from drq_pref.preferences import read_segments
@@ -258,7 +259,7 @@ def test_surf_loss_backpropagates_the_confident_pairs_only_with_the_masked_mean_
         confidence = torch.stack([r1[:, 1:5].sum(-1), r2[:, 1:5].sum(-1)], -1).softmax(-1).max(-1).values
     threshold = confidence.median().item()  # about half the pairs are confident
     ssl = SemiSupervised(unlabeled, ratio=1, threshold=threshold, weight=0.5)
-    pseudo = pseudo_label_loss(ensemble, 0, ssl, filled, chosen, 1, np.random.default_rng(3))
+    pseudo = pseudo_label_loss(ensemble, 0, ssl, filled, chosen, 1, np.random.default_rng(3), expected_share)
     pseudo.loss.backward()
     grads = [p.grad.clone() for p in ensemble.members[0].parameters()]
     ensemble.opt.zero_grad()
