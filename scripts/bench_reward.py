@@ -3,7 +3,8 @@
 Fills a replay buffer with random-action pixel episodes, stores `--labels` oracle-labelled pairs and times,
 round by round, `train_reward` with the task's paper settings (epochs, batch 16, τ crops of the shifted window)
 and `relabel` of the whole buffer. Target: relabelling the whole buffer takes at most one session's reward
-training. `--code DIR` imports drq_pref from another checkout, for an A/B against an older commit:
+training. `--ssl` adds SURF's pseudo-labels (the task's μ and λ, threshold 0.99; use `--aug-ratio 1`, SURF's τ).
+`--code DIR` imports drq_pref from another checkout, for an A/B against an older commit:
 
     python scripts/bench_reward.py --task walker_walk --labels 10 --out docs/results/reward_session.json
     git worktree add /tmp/old <commit> && python scripts/bench_reward.py --code /tmp/old ...
@@ -19,6 +20,7 @@ from pathlib import Path
 
 # Paper settings (REFERENCE.md): segment, time shift, crop, epochs; τ = 10, batch 16, 3 members.
 TASKS = {"walker_walk": (50, 2, 2, 20), "cheetah_run": (50, 5, 5, 20), "window_open": (25, 2, 2, 40)}
+SSL = {"walker_walk": (5, 0.1), "cheetah_run": (5, 1.0), "window_open": (10, 0.1)}  # SURF's μ, λ (Table 10)
 
 
 def main() -> None:
@@ -30,6 +32,7 @@ def main() -> None:
     parser.add_argument("--aug-ratio", type=int, default=10)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--precision", default="bf16")
+    parser.add_argument("--ssl", action="store_true", help="with SURF's semi-supervised pseudo-labels")
     parser.add_argument("--code", type=Path, help="import drq_pref from this checkout instead")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
@@ -57,28 +60,41 @@ def main() -> None:
                           env.action_spec().shape, 3, 1)
     fill_with_random_episodes(env, buffer, args.episodes, rng)
     episodes = buffer.episodes()
-    pick = rng.integers(0, len(episodes), size=2 * args.labels)
-    starts = np.array([episodes[i][0] + shift + rng.integers(0, episodes[i][1] - segment - 2 * shift + 1)
-                       for i in pick])
+
+    def random_starts(count: int) -> np.ndarray:
+        return np.array([episodes[i][0] + shift + rng.integers(0, episodes[i][1] - segment - 2 * shift + 1)
+                         for i in rng.integers(0, len(episodes), size=count)])
+
+    starts = random_starts(2 * args.labels)
     s1, s2 = starts[:args.labels], starts[args.labels:]
     labels = ScriptedTeacher.preset("oracle").label(read_true_returns(buffer, s1, segment),
                                                     read_true_returns(buffer, s2, segment))
     store = PreferenceStore(segment, time_shift=shift)
     store.add(s1[labels.kept], s2[labels.kept], labels.targets)
+    ssl = None
+    if args.ssl:
+        from drq_pref.surf import SemiSupervised
+
+        ratio, weight = SSL[args.task]
+        unlabeled = PreferenceStore(segment, time_shift=shift)
+        count = ratio * args.labels
+        unlabeled.add(random_starts(count), random_starts(count), np.full(count, np.nan, np.float32))
+        ssl = SemiSupervised(unlabeled, ratio, 0.99, weight)
     ensemble = RewardEnsemble(env.observation_spec().shape, env.action_spec().shape[0], torch.device("cpu"),
                               precision=args.precision)
-    train_s, relabel_s = [], []
+    train_s, relabel_s, shares = [], [], []
     for _ in range(args.rounds):
         start = time.perf_counter()
-        train_reward(ensemble, store, buffer, epochs, 16, args.aug_ratio, crop, rng)
+        fit = train_reward(ensemble, store, buffer, epochs, 16, args.aug_ratio, crop, rng, ssl)
         train_s.append(time.perf_counter() - start)
+        shares.append(getattr(fit, "pseudo_label_share", None))  # older checkouts do not count it
         start = time.perf_counter()
         relabelled = relabel(ensemble, buffer)
         relabel_s.append(time.perf_counter() - start)
     result = {"code": str(Path(drq_pref.__file__).parent), "cpu": cpu_name(), "torch_threads": torch.get_num_threads(),
               "task": args.task, "labels": len(store), "epochs": epochs, "aug_ratio": args.aug_ratio,
-              "precision": args.precision, "relabelled_transitions": relabelled,
-              "reward_train_s": train_s, "relabel_s": relabel_s,
+              "precision": args.precision, "ssl": args.ssl, "relabelled_transitions": relabelled,
+              "reward_train_s": train_s, "pseudo_label_share": shares, "relabel_s": relabel_s,
               "median_reward_train_s": statistics.median(train_s), "median_relabel_s": statistics.median(relabel_s),
               "relabel_ms_per_transition": 1e3 * statistics.median(relabel_s) / relabelled}
     print(json.dumps({k: v for k, v in result.items() if not isinstance(v, list)}, indent=1))
