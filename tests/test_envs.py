@@ -236,3 +236,26 @@ def test_rendering_that_cannot_start_is_one_line(env, message):
     out = _run_python(code, **env)
     assert out.returncode == 2
     assert re.search(message, out.stdout) and len(out.stdout.strip().splitlines()) == 1
+
+
+def test_fast_quality_thins_what_is_drawn_and_leaves_the_simulation_alone():
+    """`fast` draws Meta-World's 68k-face Sawyer arm with about a tenth of its faces and coarser primitives;
+    the simulation (which reads vertices, never faces, here) steps exactly as with `paper`."""
+    paper, fast = (make_env("window_open", seed=1, render_quality=q) for q in ("paper", "fast"))
+    full, thin = paper.source._env.model, fast.source._env.model
+    assert thin.vis.quality.numslices < full.vis.quality.numslices
+    assert thin.mesh_facenum.sum() < 0.2 * full.mesh_facenum.sum()
+    np.testing.assert_array_equal(thin.mesh_vert, full.mesh_vert)
+    for i in np.flatnonzero(thin.mesh_facenum < full.mesh_facenum):
+        first, count = thin.mesh_faceadr[i], thin.mesh_facenum[i]
+        faces = thin.mesh_face[first:first + count]
+        assert faces.max() < thin.mesh_vertnum[i] and len(np.unique(np.sort(faces, 1), axis=0)) == count
+        assert (faces[:, 0] != faces[:, 1]).all() and (faces[:, 1] != faces[:, 2]).all()
+    rng = np.random.default_rng(0)
+    a, b = paper.reset().observation.astype(float), fast.reset().observation.astype(float)
+    for _ in range(20):
+        action = rng.uniform(-1, 1, fast.source.action_dim).astype(np.float32)
+        a, b = paper.step(action).observation.astype(float), fast.step(action).observation.astype(float)
+    np.testing.assert_array_equal(paper.source.physics_state(), fast.source.physics_state())
+    assert 0 < np.abs(a - b).mean() < 40  # the same scene, drawn more cheaply
+    paper.close(), fast.close()

@@ -5,7 +5,7 @@ from typing import Any
 
 import numpy as np
 
-from drq_pref.envs.rendering import FAST_OFF_FLAGS, scene_state, set_scene
+from drq_pref.envs.rendering import FAST_OFF_FLAGS, prepare_fast, scene_state, set_scene
 
 
 def dmc_task_names() -> dict[str, tuple[str, str]]:
@@ -28,7 +28,7 @@ class DMCSource:
         self._cameras: dict[int, Any] = {}
         if render_quality == "fast":
             # Must happen before the first render: dm_control builds its GL buffers lazily from the model.
-            self._env.physics.model.vis.quality.offsamples = 0
+            prepare_fast(self._env.physics.model.ptr)
             self._flags = {flag: False for flag in FAST_OFF_FLAGS}
         spec = self._env.action_spec()
         self.action_dim = int(spec.shape[0])

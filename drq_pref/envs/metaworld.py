@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from drq_pref.envs.rendering import FAST_OFF_FLAGS, scene_state, set_scene
+from drq_pref.envs.rendering import FAST_OFF_FLAGS, prepare_fast, scene_state, set_scene
 
 CAMERA = "corner4"
 TOP_CAMERA = "topview"  # the second view of the paper's human study (Appendix D.6)
@@ -33,7 +33,7 @@ class MetaWorldSource:
         self.image_size = image_size
         self._fast = render_quality == "fast"
         if self._fast:
-            self._env.model.vis.quality.offsamples = 0
+            prepare_fast(self._env.model)
         self._renderers: dict[int, Any] = {}
         self._mujoco = mujoco
         self.action_dim = int(self._env.action_space.shape[0])

@@ -38,6 +38,11 @@ RENDER_QUALITIES = ("paper", "fast")
 GL_BACKENDS = ("egl", "osmesa", "glfw")
 # mjtRndFlag names that `fast` turns off; MSAA goes through model.vis.quality.offsamples.
 FAST_OFF_FLAGS = ("shadow", "reflection")
+# `fast` draws spheres, capsules and cylinders with 12 slices and 6 stacks (MuJoCo's default: 28 and 16) and
+# meshes of over FAST_MESH_MIN_FACES faces with about FAST_MESH_KEEP of them: at 84x84 a limb is a few pixels
+# wide, and a software rasteriser's cost is the triangles (docs/results/README.md, "Speed targets").
+FAST_SLICES, FAST_STACKS = 12, 6
+FAST_MESH_KEEP, FAST_MESH_MIN_FACES = 0.1, 500
 
 _checked = False
 
@@ -92,6 +97,63 @@ def check_gl() -> None:
             f"could not start {backend} rendering ({type(exc).__name__}: {str(exc) or 'no message'}); {hint}"
         ) from None
     _checked = True
+
+
+def prepare_fast(model) -> None:
+    """What `render_quality=fast` changes in a model; before its first render, since GL buffers are built
+    from the model then. Only what is drawn changes: the simulation reads none of these fields."""
+    model.vis.quality.offsamples = 0
+    model.vis.quality.numslices, model.vis.quality.numstacks = FAST_SLICES, FAST_STACKS
+    thin_meshes(model, FAST_MESH_KEEP, FAST_MESH_MIN_FACES)
+
+
+def thin_meshes(model, keep: float, min_faces: int) -> None:
+    """Draw each large mesh with about `keep` of its faces, by vertex clustering onto its own vertices.
+
+    Only the face lists change (`mesh_face`, `mesh_facenormal`, `mesh_facenum`), never the vertices, which
+    collisions read through the convex hull; rays (rangefinders) do read faces, so a model with a rangefinder
+    is left whole, as are textured meshes (their texture coordinates are per face corner).
+    """
+    import mujoco
+
+    if model.nsensor and (model.sensor_type == mujoco.mjtSensor.mjSENS_RANGEFINDER).any():
+        return
+    for i in range(model.nmesh):
+        count, first = int(model.mesh_facenum[i]), int(model.mesh_faceadr[i])
+        if count < min_faces or model.mesh_texcoordadr[i] >= 0:
+            continue
+        vert = model.mesh_vert[model.mesh_vertadr[i]:model.mesh_vertadr[i] + model.mesh_vertnum[i]]
+        faces = model.mesh_face[first:first + count]
+        normal_of = np.empty(len(vert), np.int32)  # a normal for each vertex: one of the faces' corners
+        normal_of[faces.ravel()] = model.mesh_facenormal[first:first + count].ravel()
+        kept = _cluster_faces(vert, faces, max(1, int(keep * count)))
+        model.mesh_face[first:first + len(kept)] = kept
+        model.mesh_facenormal[first:first + len(kept)] = normal_of[kept]
+        model.mesh_facenum[i] = len(kept)
+
+
+def _cluster_faces(vert: np.ndarray, faces: np.ndarray, target: int) -> np.ndarray:
+    """The faces left when vertices sharing a grid cell merge into the cell's first one (degenerate and
+    repeated faces dropped), on the finest grid (cells per axis, by bisection) leaving at most `target`."""
+    low, extent = vert.min(0), np.maximum(np.ptp(vert, 0), 1e-9)
+
+    def clustered(cells: int) -> np.ndarray:
+        keys = np.minimum((cells * (vert - low) / extent).astype(np.int64), cells - 1)
+        _, first, inverse = np.unique(keys[:, 0] * cells * cells + keys[:, 1] * cells + keys[:, 2],
+                                      return_index=True, return_inverse=True)
+        merged = first[inverse.ravel()][faces]
+        merged = merged[(merged[:, 0] != merged[:, 1]) & (merged[:, 1] != merged[:, 2]) & (merged[:, 0] != merged[:, 2])]
+        _, unique = np.unique(np.sort(merged, axis=1), axis=0, return_index=True)
+        return merged[np.sort(unique)].astype(faces.dtype)
+
+    lo, hi = 1, 1024
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if len(clustered(mid)) <= target:
+            lo = mid
+        else:
+            hi = mid - 1
+    return clustered(lo)
 
 
 # Model fields a task may change when it starts an episode (Meta-World moves the window body and the goal
