@@ -59,14 +59,12 @@ def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised
         return PseudoLabels(None, 0)
     shift, window = store.time_shift, window_length(store.segment, store.time_shift)
 
-    def windows(pairs: np.ndarray) -> tuple[np.ndarray, ...]:
-        return (*read_segments(buffer, store.starts_1[pairs] - shift, window),
-                *read_segments(buffer, store.starts_2[pairs] - shift, window))
-
+    windows = (*read_segments(buffer, store.starts_1[chosen] - shift, window),
+               *read_segments(buffer, store.starts_2[chosen] - shift, window))  # (obs, act) of each side
     masks = crop_masks(len(chosen), store.segment, shift, crop, 1, rng) if crop or shift else None
     two_pass = expected_share < TWO_PASS_BELOW
     with torch.set_grad_enabled(not two_pass):
-        r1, r2 = ensemble.pair_rewards(member, *windows(chosen))
+        r1, r2 = ensemble.pair_rewards(member, *windows)
     with torch.no_grad():  # pseudo-labels from the central, unaugmented segments
         central = torch.stack([r1[:, shift:shift + store.segment].sum(-1), r2[:, shift:shift + store.segment].sum(-1)],
                               dim=-1)
@@ -75,7 +73,7 @@ def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised
     if not confident.any():
         return PseudoLabels(None, 0)
     if two_pass:
-        r1, r2 = ensemble.pair_rewards(member, *windows(chosen[confident]))
+        r1, r2 = ensemble.pair_rewards(member, *(w[confident] for w in windows))  # the frames read once
     else:
         r1, r2 = r1[confident], r2[confident]
     if masks is not None:
