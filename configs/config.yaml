@@ -34,6 +34,11 @@ feedback:
   queries_per_session: 10
   every_frames: 30000
   segment: 50              # agent steps a segment
+  first_session:           # the official code, after the first reward learning and relabel (every learned reward):
+    reset_critic: true     # re-create the whole critic, its target and optimiser (without unsupervised
+                           # pre-training the critic is still untrained here: this re-draws its initial weights) ...
+    updates: 100           # ... then run this many agent updates at once (its reset_update), in place of that
+                           # step's own update
 reward:
   learned: false           # false: learn from the environment's reward (drqv2)
   ensemble_size: 3
@@ -42,13 +47,17 @@ reward:
   hidden_dim: 256
   epochs: 20               # most passes over the preference store each session ...
   stop_accuracy: 0.97      # ... ending after an epoch above this accuracy, as the official code does (null: never)
+  optimizer_step: per_member  # per_member: each member's minibatch is its own Adam step on the shared optimiser,
+                           # whose other members' zeroed gradients take momentum-only steps (the official code
+                           # under torch 1.11) | joint: one step for all members
   aug_ratio: 1             # tau: temporal crops per labelled pair
   time_shift: 0            # a stored segment's window is segment + 2 * time_shift
   time_crop: 0             # crops are segment +- time_crop long
   image_shift: 0           # DrQ random-shift pad applied to reward-training frames (0 = none, the paper's setting)
   semi_supervised:         # SURF: confident pseudo-labels on unlabelled pairs
     enabled: false
-    ratio: 5               # mu: unlabelled pairs per labelled pair
+    ratio: 5               # mu: unlabelled pairs drawn per query each session (the official inv_label_ratio)
+    batch_ratio: 1         # unlabelled pairs per labelled pair in a training minibatch (the official mu)
     threshold: 0.99
     weight: 0.1            # lambda
 sampler:
@@ -77,10 +86,15 @@ cer:
   max_replay_ratio: 4
   reset_layers: 3
   threshold_cap: 100
-  scope: heads             # heads: last Linear layers of Q and reward heads | critic: the whole critic
+  scope: heads             # heads: last Linear layers of Q and reward heads, fresh Adam moments (the paper's
+                           # text) | critic: the official code's reset (whole critic, target and optimiser
+                           # re-created; reward heads re-initialised, their Adam moments kept)
+  order: train_reset_retrain  # official: train the reward as every session, then reset and train it again |
+                           # reset_train: reset first and train once (the paper's Algorithm 3 order)
 replay_mixing:
-  recent_ratio: 0.0        # QPA's omega: share of each batch from the most recent episodes
+  recent_ratio: 0.0        # QPA's omega: each sample comes from the most recent episodes with this probability
   recent_episodes: 10
+  until: feedback_end      # feedback_end: uniform replay once the last session has passed (official QPA) | run_end
 
 # guarded training (drq_pref/guards.py): what a NaN, a critic past the reward bound or a stuck reward model does
 on_divergence: stop        # stop | rollback (to the last checkpoint, with fresh random draws)

@@ -64,6 +64,7 @@ class DrQV2Agent:
         self.channels_last = channels_last and self.pixels
         self.augment = random_shift if self.pixels else (lambda obs: obs)  # DrQ's shift is for images only
         self.lr = lr
+        self.feature_dim, self.hidden_dim = feature_dim, hidden_dim
         schedule_value(stddev_schedule, 0)  # a bad schedule fails here, not mid-run
 
         torch.manual_seed(seed)
@@ -194,6 +195,15 @@ class DrQV2Agent:
         tau = self.critic_target_tau
         for param, target in zip(self.critic.parameters(), self.critic_target.parameters()):
             target.data.lerp_(param.data, tau)
+
+    def reset_critic(self) -> None:
+        """The official code's critic reset: a freshly initialised critic, its target a copy of it, a new Adam.
+
+        Loaded into the modules in place, so a compiled critic stays compiled; the encoder and actor are kept."""
+        fresh = Critic(self.encoder.repr_dim, self.action_dim, self.feature_dim, self.hidden_dim).to(self.device)
+        self.critic.load_state_dict(fresh.state_dict())
+        self.critic_target.load_state_dict(fresh.state_dict())
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=self.lr)
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:

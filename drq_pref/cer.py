@@ -55,6 +55,7 @@ class CER:
     """The reset rule and its state: Q_max since the last reset, resets so far, the raised replay ratio."""
 
     SCOPES = ("heads", "critic")
+    ORDERS = ("train_reset_retrain", "reset_train")  # the official code's | the paper's Algorithm 3
 
     def __init__(self, beta0: float, delta: float, rho: float, max_replay_ratio: int, reset_layers: int = 3,
                  scope: str = "heads", threshold_cap: float = 100.0):
@@ -88,15 +89,10 @@ class CER:
         return True
 
     def reset_critic(self, agent: Any) -> list[str]:
-        """Re-initialise the Q heads' last layers (or the whole critic) and copy them into the target."""
-        from drq_pref.networks import Critic
-
-        if self.scope == "critic":  # as the official code: new critic, target and optimizer
-            fresh = Critic(agent.encoder.repr_dim, agent.action_dim, agent.critic.trunk[0].out_features,
-                           agent.critic.Q1[0].out_features).to(agent.device)
-            agent.critic.load_state_dict(fresh.state_dict())
-            agent.critic_target.load_state_dict(fresh.state_dict())
-            agent.critic_opt = torch.optim.Adam(agent.critic.parameters(), lr=agent.lr)
+        """Re-initialise the Q heads' last layers and copy them into the target; or, with scope `critic`, the
+        official code's reset: the whole critic, its target and its optimiser re-created."""
+        if self.scope == "critic":
+            agent.reset_critic()
             return [name for name, _ in agent.critic.named_parameters()]
         names = []
         for head in ("Q1", "Q2"):
@@ -107,10 +103,13 @@ class CER:
         return names
 
     def reset_reward(self, ensemble: Any) -> list[str]:
+        """The last Linear layers of every member's head; the official code (scope `critic`) keeps their Adam
+        moments, the paper's selective reset starts them afresh like the layers."""
         names = []
         for i, member in enumerate(ensemble.members):
             names += [f"members.{i}.head.{n}" for n in selective_reset(member.head, self.reset_layers)]
-            _forget_optimizer_state(ensemble.opt, member.head)
+            if self.scope == "heads":
+                _forget_optimizer_state(ensemble.opt, member.head)
         return names
 
     def state_dict(self) -> dict[str, Any]:

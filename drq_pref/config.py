@@ -18,9 +18,10 @@ POSITIVE_INTS = ("num_train_frames", "action_repeat", "frame_stack", "image_size
                  "replay_buffer_size", "eval_every_frames", "checkpoint_every_frames", "update_every_steps",
                  "feature_dim", "hidden_dim")
 NON_NEGATIVE_INTS = ("num_seed_frames", "num_eval_episodes", "num_expl_steps")
+MIXING_UNTIL = ("feedback_end", "run_end")  # when QPA's hybrid replay stops
 SWITCHES = ("channels_last", "compile", "deterministic", "tune_malloc", "resume", "use_tb", "save_video",
             "progress_bar", "reward.learned", "cer.enabled", "reward.semi_supervised.enabled",
-            "teacher.human.serve")
+            "teacher.human.serve", "feedback.first_session.reset_critic")
 
 
 def validate(cfg: Any) -> None:
@@ -50,6 +51,9 @@ def validate(cfg: Any) -> None:
     check_feedback_config(cfg)  # for drqv2 too: a misspelt sampler or teacher is an error, not silently unused
     if not 0.0 <= cfg.replay_mixing.recent_ratio <= 1.0:
         raise DrqPrefError(f"replay_mixing.recent_ratio must be in [0, 1], got {cfg.replay_mixing.recent_ratio}")
+    if cfg.replay_mixing.until not in MIXING_UNTIL:
+        raise DrqPrefError(f"unknown replay_mixing.until {cfg.replay_mixing.until!r}: choose one of "
+                           f"{', '.join(MIXING_UNTIL)}")
     check_rho(cfg.cer.rho)
     delta = cfg.cer.delta
     if delta is not None and not (is_number(delta) and delta > 0):
@@ -57,3 +61,5 @@ def validate(cfg: Any) -> None:
     if cfg.cer.enabled:
         if cfg.cer.scope not in CER.SCOPES:
             raise DrqPrefError(f"unknown cer.scope {cfg.cer.scope!r}: choose one of {', '.join(CER.SCOPES)}")
+        if cfg.cer.order not in CER.ORDERS:
+            raise DrqPrefError(f"unknown cer.order {cfg.cer.order!r}: choose one of {', '.join(CER.ORDERS)}")

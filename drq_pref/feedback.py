@@ -18,7 +18,7 @@ from drq_pref.errors import DrqPrefError, is_number, require_int
 from drq_pref.preferences import PreferenceStore
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
-from drq_pref.reward_learning import relabel, train_reward
+from drq_pref.reward_learning import RewardTraining, check_optimizer_step, relabel, train_reward
 from drq_pref.samplers import SamplerContext, candidate_pool, get_sampler, policy_loglik
 from drq_pref.surf import SemiSupervised
 from drq_pref.teachers import Question, ScriptedTeacher
@@ -26,7 +26,7 @@ from drq_pref.timing import PhaseTimer
 
 FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
                    "uniform_loglik", "reward_acc", "reward_epochs", "q_max", "threshold", "reset", "replay_ratio",
-                   "reward_train_s", "relabel_s", "pseudo_label_share")
+                   "reward_train_s", "relabel_s", "pseudo_label_share", "retrain_acc", "retrain_epochs")
 
 
 def check_feedback_config(cfg: Any) -> None:
@@ -42,10 +42,15 @@ def check_feedback_config(cfg: Any) -> None:
     if not 0 <= rw.time_crop <= rw.time_shift or rw.time_crop >= fb.segment:
         raise DrqPrefError(f"need 0 <= reward.time_crop <= reward.time_shift and time_crop < segment, "
                            f"got crop {rw.time_crop}, shift {rw.time_shift}, segment {fb.segment}")
+    check_optimizer_step(rw.optimizer_step)
+    require_int("feedback.first_session.updates", fb.first_session.updates, minimum=0)
     ss = rw.semi_supervised
-    if ss.enabled and (not isinstance(ss.ratio, int) or ss.ratio < 1 or not 0.5 <= ss.threshold <= 1 or ss.weight < 0):
-        raise DrqPrefError(f"reward.semi_supervised needs ratio >= 1, threshold in [0.5, 1], weight >= 0; "
-                           f"got ratio {ss.ratio}, threshold {ss.threshold}, weight {ss.weight}")
+    whole = lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1  # noqa: E731
+    if ss.enabled and (not whole(ss.ratio) or not whole(ss.batch_ratio) or not 0.5 <= ss.threshold <= 1
+                       or ss.weight < 0):
+        raise DrqPrefError(f"reward.semi_supervised needs ratio >= 1, batch_ratio >= 1, threshold in [0.5, 1], "
+                           f"weight >= 0; got ratio {ss.ratio}, batch_ratio {ss.batch_ratio}, threshold "
+                           f"{ss.threshold}, weight {ss.weight}")
     if sp.alpha < 0:
         raise DrqPrefError(f"sampler.alpha must be non-negative, got {sp.alpha}")
     if isinstance(sp.pool_scale, bool) or not isinstance(sp.pool_scale, int) or sp.pool_scale < 1:
@@ -112,7 +117,7 @@ class Feedback:
         if rw.semi_supervised.enabled:
             ss = rw.semi_supervised
             self.ssl = SemiSupervised(PreferenceStore(cfg.feedback.segment, rw.time_shift), ss.ratio, ss.threshold,
-                                      ss.weight)
+                                      ss.weight, ss.batch_ratio)
         self.rng = np.random.default_rng(seed + 12345)
         self.sessions = 0
         self.labels_total = 0
@@ -137,6 +142,10 @@ class Feedback:
         if self.cer is not None:
             self.cer.observe(actor_q)
 
+    def forget_q(self) -> None:
+        if self.cer is not None:
+            self.cer.q_max = -math.inf
+
     # ------------------------------------------------------------------ the session
     def session(self, frame: int, step: int, mean_return: float, episode_length: int) -> dict[str, Any]:
         cfg = self.cfg
@@ -145,7 +154,8 @@ class Feedback:
                              cfg.reward.time_shift, cfg.sampler.query_buffer_episodes, cfg.sampler.pool_scale,
                              cfg.sampler.alpha)
         segment = cfg.feedback.segment
-        # PEBBLE asks its first queries uniformly: an ensemble that has seen no label disagrees at random
+        # disagreement (PEBBLE's own rule) asks its first queries uniformly: an ensemble that has seen no label
+        # disagrees at random
         sampler = "uniform" if cfg.sampler.name == "disagreement" and len(self.store) == 0 else cfg.sampler.name
         with self.timer.phase("sampling"):
             query = get_sampler(sampler)(ctx, num_queries)
@@ -171,17 +181,20 @@ class Feedback:
         q_max = self.cer.q_max if self.cer is not None else float("nan")
         threshold = self.cer.threshold if self.cer is not None else float("nan")
         reset = self.cer is not None and self.sessions > 0 and self.cer.check()
-        if reset:
+        retrain_first = reset and cfg.cer.order == "train_reset_retrain"
+        if reset and not retrain_first:  # the paper's order: reset, then the session's one training
             with self.timer.phase("reset"):
-                self.cer.reset_reward(self.ensemble)
-                self.cer.reset_critic(self.agent)
-
+                self._reset()
         with self.timer.phase("reward_train"):
-            training = train_reward(self.ensemble, self.store, self.buffer, cfg.reward.epochs,
-                                    cfg.reward.batch_size, cfg.reward.aug_ratio, cfg.reward.time_crop, self.rng,
-                                    self.ssl, cfg.reward.stop_accuracy)
+            training = self._train()
         with self.timer.phase("relabel"):
             relabel(self.ensemble, self.buffer)
+        retraining = None
+        if retrain_first:  # the official order: the session trains as ever, then reset and train again
+            with self.timer.phase("reset"):
+                self._reset()
+                retraining = self._train()
+                relabel(self.ensemble, self.buffer)
         self.buffer.commit()
         self.sessions += 1
         self.last_session_frame = frame
@@ -191,7 +204,19 @@ class Feedback:
                 "reward_acc": training.accuracy, "reward_epochs": training.epochs,
                 "q_max": q_max, "threshold": threshold, "reset": int(reset), "replay_ratio": self.replay_ratio(),
                 "reward_train_s": self.timer.last["reward_train"], "relabel_s": self.timer.last["relabel"],
-                "pseudo_label_share": training.pseudo_label_share}
+                "pseudo_label_share": training.pseudo_label_share,
+                "retrain_acc": retraining.accuracy if retraining else float("nan"),
+                "retrain_epochs": retraining.epochs if retraining else 0}
+
+    def _train(self) -> RewardTraining:
+        rw = self.cfg.reward
+        return train_reward(self.ensemble, self.store, self.buffer, rw.epochs, rw.batch_size, rw.aug_ratio,
+                            rw.time_crop, self.rng, self.ssl, rw.stop_accuracy, rw.optimizer_step)
+
+    def _reset(self) -> None:
+        """CER's reset of the reward heads and the critic (what is reset: `cer.scope`)."""
+        self.cer.reset_reward(self.ensemble)
+        self.cer.reset_critic(self.agent)
 
     def scaled_return(self, obs: np.ndarray, action: np.ndarray, env: Any) -> float:
         """R̂ of an episode on the true reward's scale: tanh outputs mapped from [-1, 1] to [0, max step reward]."""

@@ -115,11 +115,16 @@ class RewardEnsemble:
         return torch.stack([r1.sum(-1), r2.sum(-1)], dim=-1)
 
     def state_dict(self) -> dict:
-        return {"members": self.members.state_dict(), "opt": self.opt.state_dict()}
+        # which parameters hold a gradient: with per-member steps a zeroed gradient still moves Adam's moments,
+        # so a resumed run must have gradients where the unbroken one had them (their values are zeroed anyway)
+        return {"members": self.members.state_dict(), "opt": self.opt.state_dict(),
+                "grads_held": [p.grad is not None for p in self.members.parameters()]}
 
     def load_state_dict(self, state: dict) -> None:
         self.members.load_state_dict(state["members"])
         self.opt.load_state_dict(state["opt"])
+        for p, held in zip(self.members.parameters(), state.get("grads_held", [])):
+            p.grad = torch.zeros_like(p) if held else None
 
 
 def bradley_terry(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -6,10 +6,11 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from drq_pref.errors import DrqPrefError
 from drq_pref.preferences import PreferenceStore, read_segments
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble, bradley_terry
-from drq_pref.surf import SemiSupervised, draw_unlabeled, pseudo_label_loss
+from drq_pref.surf import SemiSupervised, UnlabeledBatches, pseudo_label_loss
 from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
 
 
@@ -19,34 +20,53 @@ class RewardTraining(NamedTuple):
     pseudo_label_share: float = float("nan")  # SURF: share of the last epoch's unlabelled pairs pseudo-labelled
 
 
+OPTIMIZER_STEPS = ("per_member", "joint")
+
+
+def check_optimizer_step(name: str) -> None:
+    if name not in OPTIMIZER_STEPS:
+        raise DrqPrefError(f"unknown reward.optimizer_step {name!r}: choose one of {', '.join(OPTIMIZER_STEPS)}")
+
+
 def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: ReplayBuffer, epochs: int,
                  batch_size: int, aug_ratio: int, crop: int, rng: np.random.Generator,
-                 ssl: SemiSupervised | None = None, stop_accuracy: float | None = None) -> RewardTraining:
+                 ssl: SemiSupervised | None = None, stop_accuracy: float | None = None,
+                 optimizer_step: str = "per_member") -> RewardTraining:
     """At most `epochs` passes over the labelled pairs, `batch_size` pairs a step.
 
     With `stop_accuracy`, training ends after the first epoch whose accuracy exceeds it, as the official
-    PEBBLE, SURF and PoLiCER code does at 0.97: more passes over labels the ensemble already orders would
-    only cost time and fit the early labels harder (the primacy bias CER counters).
+    PEBBLE, QPA and PoLiCER code does at 0.97 (SURF's runs every epoch): more passes over labels the ensemble
+    already orders would only cost time and fit the early labels harder (the primacy bias CER counters).
 
     With temporal augmentation (a time shift or crop) each pair of a minibatch contributes `aug_ratio` crops
-    of its window, all from one forward pass. Each member sees its own shuffle (B-Pref's ensemble training);
-    all members step one optimizer together. With `ssl` (SURF) each minibatch adds the pseudo-label loss on
-    μ× as many unlabelled pairs.
+    of its window, all from one forward pass. Each member sees its own shuffle (B-Pref's ensemble training).
+    `per_member` (the official code) makes each member's minibatch an Adam step of the one shared optimiser:
+    gradients are zeroed, not freed, between members, so the members that did not just backpropagate take a
+    momentum-only step, as under the torch 1.11 that code ran on. `joint` steps all members once together.
+    With `ssl` (SURF) each minibatch adds the pseudo-label loss on `ssl.batch_ratio`·`batch_size` unlabelled
+    pairs.
     """
+    check_optimizer_step(optimizer_step)
     pairs = store.held(buffer)
     if len(pairs) == 0:
         return RewardTraining(float("nan"), 0)
+    per_member = optimizer_step == "per_member"
     augmented = bool(crop or store.time_shift)
     repeats = aug_ratio if augmented else 1
     window = window_length(store.segment, store.time_shift)
+    unlabeled_batches = (UnlabeledBatches(ssl, buffer, len(ensemble), ssl.batch_ratio * batch_size, rng)
+                         if ssl is not None and len(ssl.unlabeled) else None)
     accuracy, done = float("nan"), 0
     for done in range(1, epochs + 1):
         orders = [rng.permutation(pairs) for _ in range(len(ensemble))]
         hits, decided = 0.0, 0
         confident, unlabelled = 0, 0
         for lo in range(0, len(pairs), batch_size):
-            ensemble.opt.zero_grad(set_to_none=True)
+            if not per_member:
+                ensemble.opt.zero_grad(set_to_none=True)
             for member, order in enumerate(orders):
+                if per_member:
+                    ensemble.opt.zero_grad(set_to_none=False)
                 # each member's loss is backpropagated on its own: only one member's graph is alive at a time
                 chosen = order[lo:lo + batch_size]
                 r1, r2 = ensemble.pair_rewards(
@@ -60,7 +80,7 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
                 target = torch.as_tensor(np.tile(store.targets[chosen], repeats), device=ensemble.device)
                 loss, member_hits = bradley_terry(logits, target)
                 loss.backward()
-                unlabeled = draw_unlabeled(ssl, buffer, ssl.ratio * len(chosen), rng) if ssl is not None else ()
+                unlabeled = unlabeled_batches(member) if unlabeled_batches is not None else ()
                 if len(unlabeled):
                     for part in np.array_split(unlabeled, -(-len(unlabeled) // batch_size)):  # bounded memory
                         pseudo = pseudo_label_loss(ensemble, member, ssl, buffer, part, crop, rng,
@@ -70,7 +90,12 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
                         confident, unlabelled = confident + pseudo.confident, unlabelled + len(part)
                 hits += member_hits.sum().item()
                 decided += member_hits.numel()
-            ensemble.opt.step()
+                if per_member:
+                    ensemble.opt.step()
+            if not per_member:
+                ensemble.opt.step()
+            if unlabeled_batches is not None:
+                unlabeled_batches.advance()
         accuracy = hits / decided if decided else float("nan")
         if stop_accuracy is not None and accuracy > stop_accuracy:
             break

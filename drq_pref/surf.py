@@ -1,9 +1,10 @@
 """SURF's semi-supervised reward learning (Park et al. 2022): confident pseudo-labels on unlabelled pairs.
 
 Each feedback session also draws μ·K unlabelled pairs from the query buffer (indices only). During reward
-training every labelled minibatch of B pairs comes with μ·B unlabelled ones; a member labels them itself on
-the central segments and learns, with weight λ, from those it is confident about (max P ≥ threshold),
-on a temporal crop of the same pair.
+training every labelled minibatch of B pairs comes with `batch_ratio`·B unlabelled ones (the official code:
+B = 16 and ratio 1), taken in turn from a shuffle of the pool per member; a member labels them itself on the
+central segments and learns, with weight λ, from those it is confident about (max P ≥ threshold), on a
+temporal crop of the same pair.
 """
 from __future__ import annotations
 
@@ -21,15 +22,35 @@ from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_le
 
 class SemiSupervised(NamedTuple):
     unlabeled: PreferenceStore  # targets unused
-    ratio: int  # μ
+    ratio: int  # μ: unlabelled pairs drawn per query each session
     threshold: float
     weight: float  # λ
+    batch_ratio: int = 1  # unlabelled pairs per labelled pair in a minibatch
 
 
-def draw_unlabeled(ssl: SemiSupervised, buffer: ReplayBuffer, count: int, rng: np.random.Generator) -> np.ndarray:
-    """Indices of `count` unlabelled pairs (with replacement) whose windows the buffer still holds."""
-    held = ssl.unlabeled.held(buffer)
-    return rng.choice(held, size=count, replace=True) if len(held) else held
+class UnlabeledBatches:
+    """The unlabelled pairs of each minibatch, as the official SURF code walks its pool: every member has its
+    own shuffle of the held pairs, all members read the same slice of theirs, and once a slice reaches the end
+    of the pool every member reshuffles and starts again (the last slice of a pass may be short)."""
+
+    def __init__(self, ssl: SemiSupervised, buffer: ReplayBuffer, members: int, batch: int,
+                 rng: np.random.Generator):
+        self.held, self.members, self.batch, self.rng = ssl.unlabeled.held(buffer), members, batch, rng
+        self.start = 0
+        self._shuffle()
+
+    def _shuffle(self) -> None:
+        self.orders = [self.rng.permutation(self.held) for _ in range(self.members)]
+
+    def __call__(self, member: int) -> np.ndarray:
+        return self.orders[member][self.start:self.start + self.batch]
+
+    def advance(self) -> None:
+        """After every member has had this minibatch's slice."""
+        self.start += self.batch
+        if self.start >= len(self.held):
+            self._shuffle()
+            self.start = 0
 
 
 class PseudoLabels(NamedTuple):

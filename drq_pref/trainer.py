@@ -369,17 +369,21 @@ class Trainer:
         return self.feedback.replay_ratio() if self.feedback is not None else 1
 
     def sample_batch(self) -> dict[str, np.ndarray]:
-        """A replay batch; with `replay_mixing.recent_ratio` = ω (QPA), that share comes from recent episodes."""
-        cfg = self.cfg
-        n_recent = int(round(cfg.replay_mixing.recent_ratio * cfg.batch_size))
-        recent = self.replay.episodes(last=cfg.replay_mixing.recent_episodes) if n_recent else []
+        """A replay batch. With `replay_mixing.recent_ratio` = ω (QPA) each sample comes from the most recent
+        episodes with probability ω, until the last feedback session has passed (`replay_mixing.until`)."""
+        cfg, mixing = self.cfg, self.cfg.replay_mixing
+        mixing_on = mixing.recent_ratio > 0 and (
+            mixing.until == "run_end" or (self.feedback is not None and self.feedback.active))
+        n_recent = int(self.replay.rng.binomial(cfg.batch_size, mixing.recent_ratio)) if mixing_on else 0
+        recent = self.replay.episodes(last=mixing.recent_episodes) if n_recent else []
         if not recent:
             return self.replay.sample(cfg.batch_size)
         index = np.concatenate([self.replay.sample_indices(cfg.batch_size - n_recent),
                                 self.replay.sample_indices(n_recent, low=recent[0][0])])
         return self.replay.transitions(index)
 
-    def feedback_session(self) -> None:
+    def feedback_session(self) -> bool:
+        """Returns True when the session ran this step's agent updates itself (the first session's reset)."""
         if self.feedback.teacher.waits_for_people and self.frame != self.last_checkpoint_frame:
             self.save_checkpoint()  # people may take a while, and a stop while they label resumes from here
         mean_return = float(np.mean(self.recent_returns)) if self.recent_returns else 0.0
@@ -387,7 +391,27 @@ class Trainer:
         self.feedback_log.write(row)
         self.tb.write("feedback", row, self.frame)
         finite = all(bool(torch.isfinite(p).all()) for p in self.feedback.ensemble.members.parameters())
-        self.guard.check_reward(row["reward_acc"] if finite else float("nan"), finite, self.frame)
+        accuracy = row["retrain_acc"] if row["reset"] and row["retrain_epochs"] else row["reward_acc"]
+        self.guard.check_reward(accuracy if finite else float("nan"), finite, self.frame)
+        first = self.cfg.feedback.first_session
+        if row["session"] != 1 or not (first.reset_critic or first.updates):
+            return False
+        # the official code after its first reward learning: a new critic, then a burst of updates at once
+        if first.reset_critic:
+            self.agent.reset_critic()
+        with self.timer.phase("update"):
+            self._update(first.updates)
+        self.feedback.forget_q()  # Q_max counts from here, as after a reset
+        return True
+
+    def _update(self, count: int) -> None:
+        for _ in range(count):
+            metrics = self.agent.update(self.sample_batch(), self.step)
+            self.guard.check_update(metrics, self.frame)
+            self.updates += 1
+            if self.feedback is not None:
+                self.feedback.observe_q(metrics["actor_q"])
+            self.stats.add_metrics(metrics)
 
     def _begin_episode(self) -> TimeStep:
         with self.timer.phase("env"):
@@ -473,20 +497,14 @@ class Trainer:
     def _train_step(self, time_step: TimeStep) -> TimeStep:
         """DrQ-v2's step order: (feedback session), evaluate, act, update, step the env, store."""
         cfg = self.cfg
-        if self.feedback is not None and self.feedback.due(self.frame):
-            self.feedback_session()
+        updated = self.feedback is not None and self.feedback.due(self.frame) and self.feedback_session()
         if self.step % (cfg.eval_every_frames // cfg.action_repeat or 1) == 0 and cfg.num_eval_episodes:
             self.last_eval = self.evaluate()
         with self.timer.phase("act"):
             action = self.agent.act(time_step.observation, self.step, eval_mode=False)
-        with self.timer.phase("update"):
-            for _ in range(self.updates_due()):
-                metrics = self.agent.update(self.sample_batch(), self.step)
-                self.guard.check_update(metrics, self.frame)
-                self.updates += 1
-                if self.feedback is not None:
-                    self.feedback.observe_q(metrics["actor_q"])
-                self.stats.add_metrics(metrics)
+        if not updated:
+            with self.timer.phase("update"):
+                self._update(self.updates_due())
         with self.timer.phase("env"):
             time_step = self.train_env.step(action)
             self.replay.add(time_step)

@@ -35,6 +35,7 @@ class Schedule:
     max_replay_ratio: int = 1
     reset_rate: float = 0.0
     epoch_fraction: float = 1.0  # reward epochs run / epochs allowed (training stops early at reward.stop_accuracy)
+    first_session_updates: int = 0  # the burst after the first session, in place of that step's update
 
     @property
     def steps(self) -> int:
@@ -70,6 +71,8 @@ class Schedule:
         if not bounds:
             return update_steps(0, self.frames)
         total = update_steps(0, bounds[0])
+        if self.first_session_updates:
+            total += self.first_session_updates - 1
         for k, ratio in enumerate(self.replay_ratios()):
             end = bounds[k + 1] if k + 1 < len(bounds) else self.frames
             total += ratio * update_steps(bounds[k], end)
@@ -136,7 +139,8 @@ def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = N
         capacity=cfg["replay_buffer_size"], learned=learned, feedback_every=cfg["feedback"]["every_frames"],
         max_feedback=cfg["feedback"]["max_feedback"], queries=cfg["feedback"]["queries_per_session"],
         epochs=cfg["reward"]["epochs"], cer=bool(cfg["cer"]["enabled"]),
-        max_replay_ratio=cfg["cer"]["max_replay_ratio"], reset_rate=reset_rate, epoch_fraction=epoch_fraction)
+        max_replay_ratio=cfg["cer"]["max_replay_ratio"], reset_rate=reset_rate, epoch_fraction=epoch_fraction,
+        first_session_updates=cfg["feedback"].get("first_session", {}).get("updates", 0) if learned else 0)
 
 
 def _rows(path: Path) -> list[dict[str, str]]:

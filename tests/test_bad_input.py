@@ -48,6 +48,12 @@ CONFIG_MISTAKES = [
     # preference learning
     (["method=policer", "cer.rho=1.5"], r"cer.rho must lie in \(0, 1\)"),
     (["method=policer", "cer.scope=everything"], r"unknown cer.scope 'everything'"),
+    (["method=policer", "cer.order=whenever"], r"unknown cer.order 'whenever': choose one of train_reset_retrain"),
+    (["method=pebble", "reward.optimizer_step=each"], r"unknown reward.optimizer_step 'each': choose one of per_member"),
+    (["method=qpa", "replay_mixing.until=never"], r"unknown replay_mixing.until 'never'"),
+    (["method=pebble", "feedback.first_session.updates=-1"], r"feedback.first_session.updates must be an integer >= 0"),
+    (["method=pebble", "feedback.first_session.reset_critic=sometimes"], r"reset_critic must be true or false"),
+    (["method=surf", "reward.semi_supervised.batch_ratio=0"], r"reward.semi_supervised needs ratio >= 1, batch_ratio"),
     (["method=policer", "sampler.alpha=-1"], r"sampler.alpha must be non-negative"),
     (["method=pebble", "sampler.name=greedy"], r"unknown sampler 'greedy'"),
     (["method=pebble", "teacher.name=perfect"], r"unknown teacher 'perfect'"),

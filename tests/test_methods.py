@@ -13,7 +13,7 @@ TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "nu
         "checkpoint_every_frames=1000", "render_quality=fast", "replay_buffer_size=5000", "progress_bar=false",
         "num_threads=1", "num_expl_steps=100", "feedback.every_frames=1000", "feedback.segment=10",
         "feedback.max_feedback=8", "feedback.queries_per_session=3", "reward.epochs=1", "reward.ensemble_size=2",
-        "reward.hidden_dim=16", "sampler.pool_scale=2", "precision=bf16"]
+        "reward.hidden_dim=16", "sampler.pool_scale=2", "precision=fp32"]
 
 
 @pytest.mark.parametrize("method, extra", [
@@ -32,10 +32,9 @@ def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
     sessions = rows(run_dir / "feedback.csv")
     assert [int(r["frame"]) for r in sessions] == [1000, 2000]
     assert [int(r["labels_total"]) for r in sessions] == [3, 6]
-    expected_sampler = {"pebble": "disagreement", "surf": "disagreement", "qpa": "recent", "policer": "pls"}[method]
-    # PEBBLE and SURF ask their first queries uniformly (no label yet: the ensemble's disagreement is noise)
-    first = "uniform" if expected_sampler == "disagreement" else expected_sampler
-    assert [r["sampler"] for r in sessions] == [first, expected_sampler]
+    # PEBBLE and SURF query uniformly in every session, as the official pixel code ran them
+    expected_sampler = {"pebble": "uniform", "surf": "uniform", "qpa": "recent", "policer": "pls"}[method]
+    assert [r["sampler"] for r in sessions] == [expected_sampler] * 2
     assert all(int(r["reward_epochs"]) == 1 for r in sessions)  # reward.epochs=1
     assert all(float(r["reward_acc"]) >= 0 or r["reward_acc"] == "nan" for r in sessions)
     info = json.loads((run_dir / "run_info.json").read_text())["config"]
@@ -43,14 +42,18 @@ def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
         # the forced reset happens at the second session (never at the first), then the ratio goes up
         assert [int(r["reset"]) for r in sessions] == [0, 1]
         assert [int(r["replay_ratio"]) for r in sessions] == [1, 2]
+        # the official order: the session trains the reward, then the reset trains it again
+        assert [int(r["retrain_epochs"]) for r in sessions] == [0, 1]
         assert info["cer"]["enabled"] and info["sampler"]["query_buffer_episodes"] == 30
     if method == "surf":
-        assert info["reward"]["semi_supervised"] == {"enabled": True, "ratio": 1, "threshold": 0.99, "weight": 0.1}
+        assert info["reward"]["semi_supervised"] == {"enabled": True, "ratio": 1, "batch_ratio": 1, "threshold": 0.99,
+                                                     "weight": 0.1}
+        assert info["reward"]["stop_accuracy"] is None
         assert all(0 <= float(r["pseudo_label_share"]) <= 1 for r in sessions)
     else:
         assert all(r["pseudo_label_share"] == "nan" for r in sessions)
     if method == "qpa":
-        assert info["replay_mixing"]["recent_ratio"] == 0.5
+        assert info["replay_mixing"]["recent_ratio"] == 0.5 and info["replay_mixing"]["until"] == "feedback_end"
     meta = json.loads((run_dir / "checkpoint" / "meta.json").read_text())
     assert meta["method"] == method
     final_eval = rows(run_dir / "eval.csv")[-1]
@@ -72,12 +75,13 @@ def test_paper_settings_resolve_per_task(train_cmd):
     import yaml
 
     cfg = yaml.safe_load(out.stdout)
-    assert cfg["feedback"] == {"max_feedback": 800, "queries_per_session": 20, "every_frames": 10000, "segment": 25}
+    assert cfg["feedback"] == {"max_feedback": 800, "queries_per_session": 20, "every_frames": 10000, "segment": 25,
+                               "first_session": {"reset_critic": True, "updates": 100}}
     assert cfg["reward"]["epochs"] == 40 and cfg["reward"]["aug_ratio"] == 10 and cfg["reward"]["lr"] == 3e-5
     assert cfg["cer"]["max_replay_ratio"] == 2 and cfg["batch_size"] == 512 and cfg["num_train_frames"] == 800000
     assert cfg["cer"]["delta"] == 7.5  # 30 / |A|, Meta-World's 4 action dimensions
     walker = yaml.safe_load(run(train_cmd, "task=walker_walk", "method=policer", "--cfg", "job", "--resolve").stdout)
     assert walker["cer"]["delta"] == 5.0 and walker["cer"]["max_replay_ratio"] == 4
     pebble = yaml.safe_load(run(train_cmd, "task=cheetah_run", "method=pebble", "--cfg", "job").stdout)
-    assert pebble["reward"]["time_shift"] == 0 and pebble["sampler"]["name"] == "disagreement"
+    assert pebble["reward"]["time_shift"] == 0 and pebble["sampler"]["name"] == "uniform"
     assert pebble["feedback"]["max_feedback"] == 1000 and pebble["nstep"] == 3

@@ -223,7 +223,7 @@ def test_cer_rule_and_replay_ratio():
 
 
 def test_surf_pseudo_labels_only_confident_pairs(filled):
-    from drq_pref.surf import SemiSupervised, draw_unlabeled, pseudo_label_loss
+    from drq_pref.surf import SemiSupervised, UnlabeledBatches, pseudo_label_loss
 
     ensemble = small_ensemble()
     unlabeled = PreferenceStore(segment=4, time_shift=1)
@@ -232,10 +232,11 @@ def test_surf_pseudo_labels_only_confident_pairs(filled):
     rng = np.random.default_rng(0)
     sure = SemiSupervised(unlabeled, ratio=2, threshold=0.5, weight=1.0)  # every pair is "confident"
     never = SemiSupervised(unlabeled, ratio=2, threshold=1.0, weight=1.0)  # none is
-    chosen = draw_unlabeled(sure, filled, 8, rng)
-    assert len(chosen) == 8 and set(chosen) <= set(range(7))
+    batches = UnlabeledBatches(sure, filled, members=1, batch=4, rng=rng)
+    chosen = np.concatenate([batches(0), (batches.advance(), batches(0))[1]])
+    assert len(chosen) == 7 and sorted(chosen) == list(range(7))  # one pass over the pool: 4, then the 3 left
     assert pseudo_label_loss(ensemble, 0, sure, filled, chosen, 1, rng).loss.item() > 0
-    assert pseudo_label_loss(ensemble, 0, sure, filled, chosen, 1, rng).confident == 8
+    assert pseudo_label_loss(ensemble, 0, sure, filled, chosen, 1, rng).confident == 7
     assert pseudo_label_loss(ensemble, 0, never, filled, chosen, 1, rng) == (None, 0)
 
 

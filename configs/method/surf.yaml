@@ -1,6 +1,8 @@
 # @package _global_
-# SURF (Park et al. 2022): PEBBLE + semi-supervised pseudo-labels (Table 10: mu, 0.99, lambda per task)
-# + temporal cropping (no repeats: tau = 1).
+# SURF (Park et al. 2022, as the PoLiCER authors ran it): uniform queries, semi-supervised pseudo-labels (the
+# task sets the pool ratio mu and lambda; 16 unlabelled pairs a minibatch, threshold 0.99), temporal cropping
+# (no repeats: tau = 1), every reward epoch run (no early stop).
 method: {name: surf}
-reward: {learned: true, aug_ratio: 1, semi_supervised: {enabled: true, threshold: 0.99}}
-sampler: {name: disagreement, query_buffer_episodes: 20}
+reward: {learned: true, aug_ratio: 1, stop_accuracy: null,
+         semi_supervised: {enabled: true, batch_ratio: 1, threshold: 0.99}}
+sampler: {name: uniform, query_buffer_episodes: 20}
