@@ -189,12 +189,17 @@ class Feedback:
             training = self._train()
         with self.timer.phase("relabel"):
             relabel(self.ensemble, self.buffer)
+        train_s, relabel_s = self.timer.last["reward_train"], self.timer.last["relabel"]
         retraining = None
         if retrain_first:  # the official order: the session trains as ever, then reset and train again
             with self.timer.phase("reset"):
                 self._reset()
+            with self.timer.phase("reward_train"):
                 retraining = self._train()
+            with self.timer.phase("relabel"):
                 relabel(self.ensemble, self.buffer)
+            train_s += self.timer.last["reward_train"]
+            relabel_s += self.timer.last["relabel"]
         self.buffer.commit()
         self.sessions += 1
         self.last_session_frame = frame
@@ -203,7 +208,7 @@ class Feedback:
                 "query_loglik": float(query_ll), "uniform_loglik": float(uniform_ll),
                 "reward_acc": training.accuracy, "reward_epochs": training.epochs,
                 "q_max": q_max, "threshold": threshold, "reset": int(reset), "replay_ratio": self.replay_ratio(),
-                "reward_train_s": self.timer.last["reward_train"], "relabel_s": self.timer.last["relabel"],
+                "reward_train_s": train_s, "relabel_s": relabel_s,
                 "pseudo_label_share": training.pseudo_label_share,
                 "retrain_acc": retraining.accuracy if retraining else float("nan"),
                 "retrain_epochs": retraining.epochs if retraining else 0}

@@ -36,6 +36,7 @@ class Schedule:
     reset_rate: float = 0.0
     epoch_fraction: float = 1.0  # reward epochs run / epochs allowed (training stops early at reward.stop_accuracy)
     first_session_updates: int = 0  # the burst after the first session, in place of that step's update
+    retrain: bool = False  # a reset session trains the reward and relabels twice (cer.order train_reset_retrain)
 
     @property
     def steps(self) -> int:
@@ -82,14 +83,22 @@ class Schedule:
         periodic = math.ceil(self.frames / self.eval_every) if self.eval_episodes else 0
         return periodic + (1 if self.eval_episodes else 0)
 
-    def relabelled_transitions(self) -> int:
-        return sum(min(f // self.action_repeat, self.capacity) for f in self.session_frames())
+    def trainings(self) -> list[float]:
+        """Expected reward trainings (and relabels) of each session: 1, plus the reset rate where a reset
+        session trains again (never at the first session)."""
+        again = self.reset_rate if self.cer and self.retrain else 0.0
+        return [1.0 + (again if k else 0.0) for k in range(len(self.session_frames()))]
+
+    def relabelled_transitions(self) -> float:
+        return sum(n * min(f // self.action_repeat, self.capacity)
+                   for n, f in zip(self.trainings(), self.session_frames()))
 
     def reward_pair_epochs(self) -> float:
         """Labelled pairs × epochs run over all sessions; τ crops of a pair share its forward pass, so τ adds
         none. Epochs run are `epoch_fraction` of those allowed: the short run's share, since early stopping
         depends on how the labels fit, which no schedule knows."""
-        return sum(labels * self.epochs * self.epoch_fraction for labels in self.labels_after())
+        return sum(n * labels * self.epochs * self.epoch_fraction
+                   for n, labels in zip(self.trainings(), self.labels_after()))
 
     def expected_resets(self) -> float:
         return self.reset_rate * max(len(self.session_frames()) - 1, 0) if self.cer else 0.0
@@ -140,7 +149,8 @@ def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = N
         max_feedback=cfg["feedback"]["max_feedback"], queries=cfg["feedback"]["queries_per_session"],
         epochs=cfg["reward"]["epochs"], cer=bool(cfg["cer"]["enabled"]),
         max_replay_ratio=cfg["cer"]["max_replay_ratio"], reset_rate=reset_rate, epoch_fraction=epoch_fraction,
-        first_session_updates=cfg["feedback"].get("first_session", {}).get("updates", 0) if learned else 0)
+        first_session_updates=cfg["feedback"].get("first_session", {}).get("updates", 0) if learned else 0,
+        retrain=cfg["cer"].get("order") == "train_reset_retrain")
 
 
 def _rows(path: Path) -> list[dict[str, str]]:
@@ -179,12 +189,15 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     labels = [int(r["labels_total"]) for r in sessions]
     max_epochs = int(cfg["reward"]["epochs"])
     run_epochs = [int(r["reward_epochs"]) if r.get("reward_epochs") else max_epochs for r in sessions]
-    pair_epochs = sum(n * e for n, e in zip(labels, run_epochs))
+    retrain_epochs = [int(r.get("retrain_epochs") or 0) for r in sessions]
     allowed = sum(labels) * max_epochs
+    first_pair_epochs = sum(n * e for n, e in zip(labels, run_epochs))
+    pair_epochs = first_pair_epochs + sum(n * e for n, e in zip(labels, retrain_epochs))
     schedule = schedule_of(cfg, episode_length, frames=int(timing["frame"]), reset_rate=reset_rate,
-                           epoch_fraction=pair_epochs / allowed if allowed else 1.0)
+                           epoch_fraction=first_pair_epochs / allowed if allowed else 1.0)
     evals = len(_rows(run_dir / "eval.csv"))
-    relabelled = sum(min(int(r["frame"]) // schedule.action_repeat, schedule.capacity) for r in sessions)
+    relabelled = sum((1 + (int(r.get("retrain_epochs") or 0) > 0)) * min(int(r["frame"]) // schedule.action_repeat,
+                                                                          schedule.capacity) for r in sessions)
     per = lambda total, count: total / count if count else 0.0  # noqa: E731
     units = UnitCosts(
         env_step=per(seconds["env"], steps), act_step=per(seconds["act"], steps),

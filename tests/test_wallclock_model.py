@@ -47,3 +47,14 @@ def test_budget_that_ends_before_the_feedback_keeps_the_raised_ratio():
     s = Schedule(**BASE | {"frames": 40_000}, learned=True, feedback_every=30_000, max_feedback=200, queries=10,
                  cer=True, max_replay_ratio=4, reset_rate=1.0)
     assert s.session_frames() == [4000, 34_000] and s.replay_ratios() == [1.0, 2.0]
+
+
+def test_official_order_retrains_and_relabels_at_each_expected_reset_and_the_first_session_bursts():
+    s = Schedule(**BASE, learned=True, feedback_every=30_000, max_feedback=40, queries=10, epochs=20,
+                 cer=True, max_replay_ratio=4, reset_rate=0.5, retrain=True, first_session_updates=100)
+    assert s.trainings() == [1.0, 1.5, 1.5, 1.5]  # never a reset at the first session
+    assert s.reward_pair_epochs() == (10 + 1.5 * (20 + 30 + 40)) * 20
+    assert s.relabelled_transitions() == 2000 + 1.5 * (17_000 + 32_000 + 47_000)
+    plain = replace(s, retrain=False, first_session_updates=0)
+    assert plain.reward_pair_epochs() == (10 + 20 + 30 + 40) * 20
+    assert s.updates() == plain.updates() + 99  # the burst replaces that step's one update
