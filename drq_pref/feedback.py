@@ -59,6 +59,9 @@ def check_feedback_config(cfg: Any) -> None:
     if sp.query_buffer_episodes < 1:
         raise DrqPrefError(f"sampler.query_buffer_episodes must be >= 1, got {sp.query_buffer_episodes}")
     get_sampler(sp.name)
+    if sp.name == "disagreement" and rw.ensemble_size < 2:
+        raise DrqPrefError(f"sampler.name=disagreement needs reward.ensemble_size >= 2 (members to disagree), got "
+                           f"{rw.ensemble_size}")
     if cfg.teacher.name == "human":
         check_human_config(cfg.teacher.human)
     else:

@@ -1,8 +1,9 @@
 """Query samplers: which segment pairs a feedback session asks the teacher about.
 
 All draw candidates uniformly from the query buffer (the most recent N complete episodes):
-  uniform       K pairs of uniformly drawn segments (QPA's `recent` is this over a short query buffer);
-  disagreement  L·K candidate pairs, keep the K on which the reward ensemble disagrees most (PEBBLE);
+  uniform       K pairs of uniformly drawn segments (what the official pixel code's PEBBLE and SURF ask in every
+                session; QPA's `recent` is this over a short query buffer);
+  disagreement  L·K candidate pairs, keep the K on which the reward ensemble disagrees most (PEBBLE's own paper);
   pls           2·L·K candidates, drawn by inverse rank of their likelihood under the current policy (PoLiCER).
 """
 from __future__ import annotations

@@ -14,7 +14,8 @@ set is for a learner that sees everything the reward depends on.
 
 Training regularisers, each a flag: the paper's temporal augmentation (`--aug-ratio` τ crops of a window
 `--time-shift` wider on each side, `--crop` steps of length jitter) and DrQ's random image shift
-(`--image-shift` pad, the trainer's `reward.image_shift`). With `--checkpoint FILE` the ensemble, its optimizer
+(`--image-shift` pad, the trainer's `reward.image_shift`); `--optimizer-step` picks how the members share their
+Adam (`reward.optimizer_step`). With `--checkpoint FILE` the ensemble, its optimizer
 and the RNG are saved at every evaluation and a rerun with the same arguments continues from there (the buffer
 and the pairs are rebuilt bit for bit from the seed).
 
@@ -52,6 +53,8 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--epochs", type=int, default=20, help="0: only collect, label and --state-reference")
     parser.add_argument("--eval-every", type=int, default=5, help="epochs between held-out evaluations")
     parser.add_argument("--members", type=int, default=3)
+    parser.add_argument("--optimizer-step", default="per_member", choices=["per_member", "joint"],
+                        help="reward.optimizer_step: one Adam step per member (the official code) or one for all")
     parser.add_argument("--aug-ratio", type=int, default=10, help="tau; 1 with shift and crop 0 = no temporal aug")
     parser.add_argument("--time-shift", type=int, default=2)
     parser.add_argument("--crop", type=int, default=2)
@@ -181,7 +184,8 @@ def main() -> None:
     while done_epochs < args.epochs:
         epochs = min(args.eval_every, args.epochs - done_epochs)
         start = time.time()
-        train_acc = train_reward(ensemble, store, buffer, epochs, 16, args.aug_ratio, args.crop, rng).accuracy
+        train_acc = train_reward(ensemble, store, buffer, epochs, 16, args.aug_ratio, args.crop, rng,
+                                 optimizer_step=args.optimizer_step).accuracy
         train_s += time.time() - start
         done_epochs += epochs
         point = {"epoch": done_epochs, "train_accuracy": train_acc, "train_s": train_s,

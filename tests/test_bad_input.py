@@ -51,6 +51,7 @@ CONFIG_MISTAKES = [
     (["method=policer", "cer.order=whenever"], r"unknown cer.order 'whenever': choose one of train_reset_retrain"),
     (["method=pebble", "reward.optimizer_step=each"], r"unknown reward.optimizer_step 'each': choose one of per_member"),
     (["method=qpa", "replay_mixing.until=never"], r"unknown replay_mixing.until 'never'"),
+    (["method=qpa", "sampler.name=disagreement"], r"disagreement needs reward.ensemble_size >= 2"),
     (["method=pebble", "feedback.first_session.updates=-1"], r"feedback.first_session.updates must be an integer >= 0"),
     (["method=pebble", "feedback.first_session.reset_critic=sometimes"], r"reset_critic must be true or false"),
     (["method=surf", "reward.semi_supervised.batch_ratio=0"], r"reward.semi_supervised needs ratio >= 1, batch_ratio"),
