@@ -2,7 +2,9 @@
 
 Q_max is the running maximum of the critic's batch-mean min(Q1, Q2) since the last reset. After each feedback
 session but the first, if Q_max > β_i: raise the replay ratio, β_{i+1} = min(β_i + δ·ρ^i, cap), and reset
-only the last three Linear layers of the Q heads and reward heads, keeping every encoder.
+(scope `heads`, the paper's C.2) only the last three Linear layers of the Q heads and reward heads, keeping every
+encoder, or (scope `critic`, the official code) the whole critic with its target and optimiser. The session then
+trains the reward model again (`cer.order`; docs/fidelity.md has the whole comparison).
 """
 from __future__ import annotations
 

@@ -30,7 +30,7 @@ RUNS = ROOT / "runs" / "learning_check"
 OUT = ROOT / "docs" / "results"
 ANCHOR = ROOT.parent / "shared" / "anchors" / "dmc_cartpole_balance.csv"
 FRAMES = 60_000
-COMMON = ["task=cartpole_balance", "seed=1", f"num_train_frames={FRAMES}", "render_quality=fast", "precision=bf16",
+COMMON = ["task=cartpole_balance", "seed=1", f"num_train_frames={FRAMES}", "render_quality=fast",
           "eval_every_frames=10000", "num_eval_episodes=10", "checkpoint_every_frames=10000", "progress_bar=false"]
 # Six sessions of 20 oracle labels (4k, 14k, ..., 54k frames), 25-step segments; reward training as in the paper
 # (up to 20 epochs, stopping above 97 % accuracy; PoLiCER's τ = 10). A first version with 10 labels a session and
@@ -50,12 +50,13 @@ def finished(path: Path) -> bool:
     return meta.exists() and json.loads(meta.read_text())["frame"] >= FRAMES
 
 
-def train(method: str, threads: int) -> None:
+def train(method: str, threads: int, precision: str) -> None:
     path = run_dir(method)
     if finished(path):
         return
     resume = any((path / name / "meta.json").exists() for name in ("checkpoint", "checkpoint.old"))
-    cmd = [sys.executable, "-m", "drq_pref.cli.train", *COMMON, f"num_threads={threads}", f"method={method}",
+    cmd = [sys.executable, "-m", "drq_pref.cli.train", *COMMON, f"num_threads={threads}", f"precision={precision}",
+           f"method={method}",
            *(CPU_FEEDBACK if method != "drqv2" else []), f"run_dir={path}", f"resume={str(resume).lower()}"]
     print(" ".join(cmd), flush=True)
     code = subprocess.run(cmd).returncode
@@ -161,8 +162,11 @@ if __name__ == "__main__":
     parser.add_argument("--threads", type=int, default=2,
                         help="torch threads per run; 1 lets two invocations share a 2-core machine without "
                              "OpenMP spin-waits")
+    parser.add_argument("--precision", default="bf16", choices=["bf16", "fp32"],
+                        help="bf16 on CPUs with AMX (the committed runs); fp32 where bf16 is emulated (AVX2 only), "
+                             "about 10x faster there")
     args = parser.parse_args()
     if not args.plot_only:
         for method in args.methods:
-            train(method, args.threads)
+            train(method, args.threads, args.precision)
     plot(args.methods)
