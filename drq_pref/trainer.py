@@ -371,9 +371,11 @@ class Trainer:
     def sample_batch(self) -> dict[str, np.ndarray]:
         """A replay batch. With `replay_mixing.recent_ratio` = ω (QPA) each sample comes from the most recent
         episodes with probability ω, until the last feedback session has passed (`replay_mixing.until`)."""
-        cfg, mixing = self.cfg, self.cfg.replay_mixing
+        cfg, mixing, feedback = self.cfg, self.cfg.replay_mixing, self.feedback
+        # the official code rebuilds its loader without mixing on the step after the last session
         mixing_on = mixing.recent_ratio > 0 and (
-            mixing.until == "run_end" or (self.feedback is not None and self.feedback.active))
+            mixing.until == "run_end" or feedback is None or feedback.active
+            or feedback.last_session_frame == self.frame)
         n_recent = int(self.replay.rng.binomial(cfg.batch_size, mixing.recent_ratio)) if mixing_on else 0
         recent = self.replay.episodes(last=mixing.recent_episodes) if n_recent else []
         if not recent:
@@ -394,11 +396,13 @@ class Trainer:
         accuracy = row["retrain_acc"] if row["reset"] and row["retrain_epochs"] else row["reward_acc"]
         self.guard.check_reward(accuracy if finite else float("nan"), finite, self.frame)
         first = self.cfg.feedback.first_session
-        if row["session"] != 1 or not (first.reset_critic or first.updates):
+        if row["session"] != 1:
             return False
         # the official code after its first reward learning: a new critic, then a burst of updates at once
         if first.reset_critic:
             self.agent.reset_critic()
+        if not first.updates:
+            return False
         with self.timer.phase("update"):
             self._update(first.updates)
         self.feedback.forget_q()  # Q_max counts from here, as after a reset

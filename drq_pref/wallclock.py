@@ -37,6 +37,9 @@ class Schedule:
     epoch_fraction: float = 1.0  # reward epochs run / epochs allowed (training stops early at reward.stop_accuracy)
     first_session_updates: int = 0  # the burst after the first session, in place of that step's update
     retrain: bool = False  # a reset session trains the reward and relabels twice (cer.order train_reset_retrain)
+    retrain_fraction: float = 1.0  # epochs a retraining runs / epochs allowed (its heads start afresh)
+    batch_size: int = 16  # reward minibatch (labelled pairs)
+    unlabeled_batch: int = 0  # SURF: unlabelled pairs each minibatch adds, whatever its labelled size
 
     @property
     def steps(self) -> int:
@@ -72,8 +75,9 @@ class Schedule:
         if not bounds:
             return update_steps(0, self.frames)
         total = update_steps(0, bounds[0])
-        if self.first_session_updates:
-            total += self.first_session_updates - 1
+        if self.first_session_updates:  # in place of that step's update, where it has one
+            first_step = self.seed_frames // self.action_repeat
+            total += self.first_session_updates - (first_step % self.update_every == 0)
         for k, ratio in enumerate(self.replay_ratios()):
             end = bounds[k + 1] if k + 1 < len(bounds) else self.frames
             total += ratio * update_steps(bounds[k], end)
@@ -83,22 +87,27 @@ class Schedule:
         periodic = math.ceil(self.frames / self.eval_every) if self.eval_episodes else 0
         return periodic + (1 if self.eval_episodes else 0)
 
-    def trainings(self) -> list[float]:
-        """Expected reward trainings (and relabels) of each session: 1, plus the reset rate where a reset
-        session trains again (never at the first session)."""
+    def retrains(self) -> list[float]:
+        """Expected retrainings (and second relabels) of each session: the reset rate where a reset session
+        trains again (never at the first session)."""
         again = self.reset_rate if self.cer and self.retrain else 0.0
-        return [1.0 + (again if k else 0.0) for k in range(len(self.session_frames()))]
+        return [again if k else 0.0 for k in range(len(self.session_frames()))]
 
     def relabelled_transitions(self) -> float:
-        return sum(n * min(f // self.action_repeat, self.capacity)
-                   for n, f in zip(self.trainings(), self.session_frames()))
+        return sum((1 + n) * min(f // self.action_repeat, self.capacity)
+                   for n, f in zip(self.retrains(), self.session_frames()))
+
+    def pairs_per_epoch(self, labels: int) -> int:
+        """Pairs forwarded in one epoch over `labels` labelled pairs: SURF adds a fixed unlabelled slice to
+        every minibatch, short or full."""
+        return labels + self.unlabeled_batch * math.ceil(labels / self.batch_size)
 
     def reward_pair_epochs(self) -> float:
-        """Labelled pairs × epochs run over all sessions; τ crops of a pair share its forward pass, so τ adds
-        none. Epochs run are `epoch_fraction` of those allowed: the short run's share, since early stopping
-        depends on how the labels fit, which no schedule knows."""
-        return sum(n * labels * self.epochs * self.epoch_fraction
-                   for n, labels in zip(self.trainings(), self.labels_after()))
+        """Pairs × epochs run over all sessions; τ crops of a pair share its forward pass, so τ adds none.
+        Epochs run are `epoch_fraction` of those allowed (`retrain_fraction` for a reset's retraining): the
+        short run's share, since early stopping depends on how the labels fit, which no schedule knows."""
+        return sum(self.pairs_per_epoch(labels) * self.epochs * (self.epoch_fraction + n * self.retrain_fraction)
+                   for n, labels in zip(self.retrains(), self.labels_after()))
 
     def expected_resets(self) -> float:
         return self.reset_rate * max(len(self.session_frames()) - 1, 0) if self.cer else 0.0
@@ -139,8 +148,9 @@ def project(units: UnitCosts, s: Schedule) -> dict[str, float]:
 
 
 def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = None,
-                reset_rate: float = 0.0, epoch_fraction: float = 1.0) -> Schedule:
+                reset_rate: float = 0.0, epoch_fraction: float = 1.0, retrain_fraction: float = 1.0) -> Schedule:
     learned = bool(cfg["reward"]["learned"])
+    ssl = cfg["reward"].get("semi_supervised", {})
     return Schedule(
         frames=frames or cfg["num_train_frames"], action_repeat=cfg["action_repeat"],
         seed_frames=cfg["num_seed_frames"], update_every=cfg["update_every_steps"],
@@ -150,7 +160,11 @@ def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = N
         epochs=cfg["reward"]["epochs"], cer=bool(cfg["cer"]["enabled"]),
         max_replay_ratio=cfg["cer"]["max_replay_ratio"], reset_rate=reset_rate, epoch_fraction=epoch_fraction,
         first_session_updates=cfg["feedback"].get("first_session", {}).get("updates", 0) if learned else 0,
-        retrain=cfg["cer"].get("order") == "train_reset_retrain")
+        retrain=cfg["cer"].get("order") == "train_reset_retrain", retrain_fraction=retrain_fraction,
+        batch_size=cfg["reward"]["batch_size"],
+        # a record from before `batch_ratio` drew μ unlabelled pairs per labelled one: proportional, in the unit
+        unlabeled_batch=ssl["batch_ratio"] * cfg["reward"]["batch_size"] if ssl.get("enabled") and "batch_ratio" in ssl
+        else 0)
 
 
 def _rows(path: Path) -> list[dict[str, str]]:
@@ -189,15 +203,22 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     labels = [int(r["labels_total"]) for r in sessions]
     max_epochs = int(cfg["reward"]["epochs"])
     run_epochs = [int(r["reward_epochs"]) if r.get("reward_epochs") else max_epochs for r in sessions]
+    retrained = [bool(int(r["reset"])) and cfg["cer"].get("order") == "train_reset_retrain" for r in sessions]
     retrain_epochs = [int(r.get("retrain_epochs") or 0) for r in sessions]
     allowed = sum(labels) * max_epochs
-    first_pair_epochs = sum(n * e for n, e in zip(labels, run_epochs))
-    pair_epochs = first_pair_epochs + sum(n * e for n, e in zip(labels, retrain_epochs))
+    epoch_fraction = sum(n * e for n, e in zip(labels, run_epochs)) / allowed if allowed else 1.0
+    allowed_again = sum(n * max_epochs for n, again in zip(labels, retrained) if again)
+    # a retraining starts from fresh heads, as the first session's training starts from a fresh model: without
+    # a measured one, its share is taken to be the first session's
+    retrain_fraction = (sum(n * e for n, e in zip(labels, retrain_epochs)) / allowed_again if allowed_again
+                        else (run_epochs[0] / max_epochs if sessions else 1.0))
     schedule = schedule_of(cfg, episode_length, frames=int(timing["frame"]), reset_rate=reset_rate,
-                           epoch_fraction=first_pair_epochs / allowed if allowed else 1.0)
+                           epoch_fraction=epoch_fraction, retrain_fraction=retrain_fraction)
+    pair_epochs = sum(schedule.pairs_per_epoch(n) * (e + again)
+                      for n, e, again in zip(labels, run_epochs, retrain_epochs))
     evals = len(_rows(run_dir / "eval.csv"))
-    relabelled = sum((1 + (int(r.get("retrain_epochs") or 0) > 0)) * min(int(r["frame"]) // schedule.action_repeat,
-                                                                          schedule.capacity) for r in sessions)
+    relabelled = sum((1 + again) * min(int(r["frame"]) // schedule.action_repeat, schedule.capacity)
+                     for r, again in zip(sessions, retrained))
     per = lambda total, count: total / count if count else 0.0  # noqa: E731
     units = UnitCosts(
         env_step=per(seconds["env"], steps), act_step=per(seconds["act"], steps),

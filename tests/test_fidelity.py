@@ -70,10 +70,14 @@ def test_qpa_mixes_recent_episodes_only_while_feedback_continues_and_the_first_s
         trainer.replay.sample_indices, trainer.agent.update = watched_sample, watched_update
         opt_before = trainer.agent.critic_opt
         trainer.train()
-    last_session = 1000 + 500  # sessions at 1000 and 1500 frames: 2 + 2 queries spend max_feedback=4
-    assert trainer.feedback.sessions == 2 and trainer.feedback.labels_total == 4
+    # sessions at 1000 frames and at the first frame 500 later (1504: frames come 8 at a time); 2 + 2 queries
+    # spend max_feedback=4
+    last_session = trainer.feedback.last_session_frame
+    assert last_session == 1504 and trainer.feedback.sessions == 2 and trainer.feedback.labels_total == 4
     recent = [d for d in draws if d[2]]
-    assert recent and all(active and frame <= last_session for frame, active, _, _ in recent)
+    # on while feedback continues, and on the last session's own step (the official loader is rebuilt after it)
+    assert recent and all(active or frame == last_session for frame, active, _, _ in recent)
+    assert any(frame == last_session for frame, _, _, _ in recent)
     after = [d for d in draws if d[0] > last_session]
     assert after and not any(d[2] for d in after)  # uniform replay once feedback has ended
     # while on, each sample is recent with probability 0.5: the split varies from batch to batch

@@ -52,9 +52,21 @@ def test_budget_that_ends_before_the_feedback_keeps_the_raised_ratio():
 def test_official_order_retrains_and_relabels_at_each_expected_reset_and_the_first_session_bursts():
     s = Schedule(**BASE, learned=True, feedback_every=30_000, max_feedback=40, queries=10, epochs=20,
                  cer=True, max_replay_ratio=4, reset_rate=0.5, retrain=True, first_session_updates=100)
-    assert s.trainings() == [1.0, 1.5, 1.5, 1.5]  # never a reset at the first session
+    assert s.retrains() == [0.0, 0.5, 0.5, 0.5]  # never a reset at the first session
     assert s.reward_pair_epochs() == (10 + 1.5 * (20 + 30 + 40)) * 20
+    fresh_heads_slower = replace(s, epoch_fraction=0.25, retrain_fraction=0.5)
+    assert fresh_heads_slower.reward_pair_epochs() == pytest.approx((10 + 20 + 30 + 40) * 20 * 0.25
+                                                                    + 0.5 * (20 + 30 + 40) * 20 * 0.5)
     assert s.relabelled_transitions() == 2000 + 1.5 * (17_000 + 32_000 + 47_000)
     plain = replace(s, retrain=False, first_session_updates=0)
     assert plain.reward_pair_epochs() == (10 + 20 + 30 + 40) * 20
     assert s.updates() == plain.updates() + 99  # the burst replaces that step's one update
+    odd = replace(s, seed_frames=4002)  # the first session falls on a step without an update: nothing replaced
+    assert odd.updates() == replace(odd, first_session_updates=0).updates() + 100
+
+
+def test_surf_minibatches_carry_a_fixed_unlabelled_slice():
+    s = Schedule(**BASE, learned=True, feedback_every=30_000, max_feedback=40, queries=10, epochs=20,
+                 batch_size=16, unlabeled_batch=16)
+    assert [s.pairs_per_epoch(n) for n in (10, 16, 17, 40)] == [26, 32, 49, 88]
+    assert s.reward_pair_epochs() == (26 + 20 + 16 * 2 + 30 + 16 * 2 + 40 + 16 * 3) * 20
