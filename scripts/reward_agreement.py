@@ -49,6 +49,8 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--task", default="walker_walk")
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--labels", type=int, default=200)
+    parser.add_argument("--held-out", type=int, help="held-out pairs (default: as many as --labels); more pairs "
+                        "cost only inference and narrow the agreement's error")
     parser.add_argument("--segment", type=int, default=50)
     parser.add_argument("--epochs", type=int, default=20, help="0: only collect, label and --state-reference")
     parser.add_argument("--eval-every", type=int, default=5, help="epochs between held-out evaluations")
@@ -155,7 +157,7 @@ def main() -> None:
                            read_true_returns(buffer, train_2, args.segment))
     store = PreferenceStore(args.segment, shift)
     store.add(train_1[labels.kept], train_2[labels.kept], labels.targets)
-    test_1, test_2 = pairs(args.labels)
+    test_1, test_2 = pairs(args.held_out or args.labels)
     returns_1 = read_true_returns(buffer, test_1, args.segment).sum(-1)
     returns_2 = read_true_returns(buffer, test_2, args.segment).sum(-1)
     truth = teacher.label(read_true_returns(buffer, test_1, args.segment),
