@@ -188,21 +188,13 @@ class Feedback:
         if reset and not retrain_first:  # the paper's order: reset, then the session's one training
             with self.timer.phase("reset"):
                 self._reset()
-        with self.timer.phase("reward_train"):
-            training = self._train()
-        with self.timer.phase("relabel"):
-            relabel(self.ensemble, self.buffer)
-        train_s, relabel_s = self.timer.last["reward_train"], self.timer.last["relabel"]
+        training, train_s, relabel_s = self._train_and_relabel()
         retraining = None
         if retrain_first:  # the official order: the session trains as ever, then reset and train again
             with self.timer.phase("reset"):
                 self._reset()
-            with self.timer.phase("reward_train"):
-                retraining = self._train()
-            with self.timer.phase("relabel"):
-                relabel(self.ensemble, self.buffer)
-            train_s += self.timer.last["reward_train"]
-            relabel_s += self.timer.last["relabel"]
+            retraining, again_s, relabel_again_s = self._train_and_relabel()
+            train_s, relabel_s = train_s + again_s, relabel_s + relabel_again_s
         self.buffer.commit()
         self.sessions += 1
         self.last_session_frame = frame
@@ -216,10 +208,15 @@ class Feedback:
                 "retrain_acc": retraining.accuracy if retraining else float("nan"),
                 "retrain_epochs": retraining.epochs if retraining else 0}
 
-    def _train(self) -> RewardTraining:
+    def _train_and_relabel(self) -> tuple[RewardTraining, float, float]:
+        """Train the reward model on the store, relabel the buffer; and the seconds each took."""
         rw = self.cfg.reward
-        return train_reward(self.ensemble, self.store, self.buffer, rw.epochs, rw.batch_size, rw.aug_ratio,
-                            rw.time_crop, self.rng, self.ssl, rw.stop_accuracy, rw.optimizer_step)
+        with self.timer.phase("reward_train"):
+            training = train_reward(self.ensemble, self.store, self.buffer, rw.epochs, rw.batch_size, rw.aug_ratio,
+                                    rw.time_crop, self.rng, self.ssl, rw.stop_accuracy, rw.optimizer_step)
+        with self.timer.phase("relabel"):
+            relabel(self.ensemble, self.buffer)
+        return training, self.timer.last["reward_train"], self.timer.last["relabel"]
 
     def _reset(self) -> None:
         """CER's reset of the reward heads and the critic (what is reset: `cer.scope`)."""

@@ -7,12 +7,12 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from drq_pref import ReplayBuffer, make_env
 from drq_pref.cer import CER
 from drq_pref.preferences import PreferenceStore
 from drq_pref.reward import RewardEnsemble
 from drq_pref.reward_learning import train_reward
 from drq_pref.surf import SemiSupervised
+from test_preference_parts import filled  # noqa: F401  (the fixture: three real cartpole episodes)
 
 TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "num_seed_frames=1000",
         "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=100000", "num_eval_episodes=0",
@@ -86,20 +86,6 @@ def test_qpa_mixes_recent_episodes_only_while_feedback_continues_and_the_first_s
     first_step = 1000 // 8
     assert updates_at[first_step] == 7  # the burst, in place of that step's own update
     assert all(n == 1 for step, n in updates_at.items() if step != first_step)
-
-
-@pytest.fixture(scope="module")
-def filled():
-    env = make_env("cartpole_swingup", seed=1, action_repeat=4, render_quality="fast")
-    buffer = ReplayBuffer(1000, (9, 84, 84), (1,), 3, 1, seed=0)
-    rng = np.random.default_rng(0)
-    for _ in range(3):
-        ts = env.reset()
-        buffer.add(ts)
-        for t in range(60):
-            ts = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
-            buffer.add(ts._replace(step_type=2) if t == 59 else ts)
-    return buffer
 
 
 def ensemble(members=2):
