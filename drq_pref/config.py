@@ -13,12 +13,12 @@ from drq_pref.errors import DrqPrefError, is_number, require_int
 from drq_pref.feedback import check_feedback_config
 from drq_pref.guards import check_guard_config
 from drq_pref.networks import parse_schedule
+from drq_pref.replay_mixing import UNTIL as MIXING_UNTIL
 
 POSITIVE_INTS = ("num_train_frames", "action_repeat", "frame_stack", "image_size", "batch_size", "nstep",
                  "replay_buffer_size", "eval_every_frames", "checkpoint_every_frames", "update_every_steps",
                  "feature_dim", "hidden_dim")
 NON_NEGATIVE_INTS = ("num_seed_frames", "num_eval_episodes", "num_expl_steps")
-MIXING_UNTIL = ("feedback_end", "run_end")  # when QPA's hybrid replay stops
 SWITCHES = ("channels_last", "compile", "deterministic", "tune_malloc", "resume", "use_tb", "save_video",
             "progress_bar", "reward.learned", "cer.enabled", "reward.semi_supervised.enabled",
             "teacher.human.serve", "feedback.first_session.reset_critic")

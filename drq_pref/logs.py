@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import os
+import time
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -94,3 +95,34 @@ def progress_bar(enabled: bool, total: int, initial: int) -> Any:
 
     return tqdm(total=total, initial=initial, unit="frame", unit_scale=True, dynamic_ncols=True,
                 mininterval=2.0, smoothing=0.05, disable=not enabled)
+
+
+METRICS = ("critic_loss", "actor_loss", "actor_q", "batch_reward")  # agent update means in train.csv
+
+
+class EpisodeStats:
+    """What train.csv reports of the episode under way."""
+
+    def __init__(self) -> None:
+        self.episode_return, self.length, self.start = 0.0, 0, time.time()
+        self.metric_sums, self.updates = dict.fromkeys(METRICS, 0.0), 0
+
+    def add_step(self, reward: float) -> None:
+        self.episode_return += reward
+        self.length += 1
+
+    def add_metrics(self, metrics: dict[str, float]) -> None:
+        for key in METRICS:
+            self.metric_sums[key] += metrics[key]
+        self.updates += 1
+
+    def mean_metrics(self) -> dict[str, float]:
+        return {k: v / self.updates for k, v in self.metric_sums.items()} if self.updates else {}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"episode_return": self.episode_return, "length": self.length,
+                "metric_sums": dict(self.metric_sums), "updates": self.updates}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.episode_return, self.length = state["episode_return"], state["length"]
+        self.metric_sums, self.updates = dict(state["metric_sums"]), state["updates"]

@@ -60,7 +60,7 @@ def test_qpa_mixes_recent_episodes_only_while_feedback_continues_and_the_first_s
         sample_indices, update = trainer.replay.sample_indices, trainer.agent.update
 
         def watched_sample(n, low=None):
-            draws.append((trainer.frame, trainer.feedback.active, low is not None, n))
+            draws.append((trainer.frame, trainer.source.feedback.active, low is not None, n))
             return sample_indices(n, low=low) if low is not None else sample_indices(n)
 
         def watched_update(batch, step):
@@ -72,8 +72,8 @@ def test_qpa_mixes_recent_episodes_only_while_feedback_continues_and_the_first_s
         trainer.train()
     # sessions at 1000 frames and at the first frame 500 later (1504: frames come 8 at a time); 2 + 2 queries
     # spend max_feedback=4
-    last_session = trainer.feedback.last_session_frame
-    assert last_session == 1504 and trainer.feedback.sessions == 2 and trainer.feedback.labels_total == 4
+    last_session = trainer.source.feedback.last_session_frame
+    assert last_session == 1504 and trainer.source.feedback.sessions == 2 and trainer.source.feedback.labels_total == 4
     recent = [d for d in draws if d[2]]
     # on while feedback continues, and on the last session's own step (the official loader is rebuilt after it)
     assert recent and all(active or frame == last_session for frame, active, _, _ in recent)

@@ -39,7 +39,7 @@ class StopAt(Trainer):
 
 
 def weights(trainer):
-    state = {**trainer.agent.state_dict()["critic"], **trainer.feedback.ensemble.members.state_dict()}
+    state = {**trainer.agent.state_dict()["critic"], **trainer.source.feedback.ensemble.members.state_dict()}
     return {k: v.clone() for k, v in state.items()}
 
 
