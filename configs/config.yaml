@@ -115,7 +115,8 @@ compile: false          # torch.compile the encoder, actor and critics (first up
 num_threads: null       # torch CPU threads; null keeps torch's default
 deterministic: false    # true: torch's deterministic algorithms, so a resumed run repeats an unbroken one
 tune_malloc: true       # keep freed memory in glibc's heap (faster CPU updates; see drq_pref/allocator.py)
-run_dir: runs/${task_name}/${method.name}/seed_${seed}   # in a sweep (-m): the job's own directory in it
+run_dir: runs/${task_name}/${method.name}/seed_${seed}   # unless given: hydra.run.dir=D (one run) writes to D, and a
+                                                         # sweep (-m) job to its own directory
 resume: false           # in a sweep: true wherever the job's directory holds a checkpoint (a requeued job)
 use_tb: false
 save_video: false

@@ -4,8 +4,8 @@ import re
 import subprocess
 
 
-def run(train_cmd, *args, timeout=600):
-    return subprocess.run([*train_cmd, *args], capture_output=True, text=True, timeout=timeout)
+def run(train_cmd, *args, timeout=600, cwd=None):
+    return subprocess.run([*train_cmd, *args], capture_output=True, text=True, timeout=timeout, cwd=cwd)
 
 
 def rows(path):

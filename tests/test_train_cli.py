@@ -55,6 +55,17 @@ def test_resume_continues_from_the_checkpoint(finished_run, train_cmd):
     assert json.loads((run_dir / "run_info.json").read_text())["resumes"] == 1
 
 
+def test_hydra_run_dir_places_a_single_run(tmp_path, train_cmd):
+    """As in DrQ-v2, `hydra.run.dir=D` puts a run in D; an explicit run_dir still wins."""
+    short = [*TINY, "num_train_frames=1000", "num_eval_episodes=0"]
+    out = run(train_cmd, *short, f"hydra.run.dir={tmp_path / 'here'}", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert (tmp_path / "here" / "checkpoint" / "meta.json").exists() and not (tmp_path / "runs").exists()
+    out = run(train_cmd, *short, f"hydra.run.dir={tmp_path / 'ignored'}", f"run_dir={tmp_path / 'given'}", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert (tmp_path / "given" / "train.csv").exists() and not (tmp_path / "ignored" / "train.csv").exists()
+
+
 def test_metaworld_run_logs_success(tmp_path, train_cmd):
     out = run(train_cmd, "task=window_open", "action_repeat=4", "num_train_frames=500", "num_seed_frames=500",
               "eval_every_frames=500",

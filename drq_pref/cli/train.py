@@ -87,16 +87,19 @@ def _in_sweep() -> bool:
 
 
 def _sweep_job(cfg) -> bool:
-    """A run of a sweep (-m) trains in its own directory of the sweep, and a job that SLURM requeued after
+    """Where the run writes: `run_dir` when given; else Hydra's output directory for a single run whose
+    `hydra.run.dir` was set, and a sweep (-m) job's own directory. A sweep job that SLURM requeued after
     pre-emption resumes from the checkpoint its first attempt wrote there. False: the run is already done."""
     from hydra.core.hydra_config import HydraConfig
 
     from drq_pref import checkpoint
 
-    if not _in_sweep():
-        return True
     hydra_cfg = HydraConfig.get()
     given = {override.split("=", 1)[0] for override in hydra_cfg.overrides.task}
+    if not _in_sweep():
+        if "run_dir" not in given and any(o.startswith("hydra.run.dir=") for o in hydra_cfg.overrides.hydra):
+            cfg.run_dir = hydra_cfg.runtime.output_dir
+        return True
     if "run_dir" not in given:
         cfg.run_dir = hydra_cfg.runtime.output_dir
     run_dir = Path(cfg.run_dir)
