@@ -44,15 +44,3 @@ class PreferenceStore:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.segment, self.time_shift = state["segment"], state["time_shift"]
         self.starts_1, self.starts_2, self.targets = state["starts_1"], state["starts_2"], state["targets"]
-
-
-def read_segments(buffer: ReplayBuffer, starts: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
-    """Stacked observations (n, length, C, H, W) and actions (n, length, A) of transitions from `starts`."""
-    index = np.asarray(starts, np.int64)[:, None] + np.arange(length)
-    return buffer.observations(index), buffer.actions[(index + 1) % buffer.capacity]
-
-
-def read_true_returns(buffer: ReplayBuffer, starts: np.ndarray, length: int) -> np.ndarray:
-    """(n, length) true rewards of the transitions from `starts`: what a scripted teacher sees."""
-    index = np.asarray(starts, np.int64)[:, None] + np.arange(length)
-    return buffer.true_rewards[(index + 1) % buffer.capacity]

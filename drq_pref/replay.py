@@ -185,15 +185,35 @@ class ReplayBuffer:
         """Absolute index of the first step of the episode that step `index` belongs to."""
         return int(index - self.step_in_episode[index % self.capacity])
 
-    def segment(self, start: int, length: int) -> dict[str, np.ndarray]:
-        """`length` consecutive transitions from absolute index `start`: stacked obs, actions, true rewards."""
-        index = np.arange(start, start + length, dtype=np.int64)
-        self._check_held(np.array([start, start + length]))
-        if self.step_in_episode[(start + length) % self.capacity] != self.step_in_episode[start % self.capacity] + length:
-            raise DrqPrefError(f"segment ({start}, {length}) crosses an episode boundary")
-        nxt = (index + 1) % self.capacity
-        return {"obs": self.observations(index), "action": self.actions[nxt], "reward": self.rewards[nxt],
-                "true_reward": self.true_rewards[nxt]}
+    def window(self, starts: Any, length: int | None, *fields: str) -> tuple[np.ndarray, ...]:
+        """The transitions from absolute `starts` (any shape) over `length` steps, one array per field asked
+        ('obs', 'action', 'reward', 'true_reward', 'physics'), each shaped (*starts.shape, length, ...); with
+        `length=None`, one transition per start, (*starts.shape, ...). The one place that reads the row
+        convention: transition t is observation t with the action, rewards and simulator state of row t + 1."""
+        starts = np.asarray(starts, np.int64)
+        index = starts if length is None else starts[..., None] + np.arange(length)
+        last = starts + (1 if length is None else length)
+        self._check_held(np.concatenate([starts.ravel(), last.ravel()]))
+        if length is not None and np.any(self.step_in_episode[last % self.capacity]
+                                         != self.step_in_episode[starts % self.capacity] + length):
+            raise DrqPrefError(f"a window of {length} steps from {starts.ravel()[:4].tolist()} crosses an "
+                               f"episode boundary")
+        rows = (index + 1) % self.capacity
+        columns = {"action": self.actions, "reward": self.rewards, "true_reward": self.true_rewards,
+                   "physics": self.physics}
+        out = []
+        for field in fields:
+            if field == "obs":
+                out.append(self.observations(index))
+            elif field in columns and columns[field] is not None:
+                out.append(columns[field][rows])
+            else:
+                raise DrqPrefError(f"the replay buffer holds no {field!r} (fields: obs, {', '.join(columns)})")
+        return tuple(out)
+
+    def has_transition(self, index: np.ndarray) -> np.ndarray:
+        """Where a transition starts at `index`: the next step belongs to the same episode."""
+        return self.step_in_episode[(np.asarray(index, np.int64) + 1) % self.capacity] != 0
 
     def set_rewards(self, index: np.ndarray, values: np.ndarray) -> None:
         """Overwrite the reward of transitions starting at absolute `index` (the reward sits on row index+1)."""

@@ -7,7 +7,7 @@ import numpy as np
 import torch
 
 from drq_pref.errors import DrqPrefError
-from drq_pref.preferences import PreferenceStore, read_segments
+from drq_pref.preferences import PreferenceStore
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble, bradley_terry
 from drq_pref.surf import SemiSupervised, UnlabeledBatches, pseudo_label_loss
@@ -70,8 +70,8 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
                 # each member's loss is backpropagated on its own: only one member's graph is alive at a time
                 chosen = order[lo:lo + batch_size]
                 r1, r2 = ensemble.pair_rewards(
-                    member, *read_segments(buffer, store.starts_1[chosen] - store.time_shift, window),
-                    *read_segments(buffer, store.starts_2[chosen] - store.time_shift, window), augment=True)
+                    member, *buffer.window(store.starts_1[chosen] - store.time_shift, window, "obs", "action"),
+                    *buffer.window(store.starts_2[chosen] - store.time_shift, window, "obs", "action"), augment=True)
                 if augmented:
                     logits = cropped_logits(r1, r2, *crop_masks(len(chosen), store.segment, store.time_shift,
                                                                 crop, repeats, rng))
@@ -110,11 +110,10 @@ def relabel(ensemble: RewardEnsemble, buffer: ReplayBuffer, start: int | None = 
     done = 0
     for lo in range(start, end, chunk):
         index = np.arange(lo, min(lo + chunk, end), dtype=np.int64)
-        index = index[buffer.step_in_episode[(index + 1) % buffer.capacity] != 0]  # a first step ends no transition
+        index = index[buffer.has_transition(index)]  # an episode's last step starts none
         if index.size == 0:
             continue
-        obs = buffer.observations(index)
-        action = buffer.actions[(index + 1) % buffer.capacity]
+        obs, action = buffer.window(index, None, "obs", "action")
         buffer.set_rewards(index, ensemble.predict(obs, action))
         done += index.size
     return done

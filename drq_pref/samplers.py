@@ -17,7 +17,6 @@ import torch
 from drq_pref.agent import DrQV2Agent
 from drq_pref.errors import DrqPrefError
 from drq_pref.pls import pls_probabilities
-from drq_pref.preferences import read_segments
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
 
@@ -65,7 +64,7 @@ def candidate_pool(ctx: SamplerContext, size: int) -> np.ndarray:
 def policy_loglik(agent: DrQV2Agent, buffer: ReplayBuffer, starts: np.ndarray, length: int, step: int,
                   chunk: int = 512) -> np.ndarray:
     """Mean log π(a_t|s_t) over action dims and time of each segment, under the current scheduled std."""
-    obs, actions = read_segments(buffer, starts, length)
+    obs, actions = buffer.window(starts, length, "obs", "action")
     obs = obs.reshape(-1, *obs.shape[2:])
     actions = np.clip(actions.reshape(-1, actions.shape[-1]), -1 + 1e-6, 1 - 1e-6)
     was_training = agent.training
@@ -88,8 +87,8 @@ def uniform(ctx: SamplerContext, num_queries: int) -> Query:
 def disagreement(ctx: SamplerContext, num_queries: int) -> Query:
     pool = candidate_pool(ctx, 2 * ctx.pool_scale * num_queries)
     s1, s2 = np.split(pool, 2)
-    obs_1, act_1 = read_segments(ctx.buffer, s1, ctx.segment)
-    obs_2, act_2 = read_segments(ctx.buffer, s2, ctx.segment)
+    obs_1, act_1 = ctx.buffer.window(s1, ctx.segment, "obs", "action")
+    obs_2, act_2 = ctx.buffer.window(s2, ctx.segment, "obs", "action")
     spread = ctx.ensemble.preference_probabilities(obs_1, act_1, obs_2, act_2).std(0)
     top = np.argsort(-spread, kind="stable")[:num_queries]
     return Query(s1[top], s2[top], pool)

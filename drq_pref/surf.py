@@ -14,7 +14,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from drq_pref.preferences import PreferenceStore, read_segments
+from drq_pref.preferences import PreferenceStore
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
 from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
@@ -80,8 +80,8 @@ def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised
         return PseudoLabels(None, 0)
     shift, window = store.time_shift, window_length(store.segment, store.time_shift)
 
-    windows = (*read_segments(buffer, store.starts_1[chosen] - shift, window),
-               *read_segments(buffer, store.starts_2[chosen] - shift, window))  # (obs, act) of each side
+    windows = (*buffer.window(store.starts_1[chosen] - shift, window, "obs", "action"),
+               *buffer.window(store.starts_2[chosen] - shift, window, "obs", "action"))  # (obs, act) of each side
     masks = crop_masks(len(chosen), store.segment, shift, crop, 1, rng) if crop or shift else None
     two_pass = expected_share < TWO_PASS_BELOW
     with torch.set_grad_enabled(not two_pass):

@@ -11,7 +11,6 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from drq_pref.errors import DrqPrefError
-from drq_pref.preferences import read_true_returns
 from drq_pref.replay import ReplayBuffer
 
 # (beta, gamma, eps_mistake, eps_skip, eps_equal), B-Pref's six teachers.
@@ -76,8 +75,8 @@ class ScriptedTeacher:
         """The pairs as asked, and their labels from the true rewards of the segments."""
         q = question
         self.set_margin(q.mean_return, q.segment, q.episode_length)
-        labels = self.label(read_true_returns(q.buffer, q.starts_1, q.segment),
-                            read_true_returns(q.buffer, q.starts_2, q.segment))
+        labels = self.label(q.buffer.window(q.starts_1, q.segment, "true_reward")[0],
+                            q.buffer.window(q.starts_2, q.segment, "true_reward")[0])
         return q.starts_1, q.starts_2, labels
 
     def state_dict(self) -> dict[str, Any]:

@@ -268,7 +268,7 @@ class Trainer:
                   f"replay buffer; a new one begins (this resume is not exact)", file=sys.stderr, flush=True)
             return self._begin_episode()
         with self.timer.phase("env"):
-            actions = replay.actions[np.arange(start + 1, last + 1) % replay.capacity]
+            (actions,) = replay.window(start, last - start, "action")
             self.episode_start_rng = open_episode["start_rng"]
             time_step = self.train_env.replay_episode(self.episode_start_rng, actions,
                                                       replay.observations(np.array(last)))

@@ -15,6 +15,8 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from drq_pref.timing import PHASES as TIMED
+
 
 @dataclass(frozen=True)
 class Schedule:
@@ -129,10 +131,15 @@ class UnitCosts:
     other_step: float = 0.0  # what no phase timer covers (logging, bookkeeping), per agent step
 
 
+# what the model projects: every timed phase but checkpoints (how often to write one is the user's choice), and
+# the time no phase covers
+PHASES = (*(p for p in TIMED if p != "checkpoint"), "other")
+
+
 def project(units: UnitCosts, s: Schedule) -> dict[str, float]:
     """Seconds per phase for schedule `s`."""
     sessions = len(s.session_frames())
-    return {
+    seconds = {
         "env": units.env_step * s.steps,
         "act": units.act_step * s.steps,
         "update": units.update * s.updates(),
@@ -145,6 +152,7 @@ def project(units: UnitCosts, s: Schedule) -> dict[str, float]:
         "reset": units.reset * s.expected_resets(),
         "other": units.other_step * s.steps,
     }
+    return {phase: seconds[phase] for phase in PHASES}  # a phase the timer adds must be projected too
 
 
 def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = None,

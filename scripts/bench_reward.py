@@ -45,7 +45,7 @@ def main() -> None:
     from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
     from drq_pref.allocator import keep_freed_memory
     from drq_pref.machine import cpu_name
-    from drq_pref.preferences import PreferenceStore, read_true_returns
+    from drq_pref.preferences import PreferenceStore
     from drq_pref.reward import RewardEnsemble
     from drq_pref.reward_learning import relabel, train_reward
     from random_episodes import fill_with_random_episodes
@@ -67,8 +67,8 @@ def main() -> None:
 
     starts = random_starts(2 * args.labels)
     s1, s2 = starts[:args.labels], starts[args.labels:]
-    labels = ScriptedTeacher.preset("oracle").label(read_true_returns(buffer, s1, segment),
-                                                    read_true_returns(buffer, s2, segment))
+    labels = ScriptedTeacher.preset("oracle").label(buffer.window(s1, segment, "true_reward")[0],
+                                                    buffer.window(s2, segment, "true_reward")[0])
     store = PreferenceStore(segment, time_shift=shift)
     store.add(s1[labels.kept], s2[labels.kept], labels.targets)
     ssl = None

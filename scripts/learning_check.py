@@ -23,6 +23,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from drq_pref.methods import METHODS
 from drq_pref.preemption import EXIT_STATUS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -123,7 +124,7 @@ def plot(methods: list[str]) -> None:
         frames = sorted({f for f, _ in rows if f <= 100_000})
         ax.plot(frames, [np.mean([r for f2, r in rows if f2 == f]) for f in frames], "k--",
                 label="DrQ-v2 published (mean of 10 seeds)")
-    colour = {m: f"C{i}" for i, m in enumerate(("drqv2", "pebble", "surf", "qpa", "policer"))}
+    colour = {m: f"C{i}" for i, m in enumerate(METHODS)}
     for method in methods:
         evals, feedback = record(method)
         if not evals.exists():

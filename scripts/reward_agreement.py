@@ -38,7 +38,7 @@ import torch
 from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
 from drq_pref.agent import resolve_device
 from drq_pref.allocator import keep_freed_memory
-from drq_pref.preferences import PreferenceStore, read_segments, read_true_returns
+from drq_pref.preferences import PreferenceStore
 from drq_pref.reward import RewardEnsemble, bradley_terry
 from drq_pref.reward_learning import train_reward
 from random_episodes import fill_with_random_episodes
@@ -86,8 +86,7 @@ def agreement_by_gap(p_second: np.ndarray, targets: np.ndarray, gaps: np.ndarray
 
 
 def episode_returns(buffer: ReplayBuffer) -> list[float]:
-    return [float(buffer.true_rewards[(start + 1 + np.arange(length)) % buffer.capacity].sum())
-            for start, length in buffer.episodes()]
+    return [float(buffer.window(start, length, "true_reward")[0].sum()) for start, length in buffer.episodes()]
 
 
 def state_reference(buffer: ReplayBuffer, store: PreferenceStore, test_1: np.ndarray, test_2: np.ndarray,
@@ -95,8 +94,7 @@ def state_reference(buffer: ReplayBuffer, store: PreferenceStore, test_1: np.nda
     """Held-out agreement of an MLP (256-256-1, tanh) Bradley–Terry model fitted to the same training pairs from
     the simulator state after each transition (what the true reward is computed from)."""
     torch.manual_seed(seed)
-    states = lambda starts: torch.as_tensor(buffer.physics[(np.asarray(starts)[:, None] + 1 + np.arange(segment))  # noqa: E731
-                                                           % buffer.capacity], dtype=torch.float32)
+    states = lambda starts: torch.as_tensor(buffer.window(starts, segment, "physics")[0], dtype=torch.float32)  # noqa: E731
     x1, x2 = states(store.starts_1), states(store.starts_2)
     mean, std = x1.flatten(0, 1).mean(0), x1.flatten(0, 1).std(0) + 1e-6
     net = torch.nn.Sequential(torch.nn.Linear(x1.shape[-1], 256), torch.nn.ReLU(), torch.nn.Linear(256, 256),
@@ -153,18 +151,18 @@ def main() -> None:
 
     teacher = ScriptedTeacher.preset("oracle")
     train_1, train_2 = pairs(args.labels)
-    labels = teacher.label(read_true_returns(buffer, train_1, args.segment),
-                           read_true_returns(buffer, train_2, args.segment))
+    labels = teacher.label(buffer.window(train_1, args.segment, "true_reward")[0],
+                           buffer.window(train_2, args.segment, "true_reward")[0])
     store = PreferenceStore(args.segment, shift)
     store.add(train_1[labels.kept], train_2[labels.kept], labels.targets)
     test_1, test_2 = pairs(args.held_out or args.labels)
-    returns_1 = read_true_returns(buffer, test_1, args.segment).sum(-1)
-    returns_2 = read_true_returns(buffer, test_2, args.segment).sum(-1)
-    truth = teacher.label(read_true_returns(buffer, test_1, args.segment),
-                          read_true_returns(buffer, test_2, args.segment))
+    returns_1 = buffer.window(test_1, args.segment, "true_reward")[0].sum(-1)
+    returns_2 = buffer.window(test_2, args.segment, "true_reward")[0].sum(-1)
+    truth = teacher.label(buffer.window(test_1, args.segment, "true_reward")[0],
+                          buffer.window(test_2, args.segment, "true_reward")[0])
     test_1, test_2 = test_1[truth.kept], test_2[truth.kept]
     gaps = np.abs(returns_1 - returns_2)[truth.kept]
-    held_out = (*read_segments(buffer, test_1, args.segment), *read_segments(buffer, test_2, args.segment))
+    held_out = (*buffer.window(test_1, args.segment, "obs", "action"), *buffer.window(test_2, args.segment, "obs", "action"))
 
     reference = (state_reference(buffer, store, test_1, test_2, truth.targets, args.segment, args.seed)
                  if args.state_reference else None)

@@ -56,7 +56,7 @@ def diagnose(args: argparse.Namespace) -> dict:
     import torch
 
     from drq_pref import checkpoint
-    from drq_pref.preferences import PreferenceStore, read_segments, read_true_returns
+    from drq_pref.preferences import PreferenceStore
     from drq_pref.replay import ReplayBuffer
     from drq_pref.reward import RewardEnsemble
     from drq_pref.reward_learning import train_reward
@@ -77,12 +77,11 @@ def diagnose(args: argparse.Namespace) -> dict:
     segment, rw = cfg["feedback"]["segment"], cfg["reward"]
     rng = np.random.default_rng(args.seed)
     s1, s2 = (random_starts(buffer, args.pairs, segment, rw["time_shift"], rng) for _ in range(2))
-    true_1, true_2 = read_true_returns(buffer, s1, segment).sum(1), read_true_returns(buffer, s2, segment).sum(1)
-    stored = lambda s: buffer.rewards[(s[:, None] + 1 + np.arange(segment)) % buffer.capacity].sum(1)  # noqa: E731
+    true_1, true_2 = buffer.window(s1, segment, "true_reward")[0].sum(1), buffer.window(s2, segment, "true_reward")[0].sum(1)
+    stored = lambda s: buffer.window(s, segment, "reward")[0].sum(1)  # noqa: E731
     learned_1, learned_2 = stored(s1), stored(s2)
     held = np.arange(buffer.oldest, buffer.committed - 1)  # steps after `committed` await their prediction
-    step_r = buffer.rewards[(held + 1) % buffer.capacity].ravel()
-    step_t = buffer.true_rewards[(held + 1) % buffer.capacity].ravel()
+    step_r, step_t = buffer.window(held, None, "reward", "true_reward")
     report = {"run_dir": str(args.run_dir), "frame": meta["frame"], "method": meta["method"],
               "transitions": int(len(held)), "segment": segment, "held_out_pairs": args.pairs,
               "stored_reward_agreement": agreement(learned_1, learned_2, true_1, true_2),
@@ -90,8 +89,8 @@ def diagnose(args: argparse.Namespace) -> dict:
               "stored_reward_pearson_segment": float(np.corrcoef(np.r_[learned_1, learned_2],
                                                                  np.r_[true_1, true_2])[0, 1]),
               "refits": []}
-    obs_1, act_1 = read_segments(buffer, s1, segment)
-    obs_2, act_2 = read_segments(buffer, s2, segment)
+    obs_1, act_1 = buffer.window(s1, segment, "obs", "action")
+    obs_2, act_2 = buffer.window(s2, segment, "obs", "action")
     for spec in args.refit:
         try:
             labels, epochs = (int(v) for v in spec.split(":"))
@@ -99,8 +98,8 @@ def diagnose(args: argparse.Namespace) -> dict:
             raise DrqPrefError(f"--refit takes LABELS:EPOCHS, got {spec!r}") from None
         torch.manual_seed(args.seed)
         a, b = (random_starts(buffer, labels, segment, rw["time_shift"], rng) for _ in range(2))
-        answer = ScriptedTeacher.preset("oracle").label(read_true_returns(buffer, a, segment),
-                                                        read_true_returns(buffer, b, segment))
+        answer = ScriptedTeacher.preset("oracle").label(buffer.window(a, segment, "true_reward")[0],
+                                                        buffer.window(b, segment, "true_reward")[0])
         store = PreferenceStore(segment, rw["time_shift"])
         store.add(a[answer.kept], b[answer.kept], answer.targets)
         obs_shape = (buffer.frame_shape[0] * stack, *buffer.frame_shape[1:])

@@ -85,3 +85,9 @@ def test_paper_settings_resolve_per_task(train_cmd):
     pebble = yaml.safe_load(run(train_cmd, "task=cheetah_run", "method=pebble", "--cfg", "job").stdout)
     assert pebble["reward"]["time_shift"] == 0 and pebble["sampler"]["name"] == "uniform"
     assert pebble["feedback"]["max_feedback"] == 1000 and pebble["nstep"] == 3
+
+
+def test_the_method_list_is_the_method_configs(root):
+    from drq_pref.methods import METHODS
+
+    assert sorted(METHODS) == sorted(p.stem for p in (root / "configs" / "method").glob("*.yaml"))

@@ -6,7 +6,7 @@ import torch
 from drq_pref import DrqPrefError, DrQV2Agent, ReplayBuffer, make_env
 from drq_pref.cer import CER
 from drq_pref.networks import random_shift
-from drq_pref.preferences import PreferenceStore, read_segments, read_true_returns
+from drq_pref.preferences import PreferenceStore
 from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
 from drq_pref.reward import RewardEnsemble
 from drq_pref.reward_learning import relabel, train_reward
@@ -75,8 +75,8 @@ def test_sampler_sizes_and_disagreement_picks_the_most_contested(filled):
     ctx.rng = np.random.default_rng(3)
     q = disagreement(ctx, 3)
     s1, s2 = np.split(q.pool, 2)
-    o1, a1 = read_segments(filled, s1, 8)
-    o2, a2 = read_segments(filled, s2, 8)
+    o1, a1 = filled.window(s1, 8, "obs", "action")
+    o2, a2 = filled.window(s2, 8, "obs", "action")
     spread = ensemble.preference_probabilities(o1, a1, o2, a2).std(0)
     np.testing.assert_array_equal(np.sort(q.starts_1), np.sort(s1[np.argsort(-spread)[:3]]))
 
@@ -101,7 +101,7 @@ def test_relabel_equals_a_direct_forward_pass(filled):
     direct = ensemble.predict(filled.observations(index), filled.actions[index + 1])
     np.testing.assert_allclose(filled.rewards[index + 1], direct, rtol=1e-5, atol=1e-6)
     assert filled.rewards[61] == 0.0 or filled.step_in_episode[61] == 0  # episode start keeps no reward
-    np.testing.assert_array_equal(read_true_returns(filled, np.array([0]), 3)[0], filled.true_rewards[1:4])
+    np.testing.assert_array_equal(filled.window(np.array([0]), 3, "true_reward")[0][0], filled.true_rewards[1:4])
 
 
 def test_reward_training_learns_oracle_preferences(filled):
@@ -111,7 +111,7 @@ def test_reward_training_learns_oracle_preferences(filled):
     starts = np.array([b + 1 + o for b, _ in filled.episodes() for o in range(0, 54, 6)])
     rng.shuffle(starts)
     s1, s2 = np.split(starts[: len(starts) // 2 * 2], 2)
-    r1, r2 = read_true_returns(filled, s1, 4).sum(1), read_true_returns(filled, s2, 4).sum(1)
+    r1, r2 = filled.window(s1, 4, "true_reward")[0].sum(1), filled.window(s2, 4, "true_reward")[0].sum(1)
     clear = np.abs(r1 - r2) > np.median(np.abs(r1 - r2)) / 2  # drop near-ties: they teach nothing
     store.add(s1[clear], s2[clear], (r1 < r2)[clear].astype(np.float32))
     torch.manual_seed(0)
@@ -132,7 +132,7 @@ def test_reward_training_learns_oracle_preferences(filled):
 def test_image_shift_augments_only_reward_training_inputs(filled):
     """`image_shift` shifts the frames a member trains on (DrQ's shift, per frame stack) and nothing else:
     inference, relabelling and preference probabilities see the frames as stored."""
-    obs, act = read_segments(filled, np.array([5]), 8)
+    obs, act = filled.window(np.array([5]), 8, "obs", "action")
     obs, act = obs[0], act[0]
     plain = small_ensemble(members=1)
     shifted = small_ensemble(members=1)
@@ -174,13 +174,13 @@ def test_masked_window_logits_equal_each_crop_read_on_its_own(filled):
     rng = np.random.default_rng(3)
     m1, m2 = crop_masks(3, segment, shift, crop, repeats=2, rng=rng)
     with torch.no_grad():
-        r1, r2 = ensemble.pair_rewards(0, *read_segments(filled, s1 - shift, window),
-                                       *read_segments(filled, s2 - shift, window))
+        r1, r2 = ensemble.pair_rewards(0, *filled.window(s1 - shift, window, "obs", "action"),
+                                       *filled.window(s2 - shift, window, "obs", "action"))
         logits = cropped_logits(r1, r2, m1, m2).numpy()
         for k, (rep, pair) in enumerate(np.ndindex(2, 3)):
             for col, (mask, starts) in enumerate(((m1, s1), (m2, s2))):
                 offset, length = int(mask[rep, pair].argmax()), int(mask[rep, pair].sum())
-                obs, act = read_segments(filled, starts[pair:pair + 1] - shift + offset, length)
+                obs, act = filled.window(starts[pair:pair + 1] - shift + offset, length, "obs", "action")
                 direct = ensemble.member_rewards(0, obs[0], act[0]).sum().item()
                 assert logits[k, col] == pytest.approx(direct, rel=1e-4, abs=1e-4)
 
@@ -245,7 +245,6 @@ def test_surf_loss_backpropagates_the_confident_pairs_only_with_the_masked_mean_
     """However it is computed, the pseudo-label loss has the gradient of the masked mean over all pairs."""
     import torch.nn.functional as F
 
-    from drq_pref.preferences import read_segments
     from drq_pref.surf import SemiSupervised, pseudo_label_loss
     from drq_pref.temporal_augmentation import crop_masks, cropped_logits
 
@@ -254,7 +253,7 @@ def test_surf_loss_backpropagates_the_confident_pairs_only_with_the_masked_mean_
     starts = np.array([b + 2 + o for b, _ in filled.episodes() for o in range(0, 50, 5)])
     unlabeled.add(starts[:15], starts[15:30], np.full(15, np.nan, np.float32))
     chosen = np.arange(15)
-    windows = (*read_segments(filled, unlabeled.starts_1 - 1, 6), *read_segments(filled, unlabeled.starts_2 - 1, 6))
+    windows = (*filled.window(unlabeled.starts_1 - 1, 6, "obs", "action"), *filled.window(unlabeled.starts_2 - 1, 6, "obs", "action"))
     with torch.no_grad():
         r1, r2 = ensemble.pair_rewards(0, *windows)
         confidence = torch.stack([r1[:, 1:5].sum(-1), r2[:, 1:5].sum(-1)], -1).softmax(-1).max(-1).values

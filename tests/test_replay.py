@@ -105,7 +105,7 @@ def test_fifo_eviction_keeps_newest_and_samples_only_held_steps():
         values = newest_values(o)
         assert values[-1] == i % 256 and min(values) >= max(16, (i // 12) * 12)
     with pytest.raises(DrqPrefError, match="outside the held range"):
-        buffer.segment(10, 3)
+        buffer.window(10, 3, "obs")
 
 
 def test_nbytes_is_one_frame_per_step_plus_scalars():
@@ -118,20 +118,28 @@ def test_nbytes_is_one_frame_per_step_plus_scalars():
     assert per_step >= frame
 
 
-def test_segment_and_reward_relabel_in_place():
+def test_window_reads_the_row_after_each_step_and_relabels_in_place():
     buffer = make(capacity=100, nstep=1)
     fill(buffer, [10, 10])
-    seg = buffer.segment(12, 5)
-    assert seg["obs"].shape == (5, 9, 4, 4)
-    assert [newest_values(o)[-1] for o in seg["obs"]] == [12, 13, 14, 15, 16]
-    np.testing.assert_array_equal(seg["action"][:, 0], [13, 14, 15, 16, 17])
-    np.testing.assert_array_equal(seg["reward"], [13, 14, 15, 16, 17])
+    obs, action, reward, true_reward = buffer.window(12, 5, "obs", "action", "reward", "true_reward")
+    assert obs.shape == (5, 9, 4, 4)
+    assert [newest_values(o)[-1] for o in obs] == [12, 13, 14, 15, 16]
+    np.testing.assert_array_equal(action[:, 0], [13, 14, 15, 16, 17])
+    np.testing.assert_array_equal(reward, [13, 14, 15, 16, 17])
+    np.testing.assert_array_equal(true_reward, reward)
+    many, = buffer.window(np.array([[1, 2], [12, 13]]), 3, "reward")  # any shape of starts
+    assert many.shape == (2, 2, 3) and many[1, 1].tolist() == [14, 15, 16]
+    one, = buffer.window(np.array([3, 12]), None, "action")  # one transition a start
+    assert one[:, 0].tolist() == [4, 13]
+    assert buffer.has_transition(np.array([8, 9, 10])).tolist() == [True, False, True]  # 9 ends its episode
     with pytest.raises(DrqPrefError, match="crosses an episode boundary"):
-        buffer.segment(7, 5)
+        buffer.window(7, 5, "obs")
+    with pytest.raises(DrqPrefError, match="no 'physics'"):
+        buffer.window(12, 2, "physics")
     index = np.arange(0, 19)
     buffer.set_rewards(index, -np.arange(19, dtype=np.float32))
     assert buffer.transitions(np.array([4]))["reward"][0] == -4
-    np.testing.assert_array_equal(buffer.segment(12, 2)["reward"], [-12, -13])
+    np.testing.assert_array_equal(buffer.window(12, 2, "reward")[0], [-12, -13])
 
 
 def test_state_dict_round_trip():

@@ -16,12 +16,11 @@ from pathlib import Path
 from typing import Any
 
 from drq_pref.errors import DrqPrefError
+from drq_pref.methods import METHODS
+from drq_pref.wallclock import PHASES
 from drq_pref.preemption import EXIT_STATUS
 
 TASKS = ("walker_walk", "cheetah_run", "window_open")
-METHODS = ("drqv2", "pebble", "surf", "qpa", "policer")
-PHASES = ("env", "act", "update", "eval", "reward_inference", "sampling", "labelling", "reset", "reward_train",
-          "relabel", "other")
 
 
 def composed(task: str, method: str, overrides: list[str]) -> Any:

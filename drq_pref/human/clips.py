@@ -21,8 +21,8 @@ def render_clip(env: PixelEnv, buffer: ReplayBuffer, start: int, length: int, si
     scene = buffer.scenes.get(buffer.episode_start(start))
     if scene is None:
         raise DrqPrefError(f"the episode of segment {start} is no longer held in the replay buffer")
-    rows = np.arange(start + 1, start + length + 1) % buffer.capacity
-    return np.stack([env.render_state(buffer.physics[row], scene, size) for row in rows])
+    (states,) = buffer.window(start, length, "physics")
+    return np.stack([env.render_state(state, scene, size) for state in states])
 
 
 def write_filmstrip(frames: np.ndarray, path: Path, quality: int = 88) -> None:

@@ -11,7 +11,7 @@ import numpy as np
 
 from drq_pref.report.runs import Run
 
-METHOD_ORDER = ("drqv2", "pebble", "surf", "qpa", "policer")
+from drq_pref.methods import METHODS as METHOD_ORDER
 
 
 def _plt():
