@@ -1,4 +1,4 @@
-"""Policies that move, for benchmarks that need segments like a training run's (issue 3, 9a).
+"""Policies that move, for benchmarks that need segments like a training run's.
 
 A PbRL run's replay holds the seed frames' random flailing and then whatever the learning policy does:
 standing, falling, shuffling, walking. Random actions alone give walker segments whose returns differ by

@@ -1,4 +1,4 @@
-"""Rendering speed at 84x84: frames/s of the camera render alone, per task and render quality (issue 4, item 3).
+"""Rendering speed at 84x84: frames/s of the camera render alone, per task and render quality.
 
 Target: render_quality=fast >= 500 frames/s on the 2-core CPU (Mesa llvmpipe through EGL). Qualities are
 interleaved round by round in one process so that drift on a shared machine hits both alike; medians.

@@ -1,4 +1,4 @@
-"""One feedback session's reward work on real pixels: reward training and relabelling (issue 4, item 3).
+"""One feedback session's reward work on real pixels: reward training and relabelling.
 
 Fills a replay buffer with random-action pixel episodes, stores `--labels` oracle-labelled pairs and times,
 round by round, `train_reward` with the task's paper settings (epochs, batch 16, τ crops of the shifted window)

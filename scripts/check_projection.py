@@ -1,4 +1,4 @@
-"""Is the wall-clock projection honest? A short run predicts a run `--factor`× longer (issue 4, item 2).
+"""Is the wall-clock projection honest? A short run predicts a run `--factor`× longer.
 
 For each method: train `--short` frames and `--factor`× as many with the same settings, build the cost model
 from the short run alone (`drq_pref.wallclock.measure`), project it onto the long run's schedule, and compare

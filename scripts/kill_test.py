@@ -1,4 +1,4 @@
-"""Kill test (issue 6, items 1 and 2): SIGKILL a tiny policer run at random moments, resume it each time, and
+"""Kill test: SIGKILL a tiny policer run at random moments, resume it each time, and
 check that it finishes with every feedback session exactly once, the exact label count, and logs without
 duplicate or missing rows; then that its logs equal those of the same run never interrupted (deterministic=true;
 wall-time columns aside).

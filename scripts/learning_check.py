@@ -1,7 +1,7 @@
 """Does it learn: pixel cartpole_balance, 60k frames, on this machine's CPU, one method after another.
 
 DrQ-v2 on true reward must reach a mean eval return of >= 800 by 60k frames (its published curve: 835 at 40k,
-985 at 60k). PEBBLE and PoLiCER, with the oracle teacher, run the same budget side by side (issue 3, 9c) with
+985 at 60k). PEBBLE and PoLiCER, with the oracle teacher, run the same budget side by side with
 feedback settings scaled to a CPU (CPU_FEEDBACK below; the paper's values would take days here).
 
 Resumable: run it again after an interruption and each run continues from its last checkpoint; finished runs
@@ -87,7 +87,7 @@ def read(path: Path, x: str, y: str) -> list[tuple[float, float]]:
 
 def summary(methods: list[str]) -> dict[str, dict]:
     """Per method: eval returns by frame and, for a learned reward, each session's query vs uniform
-    log-likelihood under the policy (issue 3, 9b: PLS's queries should be the more likely at every session)."""
+    log-likelihood under the policy (PLS's queries should be the more likely at every session)."""
     out = {}
     for method in methods:
         evals, feedback = record(method)

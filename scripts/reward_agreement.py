@@ -1,4 +1,4 @@
-"""Issue 3, 9a: does the pixel reward ensemble learn the oracle's preferences?
+"""Does the pixel reward ensemble learn the oracle's preferences?
 
 Fills a replay buffer with pixel episodes (random actions, as the seed frames of a run), draws `--labels`
 training pairs and as many held-out pairs of `--segment`-step segments, labels both with the oracle teacher,

@@ -1,5 +1,5 @@
 # @package _global_
-# DrQ-v2 easy-task defaults (its published curve is in ../shared/anchors): the learning check.
+# DrQ-v2 easy-task defaults: the learning check.
 task_name: cartpole_balance
 num_train_frames: 1000000
 batch_size: 256

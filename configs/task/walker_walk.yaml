@@ -1,5 +1,5 @@
 # @package _global_
-# Paper Tables 8-12 (see ../shared/REFERENCE.md): DMC walker, 1M frames.
+# Paper Tables 8-12 (docs/fidelity.md): DMC walker, 1M frames.
 task_name: walker_walk
 num_train_frames: 1000000
 batch_size: 512
