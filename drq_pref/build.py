@@ -1,13 +1,34 @@
-"""Builds a run's reward source from its settings: the only place the trainer's parts and preference learning meet."""
+"""Builds a run's parts from its settings: the environments, the replay buffer, the agent and the reward source
+(the only place where the loop's parts and preference learning meet)."""
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
+from drq_pref.agent import DrQV2Agent
+from drq_pref.envs import PixelEnv, make_env
 from drq_pref.replay import ReplayBuffer
 from drq_pref.replay_mixing import HybridReplay
 from drq_pref.reward_source import RewardSource
 from drq_pref.timing import PhaseTimer
+
+
+def build_env(cfg: Any) -> PixelEnv:
+    return make_env(cfg.task_name, cfg.seed, action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack,
+                    image_size=cfg.image_size, render_quality=cfg.render_quality)
+
+
+def build_replay(cfg: Any, env: PixelEnv) -> ReplayBuffer:
+    return ReplayBuffer(cfg.replay_buffer_size, env.observation_spec().shape, env.action_spec().shape,
+                        cfg.frame_stack, cfg.nstep, cfg.discount, seed=cfg.seed)
+
+
+def build_agent(cfg: Any, env: PixelEnv, device: Any) -> DrQV2Agent:
+    return DrQV2Agent(
+        env.observation_spec().shape, env.action_spec().shape, device, lr=cfg.lr, feature_dim=cfg.feature_dim,
+        hidden_dim=cfg.hidden_dim, critic_target_tau=cfg.critic_target_tau, num_expl_steps=cfg.num_expl_steps,
+        update_every_steps=cfg.update_every_steps, stddev_schedule=cfg.stddev_schedule, stddev_clip=cfg.stddev_clip,
+        precision=cfg.precision, channels_last=cfg.channels_last, compile=cfg.compile, seed=cfg.seed)
 
 
 def check_reward_source(cfg: Any, episode_length: int) -> None:

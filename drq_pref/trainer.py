@@ -12,17 +12,17 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from drq_pref.agent import DrQV2Agent, resolve_device
+from drq_pref.agent import resolve_device
 from drq_pref.allocator import keep_freed_memory
-from drq_pref.build import build_reward_source, check_reward_source
+from drq_pref.build import build_agent, build_env, build_replay, build_reward_source, check_reward_source
 from drq_pref.config import validate
-from drq_pref.envs import TimeStep, make_env
+from drq_pref.envs import TimeStep
 from drq_pref.errors import DrqPrefError
+from drq_pref.evaluation import evaluate_policy
 from drq_pref.guards import DIVERGENCE_FIELDS, DivergenceGuard, Diverged
 from drq_pref.machine import cpu_name
 from drq_pref.preemption import LabellingStopped, RunStopped, StopRequests
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, EpisodeStats, TensorBoard, progress_bar
-from drq_pref.replay import ReplayBuffer
 from drq_pref.run_state import RandomState, RunState, StatePart
 from drq_pref.timing import TIMING_FIELDS, PhaseTimer
 
@@ -42,10 +42,7 @@ class Trainer:
         self.run_dir = Path(cfg.run_dir)
         self.run_state = RunState(self.run_dir, cfg.resume, {"task_name": cfg.task_name, "replay_buffer_size":
                                   cfg.replay_buffer_size, "method": cfg.method.name}, cfg.num_train_frames)
-        env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack, image_size=cfg.image_size,
-                          render_quality=cfg.render_quality)
-        self.train_env = make_env(cfg.task_name, cfg.seed, **env_kwargs)
-        self.eval_env = make_env(cfg.task_name, cfg.seed, **env_kwargs)
+        self.train_env, self.eval_env = build_env(cfg), build_env(cfg)
         check_reward_source(cfg, self.train_env.episode_length)
         self.run_state.prepare(cfg.resume)
         if cfg.num_threads:
@@ -55,17 +52,8 @@ class Trainer:
         self.malloc_tuned = keep_freed_memory() if cfg.tune_malloc else False
         self.device = resolve_device(cfg.device)
         RandomState.seed(cfg.seed)
-        obs_shape = self.train_env.observation_spec().shape
-        action_shape = self.train_env.action_spec().shape
-        self.replay = ReplayBuffer(cfg.replay_buffer_size, obs_shape, action_shape, cfg.frame_stack, cfg.nstep,
-                                   cfg.discount, seed=cfg.seed)
-        self.agent = DrQV2Agent(
-            obs_shape, action_shape, self.device, lr=cfg.lr, feature_dim=cfg.feature_dim, hidden_dim=cfg.hidden_dim,
-            critic_target_tau=cfg.critic_target_tau, num_expl_steps=cfg.num_expl_steps,
-            update_every_steps=cfg.update_every_steps, stddev_schedule=cfg.stddev_schedule,
-            stddev_clip=cfg.stddev_clip, precision=cfg.precision, channels_last=cfg.channels_last,
-            compile=cfg.compile, seed=cfg.seed,
-        )
+        self.replay = build_replay(cfg, self.train_env)
+        self.agent = build_agent(cfg, self.train_env, self.device)
         self.timer = PhaseTimer()
         self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.run_dir)
         self.guard = DivergenceGuard(cfg.guard.q_margin * self.source.reward_bound(self.train_env) / (1 - cfg.discount),
@@ -184,44 +172,10 @@ class Trainer:
             return self._evaluate()
 
     def _evaluate(self) -> dict[str, Any]:
-        cfg = self.cfg
-        returns, successes, lengths, critic_q, overestimation = [], [], [], [], []
-        video = [] if cfg.save_video else None
-        self.agent.train(False)
-        for episode in range(cfg.num_eval_episodes):
-            time_step = self.eval_env.reset()
-            total, length = 0.0, 0
-            observations, actions = [], []
-            while not time_step.last():
-                if video is not None and episode == 0:
-                    video.append(self.eval_env.render(256))
-                action = self.agent.act(time_step.observation, self.step, eval_mode=True)
-                observations.append(time_step.observation)
-                actions.append(action)
-                time_step = self.eval_env.step(action)
-                total += time_step.reward
-                length += 1
-            returns.append(total)
-            lengths.append(length)
-            if time_step.success is not None:
-                successes.append(time_step.success)
-            obs, act = np.stack(observations), np.stack(actions).astype(np.float32)
-            critic_q.append(float(self.agent.q_values(obs, act).mean()))
-            over = self.source.overestimation(obs, act, total, self.eval_env)
-            if over is not None:
-                overestimation.append(over)
-        self.agent.train(True)
-        if video:
-            import imageio
-
-            (self.run_dir / "videos").mkdir(exist_ok=True)
-            imageio.mimsave(self.run_dir / "videos" / f"eval_{self.frame}.mp4", video, fps=30, macro_block_size=1)
+        video = self.run_dir / "videos" / f"eval_{self.frame}.mp4" if self.cfg.save_video else None
         row = {"frame": self.frame, "step": self.step, "episode": self.episode,
-               "episode_return": float(np.mean(returns)) if returns else None,
-               "success": float(np.mean(successes)) if successes else None,
-               "episode_length": float(np.mean(lengths)) if lengths else None, "total_time": self.total_time(),
-               "critic_q": float(np.mean(critic_q)) if critic_q else None,
-               "reward_overestimation": float(np.mean(overestimation)) if overestimation else None}
+               **evaluate_policy(self.agent, self.eval_env, self.cfg.num_eval_episodes, self.step, self.source, video),
+               "total_time": self.total_time()}
         self.eval_log.write(row)
         self.tb.write("eval", row, self.frame)
         return row

@@ -111,3 +111,28 @@ def test_a_log_resumed_with_new_columns_keeps_its_header(tmp_path):
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     assert rows == [["frame", "reward_acc"], ["1000", "0.9"], ["2000", "0.95"]]
+
+
+def test_run_state_loads_parts_by_their_old_names_and_defaults(tmp_path):
+    """A checkpoint written before a part was renamed or added still loads; one missing a required part fails
+    in one line."""
+    from drq_pref.errors import DrqPrefError
+    from drq_pref.run_state import RunState, StatePart
+
+    old = RunState(tmp_path, False, {"task_name": "t"}, 10)
+    old.register("feedback", StatePart(lambda: {"labels": 4}, None))
+    old.register("agent", StatePart(lambda: {"w": 1}, None))
+    old.save(3, {"step": 1})
+    got = {}
+    new = RunState(tmp_path, True, {"task_name": "t"}, 10)
+    new.register("agent", StatePart(None, lambda s: got.update(agent=s)))
+    new.register("reward_source", StatePart(None, lambda s: got.update(source=s)), was="feedback")
+    new.register("guard", StatePart(None, lambda s: got.update(guard=s)), default={})
+    assert new.restore()["frame"] == 3 and new.last_frame == 3
+    assert got == {"agent": {"w": 1}, "source": {"labels": 4}, "guard": {}}
+    strict = RunState(tmp_path, True, {"task_name": "t"}, 10)
+    strict.register("critic", StatePart(None, lambda s: None))
+    with pytest.raises(DrqPrefError, match="does not fit this run"):
+        strict.restore()
+    with pytest.raises(DrqPrefError, match="checkpoint has task_name='t' but the config says 'u'"):
+        RunState(tmp_path, True, {"task_name": "u"}, 10)
