@@ -94,6 +94,8 @@ def _sweep_job(cfg) -> bool:
 
     from drq_pref import checkpoint
 
+    if not HydraConfig.initialized():  # composed by hand (tests, scripts): run_dir is what it says
+        return True
     hydra_cfg = HydraConfig.get()
     given = {override.split("=", 1)[0] for override in hydra_cfg.overrides.task}
     if not _in_sweep():
