@@ -1,6 +1,7 @@
 # drq-pref-train's defaults. Keys follow DrQ-v2's own config; the task group sets the paper's per-task values.
 # Order: these defaults, then the task's values, then the method's (a method may switch a task value off).
 defaults:
+  - settings_schema        # the types of every key (drq_pref/settings.py); the values are below
   - _self_
   - task: walker_walk
   - method: drqv2

@@ -15,8 +15,9 @@ _WHERE = {"make_env": "drq_pref.envs", "TimeStep": "drq_pref.envs", "ReplayBuffe
 __all__ = [*_WHERE, "__version__"]
 
 
-def _register_config_resolvers() -> None:
-    """`${cer_delta:30,walker_walk}` = 30 / |A|, so that `--cfg job --resolve` shows the δ a run will use."""
+def _register_config_layer() -> None:
+    """The settings schema Hydra validates against, and `${cer_delta:30,walker_walk}` = 30 / |A|, so that
+    `--cfg job --resolve` shows the δ a run will use."""
     try:
         from omegaconf import OmegaConf
     except ImportError:  # the package without its config layer (e.g. a bare `pip install --no-deps`)
@@ -28,9 +29,12 @@ def _register_config_resolvers() -> None:
         return float(numerator) / action_dim(str(task_name))
 
     OmegaConf.register_new_resolver("cer_delta", cer_delta, replace=True)
+    from drq_pref.settings import register
+
+    register()
 
 
-_register_config_resolvers()
+_register_config_layer()
 
 
 def __getattr__(name: str) -> Any:

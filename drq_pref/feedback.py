@@ -14,11 +14,11 @@ import numpy as np
 
 from drq_pref.agent import DrQV2Agent
 from drq_pref.cer import CER
-from drq_pref.errors import DrqPrefError, is_number, require_int
+from drq_pref.errors import DrqPrefError
 from drq_pref.preferences import PreferenceStore
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
-from drq_pref.reward_learning import RewardTraining, check_optimizer_step, relabel, train_reward
+from drq_pref.reward_learning import RewardTraining, relabel, train_reward
 from drq_pref.samplers import SamplerContext, candidate_pool, get_sampler, policy_loglik
 from drq_pref.surf import SemiSupervised
 from drq_pref.teachers import Question, ScriptedTeacher
@@ -27,63 +27,6 @@ from drq_pref.timing import PhaseTimer
 FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
                    "uniform_loglik", "reward_acc", "reward_epochs", "q_max", "threshold", "reset", "replay_ratio",
                    "reward_train_s", "relabel_s", "pseudo_label_share", "retrain_acc", "retrain_epochs")
-
-
-def check_feedback_config(cfg: Any) -> None:
-    fb, rw, sp = cfg.feedback, cfg.reward, cfg.sampler
-    for key in ("max_feedback", "queries_per_session", "every_frames", "segment"):
-        require_int(f"feedback.{key}", fb[key])
-    for key in ("ensemble_size", "batch_size", "epochs", "aug_ratio"):
-        require_int(f"reward.{key}", rw[key])
-    require_int("reward.image_shift", rw.image_shift, minimum=0)
-    stop = rw.stop_accuracy
-    if stop is not None and not (is_number(stop) and 0 < stop <= 1):
-        raise DrqPrefError(f"reward.stop_accuracy must be a number in (0, 1] or null, got {stop!r}")
-    if not 0 <= rw.time_crop <= rw.time_shift or rw.time_crop >= fb.segment:
-        raise DrqPrefError(f"need 0 <= reward.time_crop <= reward.time_shift and time_crop < segment, "
-                           f"got crop {rw.time_crop}, shift {rw.time_shift}, segment {fb.segment}")
-    check_optimizer_step(rw.optimizer_step)
-    require_int("feedback.first_session.updates", fb.first_session.updates, minimum=0)
-    ss = rw.semi_supervised
-    whole = lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1  # noqa: E731
-    if ss.enabled and (not whole(ss.ratio) or not whole(ss.batch_ratio) or not 0.5 <= ss.threshold <= 1
-                       or ss.weight < 0):
-        raise DrqPrefError(f"reward.semi_supervised needs ratio >= 1, batch_ratio >= 1, threshold in [0.5, 1], "
-                           f"weight >= 0; got ratio {ss.ratio}, batch_ratio {ss.batch_ratio}, threshold "
-                           f"{ss.threshold}, weight {ss.weight}")
-    if sp.alpha < 0:
-        raise DrqPrefError(f"sampler.alpha must be non-negative, got {sp.alpha}")
-    if isinstance(sp.pool_scale, bool) or not isinstance(sp.pool_scale, int) or sp.pool_scale < 1:
-        raise DrqPrefError(f"sampler.pool_scale must be an integer >= 1 (candidates = pool_scale x queries), "
-                           f"got {sp.pool_scale!r}: a session cannot ask for more queries than it has candidates")
-    if sp.query_buffer_episodes < 1:
-        raise DrqPrefError(f"sampler.query_buffer_episodes must be >= 1, got {sp.query_buffer_episodes}")
-    get_sampler(sp.name)
-    if sp.name == "disagreement" and rw.ensemble_size < 2:
-        raise DrqPrefError(f"sampler.name=disagreement needs reward.ensemble_size >= 2 (members to disagree), got "
-                           f"{rw.ensemble_size}")
-    if cfg.teacher.name == "human":
-        check_human_config(cfg.teacher.human)
-    else:
-        ScriptedTeacher.preset(cfg.teacher.name)  # an unknown name stops here, with the valid ones
-
-
-def check_human_config(human: Any) -> None:
-    from drq_pref.envs.rendering import check_render_quality
-
-    def whole(value: Any) -> bool:
-        return isinstance(value, int) and not isinstance(value, bool)
-
-    if not whole(human.port) or not 0 <= human.port <= 65535:
-        raise DrqPrefError(f"teacher.human.port must be an integer in 0..65535, got {human.port!r}")
-    if not whole(human.clip_size) or human.clip_size < 32:
-        raise DrqPrefError(f"teacher.human.clip_size must be an integer of at least 32 pixels, got {human.clip_size!r}")
-    for key in ("fps", "poll_seconds"):
-        if not isinstance(human[key], (int, float)) or human[key] <= 0:
-            raise DrqPrefError(f"teacher.human.{key} must be a positive number, got {human[key]!r}")
-    if isinstance(human.criteria, str) or not all(isinstance(c, str) for c in human.criteria):
-        raise DrqPrefError("teacher.human.criteria must be a list of sentences")
-    check_render_quality(human.render_quality)
 
 
 def make_teacher(cfg: Any, seed: int, run_dir: Path | None) -> Any:
@@ -102,7 +45,6 @@ class Feedback:
 
     def __init__(self, cfg: Any, buffer: ReplayBuffer, agent: DrQV2Agent, seed: int,
                  timer: PhaseTimer | None = None, run_dir: Path | None = None):
-        check_feedback_config(cfg)
         self.cfg, self.buffer, self.agent = cfg, buffer, agent
         self.timer = timer or PhaseTimer()
         obs_shape = (buffer.frame_shape[0] * buffer.frame_stack, *buffer.frame_shape[1:])

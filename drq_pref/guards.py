@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from drq_pref.errors import DrqPrefError, require_int
 
 POLICIES = ("stop", "rollback")
 DIVERGENCE_FIELDS = ("frame", "step", "reason", "action")
@@ -24,16 +23,6 @@ class Diverged(Exception):
     def __init__(self, frame: int, reason: str):
         self.frame, self.reason = frame, reason
         super().__init__(f"training diverged at frame {frame}: {reason}")
-
-
-def check_guard_config(cfg: Any) -> None:
-    if cfg.on_divergence not in POLICIES:
-        raise DrqPrefError(f"unknown on_divergence {cfg.on_divergence!r}: choose one of {', '.join(POLICIES)}")
-    g = cfg.guard
-    if not isinstance(g.q_margin, (int, float)) or g.q_margin <= 0:
-        raise DrqPrefError(f"guard.q_margin must be a positive number, got {g.q_margin!r}")
-    require_int("guard.max_rollbacks", g.max_rollbacks, minimum=0)
-    require_int("guard.reward_patience", g.reward_patience)
 
 
 class DivergenceGuard:

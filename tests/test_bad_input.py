@@ -22,6 +22,7 @@ CONFIG_MISTAKES = [
     (["+bogus=1"], r"'\+bogus=1' adds a key the trainer does not read"),
     (["~lr"], r"'~lr' deletes a key the trainer needs"),
     (["lr=["], r"bad override: "),
+    (["reward.semi_supervised.ratio=abc"], r"bad override: .*reward.semi_supervised.ratio=abc"),  # Hydra's type check
     # wrong types
     (["batch_size=abc"], r"batch_size must be a positive integer, got 'abc'"),
     (["batch_size=[1,2]"], r"batch_size must be a positive integer, got \[1, 2\]"),
@@ -199,3 +200,16 @@ def test_full_disk_keeps_the_last_checkpoint(finished, tmp_path, train_cmd):
     assert json.loads((run_dir / "checkpoint" / "meta.json").read_text()) == before
     assert (run_dir / "checkpoint" / "state.pt").read_bytes() == old_state
     assert not (run_dir / "checkpoint.tmp").exists()
+
+
+def test_hydra_rejects_wrong_types_against_the_settings_schema():
+    """Types are Hydra's to check (drq_pref/settings.py), for the task and method files as for overrides."""
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import ConfigCompositionException
+
+    with initialize_config_dir(str(train_cli.CONFIG_DIR), version_base="1.3"):
+        for bad in ("reward.epochs=many", "cer.beta0=high", "feedback.first_session.updates=1.5"):
+            with pytest.raises(ConfigCompositionException):
+                compose("config", ["method=policer", bad])
+        cfg = compose("config", ["method=policer", "reward.epochs=7"])
+    assert cfg.reward.epochs == 7 and isinstance(cfg.cer.beta0, float)

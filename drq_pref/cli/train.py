@@ -56,6 +56,9 @@ def _preflight(overrides: list[str]) -> None:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
+    from drq_pref.config import check_overrides
+
+    check_overrides(plain)
     try:
         with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
             compose("config", plain)
