@@ -49,7 +49,7 @@ class Encoder(nn.Module):
 
 class StateEncoder(nn.Module):
     """No encoder: a flat state vector is its own representation (DrQ-v2's networks on simulator states, used
-    by diagnostics that need a policy fast, e.g. scripts/behaviour_policies.py)."""
+    by diagnostics that need a policy fast, e.g. scripts/make_behaviour_policies.py)."""
 
     def __init__(self, obs_shape: tuple[int, ...]):
         super().__init__()

@@ -48,7 +48,7 @@ def main() -> None:
     from drq_pref.preferences import PreferenceStore
     from drq_pref.reward import RewardEnsemble
     from drq_pref.reward_learning import relabel, train_reward
-    from random_episodes import fill_with_random_episodes
+    from _random_episodes import fill_with_random_episodes
 
     keep_freed_memory()
     segment, shift, crop, epochs = TASKS[args.task]

@@ -6,7 +6,7 @@ trains the ensemble for `--epochs` passes on the training pairs, and reports how
 agrees with the oracle on the held-out pairs (equal-preference pairs left out), every `--eval-every` epochs and
 split by how far apart the two true returns lie. Target: >= 80 %.
 
-`--behaviour FILE` (from `scripts/behaviour_policies.py`) fills the buffer from a mix of random episodes and
+`--behaviour FILE` (from `scripts/make_behaviour_policies.py`) fills the buffer from a mix of random episodes and
 episodes of state-based policies saved at several points of their training, like the replay of a run whose
 policy has started to move; without it every episode is random actions. `--state-reference` also fits a small
 MLP Bradley–Terry model on the simulator states of the same pairs: an estimate of how learnable the labelled
@@ -19,11 +19,11 @@ Adam (`reward.optimizer_step`). With `--checkpoint FILE` the ensemble, its optim
 and the RNG are saved at every evaluation and a rerun with the same arguments continues from there (the buffer
 and the pairs are rebuilt bit for bit from the seed).
 
-    python scripts/behaviour_policies.py --task walker_walk --steps 60000 --out runs/behaviour/walker_walk.pt
-    python scripts/reward_agreement.py --behaviour runs/behaviour/walker_walk.pt --image-shift 0 \
+    python scripts/make_behaviour_policies.py --task walker_walk --steps 60000 --out runs/behaviour/walker_walk.pt
+    python scripts/check_reward_agreement.py --behaviour runs/behaviour/walker_walk.pt --image-shift 0 \
         --out docs/results/reward_agreement.json                       # the paper's setting, mixed replay
-    python scripts/reward_agreement.py --epochs 0 --state-reference    # random episodes: how learnable?
-    python scripts/reward_agreement.py --labels 20 --episodes 4 --epochs 2   # a quick look
+    python scripts/check_reward_agreement.py --epochs 0 --state-reference    # random episodes: how learnable?
+    python scripts/check_reward_agreement.py --labels 20 --episodes 4 --epochs 2   # a quick look
 """
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ from drq_pref.allocator import keep_freed_memory
 from drq_pref.preferences import PreferenceStore
 from drq_pref.reward import RewardEnsemble, bradley_terry
 from drq_pref.reward_learning import train_reward
-from random_episodes import fill_with_random_episodes
+from _random_episodes import fill_with_random_episodes
 
 
 def parse_args() -> argparse.Namespace:
@@ -65,7 +65,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--device", default="auto")
     parser.add_argument("--threads", type=int, default=0, help="torch threads; 0 = torch's default")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--behaviour", type=Path, help="policy snapshots from scripts/behaviour_policies.py")
+    parser.add_argument("--behaviour", type=Path, help="policy snapshots from scripts/make_behaviour_policies.py")
     parser.add_argument("--state-reference", action="store_true")
     parser.add_argument("--checkpoint", type=Path)
     parser.add_argument("--out", type=Path)
@@ -133,7 +133,7 @@ def main() -> None:
                           env.action_spec().shape, 3, 1)
     policies = [None]
     if args.behaviour:
-        from behaviour_policies import load_policies, state_features
+        from make_behaviour_policies import load_policies, state_features
 
         def acting(agent):  # the snapshot's policy at its smallest exploration noise
             return lambda ts: agent.act(state_features(ts.physics), 10**9, eval_mode=False)
@@ -202,7 +202,7 @@ def main() -> None:
     final = curve[-1] if curve else {"pairs": int((truth.targets != 0.5).sum())}  # --epochs 0: the reference only
     flags = [f"--{k.replace('_', '-')}" + ("" if v is True else f" {v}") for k, v in vars(args).items()
              if k not in ("out", "checkpoint") and v is not None and v is not False]
-    result = {"command": "python scripts/reward_agreement.py " + " ".join(flags),
+    result = {"command": "python scripts/check_reward_agreement.py " + " ".join(flags),
               "task": args.task, "train_pairs": len(store), "held_out_pairs": final["pairs"],
               "train_accuracy": final.get("train_accuracy"), "held_out_agreement": final.get("agreement"),
               "by_gap_quartile": final.get("by_gap_quartile"), "curve": curve, "state_reference": reference,

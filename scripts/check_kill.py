@@ -7,7 +7,7 @@ Kills land at random times, and some are aimed: while a checkpoint is being writ
 and inside a feedback session (between a session's start and its feedback.csv row). `--sigterms` more stops
 are SIGTERM at random moments (the run checkpoints mid-episode and exits 143).
 
-    python scripts/kill_test.py --kills 12 --out docs/results/kill_test.json
+    python scripts/check_kill.py --kills 12 --out docs/results/kill_test.json
 """
 from __future__ import annotations
 

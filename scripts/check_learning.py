@@ -8,10 +8,10 @@ Resumable: run it again after an interruption and each run continues from its la
 are skipped. Afterwards eval.csv (and feedback.csv) are copied to docs/results/ and plotted against DrQ-v2's
 published curve.
 
-    python scripts/learning_check.py                          # drqv2 only
-    python scripts/learning_check.py --methods drqv2 pebble policer
-    python scripts/learning_check.py --methods pebble --threads 1 &   # two at once on 2 cores
-    python scripts/learning_check.py --plot-only --methods drqv2 pebble policer
+    python scripts/check_learning.py                          # drqv2 only
+    python scripts/check_learning.py --methods drqv2 pebble policer
+    python scripts/check_learning.py --methods pebble --threads 1 &   # two at once on 2 cores
+    python scripts/check_learning.py --plot-only --methods drqv2 pebble policer
 """
 from __future__ import annotations
 

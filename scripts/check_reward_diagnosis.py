@@ -2,8 +2,8 @@
 own replay buffer, how often the stored (learned) reward orders them as the true reward does; optionally refit a
 fresh ensemble on N oracle labels from the same buffer to see what that many labels can teach.
 
-    python scripts/reward_diagnosis.py runs/learning_check/cartpole_balance_policer_seed1
-    python scripts/reward_diagnosis.py RUN_DIR --refit 30:20 60:20 --out docs/results/reward_diagnosis.json
+    python scripts/check_reward_diagnosis.py runs/learning_check/cartpole_balance_policer_seed1
+    python scripts/check_reward_diagnosis.py RUN_DIR --refit 30:20 60:20 --out docs/results/reward_diagnosis.json
 
 `--refit L:E`: L labelled pairs, E epochs (no early stop), the run's reward settings (members, lr, batch, τ, time
 shift and crop); agreement is measured on the same held-out pairs as the stored reward.

@@ -7,7 +7,7 @@ trains DrQ-v2's actor-critic on the simulator state (no pixels, so minutes rathe
 the true reward, and saves the actor at several points of its training: episodes from those snapshots, next to
 random ones, give a replay of mixed skill.
 
-    python scripts/behaviour_policies.py --task walker_walk --steps 60000 --out runs/behaviour/walker_walk.pt
+    python scripts/make_behaviour_policies.py --task walker_walk --steps 60000 --out runs/behaviour/walker_walk.pt
 """
 from __future__ import annotations
 

@@ -2,8 +2,8 @@
 page opens in headless Chromium, the clips play, the picture is taken; then SIGTERM stops the waiting trainer
 (exit 143, its answers so far kept).
 
-    python scripts/label_page_screenshot.py --task walker_walk --out docs/labelling_page_walker.png
-    python scripts/label_page_screenshot.py --task window_open --out docs/labelling_page_window_open.png
+    python scripts/make_label_page_screenshot.py --task walker_walk --out docs/labelling_page_walker.png
+    python scripts/make_label_page_screenshot.py --task window_open --out docs/labelling_page_window_open.png
 """
 from __future__ import annotations
 
