@@ -7,6 +7,7 @@ from typing import Any
 
 from drq_pref.agent import DrQV2Agent
 from drq_pref.envs import PixelEnv, make_env
+from drq_pref.errors import DrqPrefError
 from drq_pref.replay import ReplayBuffer
 from drq_pref.replay_mixing import HybridReplay
 from drq_pref.reward_source import RewardSource
@@ -39,10 +40,38 @@ def check_reward_source(cfg: Any, episode_length: int) -> None:
         check_segment_fits(cfg, episode_length)
 
 
+def build_teacher(cfg: Any, run_dir: Path | None) -> Any:
+    """B-Pref's scripted teachers by name, or `human`: people labelling in a browser (drq_pref/human/)."""
+    from drq_pref.teachers import ScriptedTeacher
+
+    if cfg.teacher.name != "human":
+        return ScriptedTeacher.preset(cfg.teacher.name, seed=cfg.seed)
+    if run_dir is None:
+        raise DrqPrefError("teacher=human needs a run directory for its label store")
+    from drq_pref.human.teacher import HumanTeacher
+
+    run = {"task": cfg.task_name, "method": cfg.method.name, "segment": cfg.feedback.segment,
+           "max_feedback": cfg.feedback.max_feedback}
+    clip_env = lambda: make_env(cfg.task_name, cfg.seed, action_repeat=cfg.action_repeat,  # noqa: E731
+                                frame_stack=cfg.frame_stack, image_size=cfg.image_size,
+                                render_quality=cfg.teacher.human.render_quality)
+    return HumanTeacher(cfg.teacher.human, run_dir, run, clip_env)
+
+
+def build_feedback(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer | None = None,
+                   run_dir: Path | None = None) -> Any:
+    """The feedback session's parts, each given its own section of the settings."""
+    from drq_pref.feedback import Feedback
+
+    return Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run_dir), replay, agent,
+                    cfg.seed, cfg.num_seed_frames, timer)
+
+
 def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run_dir: Path) -> RewardSource:
     mixing = HybridReplay(cfg.replay_mixing.recent_ratio, cfg.replay_mixing.recent_episodes, cfg.replay_mixing.until)
     if not cfg.reward.learned:
         return RewardSource(replay, mixing)
     from drq_pref.preference_reward import PreferenceReward
 
-    return PreferenceReward(cfg, replay, mixing, agent, timer, run_dir)
+    return PreferenceReward(build_feedback(cfg, replay, agent, timer, run_dir), cfg.feedback.first_session, replay,
+                            mixing)

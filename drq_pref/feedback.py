@@ -7,21 +7,19 @@ A method is a choice of parts: the sampler, the teacher, whether CER runs, the t
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from drq_pref.agent import DrQV2Agent
 from drq_pref.cer import CER
-from drq_pref.errors import DrqPrefError
 from drq_pref.preferences import PreferenceStore
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
 from drq_pref.reward_learning import RewardTraining, relabel, train_reward
 from drq_pref.samplers import SamplerContext, candidate_pool, get_sampler, policy_loglik
 from drq_pref.surf import SemiSupervised
-from drq_pref.teachers import Question, ScriptedTeacher
+from drq_pref.teachers import Question
 from drq_pref.timing import PhaseTimer
 
 FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
@@ -29,39 +27,30 @@ FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skippe
                    "reward_train_s", "relabel_s", "pseudo_label_share", "retrain_acc", "retrain_epochs")
 
 
-def make_teacher(cfg: Any, seed: int, run_dir: Path | None) -> Any:
-    """B-Pref's scripted teachers by name, or `human`: people labelling in a browser (drq_pref/human/)."""
-    if cfg.teacher.name == "human":
-        if run_dir is None:
-            raise DrqPrefError("teacher=human needs a run directory for its label store")
-        from drq_pref.human.teacher import HumanTeacher
-
-        return HumanTeacher(cfg, run_dir)
-    return ScriptedTeacher.preset(cfg.teacher.name, seed=seed)
-
-
 class Feedback:
     """Everything preference learning adds to a DrQ-v2 run."""
 
-    def __init__(self, cfg: Any, buffer: ReplayBuffer, agent: DrQV2Agent, seed: int,
-                 timer: PhaseTimer | None = None, run_dir: Path | None = None):
-        self.cfg, self.buffer, self.agent = cfg, buffer, agent
+    def __init__(self, feedback: Any, reward: Any, sampler: Any, cer: Any, teacher: Any, buffer: ReplayBuffer,
+                 agent: DrQV2Agent, seed: int, num_seed_frames: int, timer: PhaseTimer | None = None):
+        """`feedback`, `reward`, `sampler`, `cer`: those sections of the settings; `teacher`: who answers."""
+        self.schedule, self.rw, self.sampler, self.cer_order = feedback, reward, sampler, cer.order
+        self.num_seed_frames = num_seed_frames
+        self.buffer, self.agent, self.teacher = buffer, agent, teacher
         self.timer = timer or PhaseTimer()
         obs_shape = (buffer.frame_shape[0] * buffer.frame_stack, *buffer.frame_shape[1:])
-        rw = cfg.reward
+        rw = reward
         self.ensemble = RewardEnsemble(obs_shape, agent.action_dim, agent.device, rw.ensemble_size, rw.lr,
                                        rw.hidden_dim, agent.precision, agent.channels_last, rw.image_shift)
-        self.store = PreferenceStore(cfg.feedback.segment, rw.time_shift)
-        self.teacher = make_teacher(cfg, seed, run_dir)
+        self.store = PreferenceStore(feedback.segment, rw.time_shift)
         self.cer: CER | None = None
-        if cfg.cer.enabled:
-            delta = cfg.cer.delta if cfg.cer.delta is not None else cfg.cer.delta_numerator / agent.action_dim
-            self.cer = CER(cfg.cer.beta0, delta, cfg.cer.rho, cfg.cer.max_replay_ratio, cfg.cer.reset_layers,
-                           cfg.cer.scope, cfg.cer.threshold_cap)
+        if cer.enabled:
+            delta = cer.delta if cer.delta is not None else cer.delta_numerator / agent.action_dim
+            self.cer = CER(cer.beta0, delta, cer.rho, cer.max_replay_ratio, cer.reset_layers, cer.scope,
+                           cer.threshold_cap)
         self.ssl: SemiSupervised | None = None
         if rw.semi_supervised.enabled:
             ss = rw.semi_supervised
-            self.ssl = SemiSupervised(PreferenceStore(cfg.feedback.segment, rw.time_shift), ss.ratio, ss.threshold,
+            self.ssl = SemiSupervised(PreferenceStore(feedback.segment, rw.time_shift), ss.ratio, ss.threshold,
                                       ss.weight, ss.batch_ratio)
         self.rng = np.random.default_rng(seed + 12345)
         self.sessions = 0
@@ -72,12 +61,12 @@ class Feedback:
     @property
     def active(self) -> bool:
         """Feedback continues while the label budget lasts."""
-        return self.labels_total < self.cfg.feedback.max_feedback
+        return self.labels_total < self.schedule.max_feedback
 
     def due(self, frame: int) -> bool:
         """First session right after the seed frames, then every `feedback.every_frames` until the budget is spent."""
-        return (self.active and frame >= self.cfg.num_seed_frames
-                and frame - self.last_session_frame >= self.cfg.feedback.every_frames)
+        return (self.active and frame >= self.num_seed_frames
+                and frame - self.last_session_frame >= self.schedule.every_frames)
 
     def replay_ratio(self) -> int:
         """Updates per update step: CER's raised ratio while feedback continues, 1 afterwards (Alg. 3, 13–15)."""
@@ -93,15 +82,14 @@ class Feedback:
 
     # ------------------------------------------------------------------ the session
     def session(self, frame: int, step: int, mean_return: float, episode_length: int) -> dict[str, Any]:
-        cfg = self.cfg
-        num_queries = min(cfg.feedback.queries_per_session, cfg.feedback.max_feedback - self.labels_total)
-        ctx = SamplerContext(self.buffer, self.agent, self.ensemble, step, self.rng, cfg.feedback.segment,
-                             cfg.reward.time_shift, cfg.sampler.query_buffer_episodes, cfg.sampler.pool_scale,
-                             cfg.sampler.alpha)
-        segment = cfg.feedback.segment
+        schedule, sp = self.schedule, self.sampler
+        num_queries = min(schedule.queries_per_session, schedule.max_feedback - self.labels_total)
+        segment = schedule.segment
+        ctx = SamplerContext(self.buffer, self.agent, self.ensemble, step, self.rng, segment, self.rw.time_shift,
+                             sp.query_buffer_episodes, sp.pool_scale, sp.alpha)
         # disagreement (PEBBLE's own rule) asks its first queries uniformly: an ensemble that has seen no label
         # disagrees at random
-        sampler = "uniform" if cfg.sampler.name == "disagreement" and len(self.store) == 0 else cfg.sampler.name
+        sampler = "uniform" if sp.name == "disagreement" and len(self.store) == 0 else sp.name
         with self.timer.phase("sampling"):
             query = get_sampler(sampler)(ctx, num_queries)
             uniform_draw = self.rng.choice(query.pool, size=min(2 * num_queries, len(query.pool)), replace=False)
@@ -126,7 +114,7 @@ class Feedback:
         q_max = self.cer.q_max if self.cer is not None else float("nan")
         threshold = self.cer.threshold if self.cer is not None else float("nan")
         reset = self.cer is not None and self.sessions > 0 and self.cer.check()
-        retrain_first = reset and cfg.cer.order == "train_reset_retrain"
+        retrain_first = reset and self.cer_order == "train_reset_retrain"
         if reset and not retrain_first:  # the paper's order: reset, then the session's one training
             with self.timer.phase("reset"):
                 self._reset()
@@ -152,7 +140,7 @@ class Feedback:
 
     def _train_and_relabel(self) -> tuple[RewardTraining, float, float]:
         """Train the reward model on the store, relabel the buffer; and the seconds each took."""
-        rw = self.cfg.reward
+        rw = self.rw
         with self.timer.phase("reward_train"):
             training = train_reward(self.ensemble, self.store, self.buffer, rw.epochs, rw.batch_size, rw.aug_ratio,
                                     rw.time_crop, self.rng, self.ssl, rw.stop_accuracy, rw.optimizer_step)

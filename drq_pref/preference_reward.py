@@ -19,7 +19,6 @@ from drq_pref.logs import CSVLog
 from drq_pref.replay import ReplayBuffer
 from drq_pref.replay_mixing import HybridReplay
 from drq_pref.reward_source import Loop, RewardSource
-from drq_pref.timing import PhaseTimer
 
 
 def check_segment_fits(cfg: Any, episode_length: int) -> None:
@@ -33,12 +32,11 @@ def check_segment_fits(cfg: Any, episode_length: int) -> None:
 class PreferenceReward(RewardSource):
     learned = True
 
-    def __init__(self, cfg: Any, replay: ReplayBuffer, mixing: HybridReplay, agent: Any, timer: PhaseTimer,
-                 run_dir: Path):
+    def __init__(self, feedback: Feedback, first_session: Any, replay: ReplayBuffer, mixing: HybridReplay):
+        """`first_session`: the feedback.first_session settings (the official code's critic reset and burst)."""
         super().__init__(replay, mixing)
         replay.auto_commit = False  # a step becomes sampleable once its predicted reward is in
-        self.feedback = Feedback(cfg, replay, agent, cfg.seed, timer, run_dir)
-        self.first_session = cfg.feedback.first_session
+        self.feedback, self.first_session = feedback, first_session
         self.log: CSVLog | None = None
 
     def reward_bound(self, env: Any) -> float:

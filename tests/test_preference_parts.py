@@ -294,7 +294,7 @@ def test_no_true_reward_reaches_a_learned_reward_run(root):
     """Every step a learned-reward run may sample carries the ensemble's reward, never the environment's."""
     from hydra import compose, initialize_config_dir
 
-    from drq_pref.feedback import Feedback
+    from drq_pref.build import build_feedback
 
     with initialize_config_dir(str(root / "configs"), version_base="1.3"):
         cfg = compose("config", ["task=cartpole_balance", "method=pebble", "reward.ensemble_size=2",
@@ -302,7 +302,7 @@ def test_no_true_reward_reaches_a_learned_reward_run(root):
     env = make_env("cartpole_balance", seed=2, action_repeat=8, render_quality="fast")
     buffer = ReplayBuffer(500, (9, 84, 84), (1,), 3, 1)
     buffer.auto_commit = False
-    feedback = Feedback(cfg, buffer, small_agent(), seed=0)
+    feedback = build_feedback(cfg, buffer, small_agent())
     for cut_short in (True, False):  # an episode stopped half-way (as by a final checkpoint), then a whole one
         ts = env.reset()
         buffer.add(ts)

@@ -15,7 +15,6 @@ from typing import Any, Callable
 
 import numpy as np
 
-from drq_pref.envs import make_env
 from drq_pref.human.clips import render_clip, write_filmstrip
 from drq_pref.human.label_db import TARGETS, LabelDB
 from drq_pref.human.service import LabelService, label_dir
@@ -26,14 +25,14 @@ from drq_pref.teachers import Labels, Question
 class HumanTeacher:
     waits_for_people = True
 
-    def __init__(self, cfg: Any, run_dir: Path):
-        self.cfg, self.human = cfg, cfg.teacher.human
+    def __init__(self, human: Any, run_dir: Path, run: dict[str, Any], clip_env: Callable[[], Any]):
+        """`human`: the teacher.human settings; `run`: what the label store records of the run (task, method,
+        segment, max_feedback); `clip_env`: makes the simulator that re-renders clips (at the first session)."""
+        self.human, self.clip_env = human, clip_env
         self.dir = label_dir(run_dir)
         (self.dir / "clips").mkdir(parents=True, exist_ok=True)
         self.db = LabelDB(self.dir / "labels.sqlite")
-        self.db.set_meta(task=cfg.task_name, method=cfg.method.name, fps=self.human.fps,
-                         segment=cfg.feedback.segment, max_feedback=cfg.feedback.max_feedback,
-                         criteria=json.dumps(list(self.human.criteria)))
+        self.db.set_meta(**run, fps=self.human.fps, criteria=json.dumps(list(self.human.criteria)))
         self.service = (LabelService(run_dir, self.human.host, self.human.port, self.human.token).start()
                         if self.human.serve else None)
         self.should_stop: Callable[[], bool] = lambda: False
@@ -50,9 +49,7 @@ class HumanTeacher:
 
     def _clips(self, question: Question) -> list[tuple[int, int, str, str]]:
         if self._env is None:
-            self._env = make_env(self.cfg.task_name, self.cfg.seed, action_repeat=self.cfg.action_repeat,
-                                 frame_stack=self.cfg.frame_stack, image_size=self.cfg.image_size,
-                                 render_quality=self.human.render_quality)
+            self._env = self.clip_env()
         pairs = []
         for i, (a, b) in enumerate(zip(question.starts_1, question.starts_2)):
             names = []
