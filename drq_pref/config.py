@@ -221,4 +221,7 @@ def check_overrides(overrides: list[str]) -> None:
     for override in parsed:
         if override.is_sweep_override() or override.is_delete() or override.package:
             continue
-        check(override.key_or_group, override.value())
+        value = override.value()
+        if isinstance(value, str) and "${" in value:
+            continue  # an interpolation: its resolved value is checked once composed
+        check(override.key_or_group, value)

@@ -213,3 +213,11 @@ def test_hydra_rejects_wrong_types_against_the_settings_schema():
                 compose("config", ["method=policer", bad])
         cfg = compose("config", ["method=policer", "reward.epochs=7"])
     assert cfg.reward.epochs == 7 and isinstance(cfg.cer.beta0, float)
+
+
+def test_good_overrides_pass_the_checks_as_typed():
+    """Interpolations, sweeps and quoted schedules are left to Hydra and the composed config's checks."""
+    from drq_pref.config import check_overrides
+
+    check_overrides(["lr=${oc.env:DRQ_PREF_TEST_LR,0.001}", "seed=1,2", "hydra/launcher=local",
+                     "stddev_schedule='linear(1.0,0.1,500000)'", "teacher.human.criteria=[a,b]", "compile=true"])
