@@ -38,7 +38,11 @@ class StoppedWhileStarting(BaseException):
                          f"directory is as its last checkpoint left it")
 
 
+_STARTING_STOPS: list[int] = []  # stop signals that arrived while starting, in case one's exception was lost
+
+
 def _stop_while_starting(signum: int, frame: FrameType | None) -> None:
+    _STARTING_STOPS.append(signum)
     raise StoppedWhileStarting(signum)
 
 
@@ -68,6 +72,10 @@ class StopRequests:
             self.signum = signum
 
     def __enter__(self) -> "StopRequests":
+        if _STARTING_STOPS:
+            # a stop that came while starting and whose exception something swallowed (CPython can, when the
+            # signal lands while a module is being compiled): it still stops the run, before any training
+            raise StoppedWhileStarting(_STARTING_STOPS[0])
         if threading.current_thread() is threading.main_thread():  # handlers can only be set there
             for sig in self.signals:
                 self._previous[sig] = signal.signal(sig, self._handle)

@@ -106,3 +106,18 @@ def test_sigterm_checkpoints_and_the_run_resumes_to_the_end(tmp_path, train_cmd)
     one_line_error(run(train_cmd, *TINY, f"num_train_frames={final}", f"run_dir={run_dir}", "resume=true"),
                    r"already reached num_train_frames=\d+ .*nothing to resume")
     assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == snapshot
+
+
+def test_a_stop_while_starting_whose_exception_was_swallowed_still_stops(monkeypatch):
+    """CPython can drop the exception a signal handler raises while a module is being compiled; the stop is
+    recorded as well, and the training loop refuses to start on it."""
+    import drq_pref.preemption as preemption
+
+    monkeypatch.setattr(preemption, "_STARTING_STOPS", [])
+    try:
+        preemption._stop_while_starting(signal.SIGTERM, None)
+    except preemption.StoppedWhileStarting:
+        pass  # lost on the way, as in the compile case
+    with pytest.raises(preemption.StoppedWhileStarting, match="stopped by SIGTERM while starting"):
+        with preemption.StopRequests():
+            pass
