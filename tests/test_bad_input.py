@@ -86,9 +86,11 @@ CONFIG_MISTAKES = [
 
 
 def cli(argv):
-    """drq-pref-train's own steps in this process (argv rewrite, pre-flight, compose, the app body), without
-    Hydra's process-wide logging setup: (exit status, stderr)."""
+    """drq-pref-train's own steps in this process (argv rewrite, pre-flight, compose and the wording of its errors,
+    the app body), without Hydra's process-wide logging setup: (exit status, stderr)."""
     from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
 
     from drq_pref.errors import DrqPrefError
 
@@ -97,8 +99,11 @@ def cli(argv):
         try:
             args = train_cli._rewrite_task(argv)
             train_cli._preflight(args)
-            with initialize_config_dir(str(train_cli.CONFIG_DIR), version_base="1.3"):
-                cfg = compose("config", args)
+            try:
+                with initialize_config_dir(str(train_cli.CONFIG_DIR), version_base="1.3"):
+                    cfg = compose("config", args)
+            except (HydraException, OmegaConfBaseException) as exc:  # as main() words what Hydra raises
+                raise train_cli._composition_error(exc) from None
             train_cli._run(cfg)
             status = 0
         except DrqPrefError as exc:

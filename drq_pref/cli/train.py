@@ -39,8 +39,9 @@ def _rewrite_task(argv: list[str]) -> list[str]:
 
 
 def _preflight(overrides: list[str]) -> None:
-    """Compose the config once before Hydra's app does, so that an unknown key, a key added with `+` or a
-    malformed override is one line here rather than Hydra's multi-line report."""
+    """Refuse, in one line, what Hydra would accept or word at length: adding or deleting keys, and values
+    outside their range (on the values as typed, before any run directory exists)."""
+    from drq_pref.config import check_overrides
     from drq_pref.errors import DrqPrefError
 
     if any(a in ("-m", "--multirun") or a.startswith("-") for a in overrides):
@@ -52,23 +53,21 @@ def _preflight(overrides: list[str]) -> None:
                                f"(drq-pref-train --cfg job lists them)")
         if arg.startswith("~"):
             raise DrqPrefError(f"{arg!r} deletes a key the trainer needs; set it to another value instead")
-    from hydra import compose, initialize_config_dir
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
-
-    from drq_pref.config import check_overrides
-
     check_overrides(plain)
-    try:
-        with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-            compose("config", plain)
-    except (HydraException, OmegaConfBaseException) as exc:
-        text = str(exc)
-        key = next((a.split("=", 1)[0].lstrip("~") for a in plain if f"'{a.split('=', 1)[0].lstrip('~')}'" in text),
-                   None)
-        if "not in struct" in text or "Could not override" in text or "Could not delete" in text:
-            raise DrqPrefError(f"unknown config key {key!r} (drq-pref-train --cfg job lists the keys)") from None
-        raise DrqPrefError(f"bad override: {text.strip().splitlines()[0]}") from None
+
+
+def _composition_error(exc: Exception) -> Exception:
+    """Hydra's report of a config it could not compose (an unknown key, a malformed or mistyped value), as
+    one line."""
+    import re
+
+    from drq_pref.errors import DrqPrefError
+
+    text = str(exc).strip()
+    unknown = re.search(r"Could not override '([^']+)'", text) or re.search(r"Key '([^']+)' not in", text)
+    if unknown:
+        return DrqPrefError(f"unknown config key {unknown.group(1)!r} (drq-pref-train --cfg job lists the keys)")
+    return DrqPrefError(f"bad override: {text.splitlines()[0] if text else type(exc).__name__}")
 
 
 class JobFailed(Exception):
@@ -128,7 +127,12 @@ def _sweep_job(cfg) -> bool:
     return True
 
 
+_composed = False  # set once Hydra hands over a config: errors after that are the run's, not the command line's
+
+
 def _run(cfg) -> None:
+    global _composed
+    _composed = True
     from drq_pref.errors import DrqPrefError
     from drq_pref.preemption import EXIT_STATUS, RunStopped, StoppedWhileStarting
     from drq_pref.trainer import Trainer
@@ -163,9 +167,20 @@ def main() -> None:
             raise DrqPrefError(f"config directory {CONFIG_DIR} not found; set DRQ_PREF_CONFIG_DIR to the repo's configs/")
         _preflight(sys.argv[1:])
         import hydra
+        from hydra.errors import HydraException
+        from omegaconf.errors import OmegaConfBaseException
 
+        os.environ.setdefault("HYDRA_FULL_ERROR", "1")  # Hydra's errors reach this function, to be worded once
         app = hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")(_run)
-        app()
+        try:
+            app()
+        except (HydraException, OmegaConfBaseException) as exc:
+            if _composed:
+                raise
+            _fail(_composition_error(exc))
+        except JobFailed:  # each failed run has printed its own line
+            print("drq-pref-train: the sweep ended with failed runs (their errors are above)", file=sys.stderr)
+            sys.exit(1)
     except DrqPrefError as exc:
         _fail(exc)
     except StoppedWhileStarting as stop:
