@@ -4,25 +4,22 @@ Target: render_quality=fast >= 500 frames/s on the 2-core CPU (Mesa llvmpipe thr
 interleaved round by round in one process so that drift on a shared machine hits both alike; medians.
 
     python scripts/bench_render.py --rounds 5 --out docs/results/render_speed.json
-    python scripts/bench_render.py --tasks walker_walk cheetah_run --code /tmp/old   # A/B against a checkout
+
+An A/B against another commit runs each commit's own copy of this script: `scripts/bench_commits.py`.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
-if "--code" in sys.argv:  # import drq_pref from another checkout (an A/B against an older commit)
-    sys.path.insert(0, str(Path(sys.argv[sys.argv.index("--code") + 1]).resolve()))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-import drq_pref  # noqa: E402
-from drq_pref.envs import make_env  # noqa: E402
-from drq_pref.machine import cpu_name  # noqa: E402
+import drq_pref
+from drq_pref.envs import make_env
+from drq_pref.machine import cpu_name
 
 TASKS = ("walker_walk", "cheetah_run", "window_open")
 
@@ -41,7 +38,6 @@ def main() -> None:
     parser.add_argument("--renders", type=int, default=300, help="renders per round")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS))
     parser.add_argument("--out", type=Path)
-    parser.add_argument("--code", type=Path, help="import drq_pref from this checkout instead")
     args = parser.parse_args()
     envs = {(t, q): make_env(t, seed=1, render_quality=q) for t in args.tasks for q in ("paper", "fast")}
     rng = np.random.default_rng(0)

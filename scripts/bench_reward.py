@@ -4,19 +4,30 @@ Fills a replay buffer with random-action pixel episodes, stores `--labels` oracl
 round by round, `train_reward` with the task's paper settings (epochs, batch 16, τ crops of the shifted window)
 and `relabel` of the whole buffer. Target: relabelling the whole buffer takes at most one session's reward
 training. `--ssl` adds SURF's pseudo-labels (the task's μ and λ, threshold 0.99; use `--aug-ratio 1`, SURF's τ).
-`--code DIR` imports drq_pref from another checkout, for an A/B against an older commit:
+An A/B against another commit runs each commit's own copy of this script (`scripts/bench_commits.py`).
 
     python scripts/bench_reward.py --task walker_walk --labels 10 --out docs/results/reward_session.json
-    git worktree add /tmp/old <commit> && python scripts/bench_reward.py --code /tmp/old ...
 """
 from __future__ import annotations
 
 import argparse
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
+
+import numpy as np
+import torch
+from _random_episodes import fill_with_random_episodes
+
+import drq_pref
+from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
+from drq_pref.allocator import keep_freed_memory
+from drq_pref.machine import cpu_name
+from drq_pref.preferences import PreferenceStore
+from drq_pref.reward import RewardEnsemble
+from drq_pref.reward_learning import relabel, train_reward
+from drq_pref.surf import SemiSupervised
 
 # Paper settings (REFERENCE.md): segment, time shift, crop, epochs; τ = 10, batch 16, 3 members.
 TASKS = {"walker_walk": (50, 2, 2, 20), "cheetah_run": (50, 5, 5, 20), "window_open": (25, 2, 2, 40)}
@@ -33,23 +44,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--precision", default="bf16")
     parser.add_argument("--ssl", action="store_true", help="with SURF's semi-supervised pseudo-labels")
-    parser.add_argument("--code", type=Path, help="import drq_pref from this checkout instead")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
-    if args.code:
-        sys.path.insert(0, str(args.code.resolve()))
-    import numpy as np
-    import torch
-
-    import drq_pref
-    from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
-    from drq_pref.allocator import keep_freed_memory
-    from drq_pref.machine import cpu_name
-    from drq_pref.preferences import PreferenceStore
-    from drq_pref.reward import RewardEnsemble
-    from drq_pref.reward_learning import relabel, train_reward
-    from _random_episodes import fill_with_random_episodes
-
     keep_freed_memory()
     segment, shift, crop, epochs = TASKS[args.task]
     epochs = args.epochs or epochs
@@ -73,8 +69,6 @@ def main() -> None:
     store.add(s1[labels.kept], s2[labels.kept], labels.targets)
     ssl = None
     if args.ssl:
-        from drq_pref.surf import SemiSupervised
-
         ratio, weight = SSL[args.task]
         unlabeled = PreferenceStore(segment, time_shift=shift)
         count = ratio * args.labels
@@ -87,7 +81,7 @@ def main() -> None:
         start = time.perf_counter()
         fit = train_reward(ensemble, store, buffer, epochs, 16, args.aug_ratio, crop, rng, ssl)
         train_s.append(time.perf_counter() - start)
-        shares.append(getattr(fit, "pseudo_label_share", None))  # older checkouts do not count it
+        shares.append(fit.pseudo_label_share)
         start = time.perf_counter()
         relabelled = relabel(ensemble, buffer)
         relabel_s.append(time.perf_counter() - start)
