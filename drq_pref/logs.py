@@ -11,9 +11,6 @@ TRAIN_FIELDS = ("frame", "step", "episode", "episode_return", "episode_length", 
                 "buffer_size", "critic_loss", "actor_loss", "actor_q", "batch_reward")
 EVAL_FIELDS = ("frame", "step", "episode", "episode_return", "success", "episode_length", "total_time", "critic_q",
                "reward_overestimation")
-# columns that measure wall time: the only ones a resumed deterministic run may write differently
-CLOCK_FIELDS = frozenset({"total_time", "fps", "reward_train_s", "relabel_s"})
-RESULT_LOGS = ("eval.csv", "feedback.csv", "train.csv")
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -23,19 +20,16 @@ def read_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def clockless_logs(run_dir: Path) -> dict[str, list[dict[str, str]]]:
-    """A run's result logs without their wall-time columns: equal for a run stopped and resumed and the same
-    run unbroken (deterministic=true, same machine and thread count)."""
-    return {name: [{k: v for k, v in row.items() if k not in CLOCK_FIELDS} for row in read_rows(run_dir / name)]
-            for name in RESULT_LOGS}
-
-
 class CSVLog:
-    """Append-only CSV with a fixed header; `truncate_after(frame)` drops rows a resumed run will redo."""
+    """Append-only CSV with a fixed header; `truncate_after(frame)` drops rows a resumed run will redo.
+
+    `fields` is the one list of the file's columns: a row naming a column it does not declare is refused, so a
+    row's keys and the header cannot drift apart unseen."""
 
     def __init__(self, path: Path, fields: Iterable[str]):
         self.path = path
         self.fields = list(fields)
+        self.declared = frozenset(self.fields)
         new = not path.exists() or path.stat().st_size == 0
         if not new:  # a run resumed by a newer version keeps its file's columns: rows stay under their header
             with open(path, newline="") as f:
@@ -47,6 +41,9 @@ class CSVLog:
             self._file.flush()
 
     def write(self, row: dict[str, Any]) -> None:
+        undeclared = row.keys() - self.declared
+        if undeclared:
+            raise KeyError(f"{self.path.name}: columns {sorted(undeclared)} are not among its declared fields")
         self._writer.writerow({k: ("" if row.get(k) is None else row[k]) for k in self.fields})
         self._file.flush()
 

@@ -19,7 +19,9 @@ import sys
 import time
 from pathlib import Path
 
-from drq_pref.logs import clockless_logs, read_rows as rows
+from _run_logs import clockless_logs
+
+from drq_pref.logs import read_rows as rows
 
 FRAMES, EVERY, QUERIES, MAX_FEEDBACK, SEED_FRAMES = 6000, 1000, 4, 16, 1000
 RUN = ["task=cartpole_balance", "method=policer", "action_repeat=4", f"num_seed_frames={SEED_FRAMES}",

@@ -6,11 +6,11 @@ import signal
 import numpy as np
 import pytest
 import torch
+from _run_logs import clockless_logs
 from hydra import compose, initialize_config_dir
 from test_methods import TINY
 
 from drq_pref.cli.train import CONFIG_DIR
-from drq_pref.logs import clockless_logs
 from drq_pref.preemption import RunStopped
 from drq_pref.trainer import Trainer
 
@@ -136,3 +136,15 @@ def test_run_state_loads_parts_by_their_old_names_and_defaults(tmp_path):
         strict.restore()
     with pytest.raises(DrqPrefError, match="checkpoint has task_name='t' but the config says 'u'"):
         RunState(tmp_path, True, {"task_name": "u"}, 10)
+
+
+def test_a_row_with_an_undeclared_column_is_refused(tmp_path):
+    """The declared fields are the one list of a log's columns: a misspelt key fails instead of vanishing."""
+    from drq_pref.logs import CSVLog
+
+    log = CSVLog(tmp_path / "eval.csv", ["frame", "episode_return"])
+    log.write({"frame": 1, "episode_return": 2.0})
+    with pytest.raises(KeyError, match="episode_retrun"):
+        log.write({"frame": 2, "episode_retrun": 3.0})
+    log.close()
+    assert (tmp_path / "eval.csv").read_text().splitlines() == ["frame,episode_return", "1,2.0"]
