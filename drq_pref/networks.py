@@ -7,7 +7,6 @@ from __future__ import annotations
 import re
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from drq_pref.errors import DrqPrefError

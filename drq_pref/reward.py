@@ -109,11 +109,6 @@ class RewardEnsemble:
         r = self.member_rewards(member, obs, act, augment).reshape(2, pairs, steps)
         return r[0], r[1]
 
-    def pair_logits(self, member: int, obs_1, act_1, obs_2, act_2) -> torch.Tensor:
-        """(pairs, 2) summed rewards R̂ of each segment: the Bradley–Terry logits."""
-        r1, r2 = self.pair_rewards(member, obs_1, act_1, obs_2, act_2)
-        return torch.stack([r1.sum(-1), r2.sum(-1)], dim=-1)
-
     def state_dict(self) -> dict:
         # which parameters hold a gradient: with per-member steps a zeroed gradient still moves Adam's moments,
         # so a resumed run must have gradients where the unbroken one had them (their values are zeroed anyway)

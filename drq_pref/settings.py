@@ -5,7 +5,7 @@ field here is MISSING. Range checks are in `drq_pref.config`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional
+from typing import Dict, List, Optional
 
 from omegaconf import MISSING
 
@@ -174,22 +174,3 @@ def register() -> None:
 
     ConfigStore.instance().store(name=SCHEMA, node=Settings)
 
-
-def schema_keys() -> dict[str, Any]:
-    """Every leaf key of the schema with its declared type (for messages and checks)."""
-    from dataclasses import fields, is_dataclass
-    from typing import get_type_hints
-
-    out: dict[str, Any] = {}
-
-    def walk(cls: type, prefix: str) -> None:
-        hints = get_type_hints(cls)
-        for f in fields(cls):
-            kind = hints[f.name]
-            if is_dataclass(kind):
-                walk(kind, f"{prefix}{f.name}.")
-            else:
-                out[f"{prefix}{f.name}"] = kind
-
-    walk(Settings, "")
-    return out

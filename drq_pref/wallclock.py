@@ -11,7 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -238,7 +238,3 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
         relabel_transition=per(seconds["relabel"], relabelled), reset=per(seconds["reset"], resets),
         other_step=per(max(other, 0.0), steps))
     return MeasuredRun(cfg, schedule, units, seconds, float(timing["total_time"]))
-
-
-def as_dict(run: MeasuredRun) -> dict[str, Any]:
-    return {"units": asdict(run.units), "schedule": asdict(run.schedule), "seconds": run.seconds}

@@ -173,7 +173,7 @@ def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> Non
         writer.writeheader()
         writer.writerows(rows)
     fmt = lambda v, spec=".2f": "–" if v is None else format(v, spec)  # noqa: E731
-    lines = [f"# Wall-clock: measured short runs, projected full budgets, paper Table 15", "",
+    lines = ["# Wall-clock: measured short runs, projected full budgets, paper Table 15", "",
              f"Machine: {rows[0]['machine']}.", "",
              "Shared phases (env, act, update, eval) use each task's median unit cost over its runs; "
              "CER's resets are projected at the rate in the `resets` column (resets per session after the first), "
