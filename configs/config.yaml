@@ -110,7 +110,7 @@ paper_wallclock_hours: {}  # paper Table 15 (set by the paper's three tasks); re
 # runtime
 seed: 1
 device: auto            # auto: cuda when present
-precision: fp32         # fp32 | bf16 (autocast; uses AMX on CPUs that have it)
+precision: auto         # auto (bf16 where native: AMX or AVX512-BF16 CPUs, CUDA >= 8.0; else fp32) | fp32 | bf16
 channels_last: true
 compile: false          # torch.compile the encoder, actor and critics (first updates take a minute to compile)
 num_threads: null       # torch CPU threads; null keeps torch's default

@@ -14,9 +14,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from drq_pref.errors import DrqPrefError
+from drq_pref.machine import resolve_precision
 from drq_pref.networks import Actor, Critic, Encoder, StateEncoder, TruncatedNormal, random_shift, schedule_value
 
-PRECISIONS = ("fp32", "bf16")
 
 
 def resolve_device(device: str) -> torch.device:
@@ -50,8 +50,6 @@ class DrQV2Agent:
         compile: bool = False,
         seed: int = 0,
     ):
-        if precision not in PRECISIONS:
-            raise DrqPrefError(f"unknown precision {precision!r}: choose one of {', '.join(PRECISIONS)}")
         self.device = device if isinstance(device, torch.device) else resolve_device(device)
         self.action_dim = int(action_shape[0])
         self.critic_target_tau = critic_target_tau
@@ -59,7 +57,7 @@ class DrQV2Agent:
         self.update_every_steps = update_every_steps
         self.stddev_schedule = stddev_schedule
         self.stddev_clip = stddev_clip
-        self.precision = precision
+        self.precision = resolve_precision(precision, self.device)
         self.pixels = len(obs_shape) == 3  # a 1-d obs_shape is a state vector: no conv encoder, no image shift
         self.channels_last = channels_last and self.pixels
         self.augment = random_shift if self.pixels else (lambda obs: obs)  # DrQ's shift is for images only

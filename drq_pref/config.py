@@ -122,7 +122,8 @@ def _criteria(key: str, value: Any) -> None:
 
 def _names() -> dict[str, Check]:
     """The checks that need a module's list of names (imported here, not at import time of this module)."""
-    from drq_pref.agent import PRECISIONS, resolve_device
+    from drq_pref.agent import resolve_device
+    from drq_pref.machine import PRECISIONS
     from drq_pref.cer import CER, check_rho
     from drq_pref.envs import resolve_task
     from drq_pref.envs.rendering import check_render_quality

@@ -1,15 +1,85 @@
-"""What a figure was measured on."""
+"""What a run or a figure was measured on, and what that hardware does natively."""
 from __future__ import annotations
 
 import platform
+import sys
 from pathlib import Path
+from typing import Any
+
+# x86 flags under which oneDNN runs bf16 matrix maths natively; without them autocast emulates bf16 and an
+# agent update is about 10x slower than in fp32 (AVX2-only AMD EPYC, docs/results/README.md)
+BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+PRECISIONS = ("auto", "fp32", "bf16")
+_warned_bf16 = False
 
 
-def cpu_name() -> str:
+def _cpuinfo(field: str) -> str | None:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
+            if line.startswith(field):
                 return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    return None
+
+
+def cpu_name() -> str:
+    return _cpuinfo("model name") or platform.processor() or platform.machine()
+
+
+def cpu_flags() -> list[str]:
+    return (_cpuinfo("flags") or "").split()
+
+
+def bf16_emulated(device: Any, flags: list[str] | None = None) -> str | None:
+    """Why bf16 would be emulated on `device`, in words; None where it runs natively (CPU: AMX-BF16 or
+    AVX512-BF16; CUDA: compute capability 8.0 or more)."""
+    import torch
+
+    device = torch.device(device)
+    if device.type == "cuda":
+        major, minor = torch.cuda.get_device_capability(device)
+        if major >= 8:
+            return None
+        return f"{torch.cuda.get_device_name(device)} has compute capability {major}.{minor}, under 8.0"
+    if device.type == "cpu":
+        if set(cpu_flags() if flags is None else flags) & set(BF16_CPU_FLAGS):
+            return None
+        return f"{cpu_name()} has neither AMX-BF16 nor AVX512-BF16"
+    return f"bf16 on {device.type} devices is not known to be native"
+
+
+def resolve_precision(precision: str, device: Any) -> str:
+    """`auto`: bf16 where the hardware runs it natively, fp32 elsewhere. `bf16` asked for where it is emulated
+    is kept, with one warning: there it is slower than fp32, not faster."""
+    global _warned_bf16
+    if precision not in PRECISIONS:
+        from drq_pref.errors import DrqPrefError
+
+        raise DrqPrefError(f"unknown precision {precision!r}: choose one of {', '.join(PRECISIONS)}")
+    if precision == "fp32":
+        return precision
+    emulated = bf16_emulated(device)
+    if precision == "auto":
+        return "fp32" if emulated else "bf16"
+    if emulated and not _warned_bf16:
+        _warned_bf16 = True
+        print(f"drq-pref: warning: precision=bf16 is emulated here ({emulated}) and slower than fp32 (an update "
+              f"took about 10x as long on an AVX2-only AMD EPYC); precision=auto picks fp32", file=sys.stderr)
+    return precision
+
+
+def machine_info(device: Any) -> dict[str, Any]:
+    """For run_info.json: the CPU and its flags, the GPU a run trains on, the renderer it draws with."""
+    import torch
+
+    from drq_pref.envs.rendering import gl_strings
+
+    device = torch.device(device)
+    gpu = None
+    if device.type == "cuda":
+        major, minor = torch.cuda.get_device_capability(device)
+        gpu = {"name": torch.cuda.get_device_name(device), "capability": f"{major}.{minor}",
+               "memory_gb": round(torch.cuda.get_device_properties(device).total_memory / 2**30, 1),
+               "cuda": torch.version.cuda}
+    return {"cpu": cpu_name(), "cpu_flags": cpu_flags(), "gpu": gpu, "gl": gl_strings()}

@@ -13,6 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from drq_pref.machine import resolve_precision
 from drq_pref.networks import Encoder, random_shift, weight_init
 
 
@@ -38,7 +39,7 @@ class RewardEnsemble:
                  image_shift: int = 0):
         self.device = device
         self.image_shift = image_shift  # DrQ's random-shift pad for training inputs; 0 = none
-        self.precision = precision
+        self.precision = resolve_precision(precision, device)
         self.channels_last = channels_last
         self.members = nn.ModuleList(RewardMember(obs_shape, action_dim, hidden_dim) for _ in range(ensemble_size))
         self.members.to(device)

@@ -20,7 +20,7 @@ from drq_pref.envs import TimeStep
 from drq_pref.errors import DrqPrefError
 from drq_pref.evaluation import evaluate_policy
 from drq_pref.guards import DIVERGENCE_FIELDS, DivergenceGuard, Diverged
-from drq_pref.machine import cpu_name
+from drq_pref.machine import cpu_name, machine_info
 from drq_pref.preemption import LabellingStopped, RunStopped, StopRequests
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, EpisodeStats, TensorBoard, progress_bar
 from drq_pref.run_state import RandomState, RunState, StatePart
@@ -86,7 +86,8 @@ class Trainer:
             "config": OmegaConf.to_container(cfg, resolve=True),
             "device": str(self.device),
             "device_name": torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else cpu_name(),
-            "cpu": cpu_name(), "host": socket.gethostname(), "torch_threads": torch.get_num_threads(),
+            "precision": self.agent.precision, **machine_info(self.device), "host": socket.gethostname(),
+            "torch_threads": torch.get_num_threads(),
             "malloc_tuned": self.malloc_tuned, "parameters": self.agent.param_counts()})
 
     def _truncate_logs(self) -> None:

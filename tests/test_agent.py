@@ -180,3 +180,24 @@ def test_state_vector_agent_has_no_encoder_and_learns():
     assert all(np.isfinite(v) for v in metrics.values())
     assert any(not torch.equal(a, b) for a, b in zip(before, snapshot(agent.critic)))
     assert agent.act(states["obs"][0], step=10_000, eval_mode=True).shape == (2,)
+
+
+def test_precision_auto_is_bf16_only_where_the_hardware_runs_it(monkeypatch, capsys):
+    """auto: bf16 on AMX / AVX512-BF16 CPUs, fp32 on the others; bf16 asked for where it is emulated is kept with
+    one warning (it is about 10x slower than fp32 on an AVX2-only CPU)."""
+    from drq_pref import machine
+
+    assert machine.bf16_emulated("cpu", ["sse2", "avx2", "amx_bf16"]) is None
+    assert machine.bf16_emulated("cpu", ["sse2", "avx512f", "avx512_bf16"]) is None
+    assert "neither AMX-BF16 nor AVX512-BF16" in machine.bf16_emulated("cpu", ["sse2", "avx2", "avx512f"])
+    native = machine.bf16_emulated("cpu") is None  # this machine, from /proc/cpuinfo
+    agent = DrQV2Agent(OBS, (1,), "cpu", feature_dim=8, hidden_dim=16, precision="auto")
+    assert agent.precision == ("bf16" if native else "fp32")
+    monkeypatch.setattr(machine, "cpu_flags", lambda: ["sse2", "avx2"])
+    monkeypatch.setattr(machine, "_warned_bf16", False)
+    assert machine.resolve_precision("auto", "cpu") == "fp32"
+    assert machine.resolve_precision("bf16", "cpu") == "bf16" and machine.resolve_precision("bf16", "cpu") == "bf16"
+    warnings = capsys.readouterr().err.strip().splitlines()
+    assert len(warnings) == 1 and "precision=bf16 is emulated here" in warnings[0] and "auto picks fp32" in warnings[0]
+    with pytest.raises(DrqPrefError, match="unknown precision 'fp8'"):
+        machine.resolve_precision("fp8", "cpu")

@@ -6,7 +6,7 @@ from cli_helpers import one_line_error, rows, run
 
 TINY = ["task=cartpole_balance", "action_repeat=4", "num_seed_frames=1000", "batch_size=16", "feature_dim=16", "hidden_dim=32",
         "eval_every_frames=1000", "num_eval_episodes=1", "checkpoint_every_frames=1000", "render_quality=fast",
-        "replay_buffer_size=5000", "progress_bar=false", "num_threads=1"]
+        "replay_buffer_size=5000", "progress_bar=false", "num_threads=1", "precision=fp32"]
 
 
 @pytest.fixture(scope="module")
@@ -32,6 +32,9 @@ def test_train_writes_csvs_checkpoint_and_run_info(finished_run):
     info = json.loads((run_dir / "run_info.json").read_text())
     assert info["config"]["batch_size"] == 16 and info["parameters"]["encoder"] == 30368
     assert info["versions"]["mujoco"] == "3.3.0" and info["device"] == "cpu"
+    # what it ran on: the precision as resolved, the CPU's flags, no GPU, and the renderer that drew the frames
+    assert info["precision"] == "fp32" and "sse2" in info["cpu_flags"] and info["gpu"] is None
+    assert info["gl"]["renderer"] and info["gl"]["vendor"]
     assert list((run_dir / "videos").glob("eval_*.mp4")) and list((run_dir / "tb").iterdir())
     assert "final eval at frame 2000" in out.stdout
     timing = rows(run_dir / "timing.csv")[-1]

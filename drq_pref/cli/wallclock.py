@@ -75,9 +75,11 @@ def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]
 
 def machine(info: dict[str, Any]) -> str:
     cfg = info["config"]
+    precision = info.get("precision", cfg["precision"])  # as resolved; records from before `auto` lack it
+    renderer = info.get("gl", {}).get("renderer")
     return (f"device {info['device']} ({info['device_name']}), CPU {info['cpu']}, "
-            f"{info['torch_threads']} torch threads, precision {cfg['precision']}, "
-            f"render_quality {cfg['render_quality']}, MUJOCO_GL egl")
+            f"{info['torch_threads']} torch threads, precision {precision}, "
+            f"render_quality {cfg['render_quality']}, MUJOCO_GL egl" + (f" ({renderer})" if renderer else ""))
 
 
 def main() -> None:

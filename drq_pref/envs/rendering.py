@@ -45,6 +45,7 @@ FAST_SLICES, FAST_STACKS = 12, 6
 FAST_MESH_KEEP, FAST_MESH_MIN_FACES = 0.1, 500
 
 _checked = False
+_gl_strings: dict[str, str] = {}
 
 try:  # dm_control announces its GL backend through absl at INFO level; keep stderr for real problems
     from absl import logging as _absl_logging
@@ -85,6 +86,7 @@ def check_gl() -> None:
 
         ctx = mujoco.GLContext(8, 8)
         ctx.make_current()
+        _gl_strings.update(_read_gl_strings())
         ctx.free()
     except Exception as exc:  # any GL failure becomes one readable line
         hint = {
@@ -97,6 +99,22 @@ def check_gl() -> None:
             f"could not start {backend} rendering ({type(exc).__name__}: {str(exc) or 'no message'}); {hint}"
         ) from None
     _checked = True
+
+
+def _read_gl_strings() -> dict[str, str]:
+    """GL_VENDOR and GL_RENDERER of the current context: which GPU (or software rasteriser) draws."""
+    try:
+        from OpenGL import GL
+
+        return {name: (GL.glGetString(getattr(GL, f"GL_{name.upper()}")) or b"").decode(errors="replace")
+                for name in ("vendor", "renderer", "version")}
+    except Exception as exc:  # an unreadable string must not stop a run that renders
+        return {"error": f"{type(exc).__name__}: {exc}"}
+
+
+def gl_strings() -> dict[str, str]:
+    """What the renderer said about itself when `check_gl` started it (empty before)."""
+    return dict(_gl_strings)
 
 
 def prepare_fast(model) -> None:
