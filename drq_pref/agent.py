@@ -14,14 +14,19 @@ import torch.nn.functional as F
 from torch import nn
 
 from drq_pref.errors import DrqPrefError
-from drq_pref.machine import resolve_precision
+from drq_pref.machine import resolve_precision, warn_once, why_no_cuda
 from drq_pref.networks import Actor, Critic, Encoder, StateEncoder, TruncatedNormal, random_shift, schedule_value
 
 
 
 def resolve_device(device: str) -> torch.device:
     if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        if torch.cuda.is_available():
+            return torch.device("cuda")
+        reason = why_no_cuda()
+        if reason:
+            warn_once(f"device=auto trains on the CPU although this machine has an NVIDIA GPU: {reason}")
+        return torch.device("cpu")
     try:
         resolved = torch.device(device)
     except RuntimeError:

@@ -10,7 +10,14 @@ from typing import Any
 # agent update is about 10x slower than in fp32 (AVX2-only AMD EPYC, docs/results/README.md)
 BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
 PRECISIONS = ("auto", "fp32", "bf16")
-_warned_bf16 = False
+_warned: set[str] = set()
+
+
+def warn_once(text: str) -> None:
+    """One stderr line per process, however many parts (agent, reward model, config check) find the same."""
+    if text not in _warned:
+        _warned.add(text)
+        print(f"drq-pref: warning: {text}", file=sys.stderr)
 
 
 def _cpuinfo(field: str) -> str | None:
@@ -52,7 +59,6 @@ def bf16_emulated(device: Any, flags: list[str] | None = None) -> str | None:
 def resolve_precision(precision: str, device: Any) -> str:
     """`auto`: bf16 where the hardware runs it natively, fp32 elsewhere. `bf16` asked for where it is emulated
     is kept, with one warning: there it is slower than fp32, not faster."""
-    global _warned_bf16
     if precision not in PRECISIONS:
         from drq_pref.errors import DrqPrefError
 
@@ -62,11 +68,34 @@ def resolve_precision(precision: str, device: Any) -> str:
     emulated = bf16_emulated(device)
     if precision == "auto":
         return "fp32" if emulated else "bf16"
-    if emulated and not _warned_bf16:
-        _warned_bf16 = True
-        print(f"drq-pref: warning: precision=bf16 is emulated here ({emulated}) and slower than fp32 (an update "
-              f"took about 10x as long on an AVX2-only AMD EPYC); precision=auto picks fp32", file=sys.stderr)
+    if emulated:
+        warn_once(f"precision=bf16 is emulated here ({emulated}) and slower than fp32 (an update took about 10x "
+                  f"as long on an AVX2-only AMD EPYC); precision=auto picks fp32")
     return precision
+
+
+def nvidia_gpus() -> list[str]:
+    """The NVIDIA GPUs the kernel driver knows of, whatever torch or CUDA_VISIBLE_DEVICES make of them."""
+    root = Path("/proc/driver/nvidia/gpus")
+    try:
+        return sorted(p.name for p in root.iterdir()) if root.is_dir() else []
+    except OSError:
+        return []
+
+
+def why_no_cuda() -> str | None:
+    """Why torch trains on the CPU on a machine that has an NVIDIA GPU (None: no GPU, or torch sees one)."""
+    import os
+
+    import torch
+
+    if not nvidia_gpus() or torch.cuda.is_available():
+        return None
+    if torch.version.cuda is None:
+        return f"this torch ({torch.__version__}) is a CPU build; README.md, 'Install', says how to get a CUDA one"
+    if os.environ.get("CUDA_VISIBLE_DEVICES", None) == "":
+        return "CUDA_VISIBLE_DEVICES is empty (a launcher that gave this job no GPU?)"
+    return f"torch's CUDA {torch.version.cuda} cannot use it (is the driver older than that CUDA needs?)"
 
 
 def machine_info(device: Any) -> dict[str, Any]:
@@ -82,4 +111,7 @@ def machine_info(device: Any) -> dict[str, Any]:
         gpu = {"name": torch.cuda.get_device_name(device), "capability": f"{major}.{minor}",
                "memory_gb": round(torch.cuda.get_device_properties(device).total_memory / 2**30, 1),
                "cuda": torch.version.cuda}
-    return {"cpu": cpu_name(), "cpu_flags": cpu_flags(), "gpu": gpu, "gl": gl_strings()}
+    import os
+
+    return {"cpu": cpu_name(), "cpu_flags": cpu_flags(), "gpu": gpu, "nvidia_gpus": nvidia_gpus(),
+            "cuda_visible_devices": os.environ.get("CUDA_VISIBLE_DEVICES"), "gl": gl_strings()}

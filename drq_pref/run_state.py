@@ -47,22 +47,28 @@ class StatePart:
 
 
 class RandomState:
-    """Every random generator a step draws from: Python's, NumPy's and torch's global ones, and the envs'."""
+    """Every random generator a step draws from: Python's, NumPy's and torch's global ones, the envs', and the
+    generator of the one GPU the run trains on (not every visible GPU's: a checkpoint written on a 4-GPU node
+    resumes on a 1-GPU one)."""
 
-    def __init__(self, **envs: Any):
+    def __init__(self, device: torch.device | None = None, **envs: Any):
+        self.device = device if device is not None and device.type == "cuda" else None
         self.envs = envs
 
     def state_dict(self) -> dict[str, Any]:
         return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+                "device": torch.cuda.get_rng_state(self.device) if self.device is not None else None,
                 **{name: env.get_rng_state() for name, env in self.envs.items()}}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         random.setstate(state["python"])
         np.random.set_state(state["numpy"])
         torch.set_rng_state(state["torch"])
-        if state["cuda"] is not None and torch.cuda.is_available():
-            torch.cuda.set_rng_state_all(state["cuda"])
+        device_rng = state.get("device")
+        if device_rng is None and state.get("cuda"):  # written before: every visible GPU's, the run's first
+            device_rng = state["cuda"][0]
+        if device_rng is not None and self.device is not None:
+            torch.cuda.set_rng_state(device_rng, self.device)
         for name, env in self.envs.items():
             env.set_rng_state(state[name])
 

@@ -68,7 +68,7 @@ class Trainer:
         self._open_episode: dict[str, Any] | None = None  # an unfinished episode a checkpoint holds
         for name, part, options in (
                 ("agent", self.agent, {}), ("replay", self.replay, {"arrays": True}),
-                ("rng", RandomState(train_env=self.train_env, eval_env=self.eval_env), {}),
+                ("rng", RandomState(self.device, train_env=self.train_env, eval_env=self.eval_env), {}),
                 ("counters", StatePart(self._counters, self._load_counters), {}),
                 ("open_episode", StatePart(self._episode_under_way, self._load_episode_under_way), {"default": None}),
                 ("guard", self.guard, {"default": {}}), ("reward_source", self.source, {"was": "feedback"})):

@@ -194,10 +194,29 @@ def test_precision_auto_is_bf16_only_where_the_hardware_runs_it(monkeypatch, cap
     agent = DrQV2Agent(OBS, (1,), "cpu", feature_dim=8, hidden_dim=16, precision="auto")
     assert agent.precision == ("bf16" if native else "fp32")
     monkeypatch.setattr(machine, "cpu_flags", lambda: ["sse2", "avx2"])
-    monkeypatch.setattr(machine, "_warned_bf16", False)
+    monkeypatch.setattr(machine, "_warned", set())
     assert machine.resolve_precision("auto", "cpu") == "fp32"
     assert machine.resolve_precision("bf16", "cpu") == "bf16" and machine.resolve_precision("bf16", "cpu") == "bf16"
     warnings = capsys.readouterr().err.strip().splitlines()
     assert len(warnings) == 1 and "precision=bf16 is emulated here" in warnings[0] and "auto picks fp32" in warnings[0]
     with pytest.raises(DrqPrefError, match="unknown precision 'fp8'"):
         machine.resolve_precision("fp8", "cpu")
+
+
+def test_device_auto_says_so_when_it_trains_on_the_cpu_beside_a_gpu(monkeypatch, capsys):
+    """A GPU the driver knows of but torch cannot use (a CPU build, a hidden device) is one warning line at
+    start, never a silent CPU run; device=cuda without CUDA is refused."""
+    from drq_pref import agent as agent_module
+    from drq_pref import machine
+
+    monkeypatch.setattr(machine, "_warned", set())
+    if not machine.nvidia_gpus():
+        assert machine.why_no_cuda() is None  # no GPU on this machine: nothing to say
+    if torch.cuda.is_available():
+        pytest.skip("torch sees a GPU here")
+    monkeypatch.setattr(machine, "nvidia_gpus", lambda: ["0000:01:00.0"])
+    assert agent_module.resolve_device("auto").type == "cpu" and agent_module.resolve_device("auto").type == "cpu"
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "device=auto trains on the CPU although this machine has an NVIDIA GPU" in lines[0]
+    with pytest.raises(DrqPrefError, match="torch sees no CUDA GPU here"):
+        agent_module.resolve_device("cuda")

@@ -50,8 +50,11 @@ def test_local_sweep_runs_each_job_in_its_directory_and_a_preempted_job_resumes(
     for run in runs:
         assert [int(r["frame"]) for r in rows(run / "eval.csv")] == [0, 1000, 2000], run
         assert json.loads((run / "checkpoint" / "meta.json").read_text())["frame"] == 2000
-    resumes = {run.name: json.loads((run / "run_info.json").read_text())["resumes"] for run in runs}
+    infos = {run.name: json.loads((run / "run_info.json").read_text()) for run in runs}
+    resumes = {name: info["resumes"] for name, info in infos.items()}
     assert resumes[started.name] == 1 and sum(resumes.values()) == 1, resumes
+    # the local launcher hands each job the GPU (none here, so the jobs train on the CPU as they must)
+    assert all(info["cuda_visible_devices"] == "0" for info in infos.values()), infos
     log = (job / f"{job.name}_0_log.err").read_text()
     assert "Caught signal SIGUSR2" in log and "preempted" in log
 

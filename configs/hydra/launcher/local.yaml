@@ -6,6 +6,6 @@ defaults:
   - _self_
 timeout_min: 4320
 cpus_per_task: 1
-gpus_per_node: 0
+gpus_per_node: 1    # every job sees GPU 0 (CUDA_VISIBLE_DEVICES=0); 0 would hide the GPU and train on the CPU
 nodes: 1
 tasks_per_node: 1
