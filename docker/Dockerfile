@@ -1,11 +1,16 @@
 # drq_pref on an NVIDIA GPU, rendering headless with EGL. See docker/README.md for build and run commands.
-#   BASE    the base image: a CUDA runtime by default (any Debian/Ubuntu image with Python >= 3.10 works)
-#   TORCH   what pip installs for torch: PyPI's torch 2.13.0 is a CUDA build
+#   BASE    the base image: any Debian/Ubuntu image with Python >= 3.10. No CUDA image is needed: torch's wheel
+#           brings its CUDA runtime, and the NVIDIA container toolkit mounts the host's driver
+#   TORCH   what pip installs for torch (default torch==2.13.0)
+#   TORCH_INDEX  the wheel index torch comes from: empty = PyPI, whose Linux torch 2.13.0 is a CUDA 13 build
+#           (host driver 580 or newer); for an older driver, PyTorch's index of a CUDA it supports, e.g.
+#           https://download.pytorch.org/whl/cu128 (driver 570 or newer); .../whl/cpu for no GPU
 #   WHEELS  a folder of the build context that pip looks in first (e.g. .whl with a CPU torch wheel)
 #   PIP_CERT  a CA bundle in the build context for pip to trust (behind a TLS-inspecting proxy)
-ARG BASE=nvidia/cuda:12.8.1-cudnn-runtime-ubuntu24.04
+ARG BASE=ubuntu:24.04
 FROM ${BASE}
 ARG TORCH=torch==2.13.0
+ARG TORCH_INDEX=
 ARG WHEELS=
 ARG PIP_CERT=
 ENV DEBIAN_FRONTEND=noninteractive \
@@ -25,10 +30,12 @@ RUN apt-get update \
       > /usr/share/glvnd/egl_vendor.d/10_nvidia.json
 WORKDIR /opt/drq_pref
 COPY . .
-# torch first (the CUDA build, or a wheel from WHEELS), then the README's setup command, without the browser
+# torch first (from TORCH_INDEX, PyPI, or a wheel in WHEELS), then the README's setup command, without the
+# browser: setup's `torch==2.13.0` is then already met, so the CUDA build stays
 RUN if [ -n "$PIP_CERT" ]; then export PIP_CERT="$PWD/$PIP_CERT"; else unset PIP_CERT; fi \
  && python3 -m venv .venv \
- && .venv/bin/pip install ${WHEELS:+--find-links "$WHEELS"} "$TORCH" \
+ && .venv/bin/pip install ${WHEELS:+--find-links "$WHEELS"} \
+      ${TORCH_INDEX:+--index-url "$TORCH_INDEX" --extra-index-url https://pypi.org/simple} "$TORCH" \
  && SETUP_BROWSER=0 scripts/setup.sh \
  && rm -rf .whl
 ENV PATH=/opt/drq_pref/.venv/bin:$PATH

@@ -51,6 +51,8 @@ class Trainer:
             use_deterministic_algorithms()
         self.malloc_tuned = keep_freed_memory() if cfg.tune_malloc else False
         self.device = resolve_device(cfg.device)
+        # cuDNN picks the fastest convolution for the batch's shape once; the pick may differ between runs
+        torch.backends.cudnn.benchmark = self.device.type == "cuda" and not cfg.deterministic
         RandomState.seed(cfg.seed)
         self.replay = build_replay(cfg, self.train_env)
         self.agent = build_agent(cfg, self.train_env, self.device)
