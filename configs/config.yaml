@@ -13,6 +13,7 @@ action_repeat: 2
 frame_stack: 3
 image_size: 84
 render_quality: paper   # paper | fast (MSAA, shadows and reflections off: ~10x faster on a CPU renderer)
+allow_software_rendering: false  # a run on a GPU whose frames Mesa draws in software stops at start unless true
 # schedule
 num_seed_frames: 4000
 eval_every_frames: 10000

@@ -122,6 +122,7 @@ class Settings:
     frame_stack: int = MISSING
     image_size: int = MISSING
     render_quality: str = MISSING
+    allow_software_rendering: bool = MISSING
     # schedule
     num_train_frames: int = MISSING
     num_seed_frames: int = MISSING

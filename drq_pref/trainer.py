@@ -17,6 +17,7 @@ from drq_pref.allocator import keep_freed_memory
 from drq_pref.build import build_agent, build_env, build_replay, build_reward_source, check_reward_source
 from drq_pref.config import validate
 from drq_pref.envs import TimeStep
+from drq_pref.envs.rendering import check_renderer_fits
 from drq_pref.errors import DrqPrefError
 from drq_pref.evaluation import evaluate_policy
 from drq_pref.guards import DIVERGENCE_FIELDS, DivergenceGuard, Diverged
@@ -51,6 +52,7 @@ class Trainer:
             use_deterministic_algorithms()
         self.malloc_tuned = keep_freed_memory() if cfg.tune_malloc else False
         self.device = resolve_device(cfg.device)
+        check_renderer_fits(self.device, cfg.allow_software_rendering)
         # cuDNN picks the fastest convolution for the batch's shape once; the pick may differ between runs
         torch.backends.cudnn.benchmark = self.device.type == "cuda" and not cfg.deterministic
         RandomState.seed(cfg.seed)

@@ -70,6 +70,7 @@ CONFIG_MISTAKES = [
     (["method=qpa", "reward.time_crop=60", "reward.time_shift=60"], r"time_crop < segment"),
     (["channels_last=maybe"], r"channels_last must be true or false, got 'maybe'"),
     (["compile=1"], r"compile must be true or false, got 1"),
+    (["allow_software_rendering=maybe"], r"allow_software_rendering must be true or false, got 'maybe'"),
     (["method=pebble", "reward.image_shift=-2"], r"reward.image_shift must be an integer >= 0, got -2"),
     (["method=policer", "feedback.segment=600"], r"longer than an episode of cartpole_balance \(500 agent steps\)"),
     # guarded training

@@ -202,24 +202,33 @@ def test_mujoco_gl_defaults_to_egl():
     assert out.returncode == 0 and out.stdout.strip() == "egl"
 
 
-@pytest.mark.parametrize("job_env, device", [
-    ({}, None),
-    ({"CUDA_VISIBLE_DEVICES": "3"}, "3"),
-    ({"CUDA_VISIBLE_DEVICES": "2,5", "SLURM_JOB_GPUS": "6,7"}, "6"),  # physical indices first: EGL lists all GPUs
-    ({"SLURM_STEP_GPUS": "1", "SLURM_JOB_GPUS": "0,1"}, "1"),
-    ({"CUDA_VISIBLE_DEVICES": "GPU-8e3f-uuid"}, None),  # a UUID says nothing about EGL's order
-    ({"CUDA_VISIBLE_DEVICES": "3", "MUJOCO_EGL_DEVICE_ID": "0"}, None),  # the user's choice stands
-])
-def test_egl_renders_on_the_gpu_the_job_was_given(job_env, device):
-    from drq_pref.envs.rendering import egl_device_of_job
+def test_egl_devices_are_listed_in_egl_order_with_the_cuda_device_each_is():
+    """EGL's device list, read for real (Mesa's software device here: no CUDA device); the one that is CUDA
+    device 0 is where frames render when a driver says so, else the first that initialises."""
+    from drq_pref.envs.rendering import egl_devices, egl_index_of_cuda_device, is_software_renderer
 
-    assert egl_device_of_job(job_env) == device
+    devices = egl_devices()
+    assert devices and devices[0]["egl_index"] == 0 and all(d["cuda_device"] is None for d in devices)
+    assert egl_index_of_cuda_device(0, devices) is None
+    nvidia = [{"egl_index": 0, "cuda_device": 1}, {"egl_index": 1, "cuda_device": 0}, {"egl_index": 2,
+              "cuda_device": None}]  # what a two-GPU node whose EGL order is not CUDA's reports
+    assert egl_index_of_cuda_device(0, nvidia) == 1 and egl_index_of_cuda_device(1, nvidia) == 0
+    assert is_software_renderer("llvmpipe (LLVM 15.0.6, 256 bits)") and not is_software_renderer("NVIDIA H100/PCIe")
 
 
-def test_egl_device_is_set_before_mujoco_loads():
-    out = _run_python("import drq_pref, os; print(os.environ.get('MUJOCO_EGL_DEVICE_ID'))",
-                      SLURM_JOB_GPUS="0", CUDA_VISIBLE_DEVICES="0")
-    assert out.returncode == 0 and out.stdout.strip() == "0"
+def test_a_gpu_run_that_renders_in_software_stops_in_one_line():
+    """Training on CUDA while Mesa draws the frames (a container without the NVIDIA EGL library) is refused at
+    start unless allow_software_rendering=true; on the CPU software rendering is what there is."""
+    import torch
+
+    from drq_pref.envs.rendering import check_renderer_fits, gl_strings
+
+    make_env("cartpole_balance", seed=1, render_quality="fast")
+    assert "llvmpipe" in gl_strings()["renderer"]
+    with pytest.raises(DrqPrefError, match="rendering in software .*allow_software_rendering=true"):
+        check_renderer_fits(torch.device("cuda"), allow_software=False)
+    check_renderer_fits(torch.device("cuda"), allow_software=True)
+    check_renderer_fits(torch.device("cpu"), allow_software=False)
 
 
 @pytest.mark.parametrize("env, message", [

@@ -1,7 +1,8 @@
 """Off-screen rendering: EGL by default, and the two visual qualities.
 
 `MUJOCO_GL` must be set before mujoco or dm_control is first imported, so `drq_pref` imports this module
-first. `MUJOCO_EGL_DEVICE_ID` is read by mujoco's own EGL backend; we only check it is a number.
+first. dm_control opens its EGL display once, on the device `MUJOCO_EGL_DEVICE_ID` names in EGL's order; unless
+the user set it, `check_gl` sets it to the EGL device that is CUDA device 0, the GPU `device=auto` trains on.
 """
 from __future__ import annotations
 
@@ -14,25 +15,62 @@ from drq_pref.errors import DrqPrefError
 
 
 
-def egl_device_of_job(env: dict[str, str]) -> str | None:
-    """The EGL device of the GPU a cluster job was given. EGL lists every GPU of the node whatever
-    CUDA_VISIBLE_DEVICES says, so without this every job of a node would render on GPU 0. SLURM_JOB_GPUS holds
-    physical indices (EGL's order); CUDA_VISIBLE_DEVICES is the fallback. An explicit MUJOCO_EGL_DEVICE_ID wins."""
-    if "MUJOCO_EGL_DEVICE_ID" in env:
-        return None
-    for key in ("SLURM_STEP_GPUS", "SLURM_JOB_GPUS", "CUDA_VISIBLE_DEVICES"):
-        first = env.get(key, "").split(",")[0].strip()
-        if first.isdigit():
-            return first
-    return None
-
-
 os.environ.setdefault("MUJOCO_GL", "egl")
 if os.environ["MUJOCO_GL"] == "egl":
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    _device = egl_device_of_job(dict(os.environ))
-    if _device is not None:
-        os.environ["MUJOCO_EGL_DEVICE_ID"] = _device
+
+EGL_CUDA_DEVICE_NV = 0x323A  # EGL_NV_device_cuda: the CUDA device an EGL device is
+EGL_EXTENSIONS = 0x3055
+SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast", "software")
+
+
+def egl_devices() -> list[dict[str, object]]:
+    """EGL's devices in EGL's order (the order MUJOCO_EGL_DEVICE_ID counts in), each with its extensions and,
+    where the driver says, the CUDA device it is. EGL lists every GPU of the machine, in an order of its own:
+    not CUDA's, and blind to CUDA_VISIBLE_DEVICES."""
+    import ctypes
+
+    path = ctypes.util.find_library("EGL")
+    if path is None:
+        return []
+    egl = ctypes.CDLL(path)
+    egl.eglGetProcAddress.restype = ctypes.c_void_p
+    egl.eglGetProcAddress.argtypes = [ctypes.c_char_p]
+
+    def proc(name: str, restype, *argtypes):
+        address = egl.eglGetProcAddress(name.encode())
+        return ctypes.CFUNCTYPE(restype, *argtypes)(address) if address else None
+
+    query_devices = proc("eglQueryDevicesEXT", ctypes.c_uint, ctypes.c_int, ctypes.POINTER(ctypes.c_void_p),
+                         ctypes.POINTER(ctypes.c_int))
+    query_string = proc("eglQueryDeviceStringEXT", ctypes.c_char_p, ctypes.c_void_p, ctypes.c_int)
+    query_attrib = proc("eglQueryDeviceAttribEXT", ctypes.c_uint, ctypes.c_void_p, ctypes.c_int,
+                        ctypes.POINTER(ctypes.c_ssize_t))
+    if query_devices is None:
+        return []
+    handles, count = (ctypes.c_void_p * 16)(), ctypes.c_int()
+    if not query_devices(16, handles, ctypes.byref(count)):
+        return []
+    devices = []
+    for index in range(count.value):
+        extensions = (query_string(handles[index], EGL_EXTENSIONS) or b"").decode() if query_string else ""
+        cuda, value = None, ctypes.c_ssize_t()
+        if "EGL_NV_device_cuda" in extensions and query_attrib is not None:
+            if query_attrib(handles[index], EGL_CUDA_DEVICE_NV, ctypes.byref(value)):
+                cuda = int(value.value)
+        devices.append({"egl_index": index, "extensions": extensions.split(), "cuda_device": cuda})
+    return devices
+
+
+def egl_index_of_cuda_device(cuda_device: int, devices: list[dict[str, object]]) -> int | None:
+    """The EGL device that is CUDA device `cuda_device` (in this process's numbering); None where no device
+    says (no NVIDIA EGL: then dm_control takes the first device that initialises)."""
+    return next((int(d["egl_index"]) for d in devices if d["cuda_device"] == cuda_device), None)
+
+
+def is_software_renderer(renderer: str) -> bool:
+    return any(name in renderer.lower() for name in SOFTWARE_RENDERERS)
+
 
 RENDER_QUALITIES = ("paper", "fast")
 GL_BACKENDS = ("egl", "osmesa", "glfw")
@@ -73,6 +111,10 @@ def check_gl() -> None:
     if device is not None and not device.isdigit():
         raise DrqPrefError(f"MUJOCO_EGL_DEVICE_ID must be a GPU index (0, 1, ...), got {device!r}")
     if backend == "egl":
+        if device is None:  # render on the GPU that device=auto (cuda:0) trains on
+            index = egl_index_of_cuda_device(0, egl_devices())
+            if index is not None:
+                os.environ["MUJOCO_EGL_DEVICE_ID"] = str(index)
         for lib, pkg in (("EGL", "libegl1"), ("OpenGL", "libopengl0")):
             if ctypes.util.find_library(lib) is None:
                 raise DrqPrefError(
@@ -86,7 +128,7 @@ def check_gl() -> None:
 
         ctx = mujoco.GLContext(8, 8)
         ctx.make_current()
-        _gl_strings.update(_read_gl_strings())
+        _gl_strings.update(_read_gl_strings(), egl_device=os.environ.get("MUJOCO_EGL_DEVICE_ID", "first"))
         ctx.free()
     except Exception as exc:  # any GL failure becomes one readable line
         hint = {
@@ -110,6 +152,24 @@ def _read_gl_strings() -> dict[str, str]:
                 for name in ("vendor", "renderer", "version")}
     except Exception as exc:  # an unreadable string must not stop a run that renders
         return {"error": f"{type(exc).__name__}: {exc}"}
+
+
+def check_renderer_fits(device, allow_software: bool) -> None:
+    """A run that trains on a GPU but renders in software is bound by its renderer: refused unless asked for.
+    One that trains on another GPU than the one it renders on is told how to put both on one."""
+    if device.type != "cuda":
+        return
+    renderer = _gl_strings.get("renderer", "")
+    if is_software_renderer(renderer) and not allow_software:
+        raise DrqPrefError(
+            f"training on {device} but rendering in software ({renderer}): the NVIDIA driver's EGL is missing "
+            f"(install libnvidia-egl; in a container add 'graphics' to NVIDIA_DRIVER_CAPABILITIES); "
+            f"allow_software_rendering=true runs anyway")
+    if (device.index or 0) != 0 and _gl_strings.get("egl_device") not in (None, "first"):
+        from drq_pref.machine import warn_once
+
+        warn_once(f"frames render on CUDA device 0 while training runs on {device}; CUDA_VISIBLE_DEVICES="
+                  f"<that GPU> with device=cuda puts both on one GPU")
 
 
 def gl_strings() -> dict[str, str]:
