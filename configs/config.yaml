@@ -116,6 +116,7 @@ channels_last: true
 compile: false          # torch.compile the encoder, actor and critics (first updates take a minute to compile)
 num_threads: null       # torch CPU threads; null keeps torch's default
 deterministic: false    # true: torch's deterministic algorithms, so a resumed run repeats an unbroken one
+metrics_every_updates: null  # read agent update metrics every N updates (null: 1 on a CPU, 32 on a GPU)
 tune_malloc: true       # keep freed memory in glibc's heap (faster CPU updates; see drq_pref/allocator.py)
 run_dir: runs/${task_name}/${method.name}/seed_${seed}   # unless given: hydra.run.dir=D (one run) writes to D, and a
                                                          # sweep (-m) job to its own directory

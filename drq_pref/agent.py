@@ -146,7 +146,7 @@ class DrQV2Agent:
         return np.concatenate(out)
 
     # ------------------------------------------------------------------ learning
-    def update_critic(self, obs, action, reward, discount, next_obs, step: int) -> dict[str, float]:
+    def update_critic(self, obs, action, reward, discount, next_obs, step: int) -> dict[str, torch.Tensor]:
         with torch.no_grad(), self.autocast():
             dist = self.policy(next_obs, step)
             next_action = dist.sample(clip=self.stddev_clip)
@@ -160,9 +160,9 @@ class DrQV2Agent:
         loss.backward()
         self.critic_opt.step()
         self.encoder_opt.step()
-        return {"critic_loss": loss.item(), "critic_q1": q1.mean().item(), "critic_target_q": target_q.mean().item()}
+        return {"critic_loss": loss.detach(), "critic_q1": q1.detach().mean(), "critic_target_q": target_q.mean()}
 
-    def update_actor(self, obs: torch.Tensor, step: int) -> dict[str, float]:
+    def update_actor(self, obs: torch.Tensor, step: int) -> dict[str, torch.Tensor]:
         with self.autocast():
             dist = self.policy(obs, step)
             action = dist.sample(clip=self.stddev_clip)
@@ -173,7 +173,8 @@ class DrQV2Agent:
         loss.backward()
         self.actor_opt.step()
         # actor_q is the batch mean of min(Q1, Q2): the quantity CER's Q_max tracks.
-        return {"actor_loss": loss.item(), "actor_q": -loss.item(), "actor_ent": dist.entropy().sum(-1).mean().item()}
+        loss = loss.detach()
+        return {"actor_loss": loss, "actor_q": -loss, "actor_ent": dist.entropy().detach().sum(-1).mean()}
 
     def to_batch(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
         out = {k: torch.as_tensor(v, device=self.device) for k, v in batch.items()}
@@ -183,6 +184,11 @@ class DrQV2Agent:
 
     def update(self, batch: dict[str, np.ndarray], step: int) -> dict[str, float]:
         """One DrQ-v2 update from a replay batch (the caller decides when: every `update_every_steps`)."""
+        metrics = self.update_on_device(batch, step)
+        return dict(zip(metrics, torch.stack([v.float() for v in metrics.values()]).tolist()))  # one host read
+
+    def update_on_device(self, batch: dict[str, Any], step: int) -> dict[str, torch.Tensor]:
+        """`update`, with its metrics left on the device as 0-dim tensors: nothing waits for the GPU."""
         b = self.to_batch(batch)
         obs = self.encode(self.augment(b["obs"]))
         with torch.no_grad():
@@ -190,7 +196,7 @@ class DrQV2Agent:
         metrics = self.update_critic(obs, b["action"], b["reward"], b["discount"], next_obs, step)
         metrics.update(self.update_actor(obs.detach(), step))
         self.soft_update_target()
-        metrics["batch_reward"] = b["reward"].mean().item()
+        metrics["batch_reward"] = b["reward"].mean()
         return metrics
 
     @torch.no_grad()

@@ -48,6 +48,14 @@ def both(*checks: Check) -> Check:
     return check
 
 
+def or_null(part: Check) -> Check:
+    """null (the setting's automatic choice) or what `part` accepts."""
+    def check(key: str, value: Any) -> None:
+        if value is not None:
+            part(key, value)
+    return check
+
+
 def value_check(function: Callable[[Any], Any]) -> Check:
     """A module's own check of a name (a task, a device, a sampler): it raises its own one line."""
     return lambda key, value: function(value)
@@ -151,16 +159,17 @@ CHECKS: dict[str, Check] = {
                      "reward.aug_ratio", "guard.reward_patience"), positive_int),
     **dict.fromkeys(("num_seed_frames", "num_eval_episodes", "num_expl_steps", "reward.image_shift",
                      "feedback.first_session.updates", "guard.max_rollbacks"), non_negative_int),
-    **dict.fromkeys(("allow_software_rendering", "channels_last", "compile", "deterministic", "tune_malloc", "resume", "use_tb", "save_video",
-                     "progress_bar", "reward.learned", "cer.enabled", "reward.semi_supervised.enabled",
-                     "teacher.human.serve", "feedback.first_session.reset_critic"), switch),
+    **dict.fromkeys(("allow_software_rendering", "channels_last", "compile", "deterministic", "tune_malloc",
+                     "resume", "use_tb", "save_video", "progress_bar", "reward.learned", "cer.enabled",
+                     "reward.semi_supervised.enabled", "teacher.human.serve", "feedback.first_session.reset_critic"),
+                    switch),
     **dict.fromkeys(("lr", "critic_target_tau", "stddev_clip", "guard.q_margin", "teacher.human.fps",
                      "teacher.human.poll_seconds"), positive_number),
     "image_size": both(positive_int, _image_size), "discount": both(positive_number, _discount), "seed": _seed,
     "replay_mixing.recent_ratio": _unit_interval, "reward.stop_accuracy": _stop_accuracy, "sampler.alpha": _alpha,
     "sampler.pool_scale": _pool_scale, "sampler.query_buffer_episodes": _query_buffer, "cer.delta": _cer_delta,
     "teacher.name": _teacher, "teacher.human.port": _port, "teacher.human.clip_size": _clip_size,
-    "teacher.human.criteria": _criteria,
+    "teacher.human.criteria": _criteria, "metrics_every_updates": or_null(positive_int),
 }
 _LAZY = ("precision", "device", "task_name", "render_quality", "stddev_schedule", "on_divergence", "cer.rho",
          "cer.scope", "cer.order", "replay_mixing.until", "reward.optimizer_step", "sampler.name",

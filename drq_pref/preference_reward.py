@@ -56,6 +56,7 @@ class PreferenceReward(RewardSource):
         feedback = self.feedback
         if not feedback.due(loop.frame):
             return False
+        loop.read_metrics()  # CER's Q_max has seen every update so far
         if feedback.teacher.waits_for_people and loop.frame != loop.last_checkpoint_frame:
             loop.save_checkpoint()  # people may take a while, and a stop while they label resumes from here
         row = feedback.session(loop.frame, loop.step, loop.mean_recent_return(), loop.last_episode_length or 1)
@@ -72,6 +73,7 @@ class PreferenceReward(RewardSource):
         if not self.first_session.updates:
             return False
         loop.run_updates(self.first_session.updates)
+        loop.read_metrics()
         feedback.forget_q()  # Q_max counts from here, as after a reset
         return True
 

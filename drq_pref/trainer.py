@@ -26,6 +26,7 @@ from drq_pref.preemption import LabellingStopped, RunStopped, StopRequests
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, EpisodeStats, TensorBoard, progress_bar
 from drq_pref.run_state import RandomState, RunState, StatePart
 from drq_pref.timing import TIMING_FIELDS, PhaseTimer
+from drq_pref.update_metrics import PendingMetrics
 
 def use_deterministic_algorithms() -> None:
     """`deterministic=true`: the same seed gives the same run, bit for bit (on one machine, one thread count)."""
@@ -59,6 +60,7 @@ class Trainer:
         self.replay = build_replay(cfg, self.train_env)
         self.agent = build_agent(cfg, self.train_env, self.device)
         self.timer = PhaseTimer()
+        self.pending = PendingMetrics(cfg.metrics_every_updates or (32 if self.device.type == "cuda" else 1))
         self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.run_dir)
         self.guard = DivergenceGuard(cfg.guard.q_margin * self.source.reward_bound(self.train_env) / (1 - cfg.discount),
                                      cfg.guard.min_reward_acc, cfg.guard.reward_patience)
@@ -146,6 +148,7 @@ class Trainer:
 
     # ------------------------------------------------------------------ checkpoints
     def save_checkpoint(self) -> None:
+        self.read_metrics()  # a checkpoint holds what every update so far measured
         with self.timer.phase("checkpoint"):
             self.run_state.save(self.frame, {"step": self.step, "episode": self.episode})
 
@@ -195,11 +198,19 @@ class Trainer:
     def run_updates(self, count: int) -> None:
         with self.timer.phase("update"):
             for _ in range(count):
-                metrics = self.agent.update(self.source.sample_batch(self.cfg.batch_size, self.frame), self.step)
-                self.guard.check_update(metrics, self.frame)
+                metrics = self.agent.update_on_device(self.source.sample_batch(self.cfg.batch_size, self.frame),
+                                                      self.step)
                 self.updates += 1
-                self.source.after_update(metrics)
-                self.stats.add_metrics(metrics)
+                if self.pending.add(metrics, self.frame):
+                    self.read_metrics()
+
+    def read_metrics(self) -> None:
+        """What the pending updates measured, each seen by the guard, the reward source and the episode's
+        means in the order they ran."""
+        for frame, metrics in self.pending.read():
+            self.guard.check_update(metrics, frame)
+            self.source.after_update(metrics)
+            self.stats.add_metrics(metrics)
 
     def mean_recent_return(self) -> float:
         return float(np.mean(self.recent_returns)) if self.recent_returns else 0.0
@@ -236,6 +247,7 @@ class Trainer:
         return time_step
 
     def _end_episode(self, time_step: TimeStep) -> None:
+        self.read_metrics()
         self.episode += 1
         stats = self.stats
         self.recent_returns.append(stats.episode_return)

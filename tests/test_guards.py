@@ -39,13 +39,18 @@ def test_reward_guard_needs_poor_sessions_in_a_row():
 
 
 def test_divergence_stops_the_run_in_one_line_and_logs_it(tmp_path, train_cmd):
-    run_dir = tmp_path / "run"
-    out = run(train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "guard.q_margin=1e-6")
-    one_line_error(out, r"training diverged at frame 10\d\d: mean Q .* is past the reward bound .*; stopped "
-                        r"\(on_divergence=stop\); the last checkpoint \(frame 1000\) is kept")
-    log = rows(run_dir / "divergence.csv")
-    assert len(log) == 1 and log[0]["action"] == "stop" and int(log[0]["frame"]) >= 1000
-    assert json.loads((run_dir / "checkpoint" / "meta.json").read_text())["frame"] == 1000
+    frames = []
+    for every in (1, 5):  # metrics read after each update, or five at a time as on a GPU: the same frame
+        run_dir = tmp_path / f"run_{every}"
+        out = run(train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "guard.q_margin=1e-6",
+                  f"metrics_every_updates={every}")
+        one_line_error(out, r"training diverged at frame 10\d\d: mean Q .* is past the reward bound .*; stopped "
+                            r"\(on_divergence=stop\); the last checkpoint \(frame 1000\) is kept")
+        log = rows(run_dir / "divergence.csv")
+        assert len(log) == 1 and log[0]["action"] == "stop" and int(log[0]["frame"]) >= 1000
+        assert json.loads((run_dir / "checkpoint" / "meta.json").read_text())["frame"] == 1000
+        frames.append(log[0]["frame"])
+    assert frames[0] == frames[1]
 
 
 def test_rollback_retries_from_the_checkpoint_then_gives_up(tmp_path, train_cmd):

@@ -113,6 +113,26 @@ def test_a_log_resumed_with_new_columns_keeps_its_header(tmp_path):
     assert rows == [["frame", "reward_acc"], ["1000", "0.9"], ["2000", "0.95"]]
 
 
+
+def test_metrics_read_every_few_updates_change_nothing(tmp_path, unbroken):
+    """Update metrics read in batches of 7 (as on a GPU) instead of after each update: the guard, CER's Q_max
+    (feedback.csv's q_max and its resets) and the episode means (train.csv) see the same values in the same order,
+    so the logs and weights equal the unbroken run's, through a stop and resume as well."""
+    expected_logs, expected_weights = unbroken
+    run_dir = tmp_path / "batched"
+    trainer = StopAt(config(run_dir, "metrics_every_updates=7"))
+    trainer.stop_frame = 1480
+    with pytest.raises(RunStopped):
+        trainer.train()
+    trainer = Trainer(config(run_dir, "resume=true", "metrics_every_updates=7"))
+    assert trainer.pending.every == 7
+    trainer.train()
+    got = clockless_logs(run_dir)
+    for name, expected in expected_logs.items():
+        assert got[name] == expected, name
+    final = weights(trainer)
+    assert all(torch.equal(final[k], expected_weights[k]) for k in expected_weights)
+
 def test_run_state_loads_parts_by_their_old_names_and_defaults(tmp_path):
     """A checkpoint written before a part was renamed or added still loads; one missing a required part fails
     in one line."""
