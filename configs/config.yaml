@@ -21,6 +21,7 @@ num_eval_episodes: 10
 checkpoint_every_frames: 50000
 # replay
 replay_buffer_size: 1000000
+replay_device: auto      # auto: mirror the columns a batch reads on a GPU when they fit in half its free memory | host | device
 discount: 0.99
 # agent (DrQ-v2, paper Table 8)
 lr: 1e-4

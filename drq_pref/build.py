@@ -9,6 +9,7 @@ from drq_pref.agent import DrQV2Agent
 from drq_pref.envs import PixelEnv, make_env
 from drq_pref.errors import DrqPrefError
 from drq_pref.replay import ReplayBuffer
+from drq_pref.replay_device import DeviceReplay, fits_on_device
 from drq_pref.replay_mixing import HybridReplay
 from drq_pref.reward_source import RewardSource
 from drq_pref.timing import PhaseTimer
@@ -19,9 +20,14 @@ def build_env(cfg: Any) -> PixelEnv:
                     image_size=cfg.image_size, render_quality=cfg.render_quality)
 
 
-def build_replay(cfg: Any, env: PixelEnv) -> ReplayBuffer:
-    return ReplayBuffer(cfg.replay_buffer_size, env.observation_spec().shape, env.action_spec().shape,
-                        cfg.frame_stack, cfg.nstep, cfg.discount, seed=cfg.seed)
+def build_replay(cfg: Any, env: PixelEnv, device: Any = None) -> ReplayBuffer:
+    """The host buffer; mirrored on the training device when `replay_device` says so (auto: a GPU with room)."""
+    replay = ReplayBuffer(cfg.replay_buffer_size, env.observation_spec().shape, env.action_spec().shape,
+                          cfg.frame_stack, cfg.nstep, cfg.discount, seed=cfg.seed)
+    if device is not None and (cfg.replay_device == "device" or cfg.replay_device == "auto" and fits_on_device(
+            DeviceReplay.columns_nbytes(replay), device)):
+        replay.store_on(device)
+    return replay
 
 
 def build_agent(cfg: Any, env: PixelEnv, device: Any) -> DrQV2Agent:

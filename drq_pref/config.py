@@ -137,6 +137,7 @@ def _names() -> dict[str, Check]:
     from drq_pref.envs.rendering import check_render_quality
     from drq_pref.guards import POLICIES
     from drq_pref.networks import parse_schedule
+    from drq_pref.replay_device import STORAGE
     from drq_pref.replay_mixing import UNTIL
     from drq_pref.reward_learning import check_optimizer_step
     from drq_pref.samplers import get_sampler
@@ -147,7 +148,7 @@ def _names() -> dict[str, Check]:
         "on_divergence": one_of(*POLICIES), "cer.rho": value_check(check_rho), "cer.scope": one_of(*CER.SCOPES),
         "cer.order": one_of(*CER.ORDERS), "replay_mixing.until": one_of(*UNTIL),
         "reward.optimizer_step": value_check(check_optimizer_step), "sampler.name": value_check(get_sampler),
-        "teacher.human.render_quality": value_check(check_render_quality),
+        "teacher.human.render_quality": value_check(check_render_quality), "replay_device": one_of(*STORAGE),
     }
 
 
@@ -173,7 +174,7 @@ CHECKS: dict[str, Check] = {
 }
 _LAZY = ("precision", "device", "task_name", "render_quality", "stddev_schedule", "on_divergence", "cer.rho",
          "cer.scope", "cer.order", "replay_mixing.until", "reward.optimizer_step", "sampler.name",
-         "teacher.human.render_quality")
+         "teacher.human.render_quality", "replay_device")
 
 
 def check(key: str, value: Any) -> None:

@@ -53,6 +53,15 @@ class ReplayBuffer:
         self.physics: np.ndarray | None = None
         self.scenes: dict[int, np.ndarray] = {}  # episode start -> the model fields its reset set
         self.rng = np.random.default_rng(seed)
+        self.mirror: Any = None  # a DeviceReplay when batches are gathered on the training device
+        self.rewards_version = 0  # counts relabels, so a mirror knows when to copy the reward column again
+        self.loads = 0  # counts restores, so a mirror copies everything again
+
+    def store_on(self, device: Any) -> None:
+        """Mirror the columns a batch reads on `device`: batches then come back as tensors there."""
+        from drq_pref.replay_device import DeviceReplay
+
+        self.mirror = DeviceReplay(self, device)
 
     # ------------------------------------------------------------------ writing
     def add(self, time_step: TimeStep) -> None:
@@ -173,8 +182,12 @@ class ReplayBuffer:
             "next_obs": self.observations(index + self.nstep),
         }
 
-    def sample(self, batch_size: int) -> dict[str, np.ndarray]:
-        return self.transitions(self.sample_indices(batch_size))
+    def batch(self, index: np.ndarray) -> dict[str, Any]:
+        """The transitions an update trains on: numpy arrays, or tensors on the mirror's device."""
+        return self.transitions(index) if self.mirror is None else self.mirror.transitions(index)
+
+    def sample(self, batch_size: int) -> dict[str, Any]:
+        return self.batch(self.sample_indices(batch_size))
 
     def prune_episode_starts(self) -> None:
         """Forget starts of evicted episodes (keeps the list as long as the buffer holds episodes)."""
@@ -220,6 +233,7 @@ class ReplayBuffer:
         index = np.asarray(index, np.int64)
         self._check_held(index + 1)
         self.rewards[(index + 1) % self.capacity] = values
+        self.rewards_version += 1
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -264,3 +278,4 @@ class ReplayBuffer:
             self._last[index % self.capacity] = np.append(self.step_in_episode[(index[1:]) % self.capacity] == 0, True)
         self.episode_starts = [int(i) for i in index[self.step_in_episode[index % self.capacity] == 0]]
         self.rng.bit_generator.state = state["rng"]
+        self.loads += 1

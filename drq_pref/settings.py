@@ -162,6 +162,7 @@ class Settings:
     compile: bool = MISSING
     num_threads: Optional[int] = MISSING
     deterministic: bool = MISSING
+    replay_device: str = MISSING
     metrics_every_updates: Optional[int] = MISSING
     tune_malloc: bool = MISSING
     run_dir: str = MISSING

@@ -57,7 +57,7 @@ class Trainer:
         # cuDNN picks the fastest convolution for the batch's shape once; the pick may differ between runs
         torch.backends.cudnn.benchmark = self.device.type == "cuda" and not cfg.deterministic
         RandomState.seed(cfg.seed)
-        self.replay = build_replay(cfg, self.train_env)
+        self.replay = build_replay(cfg, self.train_env, self.device)
         self.agent = build_agent(cfg, self.train_env, self.device)
         self.timer = PhaseTimer()
         self.pending = PendingMetrics(cfg.metrics_every_updates or (32 if self.device.type == "cuda" else 1))
@@ -94,7 +94,7 @@ class Trainer:
             "device_name": torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else cpu_name(),
             "precision": self.agent.precision, **machine_info(self.device), "host": socket.gethostname(),
             "torch_threads": torch.get_num_threads(),
-            "malloc_tuned": self.malloc_tuned, "parameters": self.agent.param_counts()})
+            "replay_on_device": self.replay.mirror is not None, "malloc_tuned": self.malloc_tuned, "parameters": self.agent.param_counts()})
 
     def _truncate_logs(self) -> None:
         """Drop the rows a resumed (or rolled back) run will write again."""

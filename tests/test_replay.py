@@ -178,3 +178,40 @@ def test_stacks_never_reach_overwritten_rows():
     assert buffer.oldest == 10
     assert newest_values(buffer.observations(np.array(10))) == [10, 10, 10]  # padded with the oldest held
     assert newest_values(buffer.observations(np.array(11))) == [10, 10, 11]
+
+
+def test_device_storage_draws_exactly_the_host_buffers_batches():
+    """The device mirror (here on CPU tensors, the code a GPU runs) gives the host buffer's batches bit for bit for
+    the same seed: through FIFO wrap-around, n-step sums with terminal discounts, relabelled rewards, and a restore."""
+    import torch
+
+    host, mirrored = make(capacity=40, nstep=3), make(capacity=40, nstep=3)
+    mirrored.store_on(torch.device("cpu"))
+
+    def same_batches(n: int = 4) -> None:
+        for _ in range(n):
+            expected, got = host.sample(16), mirrored.sample(16)
+            assert all(isinstance(v, torch.Tensor) for v in got.values())
+            for key, value in expected.items():
+                np.testing.assert_array_equal(value, got[key].numpy(), err_msg=key)
+
+    for lengths in ([9, 12], [7], [15, 11], [13]):  # 67 steps into 40 rows: the buffer wraps
+        fill_from = host.total
+        for buffer in (host, mirrored):
+            t = fill_from
+            for length in lengths:
+                for i in range(length):
+                    buffer.add(step(t, first=i == 0, last=i == length - 1))
+                    t += 1
+        same_batches()
+    index = np.arange(host.oldest + 2, host.total - 2)
+    for buffer in (host, mirrored):
+        buffer.set_rewards(index, np.linspace(-1, 1, len(index), dtype=np.float32))  # a relabel
+    same_batches()
+    restored = make(capacity=40, nstep=3)
+    restored.store_on(torch.device("cpu"))
+    state, arrays = host.state_dict()
+    restored.load_state_dict(state, arrays)
+    i = host.sample_indices(16)
+    for key, value in host.transitions(i).items():
+        np.testing.assert_array_equal(value, restored.batch(i)[key].numpy(), err_msg=key)

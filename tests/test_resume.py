@@ -133,6 +133,25 @@ def test_metrics_read_every_few_updates_change_nothing(tmp_path, unbroken):
     final = weights(trainer)
     assert all(torch.equal(final[k], expected_weights[k]) for k in expected_weights)
 
+
+def test_replay_on_the_device_trains_the_same_run(tmp_path, unbroken):
+    """replay_device=device (the GPU path; here its tensors live on the CPU): batches gathered from the mirror,
+    relabelled rewards copied to it, a resume refilling it: the same logs and weights as the host buffer's run."""
+    expected_logs, expected_weights = unbroken
+    run_dir = tmp_path / "mirrored"
+    trainer = StopAt(config(run_dir, "replay_device=device"))
+    trainer.stop_frame = 2000
+    with pytest.raises(RunStopped):
+        trainer.train()
+    trainer = Trainer(config(run_dir, "resume=true", "replay_device=device"))
+    assert trainer.replay.mirror is not None
+    trainer.train()
+    got = clockless_logs(run_dir)
+    for name, expected in expected_logs.items():
+        assert got[name] == expected, name
+    final = weights(trainer)
+    assert all(torch.equal(final[k], expected_weights[k]) for k in expected_weights)
+
 def test_run_state_loads_parts_by_their_old_names_and_defaults(tmp_path):
     """A checkpoint written before a part was renamed or added still loads; one missing a required part fails
     in one line."""
