@@ -201,9 +201,9 @@ class DrQV2Agent:
 
     @torch.no_grad()
     def soft_update_target(self) -> None:
-        tau = self.critic_target_tau
-        for param, target in zip(self.critic.parameters(), self.critic_target.parameters()):
-            target.data.lerp_(param.data, tau)
+        # one fused kernel launch per group of tensors instead of one per tensor (torch's optimisers do the same)
+        torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()),
+                             self.critic_target_tau)
 
     def reset_critic(self) -> None:
         """The official code's critic reset: a freshly initialised critic, its target a copy of it, a new Adam.

@@ -63,20 +63,27 @@ def candidate_pool(ctx: SamplerContext, size: int) -> np.ndarray:
 @torch.no_grad()
 def policy_loglik(agent: DrQV2Agent, buffer: ReplayBuffer, starts: np.ndarray, length: int, step: int,
                   chunk: int = 512) -> np.ndarray:
-    """Mean log π(a_t|s_t) over action dims and time of each segment, under the current scheduled std."""
-    obs, actions = buffer.window(starts, length, "obs", "action")
-    obs = obs.reshape(-1, *obs.shape[2:])
-    actions = np.clip(actions.reshape(-1, actions.shape[-1]), -1 + 1e-6, 1 - 1e-6)
+    """Mean log π(a_t|s_t) over action dims and time of each segment, under the current scheduled std. The
+    segments are read from the buffer a few at a time (about `chunk` observations), so a pool of 2·L·K long
+    segments never sits in memory at once."""
     was_training = agent.training
     agent.train(False)
-    out = np.empty(len(obs), np.float64)
-    for lo in range(0, len(obs), chunk):
-        with agent.autocast():
-            dist = agent.policy(agent.encode(torch.as_tensor(obs[lo:lo + chunk], device=agent.device)), step)
-        a = torch.as_tensor(actions[lo:lo + chunk], device=agent.device)
-        out[lo:lo + chunk] = dist.log_prob(a).mean(-1).double().cpu().numpy()
+    per_read = max(1, chunk // length)
+    out = np.empty(len(starts), np.float64)
+    for first in range(0, len(starts), per_read):
+        obs, actions = buffer.window(starts[first:first + per_read], length, "obs", "action")
+        n = len(obs)
+        obs = obs.reshape(-1, *obs.shape[2:])
+        actions = np.clip(actions.reshape(-1, actions.shape[-1]), -1 + 1e-6, 1 - 1e-6)
+        loglik = np.empty(len(obs), np.float64)
+        for lo in range(0, len(obs), chunk):
+            with agent.autocast():
+                dist = agent.policy(agent.encode(torch.as_tensor(obs[lo:lo + chunk], device=agent.device)), step)
+            a = torch.as_tensor(actions[lo:lo + chunk], device=agent.device)
+            loglik[lo:lo + chunk] = dist.log_prob(a).mean(-1).double().cpu().numpy()
+        out[first:first + n] = loglik.reshape(n, length).mean(1)
     agent.train(was_training)
-    return out.reshape(len(starts), length).mean(1)
+    return out
 
 
 def uniform(ctx: SamplerContext, num_queries: int) -> Query:

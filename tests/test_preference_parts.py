@@ -93,6 +93,15 @@ def test_pls_favours_likely_segments(filled):
     assert np.mean(chosen_ll) > np.mean(pool_ll)
 
 
+
+def test_policy_loglik_reads_its_segments_in_bounded_pieces(filled):
+    """A few segments per read (here 2 × 8 observations) gives the likelihoods of one read of all of them."""
+    agent = small_agent()
+    starts = np.array([0, 3, 20, 61, 70, 125, 150])
+    whole = policy_loglik(agent, filled, starts, 8, 10**6, chunk=4096)
+    np.testing.assert_allclose(policy_loglik(agent, filled, starts, 8, 10**6, chunk=16), whole, rtol=1e-6)
+    assert whole.shape == (7,) and np.all(np.isfinite(whole))
+
 def test_relabel_equals_a_direct_forward_pass(filled):
     ensemble = small_ensemble()
     count = relabel(ensemble, filled, chunk=50)
