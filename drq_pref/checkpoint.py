@@ -2,6 +2,11 @@
 
 Small state goes through torch.save; large arrays (replay frames) as .npy files beside it, so loading
 them is a plain read. A write goes to `checkpoint.tmp/` and is swapped in by renames.
+
+A checkpoint is data: run directories travel between people and nodes, and sweeps resume by themselves, so
+loading never unpickles an arbitrary object. `state.pt` is read with torch's weights-only unpickler, allowed
+tensors, plain Python values and numeric numpy arrays and scalars (RNG states) and nothing else; `.npy` files
+are read without pickle.
 """
 from __future__ import annotations
 
@@ -61,14 +66,45 @@ def find(run_dir: Path) -> Path | None:
     return None
 
 
+def _numpy_globals() -> list[Any]:
+    """What pickled numeric numpy arrays and scalars need: their constructors and dtypes, never object dtype."""
+    try:
+        from numpy._core import multiarray
+    except ImportError:  # numpy 1.x
+        from numpy.core import multiarray
+    kinds = ("Bool", "Int8", "Int16", "Int32", "Int64", "UInt8", "UInt16", "UInt32", "UInt64", "Float16",
+             "Float32", "Float64")
+    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype,
+            *(getattr(np.dtypes, f"{kind}DType") for kind in kinds)]
+
+
+def load_data(path: Path) -> Any:
+    """torch.load of a file this project wrote, as data only: a file holding any other object is refused in one
+    line, and nothing in it runs."""
+    import pickle
+
+    try:
+        with torch.serialization.safe_globals(_numpy_globals()):
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        import re
+
+        found = re.search(r"GLOBAL (\S+)|got <class '([^']+)'>", str(exc))
+        what = next((g for g in found.groups() if g), "an object") if found else "an object"
+        raise DrqPrefError(f"{path} holds {what}, which is not data (tensors, arrays, numbers, strings): refused "
+                           f"unread, nothing in it was run") from None
+
+
 def load(run_dir: Path) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, Any]]:
     path = find(run_dir)
     if path is None:
         raise DrqPrefError(f"no checkpoint to resume from in {run_dir} (expected {run_dir / NAME}/meta.json)")
     try:
         meta = json.loads((path / "meta.json").read_text())
-        state = torch.load(path / "state.pt", map_location="cpu", weights_only=False)
-        arrays = {p.stem: np.load(p) for p in sorted(path.glob("*.npy"))}
+        state = load_data(path / "state.pt")
+        arrays = {p.stem: np.load(p, allow_pickle=False) for p in sorted(path.glob("*.npy"))}
+    except DrqPrefError:
+        raise
     except Exception as exc:
         raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); it may be corrupted") from None
     return state, arrays, meta

@@ -38,6 +38,7 @@ import torch
 from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
 from drq_pref.agent import resolve_device
 from drq_pref.allocator import keep_freed_memory
+from drq_pref.checkpoint import load_data
 from drq_pref.preferences import PreferenceStore
 from drq_pref.reward import RewardEnsemble, bradley_terry
 from drq_pref.reward_learning import train_reward
@@ -172,7 +173,7 @@ def main() -> None:
     same = {k: str(v) for k, v in vars(args).items() if k not in ("checkpoint", "out", "epochs", "eval_every", "threads")}
     curve, done_epochs, train_s = [], 0, 0.0
     if args.checkpoint and args.checkpoint.exists():
-        state = torch.load(args.checkpoint, weights_only=False)
+        state = load_data(args.checkpoint)  # data only, as a run's checkpoint
         saved = state["args"]  # flags added since the checkpoint was made count as off
         if saved != {k: v for k, v in same.items() if k in saved or v not in ("None", "False")}:
             raise SystemExit(f"{args.checkpoint} was made with other arguments: {state['args']}")

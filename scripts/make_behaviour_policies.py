@@ -21,6 +21,7 @@ from dm_control import suite
 
 from drq_pref import DrQV2Agent
 from drq_pref.allocator import keep_freed_memory
+from drq_pref.checkpoint import load_data
 
 
 def state_features(physics_state: np.ndarray) -> np.ndarray:
@@ -31,7 +32,7 @@ def state_features(physics_state: np.ndarray) -> np.ndarray:
 
 def load_policies(path: Path) -> dict[int, DrQV2Agent]:
     """The saved snapshots as agents that act on `state_features`, keyed by training step."""
-    saved = torch.load(path, weights_only=False)
+    saved = load_data(path)  # data only: a file from elsewhere cannot run code here
     agents = {}
     for step, actor in saved["actors"].items():
         agent = DrQV2Agent((saved["state_dim"],), (saved["action_dim"],), "cpu", **saved["agent_kwargs"])

@@ -177,6 +177,27 @@ def test_damaged_checkpoint_is_one_line_and_left_alone(finished, tmp_path, train
     assert snapshot(run_dir) == before
 
 
+
+def test_a_crafted_checkpoint_runs_nothing(finished, tmp_path, train_cmd):
+    """A state.pt holding an object whose unpickling would run a shell command: refused in one line, exit 2,
+    the command never runs, the run directory is left as it was."""
+    import torch
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished, run_dir)
+    marker = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    state = torch.load(run_dir / "checkpoint" / "state.pt", weights_only=False)  # the test's own file
+    torch.save({**state, "counters": Payload()}, run_dir / "checkpoint" / "state.pt")
+    before = snapshot(run_dir)
+    out = run(train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "resume=true")
+    one_line_error(out, r"state.pt holds posix.system, which is not data .*refused unread, nothing in it was run")
+    assert not marker.exists() and snapshot(run_dir) == before
+
 def test_full_disk_keeps_the_last_checkpoint(finished, tmp_path, train_cmd):
     """The disk fills up while the next checkpoint is written: one line, the previous checkpoint intact."""
     run_dir = tmp_path / "run"
