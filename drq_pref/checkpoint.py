@@ -74,7 +74,7 @@ def _numpy_globals() -> list[Any]:
         from numpy.core import multiarray
     kinds = ("Bool", "Int8", "Int16", "Int32", "Int64", "UInt8", "UInt16", "UInt32", "UInt64", "Float16",
              "Float32", "Float64")
-    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype,
+    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, bytes,  # bytes: how b"" pickles
             *(getattr(np.dtypes, f"{kind}DType") for kind in kinds)]
 
 

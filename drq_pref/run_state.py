@@ -101,6 +101,38 @@ def prepare_run_dir(run_dir: Path, resume: bool) -> None:
         raise DrqPrefError(f"cannot write to run_dir {run_dir}: {exc.strerror or exc}") from None
 
 
+class RunLock:
+    """One trainer per run directory: an exclusive lock on `run.lock`, held for the run's life, so that two
+    trainers (`resume=true` twice, a requeued sweep job beside a live one) can never interleave their rows or
+    checkpoints. The file names the holder; the kernel drops the lock when its process ends, however it ends."""
+
+    NAME = "run.lock"
+
+    def __init__(self, run_dir: Path):
+        import fcntl
+        import os
+        import socket
+        import time
+
+        self.file = open(run_dir / self.NAME, "a+")
+        try:
+            fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.file.seek(0)
+            holder = self.file.read().strip() or "another process"
+            self.file.close()
+            raise DrqPrefError(f"{run_dir} is in use by {holder}: one trainer per run directory (wait for it to end, "
+                               f"or choose another run_dir)") from None
+        self.file.seek(0)
+        self.file.truncate()
+        self.file.write(f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        self.file.flush()
+
+    def release(self) -> None:
+        if not self.file.closed:
+            self.file.close()  # closing the descriptor releases the lock
+
+
 def versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -137,6 +169,12 @@ class RunState:
 
     def prepare(self, resume: bool) -> None:
         prepare_run_dir(self.run_dir, resume)
+        self.lock = RunLock(self.run_dir)
+
+    def release(self) -> None:
+        lock = getattr(self, "lock", None)
+        if lock is not None:
+            lock.release()
 
     def register(self, name: str, part: Part, *, default: Any = REQUIRED, arrays: bool = False,
                  was: str | None = None) -> None:

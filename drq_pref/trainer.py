@@ -326,3 +326,4 @@ class Trainer:
         self.eval_log.close()
         self.tb.close()
         self.source.close()
+        self.run_state.release()

@@ -109,3 +109,24 @@ def test_corrupted_checkpoint_and_existing_run_are_left_alone(finished_run, trai
     one_line_error(run(train_cmd, *TINY, "num_train_frames=3000", f"run_dir={run_dir}", "resume=true"),
                    r"checkpoint .* is unreadable")
     assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == snapshot
+
+
+def test_a_second_trainer_on_a_live_run_is_refused(tmp_path, train_cmd):
+    """`resume=true` while the run's own trainer is still going: one line naming the holder, exit 2; the live run
+    finishes with every row of its own."""
+    import subprocess
+    import time
+
+    run_dir = tmp_path / "run"
+    live = subprocess.Popen([*train_cmd, *TINY, "num_train_frames=3000", f"run_dir={run_dir}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while not (run_dir / "checkpoint" / "meta.json").exists():  # the first checkpoint: a resume would start
+        assert live.poll() is None and time.time() < deadline, live.communicate()[1][-2000:]
+        time.sleep(0.2)
+    second = run(train_cmd, *TINY, "num_train_frames=3000", f"run_dir={run_dir}", "resume=true")
+    one_line_error(second, rf"{run_dir} is in use by pid {live.pid} on .*: one trainer per run directory")
+    _, err = live.communicate(timeout=600)
+    assert live.returncode == 0, err[-2000:]
+    assert [int(r["frame"]) for r in rows(run_dir / "eval.csv")] == [0, 1000, 2000, 3000]
+    assert json.loads((run_dir / "run_info.json").read_text())["resumes"] == 0
