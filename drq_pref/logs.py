@@ -20,6 +20,18 @@ def read_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def _drop_torn_line(path: Path) -> None:
+    """A row cut short (a full disk, a kill mid-write) is dropped, so the next row starts on a line of its own."""
+    data = path.read_bytes()
+    if data.endswith(b"\n"):
+        return
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data[:data.rfind(b"\n") + 1])
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
 class CSVLog:
     """Append-only CSV with a fixed header; `truncate_after(frame)` drops rows a resumed run will redo.
 
@@ -31,8 +43,9 @@ class CSVLog:
         self.fields = list(fields)
         self.declared = frozenset(self.fields)
         new = not path.exists() or path.stat().st_size == 0
-        if not new:  # a run resumed by a newer version keeps its file's columns: rows stay under their header
-            with open(path, newline="") as f:
+        if not new:
+            _drop_torn_line(path)
+            with open(path, newline="") as f:  # a run resumed by a newer version keeps its file's columns
                 self.fields = next(csv.reader(f), None) or self.fields
         self._file = open(path, "a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
@@ -46,6 +59,12 @@ class CSVLog:
             raise KeyError(f"{self.path.name}: columns {sorted(undeclared)} are not among its declared fields")
         self._writer.writerow({k: ("" if row.get(k) is None else row[k]) for k in self.fields})
         self._file.flush()
+
+    def sync(self) -> None:
+        """On disk, not only in the kernel's cache: called before a checkpoint that counts these rows is written,
+        so that after a power cut no checkpoint is ahead of its logs."""
+        self._file.flush()
+        os.fsync(self._file.fileno())
 
     def truncate_after(self, frame: int) -> None:
         """Rewritten beside and renamed over: a kill half-way leaves the whole old log, never half of it."""

@@ -91,8 +91,9 @@ class PreferenceReward(RewardSource):
     def start(self, should_stop: Callable[[], bool]) -> None:
         self.feedback.teacher.should_stop = should_stop
 
-    def open_logs(self, run_dir: Path) -> None:
+    def open_logs(self, run_dir: Path) -> list[CSVLog]:
         self.log = CSVLog(run_dir / "feedback.csv", FEEDBACK_FIELDS)
+        return [self.log]
 
     def truncate_logs(self, frame: int) -> None:
         self.log.truncate_after(frame - 1)

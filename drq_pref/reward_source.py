@@ -75,8 +75,9 @@ class RewardSource:
     def start(self, should_stop: Callable[[], bool]) -> None:
         """The run begins; `should_stop` says whether a stop signal has come (a source that waits may ask)."""
 
-    def open_logs(self, run_dir: Path) -> None:
-        pass
+    def open_logs(self, run_dir: Path) -> list[Any]:
+        """Open the source's own logs in `run_dir`; returns them, so the loop syncs them with its own."""
+        return []
 
     def truncate_logs(self, frame: int) -> None:
         """Drop the rows of frame `frame` and later, which a resumed run writes again."""

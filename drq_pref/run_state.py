@@ -82,7 +82,8 @@ class RandomState:
 def prepare_run_dir(run_dir: Path, resume: bool) -> None:
     """Refuse to write into someone else's run; refuse to resume what has no checkpoint."""
     holds_run = run_dir.exists() and any(
-        (run_dir / name).exists() for name in ("train.csv", "eval.csv", "checkpoint", "checkpoint.old", "run_info.json")
+        (run_dir / name).exists()
+        for name in ("train.csv", "eval.csv", "checkpoint", "checkpoint.old", "run_info.json", "labels")
     )
     if resume:
         if checkpoint.find(run_dir) is None:
@@ -220,9 +221,19 @@ class RunState:
 
     def write_info(self, info: dict[str, Any]) -> None:
         """run_info.json: the resolved config, versions and machine; `resumes` counts the restarts."""
+        import os
+
         path = self.run_dir / "run_info.json"
-        resumes = json.loads(path.read_text()).get("resumes", 0) + 1 if path.exists() else 0
-        path.write_text(json.dumps({**info, "versions": versions(), "resumes": resumes}, indent=2) + "\n")
+        try:
+            resumes = json.loads(path.read_text()).get("resumes", 0) + 1 if path.exists() else 0
+        except (ValueError, AttributeError):  # emptied by a crash of an older version, which wrote it in place
+            resumes = 1
+        tmp = path.with_name(path.name + ".tmp")  # beside and renamed over: never half a file
+        with open(tmp, "w") as f:
+            f.write(json.dumps({**info, "versions": versions(), "resumes": resumes}, indent=2) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
 
     def _check_fits(self, meta: dict[str, Any]) -> None:
         for key, value in self.identity.items():

@@ -83,8 +83,8 @@ class Trainer:
             self.run_state.restore()
         self.train_log = CSVLog(self.run_dir / "train.csv", TRAIN_FIELDS)
         self.eval_log = CSVLog(self.run_dir / "eval.csv", EVAL_FIELDS)
-        self.source.open_logs(self.run_dir)
         self.timing_log = CSVLog(self.run_dir / "timing.csv", TIMING_FIELDS)
+        self.logs = [self.train_log, self.eval_log, self.timing_log, *self.source.open_logs(self.run_dir)]
         if self.run_state.pending is not None:
             self._truncate_logs()
         self.tb = TensorBoard(self.run_dir / "tb" if cfg.use_tb else None)
@@ -111,6 +111,7 @@ class Trainer:
                     and self.rollbacks < self.cfg.guard.max_rollbacks)
         if self.divergence_log is None:
             self.divergence_log = CSVLog(self.run_dir / "divergence.csv", DIVERGENCE_FIELDS)
+            self.logs.append(self.divergence_log)
         self.divergence_log.write({"frame": event.frame, "step": self.step, "reason": event.reason,
                                    "action": "rollback" if rollback else "stop"})
         if not rollback:
@@ -150,6 +151,8 @@ class Trainer:
     def save_checkpoint(self) -> None:
         self.read_metrics()  # a checkpoint holds what every update so far measured
         with self.timer.phase("checkpoint"):
+            for log in self.logs:  # the rows it counts reach the disk first
+                log.sync()
             self.run_state.save(self.frame, {"step": self.step, "episode": self.episode})
 
     def _counters(self) -> dict[str, Any]:

@@ -198,6 +198,33 @@ def test_a_crafted_checkpoint_runs_nothing(finished, tmp_path, train_cmd):
     one_line_error(out, r"state.pt holds posix.system, which is not data .*refused unread, nothing in it was run")
     assert not marker.exists() and snapshot(run_dir) == before
 
+
+def test_a_torn_log_line_and_an_emptied_run_info_do_not_stop_a_resume(finished, tmp_path, train_cmd):
+    """A disk that filled mid-row leaves half a line in train.csv; an older version's crash emptied run_info.json.
+    The resume drops the half line, rewrites run_info.json whole, and every row parses."""
+    from cli_helpers import rows
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished, run_dir)
+    with open(run_dir / "train.csv", "a") as f:
+        f.write("10")  # no newline: the write stopped two digits into the next row's frame
+    (run_dir / "run_info.json").write_text("")
+    out = run(train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "resume=true")
+    assert out.returncode == 0, out.stderr[-2000:]
+    train = rows(run_dir / "train.csv")
+    assert train and all(r["episode_return"] not in ("", None) for r in train), train
+    assert [int(r["frame"]) for r in train] == sorted(int(r["frame"]) for r in train)
+    assert [int(r["frame"]) for r in rows(run_dir / "eval.csv")] == [0, 1000, 2000]
+    assert json.loads((run_dir / "run_info.json").read_text())["resumes"] == 1
+
+
+def test_a_directory_with_labels_counts_as_a_run(tmp_path):
+    """An old labels/ store left in a directory would hand a fresh run its sessions: refused."""
+    run_dir = tmp_path / "run"
+    (run_dir / "labels").mkdir(parents=True)
+    status, stderr = cli(["task=cartpole_balance", "num_train_frames=1", f"run_dir={run_dir}", "num_threads=1"])
+    assert status == 2 and "holds a run that stopped before its first checkpoint" in stderr
+
 def test_full_disk_keeps_the_last_checkpoint(finished, tmp_path, train_cmd):
     """The disk fills up while the next checkpoint is written: one line, the previous checkpoint intact."""
     run_dir = tmp_path / "run"
