@@ -100,3 +100,27 @@ def test_report_of_nothing_is_one_line(tmp_path, capsys):
         assert exit_info.value.code == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("drq-pref-report: error:")
+
+
+def test_a_run_whose_eval_log_was_cut_short_is_not_scored(sweep, capsys):
+    """Checkpoint at its budget, eval.csv ending earlier: listed as unfinished with why, never scored."""
+    cut = sweep / "walker_walk" / "drqv2" / "seed_3" / "eval.csv"
+    cut.write_text("".join(cut.read_text().splitlines(keepends=True)[:-2]))
+    report_main([str(sweep), "--reps", "50"])
+    summary = json.loads((sweep / "report" / "report.json").read_text())
+    assert ["walker_walk", "drqv2", 3, 10000] in summary["unfinished"]
+    assert len(summary["final_scores"]["walker_walk/drqv2"]) == 2
+    assert "seed 3 checkpoint at frame 10000 but eval.csv ends at" in (sweep / "report" / "report.md").read_text()
+
+
+@pytest.mark.parametrize("damage", ["multirun", "out"])
+def test_a_malformed_sweep_file_or_an_unwritable_out_is_one_line(sweep, capsys, damage):
+    args = [str(sweep), "--reps", "50"]
+    if damage == "multirun":
+        (sweep / "multirun.yaml").write_text("hydra: [unclosed\n")
+    else:
+        args += ["--out", "/proc/drq_pref_report"]
+    with pytest.raises(SystemExit) as exit_info:
+        report_main(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_info.value.code == 2 and len(err) == 1 and err[0].startswith("drq-pref-report: error:"), err

@@ -28,6 +28,10 @@ def main(argv: list[str] | None = None) -> None:
 
     try:
         print(f"report written to {write_report(args.sweep_dir, args.out, args.reps, args.baseline)}")
+    except OSError as exc:  # an unwritable --out, a sweep directory gone
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"drq-pref-report: error: could not write or read{where}: {exc.strerror or exc}", file=sys.stderr)
+        sys.exit(2)
     except DrqPrefError as exc:
         print(f"drq-pref-report: error: {exc}", file=sys.stderr)
         sys.exit(2)
@@ -59,8 +63,7 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
     if missing or unfinished or notes:
         lines += ["## Missing", ""]
         lines += [f"- not started: {t} / {m} / seed {s}" for t, m, s in missing]
-        lines += [f"- unfinished: {r.task} / {r.method} / seed {r.seed} at frame {r.frame} of {r.num_train_frames}"
-                  for r in unfinished]
+        lines += [f"- unfinished: {r.task} / {r.method} / seed {r.seed} {r.stands_at}" for r in unfinished]
         lines += [f"- {note}" for note in notes]
         lines.append("")
 

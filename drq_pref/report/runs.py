@@ -1,6 +1,7 @@
 """A sweep's runs read back from their directories, and what the sweep asked for but does not (yet) hold."""
 from __future__ import annotations
 
+import csv
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +31,20 @@ class Run:
 
     @property
     def finished(self) -> bool:
-        return self.frame >= self.num_train_frames
+        """Trained to its budget, with the final evaluation on record: an eval.csv cut short (a copy, a crash
+        of an older version) would otherwise score the run by an earlier evaluation."""
+        if self.frame < self.num_train_frames:
+            return False
+        evaluates = int(self.config.get("num_eval_episodes", 1) or 0) > 0
+        return not evaluates or bool(self.eval) and self.eval[-1].get("frame") == self.frame
+
+    @property
+    def stands_at(self) -> str:
+        """Where an unfinished run stands, in words."""
+        if self.frame < self.num_train_frames:
+            return f"at frame {self.frame} of {self.num_train_frames}"
+        last = self.eval[-1].get("frame") if self.eval else None
+        return f"checkpoint at frame {self.frame} but eval.csv ends at {last if last is not None else 'no row'}"
 
     @property
     def metric(self) -> str:
@@ -68,7 +82,7 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
             continue  # a requeued job's first attempt, set aside before it restarted
         try:
             runs.append(load_run(info.parent))
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+        except (OSError, ValueError, KeyError, TypeError, csv.Error) as exc:
             notes.append(f"{info.parent}: unreadable ({type(exc).__name__}: {exc})")
     return runs, notes
 
@@ -83,10 +97,18 @@ def expected_grid(root: Path) -> set[tuple[str, str, int]] | None:
     import yaml
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    multirun = yaml.safe_load(path.read_text())
-    overrides = OverridesParser.create().parse_overrides(multirun["hydra"]["overrides"]["task"])
-    values: dict[str, list[str]] = {"task": [multirun.get("task_name", "")], "method": [multirun["method"]["name"]],
-                                    "seed": [str(multirun["seed"])]}
+    from hydra.errors import HydraException
+
+    from drq_pref.errors import DrqPrefError
+
+    try:
+        multirun = yaml.safe_load(path.read_text())
+        overrides = OverridesParser.create().parse_overrides(multirun["hydra"]["overrides"]["task"])
+        values: dict[str, list[str]] = {"task": [multirun.get("task_name", "")],
+                                        "method": [multirun["method"]["name"]], "seed": [str(multirun["seed"])]}
+    except (yaml.YAMLError, HydraException, KeyError, TypeError, AttributeError) as exc:
+        raise DrqPrefError(f"{path} is not a Hydra multirun.yaml ({type(exc).__name__}); move it aside to report "
+                           f"the runs alone") from None
     for override in overrides:
         key = override.get_key_element()
         key = "task" if key == "task_name" else key  # a task without a file of its own: task=dmc task_name=X
