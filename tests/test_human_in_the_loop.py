@@ -43,7 +43,9 @@ def post_label(url, pair_id, choice, who="bot"):
 
 
 def open_pair(url, who="bot"):
-    return json.load(urllib.request.urlopen(url + f"api/next?annotator={who}", timeout=10))["pair"]
+    leased = urllib.request.Request(url + f"api/next?annotator={who}", data=b"{}", method="POST",
+                                    headers={"Content-Type": "application/json"})
+    return json.load(urllib.request.urlopen(leased, timeout=10))["pair"]
 
 
 def trainer(train_cmd, run_dir, *extra):

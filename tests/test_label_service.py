@@ -58,7 +58,7 @@ def service(tmp_path, episode):
 
 
 def next_pair(svc, who="ana"):
-    status, body = request(svc.url + f"api/next?annotator={who}")
+    status, body = request(svc.url + f"api/next?annotator={who}", body={})  # a lease is a POST
     assert status == 200
     return json.loads(body)
 
@@ -191,3 +191,76 @@ def test_odd_requests_get_an_answer_not_a_crash(service, method, path, body, hea
     assert got == status and "error" in json.loads(text)
     assert db.answers(1) == {}
     assert raw(svc, "GET", "/api/progress", headers=[LOCAL])[0] == 200  # and it still serves
+
+
+def test_trickling_clients_cannot_tie_the_service_up(tmp_path, episode):
+    """40 clients each sending a request a byte at a time, more than the service takes at once: the extra ones
+    are closed at once, the others cut at the request deadline, descriptors stay bounded, and an annotator who
+    keeps trying labels every pair."""
+    import os
+    import socket
+    import threading
+    import time
+
+    env, buffer = episode
+    (tmp_path / "labels" / "clips").mkdir(parents=True)
+    db = LabelDB(tmp_path / "labels" / "labels.sqlite")
+    db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=SEGMENT, criteria="[]")
+    names = ["s0001_000_1.jpg", "s0001_000_2.jpg"]
+    for name, start in zip(names, (0, 10)):
+        write_filmstrip(render_clip(env, buffer, start, SEGMENT, 48), tmp_path / "labels" / "clips" / name)
+    db.publish(1, 1000, [(0, 10, *names)])
+    svc = LabelService(tmp_path, port=0, connections=8, request_seconds=2.0).start()
+    port = svc.server.server_address[1]
+    fds_before = len(os.listdir("/proc/self/fd"))
+    stop = threading.Event()
+
+    def trickle():
+        while not stop.is_set():
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+                    for byte in b"GET /api/progress HTTP/1.1\r\nHost: 127.0.0.1\r\n":
+                        if stop.is_set():
+                            return
+                        s.sendall(bytes([byte]))
+                        time.sleep(0.3)
+            except OSError:
+                time.sleep(0.05)  # cut or refused: try again, as a hostile client would
+
+    clients = [threading.Thread(target=trickle, daemon=True) for _ in range(40)]
+    for c in clients:
+        c.start()
+    time.sleep(1.0)
+    assert len(os.listdir("/proc/self/fd")) - fds_before < 8 + 40 + 10  # the clients' own sockets and the service's
+    labelled, deadline = False, time.time() + 60
+    while not labelled and time.time() < deadline:  # the page retries, as this does
+        try:
+            pair = next_pair(svc)["pair"]
+            status, _ = request(svc.url + "api/label", {"pair_id": pair["id"], "choice": "left", "annotator": "ana"})
+            labelled = status == 200
+        except (AssertionError, OSError):
+            time.sleep(0.2)
+    stop.set()
+    svc.stop()
+    assert labelled and db.progress()["answered"] == 1
+
+
+def test_the_api_answers_its_own_page_only(service):
+    """A lease is a POST (an <img> on another site cannot take one); a request a browser marks as cross-site,
+    or from another Origin, is refused; the export quotes formula-like cells; the store and the token file are
+    the owner's only."""
+    import stat
+
+    svc, db, tmp_path = service
+    assert request(svc.url + "api/next?annotator=ana")[0] == 404  # a GET takes nothing
+    for headers in ({"Sec-Fetch-Site": "cross-site"}, {"Origin": "http://evil.example"}):
+        status, body = request(svc.url + "api/next?annotator=ana", body={}, headers=headers)
+        assert status == 403 and b"own origin" in body
+    assert request(svc.url + "api/next?annotator=ana", body={}, headers={"Sec-Fetch-Site": "same-origin"})[0] == 200
+    pair = next_pair(svc)["pair"]
+    formula = "=cmd|' /C calc'!A0"
+    assert request(svc.url + "api/label", {"pair_id": pair["id"], "choice": "left", "annotator": formula})[0] == 200
+    status, csv_text = request(svc.url + "api/export.csv")
+    assert status == 200 and b"'=cmd" in csv_text
+    for name in ("labels.sqlite", "service.json"):
+        assert stat.S_IMODE((tmp_path / "labels" / name).stat().st_mode) == 0o600, name

@@ -57,6 +57,10 @@ class LabelDB:
 
     def __init__(self, path: Path):
         self.path = Path(path)
+        if not self.path.exists():  # who labelled what, and when: the owner's to read
+            import os
+
+            os.close(os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o600))
         with self._connect() as db:
             db.execute("PRAGMA journal_mode=WAL")
             db.executescript(SCHEMA)
@@ -168,5 +172,7 @@ class LabelDB:
         buffer = io.StringIO(newline="")
         writer = csv.writer(buffer, lineterminator="\n")
         writer.writerow(["session", "frame", "pair", "start_1", "start_2", "choice", "annotator", "submitted"])
-        writer.writerows(rows)
+        # a cell a spreadsheet would read as a formula (an annotator named "=HYPERLINK(...)") is quoted as text
+        writer.writerows([["'" + c if isinstance(c, str) and c[:1] in ("=", "+", "-", "@") else c for c in row]
+                          for row in rows])
         return buffer.getvalue()

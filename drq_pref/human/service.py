@@ -4,8 +4,13 @@ Loopback only unless told otherwise; on any other address every request must car
 the `X-Label-Token` header). A submission that is malformed, unknown, a duplicate or late gets a 4xx with its
 reason and changes nothing. Clips are served by name from the run's clip folder only.
 
+Abuse is bounded: at most MAX_CONNECTIONS requests at once (more are closed at once) and a whole request has
+REQUEST_SECONDS, however slowly it trickles in, so clients cannot exhaust the trainer's file descriptors; `/api/*`
+answers same-origin requests only (Sec-Fetch-Site / Origin), and a pair is leased by POST, which a page on
+another site cannot send without asking first.
+
     GET  /                    the page
-    GET  /api/next?annotator= the next open pair for this annotator (held for them a while), progress, task text
+    POST /api/next?client=    the next open pair for this page (held for it a while), progress, task text
     POST /api/label           {"pair_id": 3, "choice": "left|right|equal|skip", "annotator": "ana"}
     GET  /api/progress        sessions and counts
     GET  /api/export.csv      every answer
@@ -33,6 +38,8 @@ from drq_pref.human.label_db import LabelDB, Rejected
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 LEASE_SECONDS = 120.0  # a pair shown to one annotator is not shown to another for this long
 MAX_BODY = 4096
+MAX_CONNECTIONS = 32  # people labelling one run: a handful of pages, each with one request at a time
+REQUEST_SECONDS = 30.0  # the whole request, headers and body, however slowly it arrives
 CLIP_NAME = re.compile(r"[A-Za-z0-9_]+\.jpg")
 
 
@@ -41,7 +48,8 @@ def label_dir(run_dir: Path) -> Path:
 
 
 class LabelService:
-    def __init__(self, run_dir: Path, host: str = "127.0.0.1", port: int = 0, token: str | None = None):
+    def __init__(self, run_dir: Path, host: str = "127.0.0.1", port: int = 0, token: str | None = None,
+                 connections: int = MAX_CONNECTIONS, request_seconds: float = REQUEST_SECONDS):
         self.dir = label_dir(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / "clips").mkdir(exist_ok=True)
@@ -52,7 +60,8 @@ class LabelService:
         self._lock = threading.Lock()
         self._page = files("drq_pref.human").joinpath("page.html").read_bytes()
         try:
-            self.server = _QuietServer((host, port), _handler(self))
+            self.server = _QuietServer((host, port), _handler(self), connections=connections,
+                                       seconds=request_seconds)
         except OSError as exc:
             raise DrqPrefError(f"label service cannot listen on {host}:{port}: {exc.strerror or exc}") from None
         shown = f"[{host}]" if ":" in host else host
@@ -71,8 +80,14 @@ class LabelService:
         self.server.serve_forever()
 
     def _announce(self) -> None:
-        """Where people should go, for a trainer started separately to print."""
-        (self.dir / "service.json").write_text(json.dumps({"url": self.url}) + "\n")
+        """Where people should go, for a trainer started separately to print (it holds the token: owner only)."""
+        import os
+
+        path = self.dir / "service.json"
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps({"url": self.url}) + "\n")
+        os.chmod(path, 0o600)
 
     def stop(self) -> None:
         self.server.shutdown()
@@ -109,6 +124,15 @@ class LabelService:
             raise Rejected(404, "no such clip")
         return path.read_bytes()
 
+    @staticmethod
+    def same_origin(headers: Any) -> bool:
+        """A browser says where a request comes from; one from another site must not lease or label."""
+        site = headers.get("Sec-Fetch-Site")
+        if site is not None and site not in ("same-origin", "none"):
+            return False
+        origin, host = headers.get("Origin"), headers.get("Host")
+        return origin is None or urlsplit(origin).netloc == host
+
     def host_allowed(self, host: str | None) -> bool:
         """On loopback, only loopback names: a web page elsewhere cannot reach the service by DNS rebinding."""
         if self.token is not None or self.host not in LOOPBACK:
@@ -126,8 +150,42 @@ class LabelService:
 class _QuietServer(ThreadingHTTPServer):
     daemon_threads = True
 
+    def __init__(self, *args: Any, connections: int = MAX_CONNECTIONS, seconds: float = REQUEST_SECONDS,
+                 **kwargs: Any):
+        self._slots, self.request_seconds = threading.BoundedSemaphore(connections), seconds
+        super().__init__(*args, **kwargs)
+
+    def process_request(self, request: Any, client_address: Any) -> None:
+        if not self._slots.acquire(blocking=False):  # full: refuse at once rather than queue a thread
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._slots.release()
+            raise
+
+    def process_request_thread(self, request: Any, client_address: Any) -> None:
+        deadline = threading.Timer(self.request_seconds, _cut, (request,))  # a trickle cannot hold the slot
+        deadline.daemon = True
+        deadline.start()
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            deadline.cancel()
+            self._slots.release()
+
     def handle_error(self, request: Any, client_address: Any) -> None:
         pass  # a request that broke before routing (a timeout, a reset): nothing for the trainer's terminal
+
+
+def _cut(connection: Any) -> None:
+    import socket
+
+    try:
+        connection.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass
 
 
 def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
@@ -156,8 +214,8 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
                 self._json(rejected.status, {"error": rejected.reason})
             except (BrokenPipeError, ConnectionResetError):
                 pass  # the client went away
-            except Exception as exc:  # never a traceback in the trainer's terminal, never a silent hang-up
-                self._json(500, {"error": f"{type(exc).__name__}: {exc}"})
+            except Exception:  # never a traceback in the trainer's terminal, never a silent hang-up, never
+                self._json(500, {"error": "internal error"})  # the exception's text (paths, queries) to a client
 
         def _answer(self, method: str) -> None:
             url = urlsplit(self.path)
@@ -166,9 +224,11 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
                 raise Rejected(403, "the service answers to 127.0.0.1 and localhost only")
             if not service.authorised(query, self.headers.get("X-Label-Token")):
                 raise Rejected(HTTPStatus.UNAUTHORIZED, "a valid token is required")
+            if url.path.startswith("/api/") and not service.same_origin(self.headers):
+                raise Rejected(403, "the API answers the labelling page's own origin only")
             if method == "GET" and url.path == "/":
                 return self._send(200, service._page, "text/html; charset=utf-8")
-            if method == "GET" and url.path == "/api/next":
+            if method == "POST" and url.path == "/api/next":  # it leases a pair: not a GET an <img> can send
                 client = (query.get("client") or query.get("annotator") or ["anonymous"])[0][:64] or "anonymous"
                 return self._json(200, {"pair": service.next_pair(client), "meta": service.db.meta(),
                                         "progress": service.db.progress()})
