@@ -107,4 +107,6 @@ def load(run_dir: Path) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str
         raise
     except Exception as exc:
         raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); it may be corrupted") from None
+    if not isinstance(meta, dict) or type(meta.get("frame")) is not int or meta["frame"] < 0:
+        raise DrqPrefError(f"checkpoint {path}/meta.json has no frame count (got {str(meta)[:80]}); it may be corrupted")
     return state, arrays, meta

@@ -159,7 +159,7 @@ def snapshot(run_dir):
     return {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
 
 
-@pytest.mark.parametrize("damage", ["truncated state", "truncated frames", "missing meta"])
+@pytest.mark.parametrize("damage", ["truncated state", "truncated frames", "missing meta", "meta without a frame"])
 def test_damaged_checkpoint_is_one_line_and_left_alone(finished, tmp_path, train_cmd, damage):
     run_dir = tmp_path / "run"
     shutil.copytree(finished, run_dir)
@@ -168,11 +168,14 @@ def test_damaged_checkpoint_is_one_line_and_left_alone(finished, tmp_path, train
         (ckpt / "state.pt").write_bytes((ckpt / "state.pt").read_bytes()[:1000])
     elif damage == "truncated frames":
         (ckpt / "replay_frames.npy").write_bytes((ckpt / "replay_frames.npy").read_bytes()[:5000])
+    elif damage == "meta without a frame":
+        (ckpt / "meta.json").write_text(json.dumps({"frame": "1000", "step": 125}))
     else:
         (ckpt / "meta.json").unlink()
     before = snapshot(run_dir)
     out = run(train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "resume=true")
-    pattern = r"no checkpoint to resume from" if damage == "missing meta" else r"checkpoint .* is unreadable"
+    pattern = {"missing meta": r"no checkpoint to resume from",
+               "meta without a frame": r"meta.json has no frame count"}.get(damage, r"checkpoint .* is unreadable")
     one_line_error(out, pattern)
     assert snapshot(run_dir) == before
 
