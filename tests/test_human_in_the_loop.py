@@ -114,7 +114,10 @@ def test_killing_the_service_or_the_trainer_loses_no_label(tmp_path, train_cmd):
         service.wait(), proc.wait()
         assert [c for *_, c, _ in answers(run_dir)] == ["left", "right"]
 
-        # restarted, both find the answered pairs: only the open one is asked again
+        # restarted, both find the answered pairs: only the open one is asked again; its clip, damaged while
+        # the run was down, is rendered again
+        damaged = run_dir / "labels" / "clips" / "s0001_002_1.jpg"
+        damaged.write_bytes(damaged.read_bytes()[:20])
         service = subprocess.Popen(label_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         url = re.search(r"at (http://\S+)", service.stdout.readline()).group(1)
         proc = trainer(train_cmd, run_dir, *args, "resume=true")
@@ -122,6 +125,9 @@ def test_killing_the_service_or_the_trainer_loses_no_label(tmp_path, train_cmd):
                  what="the resumed session")
         last = open_pair(url)
         assert last["idx"] == 2 and open_pair(url, "someone_else") is None
+        from drq_pref.human.clips import readable_clip
+
+        assert readable_clip(damaged)
         assert post_label(url, last["id"], "equal") == 200
         _, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, err[-3000:]

@@ -264,3 +264,13 @@ def test_the_api_answers_its_own_page_only(service):
     assert status == 200 and b"'=cmd" in csv_text
     for name in ("labels.sqlite", "service.json"):
         assert stat.S_IMODE((tmp_path / "labels" / name).stat().st_mode) == 0o600, name
+
+
+def test_a_page_passes_over_a_pair_it_could_not_show(service):
+    """The page sends the pairs whose clips would not load as `skip`: it gets the next pair, and the skipped one
+    stays open for another page."""
+    svc, _, _ = service
+    first = next_pair(svc)["pair"]
+    status, body = request(svc.url + f"api/next?annotator=ana&skip={first['id']}", body={})
+    assert status == 200 and json.loads(body)["pair"]["id"] != first["id"]
+    assert svc.db.progress()["answered"] == 0

@@ -32,5 +32,23 @@ def write_filmstrip(frames: np.ndarray, path: Path, quality: int = 88) -> None:
     if not ok:
         raise DrqPrefError(f"could not encode clip {path}")
     tmp = path.with_suffix(".tmp")
-    tmp.write_bytes(data.tobytes())
+    with open(tmp, "wb") as f:
+        f.write(data.tobytes())
+        f.flush()
+        os.fsync(f.fileno())  # on disk before the session that shows it is published
     os.replace(tmp, path)
+
+
+def readable_clip(path: Path) -> bool:
+    """A clip the page can show: present, and a JPEG that decodes."""
+    if not path.is_file():
+        return False
+    return cv2.imdecode(np.fromfile(path, np.uint8), cv2.IMREAD_COLOR) is not None
+
+
+def fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

@@ -10,7 +10,8 @@ answers same-origin requests only (Sec-Fetch-Site / Origin), and a pair is lease
 another site cannot send without asking first.
 
     GET  /                    the page
-    POST /api/next?client=    the next open pair for this page (held for it a while), progress, task text
+    POST /api/next?client=&skip=  the next open pair for this page (held for it a while) but the pairs it could
+                              not show, progress, task text
     POST /api/label           {"pair_id": 3, "choice": "left|right|equal|skip", "annotator": "ana"}
     GET  /api/progress        sessions and counts
     GET  /api/export.csv      every answer
@@ -96,11 +97,14 @@ class LabelService:
             self._thread.join(timeout=5)
 
     # ------------------------------------------------------------------ what the routes do
-    def next_pair(self, client: str) -> dict[str, Any] | None:
-        """The first open pair nobody else holds; `client` is one browser page (its own random id)."""
+    def next_pair(self, client: str, skip: frozenset[int] = frozenset()) -> dict[str, Any] | None:
+        """The first open pair nobody else holds; `client` is one browser page (its own random id), `skip` the
+        pairs whose clips would not load on it."""
         now = time.time()
         with self._lock:
             for pair in self.db.open_pairs():
+                if pair.id in skip:
+                    continue
                 holder, since = self._leases.get(pair.id, (client, 0.0))
                 if holder == client or now - since > LEASE_SECONDS:
                     self._leases[pair.id] = (client, now)
@@ -230,7 +234,8 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
                 return self._send(200, service._page, "text/html; charset=utf-8")
             if method == "POST" and url.path == "/api/next":  # it leases a pair: not a GET an <img> can send
                 client = (query.get("client") or query.get("annotator") or ["anonymous"])[0][:64] or "anonymous"
-                return self._json(200, {"pair": service.next_pair(client), "meta": service.db.meta(),
+                skip = frozenset(int(i) for i in (query.get("skip") or [""])[0].split(",")[:100] if i.isdigit())
+                return self._json(200, {"pair": service.next_pair(client, skip), "meta": service.db.meta(),
                                         "progress": service.db.progress()})
             if method == "GET" and url.path == "/api/progress":
                 return self._json(200, service.db.progress())

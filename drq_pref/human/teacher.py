@@ -15,7 +15,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from drq_pref.human.clips import render_clip, write_filmstrip
+from drq_pref.human.clips import fsync_dir, readable_clip, render_clip, write_filmstrip
 from drq_pref.human.label_db import TARGETS, LabelDB
 from drq_pref.human.service import LabelService, label_dir
 from drq_pref.preemption import LabellingStopped
@@ -47,24 +47,40 @@ class HumanTeacher:
             return json.loads(announced.read_text())["url"]
         return f"the page of `drq-pref-label {self.dir.parent}` (not started yet)"
 
-    def _clips(self, question: Question) -> list[tuple[int, int, str, str]]:
+    def _render(self, question: Question, start: int, name: str) -> None:
         if self._env is None:
             self._env = self.clip_env()
+        frames = render_clip(self._env, question.buffer, int(start), question.segment, self.human.clip_size)
+        write_filmstrip(frames, self.dir / "clips" / name)
+
+    def _clips(self, question: Question) -> list[tuple[int, int, str, str]]:
         pairs = []
         for i, (a, b) in enumerate(zip(question.starts_1, question.starts_2)):
             names = []
             for side, start in ((1, a), (2, b)):
-                name = f"s{question.session:04d}_{i:03d}_{side}.jpg"
-                frames = render_clip(self._env, question.buffer, int(start), question.segment, self.human.clip_size)
-                write_filmstrip(frames, self.dir / "clips" / name)
-                names.append(name)
+                names.append(f"s{question.session:04d}_{i:03d}_{side}.jpg")
+                self._render(question, start, names[-1])
             pairs.append((int(a), int(b), *names))
+        fsync_dir(self.dir / "clips")  # every clip on disk before the session is
         return pairs
+
+    def _repair_clips(self, question: Question, pairs: list[Any]) -> None:
+        """A resumed session's clips as published: any missing or damaged one is rendered again."""
+        repaired = False
+        for pair in pairs:
+            for start, name in ((pair.start_1, pair.clip_1), (pair.start_2, pair.clip_2)):
+                if not readable_clip(self.dir / "clips" / name):
+                    self._render(question, start, name)
+                    repaired = True
+        if repaired:
+            fsync_dir(self.dir / "clips")
 
     def answer(self, question: Question) -> tuple[np.ndarray, np.ndarray, Labels]:
         pairs = self.db.pairs(question.session)
         if not pairs:  # a new session (a resumed one keeps the pairs it published)
             pairs = self.db.publish(question.session, question.frame, self._clips(question))
+        else:
+            self._repair_clips(question, pairs)
         waiting = -1
         while True:
             answers = self.db.answers(question.session)
