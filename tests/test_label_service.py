@@ -274,3 +274,29 @@ def test_a_page_passes_over_a_pair_it_could_not_show(service):
     status, body = request(svc.url + f"api/next?annotator=ana&skip={first['id']}", body={})
     assert status == 200 and json.loads(body)["pair"]["id"] != first["id"]
     assert svc.db.progress()["answered"] == 0
+
+
+def test_a_failing_label_store_reaches_the_trainer_as_one_line(tmp_path):
+    """A database error while the trainer waits for labels is retried, then one DrqPrefError (no traceback)."""
+    from drq_pref.human.teacher import HumanTeacher
+
+    teacher = HumanTeacher.__new__(HumanTeacher)  # only its store: the rest needs a run
+    teacher.db = LabelDB(tmp_path / "labels.sqlite")
+    calls = []
+
+    def failing(*_):
+        calls.append(1)
+        raise sqlite3.OperationalError("unable to open database file")
+
+    with pytest.raises(DrqPrefError, match=r"label store .* failed \(OperationalError: unable to open.*resume=true"):
+        teacher._store(failing)
+    assert len(calls) == 5
+    flaky = iter([sqlite3.OperationalError("database is locked"), None])
+
+    def once_locked():
+        error = next(flaky)
+        if error:
+            raise error
+        return "answers"
+
+    assert teacher._store(once_locked) == "answers"

@@ -15,6 +15,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from drq_pref.errors import DrqPrefError
 from drq_pref.human.clips import fsync_dir, readable_clip, render_clip, write_filmstrip
 from drq_pref.human.label_db import TARGETS, LabelDB
 from drq_pref.human.service import LabelService, label_dir
@@ -75,15 +76,30 @@ class HumanTeacher:
         if repaired:
             fsync_dir(self.dir / "clips")
 
+    def _store(self, call: Callable[..., Any], *args: Any) -> Any:
+        """A call on the label store, retried a few times (a busy or briefly unavailable database), then one
+        line: the session's checkpoint was written as it began, so a resume picks it up again."""
+        import sqlite3
+
+        for attempt in range(5):
+            try:
+                return call(*args)
+            except sqlite3.Error as exc:
+                if attempt == 4:
+                    raise DrqPrefError(f"the label store {self.db.path} failed ({type(exc).__name__}: {exc}); the "
+                                       f"checkpoint written as the session began is kept, resume=true continues "
+                                       f"from it") from None
+                time.sleep(0.2 * (attempt + 1))
+
     def answer(self, question: Question) -> tuple[np.ndarray, np.ndarray, Labels]:
-        pairs = self.db.pairs(question.session)
+        pairs = self._store(self.db.pairs, question.session)
         if not pairs:  # a new session (a resumed one keeps the pairs it published)
-            pairs = self.db.publish(question.session, question.frame, self._clips(question))
+            pairs = self._store(self.db.publish, question.session, question.frame, self._clips(question))
         else:
             self._repair_clips(question, pairs)
         waiting = -1
         while True:
-            answers = self.db.answers(question.session)
+            answers = self._store(self.db.answers, question.session)
             if len(answers) >= len(pairs):
                 break
             if len(pairs) - len(answers) != waiting:
@@ -93,7 +109,7 @@ class HumanTeacher:
             if self.should_stop():
                 raise LabellingStopped
             time.sleep(self.human.poll_seconds)
-        self.db.close_session(question.session)
+        self._store(self.db.close_session, question.session)
         kept = np.array([p.idx for p in pairs if answers[p.idx] != "skip"], np.int64)
         skipped = np.array([p.idx for p in pairs if answers[p.idx] == "skip"], np.int64)
         targets = np.array([TARGETS[answers[i]] for i in kept], np.float32)
