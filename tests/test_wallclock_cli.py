@@ -62,3 +62,14 @@ def test_wallclock_bad_input(tmp_path):
                                   text=True), r"unknown method 'ppo'")
     one_line_error(subprocess.run([CMD, "--reset-rate", "2", "--out", str(tmp_path)], capture_output=True,
                                   text=True), r"--reset-rate must lie in \[0, 1\], got 2.0")
+
+
+def test_table_only_over_damaged_records_is_one_line(tmp_path):
+    """A committed record whose timing.csv frame is not a number: one line naming the file, exit 2."""
+    run = tmp_path / "walker_walk" / "drqv2"
+    run.mkdir(parents=True)
+    (run / "run_info.json").write_text("{}")
+    (run / "timing.csv").write_text("frame,step,updates,total_time\nfive thousand,1,1,1.0\n")
+    one_line_error(subprocess.run([CMD, "--table-only", "--tasks", "walker_walk", "--methods", "drqv2", "--out",
+                                   str(tmp_path)], capture_output=True, text=True),
+                   r"timing.csv: its last row has no frame count \('five thousand'\)")

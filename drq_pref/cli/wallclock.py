@@ -44,7 +44,10 @@ def finished(run_dir: Path, frames: int) -> bool:
         return False
     with open(timing, newline="") as f:
         rows = list(csv.DictReader(f))
-    return bool(rows) and int(rows[-1]["frame"]) >= frames
+    try:
+        return bool(rows) and int(rows[-1]["frame"]) >= frames
+    except (KeyError, TypeError, ValueError):
+        raise DrqPrefError(f"{timing}: its last row has no frame count ({rows[-1].get('frame')!r})") from None
 
 
 def keep_record(run_dir: Path, dest: Path) -> None:
@@ -136,7 +139,11 @@ def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str]]:
                 continue
             cfg = composed(task, method, args.overrides)
             run_dir = run_one(args.out, task, method, args.frames, args.overrides)
-            measured[method] = (cfg, run_dir, measure(run_dir, full_frames=cfg.num_train_frames))
+            try:
+                measured[method] = (cfg, run_dir, measure(run_dir, full_frames=cfg.num_train_frames))
+            except (KeyError, IndexError, TypeError, ValueError) as exc:
+                raise DrqPrefError(f"{run_dir}: its logs cannot be read for the table ({type(exc).__name__}: "
+                                   f"{exc})") from None
             if args.records is not None and args.records.resolve() != args.out.resolve():
                 keep_record(run_dir, args.records / task / method)
         if not measured:
