@@ -99,14 +99,23 @@ def load(run_dir: Path) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str
     path = find(run_dir)
     if path is None:
         raise DrqPrefError(f"no checkpoint to resume from in {run_dir} (expected {run_dir / NAME}/meta.json)")
+    meta = read_meta(path)
     try:
-        meta = json.loads((path / "meta.json").read_text())
         state = load_data(path / "state.pt")
         arrays = {p.stem: np.load(p, allow_pickle=False) for p in sorted(path.glob("*.npy"))}
     except DrqPrefError:
         raise
     except Exception as exc:
         raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); it may be corrupted") from None
+    return state, arrays, meta
+
+
+def read_meta(path: Path) -> dict[str, Any]:
+    """A checkpoint's meta.json (frame, step, what run it is), checked: a damaged one is one line."""
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); it may be corrupted") from None
     if not isinstance(meta, dict) or type(meta.get("frame")) is not int or meta["frame"] < 0:
         raise DrqPrefError(f"checkpoint {path}/meta.json has no frame count (got {str(meta)[:80]}); it may be corrupted")
-    return state, arrays, meta
+    return meta

@@ -5,7 +5,6 @@ rewritten to the generic `task=dmc task_name=<name>` (or `metaworld`) before Hyd
 """
 from __future__ import annotations
 
-import json
 import os
 import sys
 from pathlib import Path
@@ -111,7 +110,7 @@ def _sweep_job(cfg) -> bool:
         return True
     found = checkpoint.find(run_dir)
     if found is not None:
-        if json.loads((found / "meta.json").read_text())["frame"] >= cfg.num_train_frames:
+        if checkpoint.read_meta(found)["frame"] >= cfg.num_train_frames:
             print(f"drq-pref-train: {run_dir} has already finished", file=sys.stderr)
             return False  # a sweep started again, or a job requeued after its end: nothing left to train
         cfg.resume = True
