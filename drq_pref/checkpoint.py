@@ -90,7 +90,9 @@ def load_data(path: Path) -> Any:
         import re
 
         found = re.search(r"GLOBAL (\S+)|got <class '([^']+)'>", str(exc))
-        what = next((g for g in found.groups() if g), "an object") if found else "an object"
+        if found is None:
+            raise  # a damaged file, not a foreign object: load() calls it unreadable
+        what = next(g for g in found.groups() if g)
         raise DrqPrefError(f"{path} holds {what}, which is not data (tensors, arrays, numbers, strings): refused "
                            f"unread, nothing in it was run") from None
 
@@ -106,8 +108,16 @@ def load(run_dir: Path) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str
     except DrqPrefError:
         raise
     except Exception as exc:
-        raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); it may be corrupted") from None
+        raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {_gist(exc)}); it may be "
+                           f"corrupted") from None
     return state, arrays, meta
+
+
+def _gist(exc: Exception) -> str:
+    """One line of an exception whose text may run to a paragraph (torch's unpickler explains itself at length)."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    telling = [line for line in lines if not line.startswith(("Check the documentation", "Please file", "("))]
+    return (telling[-1] if len(lines) > 1 and telling else (lines[0] if lines else type(exc).__name__))[:200]
 
 
 def read_meta(path: Path) -> dict[str, Any]:

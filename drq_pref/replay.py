@@ -166,17 +166,22 @@ class ReplayBuffer:
             raise DrqPrefError("the replay buffer holds no complete transition yet")
         return out[:batch_size]
 
+    def nstep_rows(self, index: np.ndarray) -> np.ndarray:
+        """(len(index), nstep) rows of the steps a transition from `index` sums rewards over; the first holds its
+        action."""
+        return (np.asarray(index, np.int64)[:, None] + np.arange(1, self.nstep + 1)) % self.capacity
+
     def transitions(self, index: np.ndarray) -> dict[str, np.ndarray]:
         """n-step transitions starting at absolute indices (as DrQ-v2 builds them)."""
         reward = np.zeros(index.shape, np.float32)
         discount = np.ones(index.shape, np.float32)
-        for i in range(1, self.nstep + 1):
-            row = (index + i) % self.capacity
-            reward += discount * self.rewards[row]
-            discount *= self.discounts[row] * self.discount
+        steps = self.nstep_rows(index)
+        for i in range(self.nstep):
+            reward += discount * self.rewards[steps[:, i]]
+            discount *= self.discounts[steps[:, i]] * self.discount
         return {
             "obs": self.observations(index),
-            "action": self.actions[(index + 1) % self.capacity],
+            "action": self.actions[steps[:, 0]],
             "reward": reward,
             "discount": discount,
             "next_obs": self.observations(index + self.nstep),
@@ -236,6 +241,15 @@ class ReplayBuffer:
         self.rewards_version += 1
 
     # ------------------------------------------------------------------ checkpoints
+    def row_ranges(self, start: int, end: int) -> list[tuple[int, int]]:
+        """Rows of absolute indices [start, end) as at most two contiguous ranges (the buffer wraps)."""
+        if end <= start:
+            return []
+        if end - start >= self.capacity:
+            return [(0, self.capacity)]
+        lo, hi = start % self.capacity, end % self.capacity
+        return [(lo, hi)] if lo < hi else [(lo, self.capacity), (0, hi)] if hi else [(lo, self.capacity)]
+
     def state_dict(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         """(small state, arrays of the held rows in row order) so a checkpoint writes only what is filled."""
         n = len(self)

@@ -45,7 +45,7 @@ class DeviceReplay:
         if self.loads != b.loads:  # a restored or rolled-back buffer: everything again
             self.copied, self.rewards_version, self.loads = 0, -1, b.loads
         start = max(self.copied, b.oldest)
-        for lo, hi in _row_ranges(start, b.total, b.capacity):
+        for lo, hi in b.row_ranges(start, b.total):
             for name in ("frames", "actions", "rewards", "discounts"):
                 getattr(self, name)[lo:hi].copy_(torch.from_numpy(getattr(b, name)[lo:hi]), non_blocking=True)
         self.copied = b.total
@@ -58,7 +58,7 @@ class DeviceReplay:
         self.sync()
         b = self.buffer
         rows = lambda a: torch.as_tensor(a, device=self.device)  # noqa: E731
-        steps = rows((index[:, None] + np.arange(1, b.nstep + 1)) % b.capacity)
+        steps = rows(b.nstep_rows(index))
         reward = torch.zeros(len(index), dtype=torch.float32, device=self.device)
         discount = torch.ones(len(index), dtype=torch.float32, device=self.device)
         for i in range(b.nstep):
@@ -69,12 +69,3 @@ class DeviceReplay:
         return {"obs": stacked(index), "action": self.actions[steps[:, 0]], "reward": reward,
                 "discount": discount, "next_obs": stacked(index + b.nstep)}
 
-
-def _row_ranges(start: int, end: int, capacity: int) -> list[tuple[int, int]]:
-    """Rows of absolute indices [start, end) as at most two contiguous ranges (the buffer wraps)."""
-    if end - start >= capacity:
-        return [(0, capacity)]
-    lo, hi = start % capacity, end % capacity
-    if end == start:
-        return []
-    return [(lo, hi)] if lo < hi else [(lo, capacity), (0, hi)] if hi else [(lo, capacity)]

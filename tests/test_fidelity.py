@@ -57,7 +57,7 @@ def test_qpa_mixes_recent_episodes_only_while_feedback_continues_and_the_first_s
     trainer = Trainer(cfg)
     if True:
         draws, updates_at = [], {}
-        sample_indices, update = trainer.replay.sample_indices, trainer.agent.update
+        sample_indices, update = trainer.replay.sample_indices, trainer.agent.update_on_device
 
         def watched_sample(n, low=None):
             draws.append((trainer.frame, trainer.source.feedback.active, low is not None, n))
@@ -67,7 +67,7 @@ def test_qpa_mixes_recent_episodes_only_while_feedback_continues_and_the_first_s
             updates_at[step] = updates_at.get(step, 0) + 1
             return update(batch, step)
 
-        trainer.replay.sample_indices, trainer.agent.update = watched_sample, watched_update
+        trainer.replay.sample_indices, trainer.agent.update_on_device = watched_sample, watched_update
         opt_before = trainer.agent.critic_opt
         trainer.train()
     # sessions at 1000 frames and at the first frame 500 later (1504: frames come 8 at a time); 2 + 2 queries
