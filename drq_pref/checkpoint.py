@@ -24,7 +24,8 @@ from drq_pref.errors import DrqPrefError
 NAME = "checkpoint"
 
 
-def _fsync_dir(path: Path) -> None:
+def fsync_dir(path: Path) -> None:
+    """A folder's entries (new names, renames) on disk, not only its files."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -44,7 +45,7 @@ def save(run_dir: Path, state: dict[str, Any], arrays: dict[str, np.ndarray], me
         for path in tmp.iterdir():
             with open(path, "rb") as f:
                 os.fsync(f.fileno())
-        _fsync_dir(tmp)
+        fsync_dir(tmp)
     except BaseException:  # a full disk, an interrupt: the half-written copy goes, the previous one stays
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -52,7 +53,7 @@ def save(run_dir: Path, state: dict[str, Any], arrays: dict[str, np.ndarray], me
         shutil.rmtree(old, ignore_errors=True)
         final.rename(old)
     tmp.rename(final)
-    _fsync_dir(run_dir)
+    fsync_dir(run_dir)
     shutil.rmtree(old, ignore_errors=True)
     return final
 

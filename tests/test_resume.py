@@ -114,43 +114,41 @@ def test_a_log_resumed_with_new_columns_keeps_its_header(tmp_path):
 
 
 
+def stopped_and_resumed(run_dir, stop_frame, *extra):
+    """A run with `extra` settings stopped at `stop_frame` and resumed to its end: (its logs, the resumed trainer)."""
+    trainer = StopAt(config(run_dir, *extra))
+    trainer.stop_frame = stop_frame
+    with pytest.raises(RunStopped):
+        trainer.train()
+    trainer = Trainer(config(run_dir, "resume=true", *extra))
+    trainer.train()
+    return clockless_logs(run_dir), trainer
+
+
+def assert_same_run(got_logs, trainer, unbroken):
+    expected_logs, expected_weights = unbroken
+    for name, expected in expected_logs.items():
+        assert got_logs[name] == expected, name
+    final = weights(trainer)
+    assert all(torch.equal(final[k], expected_weights[k]) for k in expected_weights)
+
+
 def test_metrics_read_every_few_updates_change_nothing(tmp_path, unbroken):
     """Update metrics read in batches of 7 (as on a GPU) instead of after each update: the guard, CER's Q_max
     (feedback.csv's q_max and its resets) and the episode means (train.csv) see the same values in the same order,
     so the logs and weights equal the unbroken run's, through a stop and resume as well."""
-    expected_logs, expected_weights = unbroken
-    run_dir = tmp_path / "batched"
-    trainer = StopAt(config(run_dir, "metrics_every_updates=7"))
-    trainer.stop_frame = 1480
-    with pytest.raises(RunStopped):
-        trainer.train()
-    trainer = Trainer(config(run_dir, "resume=true", "metrics_every_updates=7"))
+    logs, trainer = stopped_and_resumed(tmp_path / "batched", 1480, "metrics_every_updates=7")
     assert trainer.pending.every == 7
-    trainer.train()
-    got = clockless_logs(run_dir)
-    for name, expected in expected_logs.items():
-        assert got[name] == expected, name
-    final = weights(trainer)
-    assert all(torch.equal(final[k], expected_weights[k]) for k in expected_weights)
+    assert_same_run(logs, trainer, unbroken)
 
 
 def test_replay_on_the_device_trains_the_same_run(tmp_path, unbroken):
     """replay_device=device (the GPU path; here its tensors live on the CPU): batches gathered from the mirror,
     relabelled rewards copied to it, a resume refilling it: the same logs and weights as the host buffer's run."""
-    expected_logs, expected_weights = unbroken
-    run_dir = tmp_path / "mirrored"
-    trainer = StopAt(config(run_dir, "replay_device=device"))
-    trainer.stop_frame = 2000
-    with pytest.raises(RunStopped):
-        trainer.train()
-    trainer = Trainer(config(run_dir, "resume=true", "replay_device=device"))
+    logs, trainer = stopped_and_resumed(tmp_path / "mirrored", 2000, "replay_device=device")
     assert trainer.replay.mirror is not None
-    trainer.train()
-    got = clockless_logs(run_dir)
-    for name, expected in expected_logs.items():
-        assert got[name] == expected, name
-    final = weights(trainer)
-    assert all(torch.equal(final[k], expected_weights[k]) for k in expected_weights)
+    assert_same_run(logs, trainer, unbroken)
+
 
 def test_run_state_loads_parts_by_their_old_names_and_defaults(tmp_path):
     """A checkpoint written before a part was renamed or added still loads; one missing a required part fails
