@@ -300,3 +300,68 @@ def test_a_failing_label_store_reaches_the_trainer_as_one_line(tmp_path):
         return "answers"
 
     assert teacher._store(once_locked) == "answers"
+
+
+HOSTILE_PAGE = """<!doctype html><body>
+<img src="{api}next?annotator=evil"><img src="{api}next?annotator=evil2"><img src="{api}next?client=evil3">
+<form id="f" method="POST" action="{api}next?annotator=evil4" target="sink"><input name="x" value="1"></form>
+<iframe name="sink"></iframe>
+<script>
+  const api = "{api}";
+  const tries = [
+    fetch(api + "next?annotator=evil5", {{method: "POST", mode: "no-cors", body: "{{}}"}}),
+    fetch(api + "next?annotator=evil6", {{method: "POST", headers: {{"Content-Type": "application/json"}}, body: "{{}}"}}),
+    fetch(api + "label", {{method: "POST", mode: "no-cors", headers: {{"Content-Type": "text/plain"}},
+      body: JSON.stringify({{pair_id: 1, choice: "left", annotator: "evil"}})}}),
+  ].map(p => p.then(() => "sent", () => "blocked"));
+  document.getElementById("f").submit();
+  Promise.all(tries).then(r => {{ document.title = "done " + r.join(","); }});
+</script></body>"""
+
+
+def test_a_page_on_another_origin_takes_no_lease_in_a_real_browser(service):
+    """Headless Chromium opens a hostile page served from another port of 127.0.0.1 (same site, another origin):
+    its <img> GETs, a form POST and fetch() POSTs reach the service but take no lease and store no label; the
+    labelling page itself, in the same browser, then gets the first pair."""
+    import http.server
+    import threading
+
+    from playwright import sync_api
+
+    from drq_pref.human.browser import launch
+
+    svc, db, _ = service
+    page_html = HOSTILE_PAGE.format(api=svc.url + "api/").encode()
+
+    class Hostile(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.end_headers()
+            self.wfile.write(page_html)
+
+        def log_message(self, *_):
+            pass
+
+    hostile = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Hostile)
+    threading.Thread(target=hostile.serve_forever, daemon=True).start()
+    seen = []
+    try:
+        with sync_api.sync_playwright() as pw:
+            browser = launch(pw)
+            page = browser.new_page()
+            page.on("request", lambda r: seen.append((r.method, r.url)) if "/api/" in r.url else None)
+            page.goto(f"http://127.0.0.1:{hostile.server_address[1]}/")
+            page.wait_for_function("() => document.title.startsWith('done')", timeout=30_000)
+            page.wait_for_timeout(500)  # the form's POST lands in the iframe
+            assert sum(method == "POST" for method, _ in seen) >= 3 and len(seen) >= 6, seen  # they were sent
+            assert svc._leases == {} and db.progress()["answered"] == 0
+            own = browser.new_page()
+            own.goto(svc.url)
+            own.fill("#annotator", "ana")
+            own.press("#annotator", "Tab")
+            own.wait_for_selector("#status:has-text('pair 1 of session 1')", timeout=30_000)
+            assert len(svc._leases) == 1  # the check above could have failed: the real page does lease
+            browser.close()
+    finally:
+        hostile.shutdown()
