@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from drq_pref.errors import DrqPrefError
 
@@ -34,6 +33,8 @@ def fsync_dir(path: Path) -> None:
 
 
 def save(run_dir: Path, state: dict[str, Any], arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
+    import torch  # in here: a report reads meta.json without loading torch
+
     final, tmp, old = run_dir / NAME, run_dir / f"{NAME}.tmp", run_dir / f"{NAME}.old"
     shutil.rmtree(tmp, ignore_errors=True)
     try:
@@ -83,6 +84,8 @@ def load_data(path: Path) -> Any:
     """torch.load of a file this project wrote, as data only: a file holding any other object is refused in one
     line, and nothing in it runs."""
     import pickle
+
+    import torch
 
     try:
         with torch.serialization.safe_globals(_numpy_globals()):

@@ -161,6 +161,11 @@ class Trainer:
                 "rollbacks": self.rollbacks, "phase_seconds": self.timer.state_dict()}
 
     def _load_counters(self, counters: dict[str, Any]) -> None:
+        for name in ("step", "episode", "updates", "last_episode_length", "rollbacks"):
+            if name in counters and (type(counters[name]) is not int or counters[name] < 0):
+                raise ValueError(f"counter {name} is {counters[name]!r}, not a count")
+        if not isinstance(counters.get("total_time"), (int, float)):
+            raise ValueError(f"counter total_time is {counters.get('total_time')!r}, not seconds")
         self.step, self.episode = counters["step"], counters["episode"]
         self.updates = counters.get("updates", 0)
         self.elapsed_before = counters["total_time"]

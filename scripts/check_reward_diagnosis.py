@@ -65,16 +65,26 @@ def diagnose(args: argparse.Namespace) -> dict:
     info_path = args.run_dir / "run_info.json"
     if not info_path.exists():
         raise DrqPrefError(f"{args.run_dir} is not a run directory (no run_info.json)")
-    cfg = json.loads(info_path.read_text())["config"]
+    try:
+        cfg = json.loads(info_path.read_text())["config"]
+        stack, nstep, discount = cfg["frame_stack"], cfg["nstep"], cfg["discount"]
+        segment, rw = cfg["feedback"]["segment"], cfg["reward"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise DrqPrefError(f"{info_path} does not hold a run's config ({type(exc).__name__}: {exc})") from None
     state, arrays, meta = checkpoint.load(args.run_dir)
     torch.set_num_threads(args.threads)
-    replay = state["replay"]
-    frames = arrays["replay_frames"]
-    stack = cfg["frame_stack"]
-    buffer = ReplayBuffer(replay["capacity"], (frames.shape[1] * stack, *frames.shape[2:]),
-                          arrays["replay_actions"].shape[1:], stack, cfg["nstep"], cfg["discount"])
-    buffer.load_state_dict(replay, {k.removeprefix("replay_"): v for k, v in arrays.items()})
-    segment, rw = cfg["feedback"]["segment"], cfg["reward"]
+    missing = [k for k in ("replay_frames", "replay_actions") if k not in arrays]
+    if not isinstance(state.get("replay"), dict) or missing:
+        raise DrqPrefError(f"the checkpoint in {args.run_dir} holds no replay buffer (missing "
+                           f"{', '.join(missing) or 'its replay entry'}): nothing to diagnose")
+    replay, frames = state["replay"], arrays["replay_frames"]
+    try:
+        buffer = ReplayBuffer(replay["capacity"], (frames.shape[1] * stack, *frames.shape[2:]),
+                              arrays["replay_actions"].shape[1:], stack, nstep, discount)
+        buffer.load_state_dict(replay, {k.removeprefix("replay_"): v for k, v in arrays.items()})
+    except (KeyError, IndexError, TypeError, ValueError) as exc:
+        raise DrqPrefError(f"the checkpoint's replay buffer in {args.run_dir} does not fit its run_info.json "
+                           f"({type(exc).__name__}: {exc})") from None
     rng = np.random.default_rng(args.seed)
     s1, s2 = (random_starts(buffer, args.pairs, segment, rw["time_shift"], rng) for _ in range(2))
     true_1, true_2 = buffer.window(s1, segment, "true_reward")[0].sum(1), buffer.window(s2, segment, "true_reward")[0].sum(1)

@@ -156,10 +156,12 @@ def finished(tmp_path_factory, train_cmd):
 
 
 def snapshot(run_dir):
-    return {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    """Every file's bytes, but run.lock's: it names whichever trainer last held the run."""
+    return {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file() and p.name != "run.lock"}
 
 
-@pytest.mark.parametrize("damage", ["truncated state", "truncated frames", "missing meta", "meta without a frame"])
+@pytest.mark.parametrize("damage", ["truncated state", "truncated frames", "missing meta", "meta without a frame",
+                                    "a counter of the wrong type"])
 def test_damaged_checkpoint_is_one_line_and_left_alone(finished, tmp_path, train_cmd, damage):
     run_dir = tmp_path / "run"
     shutil.copytree(finished, run_dir)
@@ -170,12 +172,20 @@ def test_damaged_checkpoint_is_one_line_and_left_alone(finished, tmp_path, train
         (ckpt / "replay_frames.npy").write_bytes((ckpt / "replay_frames.npy").read_bytes()[:5000])
     elif damage == "meta without a frame":
         (ckpt / "meta.json").write_text(json.dumps({"frame": "1000", "step": 125}))
+    elif damage == "a counter of the wrong type":
+        import torch
+
+        from drq_pref.checkpoint import load_data
+
+        state = load_data(ckpt / "state.pt")
+        torch.save({**state, "counters": {**state["counters"], "step": "125"}}, ckpt / "state.pt")
     else:
         (ckpt / "meta.json").unlink()
     before = snapshot(run_dir)
     out = run(train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "resume=true")
     pattern = {"missing meta": r"no checkpoint to resume from",
-               "meta without a frame": r"meta.json has no frame count"}.get(damage, r"checkpoint .* is unreadable")
+               "meta without a frame": r"meta.json has no frame count",
+               "a counter of the wrong type": r"does not fit this run .*counter step is '125'"}.get(damage, r"checkpoint .* is unreadable")
     one_line_error(out, pattern)
     assert snapshot(run_dir) == before
 

@@ -67,6 +67,9 @@ def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
         report = json.loads(out.stdout)
         assert report["method"] == "pebble" and 0 <= report["stored_reward_agreement"] <= 1
         assert [r["labels"] for r in report["refits"]] == [4] and 0 <= report["refits"][0]["held_out_agreement"] <= 1
+        (run_dir / "checkpoint" / "replay_frames.npy").unlink()  # a checkpoint without its buffer: one line
+        out = subprocess.run([sys.executable, str(script), str(run_dir)], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2 and out.stderr.count("\n") == 1 and "holds no replay buffer" in out.stderr
 
 
 def test_paper_settings_resolve_per_task(train_cmd):

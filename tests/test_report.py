@@ -124,3 +124,17 @@ def test_a_malformed_sweep_file_or_an_unwritable_out_is_one_line(sweep, capsys, 
         report_main(args)
     err = capsys.readouterr().err.strip().splitlines()
     assert exit_info.value.code == 2 and len(err) == 1 and err[0].startswith("drq-pref-report: error:"), err
+
+
+def test_a_run_with_a_huge_csv_field_or_a_damaged_meta_is_a_note_not_a_traceback(sweep, capsys):
+    """A 200,000-character field (over csv's 131,072 limit) in one run's eval.csv and a string frame in another's
+    meta.json: both listed as unreadable, the rest of the sweep reported."""
+    huge = sweep / "walker_walk" / "drqv2" / "seed_3" / "eval.csv"
+    huge.write_text(huge.read_text() + "20000," + "9" * 200_000 + "\n")
+    meta = sweep / "walker_walk" / "drqv2" / "seed_2" / "checkpoint" / "meta.json"
+    meta.write_text(json.dumps({**json.loads(meta.read_text()), "frame": "ten thousand"}))
+    report_main([str(sweep), "--reps", "50"])
+    text = (sweep / "report" / "report.md").read_text()
+    assert "seed_3: unreadable (Error: field larger than field limit" in text
+    assert "seed_2: unreadable (DrqPrefError: checkpoint" in text and "has no frame count" in text
+    assert len(json.loads((sweep / "report" / "report.json").read_text())["final_scores"]["walker_walk/drqv2"]) == 1

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from drq_pref import checkpoint
+from drq_pref.errors import DrqPrefError
 from drq_pref.logs import read_rows
 
 
@@ -64,9 +66,8 @@ class Run:
 def load_run(path: Path) -> Run:
     info = json.loads((path / "run_info.json").read_text())
     cfg = info["config"]
-    meta_path = next((path / n / "meta.json" for n in ("checkpoint", "checkpoint.old")
-                      if (path / n / "meta.json").exists()), None)
-    frame = json.loads(meta_path.read_text())["frame"] if meta_path else 0
+    found = checkpoint.find(path)
+    frame = checkpoint.read_meta(found)["frame"] if found is not None else 0
     evals = [{k: _number(v) for k, v in row.items()} for row in read_rows(path / "eval.csv")]
     feedback = [{k: (v if k == "sampler" else _number(v)) for k, v in row.items()}
                 for row in read_rows(path / "feedback.csv")]
@@ -82,7 +83,7 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
             continue  # a requeued job's first attempt, set aside before it restarted
         try:
             runs.append(load_run(info.parent))
-        except (OSError, ValueError, KeyError, TypeError, csv.Error) as exc:
+        except (OSError, ValueError, KeyError, TypeError, csv.Error, DrqPrefError) as exc:
             notes.append(f"{info.parent}: unreadable ({type(exc).__name__}: {exc})")
     return runs, notes
 
