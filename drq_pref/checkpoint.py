@@ -105,10 +105,16 @@ def load(run_dir: Path) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str
     path = find(run_dir)
     if path is None:
         raise DrqPrefError(f"no checkpoint to resume from in {run_dir} (expected {run_dir / NAME}/meta.json)")
+    return load_at(path)
+
+
+def load_at(path: Path, arrays: bool = True) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, Any]]:
+    """The checkpoint in folder `path`: its state, its arrays (unless `arrays` is false: a replay buffer's
+    frames can run to gigabytes that an evaluation does not need) and its meta, each checked."""
     meta = read_meta(path)
     try:
         state = load_data(path / "state.pt")
-        arrays = {p.stem: np.load(p, allow_pickle=False) for p in sorted(path.glob("*.npy"))}
+        arrays = {p.stem: np.load(p, allow_pickle=False) for p in sorted(path.glob("*.npy"))} if arrays else {}
     except DrqPrefError:
         raise
     except Exception as exc:

@@ -1,9 +1,16 @@
 """Evaluation episodes: the policy without exploration noise, as DrQ-v2 evaluates, plus what the reward source
-adds (how far a learned return lies above the true one)."""
+adds (how far a learned return lies above the true one).
+
+Seeding: the evaluation env is made with the run's seed and never reseeded, so each evaluation's episodes
+start from the next initial states of one stream (DrQ-v2's way). The trainer keeps that stream's state as each
+evaluation begins (`EvalStart`), so `drq-pref-eval` can play the very episodes of the trainer's evaluation at a
+checkpoint's frame.
+"""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -12,40 +19,67 @@ def mean_or_none(values: list[float]) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+@dataclass
+class Episode:
+    episode_return: float
+    length: int
+    success: float | None
+    observations: np.ndarray
+    actions: np.ndarray
+
+
+def play(agent: Any, env: Any, episodes: int, step: int, on_episode: Callable[[int], None] | None = None,
+         film: Callable[[int], bool] = lambda k: False, video: list[np.ndarray] | None = None,
+         size: int = 256) -> Iterator[Episode]:
+    """`episodes` episodes of the deterministic policy; the frames of those `film` picks go to `video` at
+    `size` pixels; `on_episode(k)` as episode k (from 0) begins."""
+    agent.train(False)
+    try:
+        for k in range(episodes):
+            if on_episode is not None:
+                on_episode(k)
+            time_step = env.reset()
+            total, observations, actions = 0.0, [], []
+            while not time_step.last():
+                if video is not None and film(k):
+                    video.append(env.render(size))
+                action = agent.act(time_step.observation, step, eval_mode=True)
+                observations.append(time_step.observation)
+                actions.append(action)
+                time_step = env.step(action)
+                total += time_step.reward
+            if video is not None and film(k):
+                video.append(env.render(size))
+            yield Episode(total, len(actions), time_step.success, np.stack(observations),
+                          np.stack(actions).astype(np.float32))
+    finally:
+        agent.train(True)
+
+
+def write_video(path: Path, frames: list[np.ndarray], fps: int = 30) -> None:
+    import imageio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    imageio.mimsave(path, frames, fps=fps, macro_block_size=1)
+
+
 def evaluate_policy(agent: Any, env: Any, episodes: int, step: int, source: Any,
-                    video_path: Path | None = None) -> dict[str, float | None]:
+                    video_path: Path | None = None,
+                    on_episode: Callable[[int], None] | None = None) -> dict[str, float | None]:
     """Means over `episodes` episodes of eval.csv's measures; the first episode is filmed to `video_path`."""
     returns, successes, lengths, critic_q, overestimation = [], [], [], [], []
-    video: list[np.ndarray] = []
-    agent.train(False)
-    for episode in range(episodes):
-        time_step = env.reset()
-        total, length = 0.0, 0
-        observations, actions = [], []
-        while not time_step.last():
-            if video_path is not None and episode == 0:
-                video.append(env.render(256))
-            action = agent.act(time_step.observation, step, eval_mode=True)
-            observations.append(time_step.observation)
-            actions.append(action)
-            time_step = env.step(action)
-            total += time_step.reward
-            length += 1
-        returns.append(total)
-        lengths.append(length)
-        if time_step.success is not None:
-            successes.append(time_step.success)
-        obs, act = np.stack(observations), np.stack(actions).astype(np.float32)
-        critic_q.append(float(agent.q_values(obs, act).mean()))
-        over = source.overestimation(obs, act, total, env)
+    video: list[np.ndarray] | None = [] if video_path is not None else None
+    for episode in play(agent, env, episodes, step, on_episode, film=lambda k: k == 0, video=video):
+        returns.append(episode.episode_return)
+        lengths.append(episode.length)
+        if episode.success is not None:
+            successes.append(episode.success)
+        critic_q.append(float(agent.q_values(episode.observations, episode.actions).mean()))
+        over = source.overestimation(episode.observations, episode.actions, episode.episode_return, env)
         if over is not None:
             overestimation.append(over)
-    agent.train(True)
     if video:
-        import imageio
-
-        video_path.parent.mkdir(exist_ok=True)
-        imageio.mimsave(video_path, video, fps=30, macro_block_size=1)
+        write_video(video_path, video)
     return {"episode_return": mean_or_none(returns), "success": mean_or_none(successes),
             "episode_length": mean_or_none(lengths), "critic_q": mean_or_none(critic_q),
             "reward_overestimation": mean_or_none(overestimation)}

@@ -82,6 +82,10 @@ class Feedback:
 
     # ------------------------------------------------------------------ the session
     def session(self, frame: int, step: int, mean_return: float, episode_length: int) -> dict[str, Any]:
+        with self.timer.section(f"feedback session {self.sessions + 1}"):
+            return self._session(frame, step, mean_return, episode_length)
+
+    def _session(self, frame: int, step: int, mean_return: float, episode_length: int) -> dict[str, Any]:
         schedule, sp = self.schedule, self.sampler
         num_queries = min(schedule.queries_per_session, schedule.max_feedback - self.labels_total)
         segment = schedule.segment
@@ -143,7 +147,9 @@ class Feedback:
         rw = self.rw
         with self.timer.phase("reward_train"):
             training = train_reward(self.ensemble, self.store, self.buffer, rw.epochs, rw.batch_size, rw.aug_ratio,
-                                    rw.time_crop, self.rng, self.ssl, rw.stop_accuracy, rw.optimizer_step)
+                                    rw.time_crop, self.rng, self.ssl, rw.stop_accuracy, rw.optimizer_step,
+                                    on_epoch=lambda done, acc: self.timer.detail(
+                                        f"epoch {done} of {rw.epochs}, accuracy {acc:.2f}"))
         with self.timer.phase("relabel"):
             relabel(self.ensemble, self.buffer)
         return training, self.timer.last["reward_train"], self.timer.last["relabel"]

@@ -1,4 +1,4 @@
-"""What a run writes as it goes: CSV rows, optional TensorBoard scalars, a progress bar."""
+"""What a run writes as it goes: CSV rows and optional TensorBoard scalars (what it shows: progress.py)."""
 from __future__ import annotations
 
 import csv
@@ -104,13 +104,6 @@ class TensorBoard:
     def close(self) -> None:
         if self._writer is not None:
             self._writer.close()
-
-
-def progress_bar(enabled: bool, total: int, initial: int) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(total=total, initial=initial, unit="frame", unit_scale=True, dynamic_ncols=True,
-                mininterval=2.0, smoothing=0.05, disable=not enabled)
 
 
 METRICS = ("critic_loss", "actor_loss", "actor_q", "batch_reward")  # agent update means in train.csv

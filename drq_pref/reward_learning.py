@@ -1,7 +1,7 @@
 """Training the reward ensemble on the preference store, and relabelling the replay buffer with it."""
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 import torch
@@ -31,7 +31,8 @@ def check_optimizer_step(name: str) -> None:
 def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: ReplayBuffer, epochs: int,
                  batch_size: int, aug_ratio: int, crop: int, rng: np.random.Generator,
                  ssl: SemiSupervised | None = None, stop_accuracy: float | None = None,
-                 optimizer_step: str = "per_member") -> RewardTraining:
+                 optimizer_step: str = "per_member",
+                 on_epoch: Callable[[int, float], None] | None = None) -> RewardTraining:
     """At most `epochs` passes over the labelled pairs, `batch_size` pairs a step.
 
     With `stop_accuracy`, training ends after the first epoch whose accuracy exceeds it, as the official
@@ -44,7 +45,7 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
     gradients are zeroed, not freed, between members, so the members that did not just backpropagate take a
     momentum-only step, as under the torch 1.11 that code ran on. `joint` steps all members once together.
     With `ssl` (SURF) each minibatch adds the pseudo-label loss on `ssl.batch_ratio`·`batch_size` unlabelled
-    pairs.
+    pairs. `on_epoch(epochs done, accuracy)` tells the person watching how far it has come.
     """
     check_optimizer_step(optimizer_step)
     pairs = store.held(buffer)
@@ -97,6 +98,8 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
             if unlabeled_batches is not None:
                 unlabeled_batches.advance()
         accuracy = hits / decided if decided else float("nan")
+        if on_epoch is not None:
+            on_epoch(done, accuracy)
         if stop_accuracy is not None and accuracy > stop_accuracy:
             break
     return RewardTraining(accuracy, done, confident / unlabelled if unlabelled else float("nan"))

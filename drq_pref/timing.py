@@ -7,25 +7,49 @@ from __future__ import annotations
 
 import time
 from contextlib import contextmanager
-from typing import Iterator
+from typing import Any, Iterator
 
 PHASES = ("env", "act", "update", "eval", "reward_inference", "sampling", "labelling", "reset", "reward_train",
           "relabel", "checkpoint")
 
 
 class PhaseTimer:
-    def __init__(self) -> None:
+    """`listener` (the run's `Progress`) hears each phase begin and end: every part that times a phase
+    thereby tells the person watching what the run is doing, with no second set of calls."""
+
+    def __init__(self, listener: Any = None) -> None:
         self.seconds = dict.fromkeys(PHASES, 0.0)  # cumulative over the run, resumes included
         self.last = dict.fromkeys(PHASES, 0.0)  # the latest timing of each phase
+        self.listener = listener
 
     @contextmanager
     def phase(self, name: str) -> Iterator[None]:
+        if self.listener is not None:
+            self.listener.enter(name)
         start = time.perf_counter()
         try:
             yield
         finally:
             self.last[name] = time.perf_counter() - start
             self.seconds[name] += self.last[name]
+            if self.listener is not None:
+                self.listener.leave(name, self.last[name])
+
+    @contextmanager
+    def section(self, text: str) -> Iterator[None]:
+        """Phases that belong together, e.g. one feedback session's."""
+        if self.listener is not None:
+            self.listener.section(text)
+        try:
+            yield
+        finally:
+            if self.listener is not None:
+                self.listener.section(None)
+
+    def detail(self, text: str) -> None:
+        """Where the phase under way stands (an evaluation's episode, a reward training's epoch)."""
+        if self.listener is not None:
+            self.listener.detail(text)
 
     def row(self) -> dict[str, float]:
         return {f"{name}_s": value for name, value in self.seconds.items()}

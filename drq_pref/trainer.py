@@ -14,16 +14,18 @@ from omegaconf import DictConfig, OmegaConf
 
 from drq_pref.agent import resolve_device
 from drq_pref.allocator import keep_freed_memory
+from drq_pref.cost_estimate import reference_units, units_so_far, whole_and_left
 from drq_pref.build import build_agent, build_env, build_replay, build_reward_source, check_reward_source
 from drq_pref.config import validate
 from drq_pref.envs import TimeStep
-from drq_pref.envs.rendering import check_renderer_fits
+from drq_pref.envs.rendering import check_renderer_fits, gl_strings
 from drq_pref.errors import DrqPrefError
 from drq_pref.evaluation import evaluate_policy
 from drq_pref.guards import DIVERGENCE_FIELDS, DivergenceGuard, Diverged
 from drq_pref.machine import cpu_name, machine_info
 from drq_pref.preemption import LabellingStopped, RunStopped, StopRequests
-from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, EpisodeStats, TensorBoard, progress_bar
+from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, EpisodeStats, TensorBoard
+from drq_pref.progress import Progress, duration
 from drq_pref.run_state import RandomState, RunState, StatePart
 from drq_pref.timing import TIMING_FIELDS, PhaseTimer
 from drq_pref.update_metrics import PendingMetrics
@@ -72,12 +74,15 @@ class Trainer:
         self.elapsed_before = 0.0  # wall time of earlier sessions of this run
         self.episode_start_rng: Any = None  # the train env's RNG as the episode under way began
         self._open_episode: dict[str, Any] | None = None  # an unfinished episode a checkpoint holds
+        # the eval env's stream as the latest evaluation began: drq-pref-eval plays that evaluation again
+        self.eval_start: dict[str, Any] | None = None
         for name, part, options in (
                 ("agent", self.agent, {}), ("replay", self.replay, {"arrays": True}),
                 ("rng", RandomState(self.device, train_env=self.train_env, eval_env=self.eval_env), {}),
                 ("counters", StatePart(self._counters, self._load_counters), {}),
                 ("open_episode", StatePart(self._episode_under_way, self._load_episode_under_way), {"default": None}),
-                ("guard", self.guard, {"default": {}}), ("reward_source", self.source, {"was": "feedback"})):
+                ("guard", self.guard, {"default": {}}), ("reward_source", self.source, {"was": "feedback"}),
+                ("eval_start", StatePart(lambda: self.eval_start, self._load_eval_start), {"default": None})):
             self.run_state.register(name, part, **options)
         if self.run_state.pending is not None:
             self.run_state.restore()
@@ -88,6 +93,12 @@ class Trainer:
         if self.run_state.pending is not None:
             self._truncate_logs()
         self.tb = TensorBoard(self.run_dir / "tb" if cfg.use_tb else None)
+        self.human = cfg.reward.learned and cfg.teacher.name == "human"
+        self.progress = Progress(cfg.num_train_frames, self.frame, cfg.num_seed_frames,
+                                 "people" if self.human else "teacher", enabled=cfg.progress_bar)
+        self.timer.listener = self.progress
+        self.reference = reference_units(cfg, self.device)
+        self.estimated_at, self.estimated_updates = -float("inf"), 0
         self.run_state.write_info({
             "config": OmegaConf.to_container(cfg, resolve=True),
             "device": str(self.device),
@@ -182,6 +193,9 @@ class Trainer:
     def _load_episode_under_way(self, state: dict[str, Any] | None) -> None:
         self._open_episode = state
 
+    def _load_eval_start(self, state: dict[str, Any] | None) -> None:
+        self.eval_start = state
+
     # ------------------------------------------------------------------ evaluation
     def evaluate(self) -> dict[str, Any]:
         with self.timer.phase("eval"):
@@ -189,11 +203,15 @@ class Trainer:
 
     def _evaluate(self) -> dict[str, Any]:
         video = self.run_dir / "videos" / f"eval_{self.frame}.mp4" if self.cfg.save_video else None
+        episodes = self.cfg.num_eval_episodes
+        self.eval_start = {"frame": self.frame, "step": self.step, "rng": self.eval_env.get_rng_state()}
         row = {"frame": self.frame, "step": self.step, "episode": self.episode,
-               **evaluate_policy(self.agent, self.eval_env, self.cfg.num_eval_episodes, self.step, self.source, video),
+               **evaluate_policy(self.agent, self.eval_env, episodes, self.step, self.source, video,
+                                 lambda k: self.timer.detail(f"episode {k + 1} of {episodes}")),
                "total_time": self.total_time()}
         self.eval_log.write(row)
         self.tb.write("eval", row, self.frame)
+        self.progress.evaluated(row["episode_return"])
         return row
 
     # ------------------------------------------------------------------ training
@@ -270,29 +288,54 @@ class Trainer:
         self.tb.write("train", row, self.frame)
         if self.frame < self.cfg.num_train_frames:  # the run's last row comes after its final eval and checkpoint
             self.write_timing()
+            self.refine_estimate()
         if self.frame - self.last_checkpoint_frame >= self.cfg.checkpoint_every_frames:
             self.save_checkpoint()
+
+    # ------------------------------------------------------------------ what a person watching sees
+    def opening_line(self) -> str:
+        cfg, gl = self.cfg, gl_strings()
+        where = torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else cpu_name()
+        line = (f"drq-pref-train: {cfg.task_name} · {cfg.method.name} · seed {cfg.seed} · run_dir {self.run_dir} · "
+                f"{self.device} ({where}), {self.agent.precision} · renderer {gl.get('renderer', 'unknown')}")
+        if self.reference is None:
+            return line + " · time: estimated once this run has measured its own steps"
+        whole, left = whole_and_left(self.reference[0], cfg, self.train_env.episode_length, self.frame, self.human)
+        self.progress.estimate(left)
+        span = f"about {duration(left)} left of {duration(whole)}" if self.frame else f"about {duration(whole)}"
+        people = ", not counting people's labelling" if self.human else ""
+        return line + f" · whole run {span} (estimate {self.reference[1]}{people}; refined as it measures its own)"
+
+    def refine_estimate(self, every_s: float = 30.0) -> None:
+        """At an episode's end: at once when the run has measured its first updates, then every `every_s`."""
+        first_updates = self.updates and not self.estimated_updates
+        if not self.cfg.progress_bar or (time.time() - self.estimated_at < every_s and not first_updates):
+            return
+        units = units_so_far(self.run_dir, self.cfg.num_train_frames, self.reference and self.reference[0])
+        if units is not None:
+            self.estimated_at, self.estimated_updates = time.time(), self.updates
+            self.progress.estimate(whole_and_left(units, self.cfg, self.train_env.episode_length, self.frame,
+                                                  self.human)[1])
 
     def train(self) -> dict[str, Any]:
         """Steps until the budget is spent or a stop signal arrives; a divergence stops or rolls back."""
         cfg = self.cfg
         self._start = time.time()
-        bar = progress_bar(cfg.progress_bar, cfg.num_train_frames, self.frame)
+        if cfg.progress_bar:
+            print(self.opening_line(), file=sys.stderr, flush=True)
+        bar = self.progress
         self.last_eval: dict[str, Any] = {}
         time_step = self._continue_or_begin_episode()
         with StopRequests() as stop:
             self.source.start(lambda: stop.signum is not None)
             while self.frame < cfg.num_train_frames and stop.signum is None:
-                evaluated = self.last_eval
                 try:
                     time_step = self._train_step(time_step)
                 except Diverged as event:
                     time_step = self._on_divergence(event)
                 except LabellingStopped:
                     break  # the checkpoint written as the session began is where a resume picks it up
-                bar.update(self.frame - bar.n)
-                if self.last_eval is not evaluated:  # only after an evaluation, not on every step
-                    bar.set_postfix(eval_return=f"{self.last_eval['episode_return']:.1f}", refresh=False)
+                bar.advance(self.frame)
             if self.frame >= cfg.num_train_frames:
                 stop.signum = None  # a stop after the last step: the run finishes (its final eval and checkpoint)
             if stop.signum is None and cfg.num_eval_episodes:

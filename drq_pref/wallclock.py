@@ -189,6 +189,7 @@ class MeasuredRun:
     units: UnitCosts
     seconds: dict[str, float]  # measured per phase
     total_time: float
+    counts: dict[str, float]  # how many of each unit the run did: a unit it never did was not measured
 
     def full_budget(self) -> Schedule:
         return replace(self.schedule, frames=int(self.cfg["num_train_frames_full"]))
@@ -227,14 +228,13 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     evals = len(_rows(run_dir / "eval.csv"))
     relabelled = sum((1 + again) * min(int(r["frame"]) // schedule.action_repeat, schedule.capacity)
                      for r, again in zip(sessions, retrained))
-    per = lambda total, count: total / count if count else 0.0  # noqa: E731
-    units = UnitCosts(
-        env_step=per(seconds["env"], steps), act_step=per(seconds["act"], steps),
-        update=per(seconds["update"], updates),
-        eval_step=per(seconds["eval"], evals * schedule.eval_episodes * episode_length),
-        inference_step=per(seconds["reward_inference"], steps), sampling_session=per(seconds["sampling"], len(sessions)),
-        labelling_session=per(seconds["labelling"], len(sessions)),
-        reward_pair_epoch=per(seconds["reward_train"], pair_epochs),
-        relabel_transition=per(seconds["relabel"], relabelled), reset=per(seconds["reset"], resets),
-        other_step=per(max(other, 0.0), steps))
-    return MeasuredRun(cfg, schedule, units, seconds, float(timing["total_time"]))
+    counts = {"env_step": steps, "act_step": steps, "update": updates,
+              "eval_step": evals * schedule.eval_episodes * episode_length, "inference_step": steps,
+              "sampling_session": len(sessions), "labelling_session": len(sessions), "reward_pair_epoch": pair_epochs,
+              "relabel_transition": relabelled, "reset": resets, "other_step": steps}
+    phase_of = {"env_step": "env", "act_step": "act", "update": "update", "eval_step": "eval",
+                "inference_step": "reward_inference", "sampling_session": "sampling", "labelling_session": "labelling",
+                "reward_pair_epoch": "reward_train", "relabel_transition": "relabel", "reset": "reset"}
+    spent = {unit: seconds[phase] for unit, phase in phase_of.items()} | {"other_step": max(other, 0.0)}
+    units = UnitCosts(**{unit: spent[unit] / count if count else 0.0 for unit, count in counts.items()})
+    return MeasuredRun(cfg, schedule, units, seconds, float(timing["total_time"]), counts)

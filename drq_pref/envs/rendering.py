@@ -7,14 +7,16 @@ the user set it, `check_gl` sets it to the EGL device that is CUDA device 0, the
 from __future__ import annotations
 
 import ctypes.util
+import logging
 import os
 
 import numpy as np
 
 from drq_pref.errors import DrqPrefError
 
-
-
+# PyOpenGL says at INFO that its optional accelerator is missing; under Hydra's logging that line opened every
+# run. What it says is no concern of the user's: only its warnings get through.
+logging.getLogger("OpenGL").setLevel(logging.WARNING)
 os.environ.setdefault("MUJOCO_GL", "egl")
 if os.environ["MUJOCO_GL"] == "egl":
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")

@@ -1,0 +1,150 @@
+"""`drq-pref-eval RUN_DIR`: play a trained run's policy (deterministic, as DrQ-v2 evaluates) and report its
+returns, optionally filmed.
+
+    drq-pref-eval runs/walker_walk/policer/seed_1 --episodes 10 --video walker.mp4 --size 480
+
+The run's own settings build the env and the agent; the checkpoint's weights are loaded (the run's newest, or
+`--checkpoint PATH`). Episodes are seeded as the trainer seeds its evaluations: by default the episodes are
+those of the trainer's evaluation at the checkpoint's frame (the same initial states; with the same weights,
+machine and thread count, the same returns). `--seed S` plays fresh episodes from seed S instead.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+PROG = "drq-pref-eval"
+
+
+def parse(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--checkpoint", type=Path, help="a checkpoint folder (default: the run's newest)")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--seed", type=int, help="fresh episodes from this seed (default: the trainer's)")
+    parser.add_argument("--video", type=Path, help="an .mp4 of every episode")
+    parser.add_argument("--size", type=int, default=256, help="the video's height and width in pixels")
+    parser.add_argument("--out", type=Path, help="CSV of the returns (default: RUN_DIR/evaluations/...)")
+    parser.add_argument("--device", default=None, help="cpu, cuda, ... (default: the run's own setting)")
+    args = parser.parse_args(argv)
+    if args.episodes < 1 or not 16 <= args.size <= 2048:
+        parser.error("--episodes takes 1 or more, --size 16 to 2048")
+    if args.video is not None and args.video.suffix.lower() != ".mp4":
+        parser.error(f"--video writes an .mp4 file, not {args.video.name!r}")
+    return args
+
+
+def run_config(run_dir: Path) -> Any:
+    from omegaconf import OmegaConf
+
+    from drq_pref.errors import DrqPrefError
+
+    path = run_dir / "run_info.json"
+    if not path.is_file():
+        raise DrqPrefError(f"{run_dir} is not a run directory (no run_info.json)")
+    try:
+        return OmegaConf.create(json.loads(path.read_text())["config"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise DrqPrefError(f"{path} does not hold a run's config ({type(exc).__name__}: {exc})") from None
+
+
+def free_name(path: Path) -> Path:
+    """`path`, or path_2, path_3, ... where an earlier evaluation's file is: nothing is overwritten."""
+    k, candidate = 1, path
+    while candidate.exists():
+        k += 1
+        candidate = path.with_name(f"{path.stem}_{k}{path.suffix}")
+    return candidate
+
+
+def evaluate(args: argparse.Namespace) -> dict[str, Any]:
+    import torch
+
+    from drq_pref import checkpoint
+    from drq_pref.agent import resolve_device
+    from drq_pref.build import build_agent, build_env
+    from drq_pref.errors import DrqPrefError
+    from drq_pref.evaluation import play, write_video
+
+    cfg = run_config(args.run_dir)
+    path = args.checkpoint or checkpoint.find(args.run_dir)
+    if path is None or not (path / "meta.json").is_file():
+        raise DrqPrefError(f"no checkpoint in {args.checkpoint or args.run_dir} (a checkpoint folder holds "
+                           f"meta.json and state.pt)")
+    state, _, meta = checkpoint.load_at(path, arrays=False)
+    if meta.get("task_name") != cfg.task_name:
+        raise DrqPrefError(f"checkpoint {path} is of task {meta.get('task_name')!r}, but {args.run_dir} trains "
+                           f"{cfg.task_name!r}")
+    if cfg.num_threads:
+        torch.set_num_threads(int(cfg.num_threads))
+    if args.seed is not None:
+        cfg.seed = args.seed
+    env = build_env(cfg)
+    agent = build_agent(cfg, env, resolve_device(args.device or cfg.device))
+    try:
+        agent.load_state_dict(state["agent"])
+    except (KeyError, TypeError, RuntimeError, ValueError) as exc:
+        raise DrqPrefError(f"checkpoint {path} does not fit {args.run_dir}'s settings ({type(exc).__name__}: "
+                           f"{str(exc).splitlines()[0][:200]})") from None
+    step, seeding = meta.get("step", 0), f"seed {args.seed}"
+    if args.seed is None:  # the trainer's evaluation at this frame: the one it played, or the one it would play
+        start = state.get("eval_start")
+        if start is not None and start["frame"] == meta["frame"]:
+            rng, seeding = start["rng"], f"the episodes of the trainer's evaluation at frame {meta['frame']}"
+        else:
+            rng, seeding = state["rng"]["eval_env"], f"the episodes of the trainer's next evaluation after frame {meta['frame']}"
+        env.set_rng_state(rng)
+    video = [] if args.video is not None else None
+    rows = []
+    for k, episode in enumerate(play(agent, env, args.episodes, step, film=lambda k: True, video=video,
+                                     size=args.size)):
+        rows.append({"episode": k + 1, "episode_return": episode.episode_return, "length": episode.length,
+                     "success": episode.success})
+        shown = f", success {episode.success:g}" if episode.success is not None else ""
+        print(f"episode {k + 1}: return {episode.episode_return:.2f}{shown}", flush=True)
+    filmed = None
+    if video:
+        filmed = free_name(args.video)
+        write_video(filmed, video)
+    return {"rows": rows, "checkpoint": path, "frame": meta["frame"], "seeding": seeding, "video": filmed}
+
+
+def write_csv(rows: list[dict[str, Any]], out: Path) -> Path:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out = free_name(out)
+    with open(out, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows({k: "" if v is None else v for k, v in row.items()} for row in rows)
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    from drq_pref.errors import DrqPrefError
+
+    args = parse(argv)
+    try:
+        done = evaluate(args)
+        rows = done["rows"]
+        out = write_csv(rows, args.out or args.run_dir / "evaluations" / f"frame_{done['frame']}.csv")
+    except DrqPrefError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except OSError as exc:
+        print(f"{PROG}: error: could not write {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        sys.exit(2)
+    import numpy as np
+
+    successes = [r["success"] for r in rows if r["success"] is not None]
+    shown = f", success {float(np.mean(successes)):.2f}" if successes else ""
+    filmed = f" and {done['video']}" if done["video"] else ""
+    print(f"mean return {float(np.mean([r['episode_return'] for r in rows])):.2f} over {len(rows)} episodes{shown} "
+          f"(checkpoint {done['checkpoint']} at frame {done['frame']}; {done['seeding']}); wrote {out}{filmed}")
+
+
+if __name__ == "__main__":
+    main()

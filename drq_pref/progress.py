@@ -1,0 +1,133 @@
+"""What a run is doing, for the person watching it: which phase, how far it has come, and how long the rest
+will take.
+
+A run spends long stretches outside its training steps (an evaluation at paper render quality, a feedback
+session's reward training): a bar counting frames alone sits frozen through them. So the label names the phase
+(fed by the run's `PhaseTimer`, which already brackets every phase), the frames/s figure counts training time
+only, and the time left comes from the cost model (`cost_estimate.py`), not from the frame rate.
+
+In a terminal: one tqdm bar. Elsewhere (SLURM logs, `nohup`): plain lines, one at each phase change and at most
+one a minute within a phase, never a carriage return.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any, TextIO
+
+# the timer's phases as a person reads them; the steps of training share one label
+LABELS = {"eval": "evaluation", "sampling": "sampling", "labelling": "labelling", "reward_train": "reward training",
+          "relabel": "relabelling", "reset": "reset", "checkpoint": "checkpoint"}
+TRAINING = ("env", "act", "update", "reward_inference")
+PLAIN_INTERVAL_S = 60.0
+
+
+def duration(seconds: float) -> str:
+    """3h05m, 12m, 40s: what a person planning their day reads."""
+    seconds = max(seconds, 0.0)
+    if seconds >= 3600:
+        return f"{int(seconds // 3600)}h{int(seconds % 3600 // 60):02d}m"
+    return f"{int(seconds // 60)}m" if seconds >= 60 else f"{int(seconds)}s"
+
+
+class Progress:
+    """`enter(phase)` comes from the timer; `section` and `detail` from the parts that know more (the feedback
+    session's number, the evaluation's episode, the reward training's epoch)."""
+
+    def __init__(self, total: int, frame: int, seed_frames: int, labeller: str, enabled: bool = True,
+                 stream: TextIO | None = None, plain: bool | None = None, interval: float = PLAIN_INTERVAL_S):
+        self.total, self.frame, self.first_frame, self.seed_frames = total, frame, frame, seed_frames
+        self.labeller, self.enabled, self.interval = labeller, enabled, interval
+        self.stream = stream or sys.stderr
+        self.plain = (not self.stream.isatty()) if plain is None else plain
+        self.section_text: str | None = None
+        self.label, self.detail_text = "", ""
+        self.training_s = 0.0  # time in training steps only: what frames/s divides by
+        self.left_s: float | None = None
+        self.eval_return: float | None = None
+        self.last_line = -float("inf")
+        self.bar: Any = None
+        if enabled and not self.plain:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=frame, unit="frame", unit_scale=True, dynamic_ncols=True,
+                            mininterval=2.0, file=self.stream,
+                            bar_format="{desc} {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
+
+    # ------------------------------------------------------------------ fed by the run
+    def enter(self, phase: str) -> None:
+        if phase in TRAINING:
+            label = "seed frames" if self.frame < self.seed_frames else "training"
+        else:
+            label = LABELS.get(phase, phase)
+            if phase == "labelling":
+                label += f" ({self.labeller})"
+            if self.section_text and phase != "checkpoint":
+                label = f"{self.section_text}: {label}"
+        if label != self.label:
+            self.label, self.detail_text = label, ""
+            self._show(changed=True)
+
+    def leave(self, phase: str, seconds: float) -> None:
+        if phase in TRAINING:
+            self.training_s += seconds
+
+    def section(self, text: str | None) -> None:
+        """A span of phases that belong together ("feedback session 3"); None ends it."""
+        self.section_text = text
+
+    def detail(self, text: str) -> None:
+        """Where the phase stands ("episode 2 of 10"): shown at once in a terminal, in plain lines at most once
+        a minute."""
+        self.detail_text = text
+        self._show(changed=False)
+
+    def advance(self, frame: int) -> None:
+        self.frame = frame
+        if self.bar is not None:
+            self.bar.update(frame - self.bar.n)
+            self.bar.set_postfix_str(self._figures(), refresh=False)
+        elif self.plain:
+            self._show(changed=False)
+
+    def estimate(self, left_s: float | None) -> None:
+        self.left_s = left_s
+
+    def evaluated(self, episode_return: float) -> None:
+        self.eval_return = episode_return
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+    # ------------------------------------------------------------------ shown
+    def fps(self) -> float | None:
+        trained = self.frame - self.first_frame
+        return trained / self.training_s if self.training_s > 0 and trained > 0 else None
+
+    def _figures(self) -> str:
+        fps, parts = self.fps(), []
+        if fps is not None:
+            parts.append(f"{fps:.1f} frame/s training")
+        if self.left_s is not None:
+            parts.append(f"about {duration(self.left_s)} left (estimate)")
+        if self.eval_return is not None:
+            parts.append(f"last eval return {self.eval_return:.1f}")
+        return ", " + " · ".join(parts) if parts else ""
+
+    def _show(self, changed: bool) -> None:
+        if not self.enabled:
+            return
+        text = self.label + (f": {self.detail_text}" if self.detail_text else "")
+        if self.bar is not None:
+            self.bar.set_description_str(text, refresh=False)
+            self.bar.set_postfix_str(self._figures(), refresh=False)
+            if changed or self.detail_text:
+                self.bar.refresh()
+            return
+        now = time.monotonic()
+        if changed or now - self.last_line >= self.interval:
+            self.last_line = now
+            done = f"frame {self.frame:,} of {self.total:,}"
+            print(f"drq-pref-train: {done} · {text}{self._figures().replace(', ', ' · ', 1)}", file=self.stream,
+                  flush=True)
