@@ -123,6 +123,11 @@ run_dir: runs/${task_name}/${method.name}/seed_${seed}   # unless given: hydra.r
                                                          # sweep (-m) job to its own directory
 resume: false           # in a sweep: true wherever the job's directory holds a checkpoint (a requeued job)
 use_tb: false
+use_wandb: false        # Weights & Biases beside TensorBoard (pip install -e '.[wandb]'): the same scalars, eval videos
+wandb:
+  project: drq_pref
+  entity: null
+  mode: auto            # auto: online with an API key and W&B reachable, else offline (RUN_DIR/wandb, wandb sync)
 save_video: false
 progress_bar: true
 

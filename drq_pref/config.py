@@ -161,7 +161,7 @@ CHECKS: dict[str, Check] = {
     **dict.fromkeys(("num_seed_frames", "num_eval_episodes", "num_expl_steps", "reward.image_shift",
                      "feedback.first_session.updates", "guard.max_rollbacks"), non_negative_int),
     **dict.fromkeys(("allow_software_rendering", "channels_last", "compile", "deterministic", "tune_malloc",
-                     "resume", "use_tb", "save_video", "progress_bar", "reward.learned", "cer.enabled",
+                     "resume", "use_tb", "use_wandb", "save_video", "progress_bar", "reward.learned", "cer.enabled",
                      "reward.semi_supervised.enabled", "teacher.human.serve", "feedback.first_session.reset_critic"),
                     switch),
     **dict.fromkeys(("lr", "critic_target_tau", "stddev_clip", "guard.q_margin", "teacher.human.fps",
@@ -171,6 +171,7 @@ CHECKS: dict[str, Check] = {
     "sampler.pool_scale": _pool_scale, "sampler.query_buffer_episodes": _query_buffer, "cer.delta": _cer_delta,
     "teacher.name": _teacher, "teacher.human.port": _port, "teacher.human.clip_size": _clip_size,
     "teacher.human.criteria": _criteria, "metrics_every_updates": or_null(positive_int),
+    "wandb.mode": one_of("auto", "online", "offline", "disabled"),
 }
 _LAZY = ("precision", "device", "task_name", "render_quality", "stddev_schedule", "on_divergence", "cer.rho",
          "cer.scope", "cer.order", "replay_mixing.until", "reward.optimizer_step", "sampler.name",

@@ -1,8 +1,10 @@
-"""What a run writes as it goes: CSV rows and optional TensorBoard scalars (what it shows: progress.py)."""
+"""What a run writes as it goes: CSV rows, and optionally its scalars to TensorBoard and W&B (what it shows a
+person: progress.py)."""
 from __future__ import annotations
 
 import csv
 import os
+import secrets
 import time
 from pathlib import Path
 from typing import Any, Iterable
@@ -104,6 +106,80 @@ class TensorBoard:
     def close(self) -> None:
         if self._writer is not None:
             self._writer.close()
+
+
+class WandB:
+    """Weights & Biases beside TensorBoard (`use_wandb=true`): the same scalars, and the eval videos. Offline
+    (files under RUN_DIR/wandb, for `wandb sync` later) where W&B cannot be reached, as on most cluster nodes.
+    A resumed run continues the same W&B run: its id is kept in RUN_DIR/wandb_id."""
+
+    def __init__(self, run_dir: Path, config: dict[str, Any], project: str, entity: str | None, mode: str,
+                 name: str):
+        try:
+            import wandb
+        except ImportError:
+            from drq_pref.errors import DrqPrefError
+
+            raise DrqPrefError("use_wandb=true needs the wandb package: pip install -e '.[wandb]'") from None
+        id_file = run_dir / "wandb_id"
+        run_id = id_file.read_text().strip() if id_file.exists() else secrets.token_hex(4)
+        id_file.write_text(run_id + "\n")
+        self.mode = wandb_mode(mode)
+        self.run = wandb.init(project=project, entity=entity, name=name, id=run_id, resume="allow", dir=str(run_dir),
+                              config=config, mode=self.mode, settings=wandb.Settings(silent=True))
+        self._video = wandb.Video
+
+    def write(self, prefix: str, row: dict[str, Any], frame: int) -> None:
+        scalars = {f"{prefix}/{k}": v for k, v in row.items() if isinstance(v, (int, float)) and k != "frame"}
+        self.run.log({**scalars, "frame": frame})
+
+    def video(self, key: str, path: Path, frame: int) -> None:
+        self.run.log({key: self._video(str(path), format="mp4"), "frame": frame})
+
+    def close(self) -> None:
+        where = self.run.dir
+        self.run.finish()
+        if self.mode == "offline":
+            import sys
+
+            print(f"drq-pref-train: W&B ran offline; upload with: wandb sync {Path(where).parent}", file=sys.stderr)
+
+
+def wandb_mode(mode: str) -> str:
+    """auto: online where an API key is set and W&B answers within 3 s, else offline; WANDB_MODE wins."""
+    if os.environ.get("WANDB_MODE"):
+        return os.environ["WANDB_MODE"]
+    if mode != "auto":
+        return mode
+    if not os.environ.get("WANDB_API_KEY") and not (Path.home() / ".netrc").exists():
+        return "offline"
+    import socket
+
+    try:
+        socket.create_connection(("api.wandb.ai", 443), timeout=3).close()
+        return "online"
+    except OSError:
+        return "offline"
+
+
+class Scalars:
+    """Every place a run's scalars go (TensorBoard, W&B): the trainer writes once."""
+
+    def __init__(self, *sinks: Any):
+        self.sinks = [s for s in sinks if s is not None]
+
+    def write(self, prefix: str, row: dict[str, Any], frame: int) -> None:
+        for sink in self.sinks:
+            sink.write(prefix, row, frame)
+
+    def video(self, key: str, path: Path, frame: int) -> None:
+        for sink in self.sinks:
+            if hasattr(sink, "video"):
+                sink.video(key, path, frame)
+
+    def close(self) -> None:
+        for sink in self.sinks:
+            sink.close()
 
 
 METRICS = ("critic_loss", "actor_loss", "actor_q", "batch_reward")  # agent update means in train.csv

@@ -62,6 +62,13 @@ class SamplerSettings:
 
 
 @dataclass
+class WandBSettings:
+    project: str = MISSING
+    entity: Optional[str] = MISSING
+    mode: str = MISSING
+
+
+@dataclass
 class HumanSettings:
     serve: bool = MISSING
     host: str = MISSING
@@ -168,6 +175,8 @@ class Settings:
     run_dir: str = MISSING
     resume: bool = MISSING
     use_tb: bool = MISSING
+    use_wandb: bool = MISSING
+    wandb: WandBSettings = field(default_factory=WandBSettings)
     save_video: bool = MISSING
     progress_bar: bool = MISSING
 

@@ -24,7 +24,7 @@ from drq_pref.evaluation import evaluate_policy
 from drq_pref.guards import DIVERGENCE_FIELDS, DivergenceGuard, Diverged
 from drq_pref.machine import cpu_name, machine_info
 from drq_pref.preemption import LabellingStopped, RunStopped, StopRequests
-from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, EpisodeStats, TensorBoard
+from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, EpisodeStats, Scalars, TensorBoard, WandB
 from drq_pref.progress import Progress, duration
 from drq_pref.run_state import RandomState, RunState, StatePart
 from drq_pref.timing import TIMING_FIELDS, PhaseTimer
@@ -92,7 +92,9 @@ class Trainer:
         self.logs = [self.train_log, self.eval_log, self.timing_log, *self.source.open_logs(self.run_dir)]
         if self.run_state.pending is not None:
             self._truncate_logs()
-        self.tb = TensorBoard(self.run_dir / "tb" if cfg.use_tb else None)
+        self.tb = Scalars(TensorBoard(self.run_dir / "tb") if cfg.use_tb else None, WandB(
+            self.run_dir, OmegaConf.to_container(cfg, resolve=True), cfg.wandb.project, cfg.wandb.entity,
+            cfg.wandb.mode, f"{cfg.task_name}/{cfg.method.name}/seed_{cfg.seed}") if cfg.use_wandb else None)
         self.human = cfg.reward.learned and cfg.teacher.name == "human"
         self.progress = Progress(cfg.num_train_frames, self.frame, cfg.num_seed_frames,
                                  "people" if self.human else "teacher", enabled=cfg.progress_bar)
@@ -211,6 +213,8 @@ class Trainer:
                "total_time": self.total_time()}
         self.eval_log.write(row)
         self.tb.write("eval", row, self.frame)
+        if video is not None and video.exists():
+            self.tb.video("eval/video", video, self.frame)
         self.progress.evaluated(row["episode_return"])
         return row
 

@@ -65,6 +65,24 @@ def test_plain_lines_come_at_phase_changes_and_at_most_once_a_minute_within_one(
     assert "frame/s training" in text[-1]
 
 
+def test_in_a_terminal_the_bar_names_the_phase_and_counts_training_time_only():
+    stream = io.StringIO()
+    progress = Progress(1000, 0, 0, "people", stream=stream, plain=False)
+    progress.enter("update")
+    progress.leave("update", 2.0)
+    progress.advance(100)  # 100 frames in 2 s of training
+    progress.section("feedback session 3")
+    progress.enter("labelling")
+    progress.leave("labelling", 600.0)  # people take their time: not counted in frames/s
+    progress.enter("reward_train")
+    progress.detail("epoch 4 of 50, accuracy 0.81")
+    progress.close()
+    shown = stream.getvalue()
+    assert "feedback session 3: labelling (people)" in shown
+    assert "feedback session 3: reward training: epoch 4 of 50, accuracy 0.81" in shown
+    assert "50.0 frame/s training" in shown
+
+
 def test_drq_pref_eval_plays_the_trainers_final_evaluation_again(watched, tmp_path):
     run_dir, _ = watched
     video = tmp_path / "policy.mp4"
@@ -110,3 +128,50 @@ def test_drq_pref_eval_refuses_what_it_cannot_use_in_one_line(watched, tmp_path,
     assert {"no checkpoint": "no checkpoint in", "another task's": "of task 'walker_walk'",
             "damaged": "is unreadable", "not a run": "not a run directory"}[damage] in lines[0]
     assert sorted((copy / "evaluations").glob("*")) == before  # nothing written
+
+
+def test_weights_and_biases_offline_gets_the_scalars_and_the_eval_video(tmp_path, train_cmd):
+    """use_wandb=true with no network: an offline W&B run under RUN_DIR/wandb holding the train and eval
+    scalars and the eval video; resuming continues the same W&B run."""
+    pytest.importorskip("wandb", reason="the W&B path needs the wandb extra (pip install -e '.[wandb]')")
+    run_dir = tmp_path / "run"
+    args = [*TINY, "method=drqv2", "use_wandb=true", "wandb.mode=auto", "save_video=true", f"run_dir={run_dir}"]
+    env = {**__import__("os").environ, "WANDB_API_KEY": "", "HOME": str(tmp_path)}  # no key: offline
+    env.pop("WANDB_MODE", None)
+    out = subprocess.run([*train_cmd, *args], capture_output=True, text=True, timeout=600, env=env)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "W&B ran offline; upload with: wandb sync" in out.stderr and "wandb:" not in out.stderr  # its own chatter
+    (offline,) = (run_dir / "wandb").glob("offline-run-*")
+    (record,) = offline.glob("*.wandb")
+    data = record.read_bytes()
+    for key in (b"train/episode_return", b"train/critic_loss", b"eval/episode_return", b"eval/critic_q"):
+        assert key in data, key
+    assert list((offline / "files" / "media" / "videos").rglob("*.mp4"))
+    run_id = (run_dir / "wandb_id").read_text().strip()
+    assert run_id in offline.name
+    more = subprocess.run([*train_cmd, *args, "num_train_frames=3500", "resume=true"], capture_output=True, text=True,
+                          timeout=600, env=env)
+    assert more.returncode == 0, more.stderr[-3000:]
+    assert all(run_id in p.name for p in (run_dir / "wandb").glob("offline-run-*"))
+
+
+def test_the_estimate_takes_each_unit_from_the_run_once_it_has_done_it(root):
+    """A run's own cost for every unit it has done, the reference's for the rest; no reference for a GPU."""
+    import torch
+    from omegaconf import OmegaConf
+
+    from drq_pref.cost_estimate import reference_units, units_so_far, whole_and_left
+    from drq_pref.wallclock import UnitCosts, measure
+
+    record = root / "docs" / "results" / "wallclock_intel_runs" / "walker_walk" / "drqv2"
+    reference = UnitCosts(**dict.fromkeys(UnitCosts.__dataclass_fields__, 1.0))
+    blended, own = units_so_far(record, 1_000_000, reference), measure(record, 1_000_000).units
+    assert blended.update == own.update and blended.env_step == own.env_step  # done: its own
+    assert blended.sampling_session == 1.0 and blended.reward_pair_epoch == 1.0  # never done (DrQ-v2): reference
+    cfg = OmegaConf.create(json.loads((record / "run_info.json").read_text())["config"])
+    assert reference_units(cfg, torch.device("cuda")) is None
+    units, basis = reference_units(cfg, torch.device("cpu"))
+    assert "walker_walk drqv2 reference run on" in basis
+    cfg.num_train_frames = 1_000_000  # the record ran 5,000 of them
+    whole, left = whole_and_left(units, cfg, 500, 500_000)
+    assert 0 < left < whole
