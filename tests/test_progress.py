@@ -175,3 +175,11 @@ def test_the_estimate_takes_each_unit_from_the_run_once_it_has_done_it(root):
     cfg.num_train_frames = 1_000_000  # the record ran 5,000 of them
     whole, left = whole_and_left(units, cfg, 500, 500_000)
     assert 0 < left < whole
+
+
+def test_the_reference_costs_are_what_the_records_give(root, tmp_path):
+    out = tmp_path / "costs.json"
+    made = subprocess.run([sys.executable, str(root / "scripts" / "make_reference_costs.py"), "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert made.returncode == 0, made.stderr
+    assert json.loads(out.read_text()) == json.loads((root / "drq_pref" / "reference_costs.json").read_text())
