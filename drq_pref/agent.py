@@ -16,6 +16,7 @@ from torch import nn
 from drq_pref.errors import DrqPrefError
 from drq_pref.machine import resolve_precision, warn_once, why_no_cuda
 from drq_pref.networks import Actor, Critic, Encoder, StateEncoder, TruncatedNormal, random_shift, schedule_value
+from drq_pref.staging import PinnedStaging
 
 
 
@@ -56,6 +57,8 @@ class DrQV2Agent:
         seed: int = 0,
     ):
         self.device = device if isinstance(device, torch.device) else resolve_device(device)
+        # host-replay batches reach a GPU through page-locked buffers, without blocking (staging.py)
+        self.staging = PinnedStaging(self.device) if self.device.type == "cuda" else None
         self.action_dim = int(action_shape[0])
         self.critic_target_tau = critic_target_tau
         self.num_expl_steps = num_expl_steps
@@ -176,8 +179,11 @@ class DrQV2Agent:
         loss = loss.detach()
         return {"actor_loss": loss, "actor_q": -loss, "actor_ent": dist.entropy().detach().sum(-1).mean()}
 
-    def to_batch(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-        out = {k: torch.as_tensor(v, device=self.device) for k, v in batch.items()}
+    def to_batch(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """A replay batch as tensors on the device: the mirror's are there already; host arrays are staged."""
+        host = {k: v for k, v in batch.items() if isinstance(v, np.ndarray)}
+        staged = self.staging.to_device(host) if self.staging is not None and host else {}
+        out = {k: staged[k] if k in staged else torch.as_tensor(v, device=self.device) for k, v in batch.items()}
         out["reward"] = out["reward"].float().reshape(-1, 1)
         out["discount"] = out["discount"].float().reshape(-1, 1)
         return out

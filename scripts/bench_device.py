@@ -1,7 +1,7 @@
 """An update cycle's parts on the training device, one by one: what a GPU spends where.
 
 Environment step with rendering (paper and fast quality), batch sampling from the host buffer and from its
-device mirror, host-to-device copies of a batch (pageable and pinned), the agent update in fp32 and bf16 (CUDA
+device mirror, host-to-device copies of a batch (pageable, pinned, and through the agent's staging), the agent update in fp32 and bf16 (CUDA
 events on a GPU), and the host syncs per update of the trainer's update path (`torch.cuda.set_sync_debug_mode`).
 Medians over rounds. On a CPU (`--device cpu`) it runs as a dry run of itself: the CUDA-only rows are left out.
 `scripts/device_check.sh` runs it first.
@@ -25,6 +25,7 @@ from _random_episodes import fill_with_random_episodes
 from drq_pref import DrQV2Agent, ReplayBuffer, make_env
 from drq_pref.envs.rendering import gl_strings
 from drq_pref.machine import cpu_name
+from drq_pref.staging import PinnedStaging
 from drq_pref.update_metrics import PendingMetrics
 
 
@@ -119,6 +120,8 @@ def main() -> None:
         pinned = {k: torch.from_numpy(v).pin_memory() for k, v in host_batch.items()}
         result["copy_pinned_s"] = timed(lambda: [v.to(device, non_blocking=True) for v in pinned.values()],
                                         args.rounds, args.updates, device)
+        staging = PinnedStaging(device)  # the host path as the agent takes it: into page-locked buffers, queued
+        result["copy_staged_s"] = timed(lambda: staging.to_device(host_batch), args.rounds, args.updates, device)
     action_shape = env.action_spec().shape
     for precision in ("fp32", "bf16"):
         agent = DrQV2Agent(env.observation_spec().shape, action_shape, device, precision=precision)

@@ -215,3 +215,30 @@ def test_device_storage_draws_exactly_the_host_buffers_batches():
     i = host.sample_indices(16)
     for key, value in host.transitions(i).items():
         np.testing.assert_array_equal(value, restored.batch(i)[key].numpy(), err_msg=key)
+
+
+def test_staged_batches_arrive_whole_while_their_buffers_are_reused():
+    """The host path's staging (run with ordinary memory, the rotation and copies a GPU runs): every batch
+    arrives equal to the host buffer's, though the staging buffers are refilled in turn and resized when the
+    batch size changes, and no batch handed out is changed by a later one."""
+    import torch
+
+    from drq_pref.staging import PinnedStaging
+
+    buffer = make(capacity=60, nstep=3)
+    t = 0
+    for length in (14, 20, 17):
+        for i in range(length):
+            buffer.add(step(t, first=i == 0, last=i == length - 1))
+            t += 1
+    staging = PinnedStaging(torch.device("cpu"), pin=False)
+    sent, received = [], []
+    for size in (8, 8, 8, 16, 16, 4, 8):
+        batch = buffer.sample(size)
+        sent.append({k: v.copy() for k, v in batch.items()})
+        received.append(staging.to_device(batch))
+    assert staging.turn == 7 and len(staging.slots[0]) == len(sent[0])
+    for expected, got in zip(sent, received):
+        for key, value in expected.items():
+            assert isinstance(got[key], torch.Tensor)
+            np.testing.assert_array_equal(value, got[key].numpy(), err_msg=key)
