@@ -39,6 +39,10 @@ class PreferenceReward(RewardSource):
         self.feedback, self.first_session = feedback, first_session
         self.log: CSVLog | None = None
 
+    @property
+    def waits_for_people(self) -> bool:
+        return self.feedback.teacher.waits_for_people
+
     def reward_bound(self, env: Any) -> float:
         return 1.0  # the ensemble's tanh
 

@@ -43,6 +43,7 @@ class RewardSource:
     last session for it to stop at."""
 
     learned = False
+    waits_for_people = False  # labels come from people: their time is no machine's to estimate
 
     def __init__(self, replay: ReplayBuffer, mixing: HybridReplay):
         self.replay, self.mixing = replay, mixing

@@ -95,7 +95,7 @@ class Trainer:
         self.tb = Scalars(TensorBoard(self.run_dir / "tb") if cfg.use_tb else None, WandB(
             self.run_dir, OmegaConf.to_container(cfg, resolve=True), cfg.wandb.project, cfg.wandb.entity,
             cfg.wandb.mode, f"{cfg.task_name}/{cfg.method.name}/seed_{cfg.seed}") if cfg.use_wandb else None)
-        self.human = cfg.reward.learned and cfg.teacher.name == "human"
+        self.human = self.source.waits_for_people
         self.progress = Progress(cfg.num_train_frames, self.frame, cfg.num_seed_frames,
                                  "people" if self.human else "teacher", enabled=cfg.progress_bar)
         self.timer.listener = self.progress
