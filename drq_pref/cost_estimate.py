@@ -86,3 +86,35 @@ def _plain(cfg: Any) -> dict[str, Any]:
     from omegaconf import DictConfig, OmegaConf
 
     return OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else cfg
+
+
+class RunEstimate:
+    """One run's estimate: the reference's at the start, then refreshed from its own logs at an episode's end
+    (at once when its first updates are measured, then at most every `every_s`)."""
+
+    def __init__(self, cfg: Any, device: Any, run_dir: Path, episode_length: int, human: bool,
+                 every_s: float = 30.0):
+        self.cfg, self.run_dir, self.episode_length, self.human, self.every_s = cfg, run_dir, episode_length, human, every_s
+        self.reference = reference_units(cfg, device)
+        self.at, self.updates = -float("inf"), 0
+
+    def opening(self, frame: int) -> tuple[float, float, str] | None:
+        """(whole, left, what it rests on) from the reference; None where there is none (a GPU)."""
+        if self.reference is None:
+            return None
+        whole, left = whole_and_left(self.reference[0], self.cfg, self.episode_length, frame, self.human)
+        people = ", not counting people's labelling" if self.human else ""
+        return whole, left, f"{self.reference[1]}{people}"
+
+    def refined(self, frame: int, updates: int) -> float | None:
+        """Seconds left, from the run's own costs where it has them; None when not due or not yet known."""
+        import time
+
+        first_updates = updates and not self.updates
+        if time.time() - self.at < self.every_s and not first_updates:
+            return None
+        units = units_so_far(self.run_dir, self.cfg.num_train_frames, self.reference and self.reference[0])
+        if units is None:
+            return None
+        self.at, self.updates = time.time(), updates
+        return whole_and_left(units, self.cfg, self.episode_length, frame, self.human)[1]

@@ -30,6 +30,18 @@ def duration(seconds: float) -> str:
     return f"{int(seconds // 60)}m" if seconds >= 60 else f"{int(seconds)}s"
 
 
+def opening_line(cfg: Any, run_dir: Any, device: Any, device_name: str, precision: str, renderer: str,
+                 estimate: tuple[float, float, str] | None, frame: int) -> str:
+    """Before any work: what runs, where, drawn by what, and for about how long."""
+    line = (f"drq-pref-train: {cfg.task_name} · {cfg.method.name} · seed {cfg.seed} · run_dir {run_dir} · "
+            f"{device} ({device_name}), {precision} · renderer {renderer}")
+    if estimate is None:
+        return line + " · time: estimated once this run has measured its own steps"
+    whole, left, basis = estimate
+    span = f"about {duration(left)} left of {duration(whole)}" if frame else f"about {duration(whole)}"
+    return line + f" · whole run {span} (estimate {basis}; refined as it measures its own)"
+
+
 class Progress:
     """`enter(phase)` comes from the timer; `section` and `detail` from the parts that know more (the feedback
     session's number, the evaluation's episode, the reward training's epoch)."""

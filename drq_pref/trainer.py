@@ -14,7 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from drq_pref.agent import resolve_device
 from drq_pref.allocator import keep_freed_memory
-from drq_pref.cost_estimate import reference_units, units_so_far, whole_and_left
+from drq_pref.cost_estimate import RunEstimate
 from drq_pref.build import build_agent, build_env, build_replay, build_reward_source, check_reward_source
 from drq_pref.config import validate
 from drq_pref.envs import TimeStep
@@ -25,7 +25,7 @@ from drq_pref.guards import DIVERGENCE_FIELDS, DivergenceGuard, Diverged
 from drq_pref.machine import cpu_name, machine_info
 from drq_pref.preemption import LabellingStopped, RunStopped, StopRequests
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, EpisodeStats, Scalars, TensorBoard, WandB
-from drq_pref.progress import Progress, duration
+from drq_pref.progress import Progress, opening_line
 from drq_pref.run_state import RandomState, RunState, StatePart
 from drq_pref.timing import TIMING_FIELDS, PhaseTimer
 from drq_pref.update_metrics import PendingMetrics
@@ -95,12 +95,11 @@ class Trainer:
         self.tb = Scalars(TensorBoard(self.run_dir / "tb") if cfg.use_tb else None, WandB(
             self.run_dir, OmegaConf.to_container(cfg, resolve=True), cfg.wandb.project, cfg.wandb.entity,
             cfg.wandb.mode, f"{cfg.task_name}/{cfg.method.name}/seed_{cfg.seed}") if cfg.use_wandb else None)
-        self.human = self.source.waits_for_people
+        people = self.source.waits_for_people
         self.progress = Progress(cfg.num_train_frames, self.frame, cfg.num_seed_frames,
-                                 "people" if self.human else "teacher", enabled=cfg.progress_bar)
+                                 "people" if people else "teacher", enabled=cfg.progress_bar)
         self.timer.listener = self.progress
-        self.reference = reference_units(cfg, self.device)
-        self.estimated_at, self.estimated_updates = -float("inf"), 0
+        self.estimate = RunEstimate(cfg, self.device, self.run_dir, self.train_env.episode_length, people)
         self.run_state.write_info({
             "config": OmegaConf.to_container(cfg, resolve=True),
             "device": str(self.device),
@@ -298,28 +297,17 @@ class Trainer:
 
     # ------------------------------------------------------------------ what a person watching sees
     def opening_line(self) -> str:
-        cfg, gl = self.cfg, gl_strings()
+        estimate = self.estimate.opening(self.frame)
+        if estimate is not None:
+            self.progress.estimate(estimate[1])
         where = torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else cpu_name()
-        line = (f"drq-pref-train: {cfg.task_name} · {cfg.method.name} · seed {cfg.seed} · run_dir {self.run_dir} · "
-                f"{self.device} ({where}), {self.agent.precision} · renderer {gl.get('renderer', 'unknown')}")
-        if self.reference is None:
-            return line + " · time: estimated once this run has measured its own steps"
-        whole, left = whole_and_left(self.reference[0], cfg, self.train_env.episode_length, self.frame, self.human)
-        self.progress.estimate(left)
-        span = f"about {duration(left)} left of {duration(whole)}" if self.frame else f"about {duration(whole)}"
-        people = ", not counting people's labelling" if self.human else ""
-        return line + f" · whole run {span} (estimate {self.reference[1]}{people}; refined as it measures its own)"
+        return opening_line(self.cfg, self.run_dir, self.device, where, self.agent.precision,
+                            gl_strings().get("renderer", "unknown"), estimate, self.frame)
 
-    def refine_estimate(self, every_s: float = 30.0) -> None:
-        """At an episode's end: at once when the run has measured its first updates, then every `every_s`."""
-        first_updates = self.updates and not self.estimated_updates
-        if not self.cfg.progress_bar or (time.time() - self.estimated_at < every_s and not first_updates):
-            return
-        units = units_so_far(self.run_dir, self.cfg.num_train_frames, self.reference and self.reference[0])
-        if units is not None:
-            self.estimated_at, self.estimated_updates = time.time(), self.updates
-            self.progress.estimate(whole_and_left(units, self.cfg, self.train_env.episode_length, self.frame,
-                                                  self.human)[1])
+    def refine_estimate(self) -> None:
+        left = self.estimate.refined(self.frame, self.updates) if self.cfg.progress_bar else None
+        if left is not None:
+            self.progress.estimate(left)
 
     def train(self) -> dict[str, Any]:
         """Steps until the budget is spent or a stop signal arrives; a divergence stops or rolls back."""
