@@ -37,7 +37,8 @@ def reference_units(cfg: Any, device: Any) -> tuple[UnitCosts, str] | None:
     kind = machine_class(device)
     if kind is None:
         return None
-    table = json.loads(files("drq_pref").joinpath("reference_costs.json").read_text())[kind]
+    costs = json.loads(files("drq_pref").joinpath("reference_costs.json").read_text())
+    table = costs[kind]
     task, method = cfg.task_name, cfg.method.name
     tasks = dict.fromkeys((task, SUITE_REFERENCE.get(resolve_task(task)[0], task)))
     methods = dict.fromkeys((method, "pebble" if cfg.reward.learned else method))
@@ -48,7 +49,13 @@ def reference_units(cfg: Any, device: Any) -> tuple[UnitCosts, str] | None:
     name, used, ref = found
     units = UnitCosts(**ref["units"])
     units = replace(units, update=units.update * cfg.batch_size / ref["batch_size"])  # an update ∝ its batch
-    return units, f"from the {name} {used} reference run on {table['machine']}, {ref['precision']}"
+    basis = f"from the {name} {used} reference run on {table['machine']}, {ref['precision']}"
+    renders = costs["render_s"]["seconds"].get(name, {})
+    if cfg.render_quality != ref["render_quality"] and {cfg.render_quality, ref["render_quality"]} <= set(renders):
+        extra = renders[cfg.render_quality] - renders[ref["render_quality"]]  # one render per agent step
+        units = replace(units, env_step=units.env_step + extra, eval_step=units.eval_step + extra)
+        basis += f", its {ref['render_quality']} renders taken as {cfg.render_quality}"
+    return units, basis
 
 
 def units_so_far(run_dir: Path, frames: int, reference: UnitCosts | None) -> UnitCosts | None:

@@ -1,6 +1,7 @@
 """Writes drq_pref/reference_costs.json: the unit costs (seconds per env step, per update, per reward epoch over
-a pair, ...) of the wall-clock records in docs/results, per machine class, for the time estimate a run prints
-before it has measured anything of its own (drq_pref/cost_estimate.py).
+a pair, ...) of the wall-clock records in docs/results, per machine class, and the seconds per render at each
+render quality (render_speed.json), for the time estimate a run prints before it has measured anything of its
+own (drq_pref/cost_estimate.py).
 
     python scripts/make_reference_costs.py
 """
@@ -36,8 +37,15 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "drq_pref" / "reference_costs.json")
     args = parser.parse_args()
     out = {name: references(path) for name, path in RECORDS.items()}
+    # seconds per 84x84 render at each quality (bench_render.py): what a run at the other quality adds or saves
+    speed = json.loads((ROOT / "docs/results/render_speed.json").read_text())
+    renders: dict = {}
+    for key, fps in speed["median_fps"].items():
+        task, quality = key.split()
+        renders.setdefault(task, {})[quality] = 1.0 / fps
+    out["render_s"] = {"cpu": speed["cpu"], "seconds": renders}
     args.out.write_text(json.dumps(out, indent=1) + "\n")
-    print(f"wrote {args.out}: " + ", ".join(f"{k} {len(v['runs'])} runs" for k, v in out.items()))
+    print(f"wrote {args.out}: " + ", ".join(f"{k} {len(v['runs'])} runs" for k, v in out.items() if "runs" in v))
 
 
 if __name__ == "__main__":

@@ -171,7 +171,10 @@ def test_the_estimate_takes_each_unit_from_the_run_once_it_has_done_it(root):
     cfg = OmegaConf.create(json.loads((record / "run_info.json").read_text())["config"])
     assert reference_units(cfg, torch.device("cuda")) is None
     units, basis = reference_units(cfg, torch.device("cpu"))
-    assert "walker_walk drqv2 reference run on" in basis
+    assert "walker_walk drqv2 reference run on" in basis and cfg.render_quality == "fast"
+    cfg.render_quality = "paper"  # the reference rendered fast: a paper-quality run pays its renders' difference
+    paper, paper_basis = reference_units(cfg, torch.device("cpu"))
+    assert paper.env_step > units.env_step + 0.005 and paper.update == units.update and "taken as paper" in paper_basis
     cfg.num_train_frames = 1_000_000  # the record ran 5,000 of them
     whole, left = whole_and_left(units, cfg, 500, 500_000)
     assert 0 < left < whole
