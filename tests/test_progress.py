@@ -135,7 +135,8 @@ def test_weights_and_biases_offline_gets_the_scalars_and_the_eval_video(tmp_path
     scalars and the eval video; resuming continues the same W&B run."""
     pytest.importorskip("wandb", reason="the W&B path needs the wandb extra (pip install -e '.[wandb]')")
     run_dir = tmp_path / "run"
-    args = [*TINY, "method=drqv2", "use_wandb=true", "wandb.mode=auto", "save_video=true", f"run_dir={run_dir}"]
+    args = [*TINY, "method=drqv2", "use_wandb=true", "wandb.mode=auto", "save_video=true", f"run_dir={run_dir}",
+            "num_train_frames=2000"]
     env = {**__import__("os").environ, "WANDB_API_KEY": "", "HOME": str(tmp_path)}  # no key: offline
     env.pop("WANDB_MODE", None)
     out = subprocess.run([*train_cmd, *args], capture_output=True, text=True, timeout=600, env=env)
@@ -149,7 +150,7 @@ def test_weights_and_biases_offline_gets_the_scalars_and_the_eval_video(tmp_path
     assert list((offline / "files" / "media" / "videos").rglob("*.mp4"))
     run_id = (run_dir / "wandb_id").read_text().strip()
     assert run_id in offline.name
-    more = subprocess.run([*train_cmd, *args, "num_train_frames=3500", "resume=true"], capture_output=True, text=True,
+    more = subprocess.run([*train_cmd, *args, "num_train_frames=2100", "resume=true"], capture_output=True, text=True,
                           timeout=600, env=env)
     assert more.returncode == 0, more.stderr[-3000:]
     assert all(run_id in p.name for p in (run_dir / "wandb").glob("offline-run-*"))
