@@ -14,7 +14,8 @@
 # and an exact resume on CUDA (scripts/check_resume.py).
 # Settings through the environment: PYTHON (python3), FRAMES (end-to-end frames per method, 10000), BATCH (512),
 # LEARN_FRAMES (100000), LEARN_LIMIT_S (450), EXTRA (Hydra overrides for every run), DEVICE (cuda; cpu = a dry run),
-# NO_WHEELS (set: use the Python environment as it is, e.g. for a dry run here).
+# NO_WHEELS (set: use the Python environment as it is, e.g. for a dry run here; on a CPU add
+# EXTRA="num_eval_episodes=1 render_quality=fast" FRAMES=600, or the end-to-end steps outlast their limits).
 set -uo pipefail
 out=${1:?usage: scripts/device_check.sh OUT_DIR}
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -70,7 +71,7 @@ if [ "${PART:-check}" = learn ]; then
     frames=${LEARN_FRAMES:-100000}
     for method in drqv2 policer; do  # side by side: the machine's 16 cores render for both
         timeout "${LEARN_LIMIT_S:-450}" "$py" -m drq_pref.cli.train task=walker_walk "method=$method" \
-            "device=$device" "num_train_frames=$frames" "run_dir=$work/learn/$method" progress_bar=false \
+            "device=$device" "num_train_frames=$frames" "run_dir=$work/learn/$method" progress_bar=true \
             checkpoint_every_frames=20000 eval_every_frames=10000 num_eval_episodes=5 ${EXTRA:-} \
             > "$work/learn_$method.log" 2>&1 &
     done

@@ -73,3 +73,38 @@ def test_table_only_over_damaged_records_is_one_line(tmp_path):
     one_line_error(subprocess.run([CMD, "--table-only", "--tasks", "walker_walk", "--methods", "drqv2", "--out",
                                    str(tmp_path)], capture_output=True, text=True),
                    r"timing.csv: its last row has no frame count \('five thousand'\)")
+
+
+def test_a_stop_reaches_the_training_run_and_leaves_no_orphan(tmp_path):
+    """SIGTERM to drq-pref-wallclock (a `timeout`, a scheduler) is passed on to its training run, which
+    checkpoints and ends: nothing trains on, orphaned, beside what comes next."""
+    import os
+    import signal
+    import time
+
+    proc = subprocess.Popen([CMD, "--frames", "20000", "--tasks", "walker_walk", "--methods", "drqv2", "--out",
+                             str(tmp_path), "--", *TINY], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run_dir = tmp_path / "walker_walk" / "drqv2"
+    deadline = time.time() + 120
+    while not (run_dir / "train.csv").exists() or len((run_dir / "train.csv").read_text().splitlines()) < 2:
+        # the run is under way: its first episode is logged
+        assert time.time() < deadline and proc.poll() is None, proc.stderr.read() if proc.poll() is not None else ""
+        time.sleep(0.2)
+
+    def trainers():
+        found = []
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                cmdline = open(f"/proc/{pid}/cmdline", "rb").read()
+            except OSError:
+                continue
+            if b"drq_pref.cli.train" in cmdline and str(run_dir).encode() in cmdline:
+                found.append(pid)
+        return found
+
+    assert trainers()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    lines = err.strip().splitlines()
+    assert proc.returncode == 2 and "was stopped at a checkpoint" in lines[-1], err[-2000:]
+    assert not trainers() and (run_dir / "checkpoint" / "meta.json").exists()

@@ -57,6 +57,22 @@ def keep_record(run_dir: Path, dest: Path) -> None:
             shutil.copy(run_dir / name, dest / name)
 
 
+def run_forwarding_stops(cmd: list[str]) -> subprocess.CompletedProcess:
+    """The training run as a child that gets this process's stop signals (SIGTERM from `timeout` or a scheduler,
+    SIGUSR1): it checkpoints and ends, rather than training on, orphaned, beside whatever runs next."""
+    import signal
+
+    proc = subprocess.Popen(cmd, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    stops = (signal.SIGTERM, signal.SIGUSR1)
+    before = {s: signal.signal(s, lambda signum, _: proc.send_signal(signum)) for s in stops}
+    try:
+        stdout, stderr = proc.communicate()
+    finally:
+        for s, handler in before.items():
+            signal.signal(s, handler)
+    return subprocess.CompletedProcess(cmd, proc.returncode, stdout, stderr)
+
+
 def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]) -> Path:
     run_dir = out / task / method
     meta = run_dir / "checkpoint" / "meta.json"
@@ -67,7 +83,7 @@ def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]
            f"num_train_frames={frames}", f"run_dir={run_dir}", "checkpoint_every_frames=1000000000",
            "progress_bar=false", f"resume={str(resume).lower()}", *overrides]
     print(f"[wallclock] {task} {method}: {frames} frames", flush=True)
-    done = subprocess.run(cmd, text=True, capture_output=True)
+    done = run_forwarding_stops(cmd)
     if done.returncode == EXIT_STATUS:  # a stop signal: the run checkpointed, and the next invocation resumes it
         raise DrqPrefError(f"the {method} run on {task} was stopped at a checkpoint; run the same command to resume")
     if done.returncode != 0:
