@@ -15,7 +15,7 @@
 # Settings through the environment: PYTHON (python3), FRAMES (end-to-end frames per method, 10000), BATCH (512),
 # LEARN_FRAMES (100000), LEARN_LIMIT_S (450), EXTRA (Hydra overrides for every run), DEVICE (cuda; cpu = a dry run),
 # NO_WHEELS (set: use the Python environment as it is, e.g. for a dry run here; on a CPU add
-# EXTRA="num_eval_episodes=1 render_quality=fast" FRAMES=600, or the end-to-end steps outlast their limits).
+# EXTRA="num_eval_episodes=1 render_quality=fast" FRAMES=2000, or the end-to-end steps outlast their limits).
 set -uo pipefail
 out=${1:?usage: scripts/device_check.sh OUT_DIR}
 root=$(cd "$(dirname "$0")/.." && pwd)
