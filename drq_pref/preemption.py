@@ -59,6 +59,12 @@ class LabellingStopped(Exception):
     checkpoint written as the session began is where a resume picks the session up again."""
 
 
+class EvaluationStopped(Exception):
+    """A stop signal arrived during a periodic evaluation (ten episodes at paper render quality take minutes on a
+    CPU, more than a scheduler's grace period): it is abandoned, its env's random stream put back where it began,
+    and a resume plays it again whole."""
+
+
 class StopRequests:
     """While active, records the first stop signal instead of dying on it."""
 

@@ -23,7 +23,7 @@ from drq_pref.errors import DrqPrefError
 from drq_pref.evaluation import evaluate_policy
 from drq_pref.guards import DIVERGENCE_FIELDS, DivergenceGuard, Diverged
 from drq_pref.machine import cpu_name, machine_info
-from drq_pref.preemption import LabellingStopped, RunStopped, StopRequests
+from drq_pref.preemption import EvaluationStopped, LabellingStopped, RunStopped, StopRequests
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, EpisodeStats, Scalars, TensorBoard, WandB
 from drq_pref.progress import Progress, opening_line
 from drq_pref.run_state import RandomState, RunState, StatePart
@@ -198,17 +198,30 @@ class Trainer:
         self.eval_start = state
 
     # ------------------------------------------------------------------ evaluation
-    def evaluate(self) -> dict[str, Any]:
+    def evaluate(self, stoppable: bool = False) -> dict[str, Any]:
+        """`stoppable`: a stop signal abandons it between episodes (EvaluationStopped), to be played again whole."""
         with self.timer.phase("eval"):
-            return self._evaluate()
+            return self._evaluate(stoppable)
 
-    def _evaluate(self) -> dict[str, Any]:
+    def _eval_episode(self, k: int, episodes: int, stoppable: bool) -> None:
+        self.timer.detail(f"episode {k + 1} of {episodes}")
+        if stoppable and self.stop_requested():
+            raise EvaluationStopped
+
+    def stop_requested(self) -> bool:
+        return False  # outside train(): nothing listens for stops
+
+    def _evaluate(self, stoppable: bool) -> dict[str, Any]:
         video = self.run_dir / "videos" / f"eval_{self.frame}.mp4" if self.cfg.save_video else None
         episodes = self.cfg.num_eval_episodes
         self.eval_start = {"frame": self.frame, "step": self.step, "rng": self.eval_env.get_rng_state()}
-        row = {"frame": self.frame, "step": self.step, "episode": self.episode,
-               **evaluate_policy(self.agent, self.eval_env, episodes, self.step, self.source, video,
-                                 lambda k: self.timer.detail(f"episode {k + 1} of {episodes}")),
+        try:
+            means = evaluate_policy(self.agent, self.eval_env, episodes, self.step, self.source, video,
+                                    lambda k: self._eval_episode(k, episodes, stoppable))
+        except EvaluationStopped:
+            self.eval_env.set_rng_state(self.eval_start["rng"])  # as it stood: the resumed run plays the same
+            raise
+        row = {"frame": self.frame, "step": self.step, "episode": self.episode, **means,
                "total_time": self.total_time()}
         self.eval_log.write(row)
         self.tb.write("eval", row, self.frame)
@@ -319,7 +332,8 @@ class Trainer:
         self.last_eval: dict[str, Any] = {}
         time_step = self._continue_or_begin_episode()
         with StopRequests() as stop:
-            self.source.start(lambda: stop.signum is not None)
+            self.stop_requested = lambda: stop.signum is not None
+            self.source.start(self.stop_requested)
             while self.frame < cfg.num_train_frames and stop.signum is None:
                 try:
                     time_step = self._train_step(time_step)
@@ -327,6 +341,9 @@ class Trainer:
                     time_step = self._on_divergence(event)
                 except LabellingStopped:
                     break  # the checkpoint written as the session began is where a resume picks it up
+                except EvaluationStopped:
+                    self.save_checkpoint()  # with what this step did before its evaluation (a feedback session)
+                    break
                 bar.advance(self.frame)
             if self.frame >= cfg.num_train_frames:
                 stop.signum = None  # a stop after the last step: the run finishes (its final eval and checkpoint)
@@ -346,7 +363,8 @@ class Trainer:
         cfg = self.cfg
         updated = self.source.before_step(self)
         if self.step % (cfg.eval_every_frames // cfg.action_repeat or 1) == 0 and cfg.num_eval_episodes:
-            self.last_eval = self.evaluate()
+            # not after a first session's burst of updates: a resume could not tell they stood in for this step's
+            self.last_eval = self.evaluate(stoppable=not updated)
         with self.timer.phase("act"):
             action = self.agent.act(time_step.observation, self.step, eval_mode=False)
         if not updated:

@@ -185,3 +185,35 @@ def test_a_row_with_an_undeclared_column_is_refused(tmp_path):
         log.write({"frame": 2, "episode_retrun": 3.0})
     log.close()
     assert (tmp_path / "eval.csv").read_text().splitlines() == ["frame,episode_return", "1,2.0"]
+
+
+class StopInEval(Trainer):
+    """Sends itself SIGTERM after the first episode of the evaluation at `stop_frame`."""
+
+    stop_frame = -1
+
+    def _eval_episode(self, k, episodes, stoppable):
+        if self.frame == self.stop_frame and k == 1:
+            os.kill(os.getpid(), signal.SIGTERM)
+        super()._eval_episode(k, episodes, stoppable)
+
+
+def test_a_stop_during_an_evaluation_abandons_it_and_the_resume_plays_it_whole(tmp_path):
+    """Evaluations on a CPU at paper quality outlast a scheduler's grace period: a stop between two of its
+    episodes ends the run at once, and the resumed run plays that evaluation again from its first episode, so
+    its logs and weights equal the unbroken run's."""
+    extra = ["num_eval_episodes=2", "num_train_frames=1700", "eval_every_frames=800"]
+    unbroken = Trainer(config(tmp_path / "unbroken", *extra, method="drqv2"))
+    unbroken.train()
+    run_dir = tmp_path / "stopped"
+    trainer = StopInEval(config(run_dir, *extra, method="drqv2"))
+    trainer.stop_frame = 1600
+    with pytest.raises(RunStopped):
+        trainer.train()
+    assert trainer.frame == 1600 and [r["frame"] for r in clockless_logs(run_dir)["eval.csv"]] == ["0", "800"]
+    resumed = Trainer(config(run_dir, *extra, "resume=true", method="drqv2"))
+    resumed.train()
+    assert clockless_logs(run_dir) == clockless_logs(tmp_path / "unbroken")
+    expected = unbroken.agent.state_dict()["critic"]
+    for name, value in resumed.agent.state_dict()["critic"].items():
+        assert torch.equal(value, expected[name]), name
