@@ -100,7 +100,9 @@ class PreferenceReward(RewardSource):
         return [self.log]
 
     def truncate_logs(self, frame: int) -> None:
-        self.log.truncate_after(frame - 1)
+        """Rows a resume will write again: those after the checkpoint's frame, but a session's at that very frame
+        when the checkpoint holds it (written after the session, as a stop during the evaluation that follows)."""
+        self.log.truncate_after(max(frame - 1, self.feedback.last_session_frame))
 
     def close(self) -> None:
         if self.log is not None:

@@ -202,18 +202,23 @@ def test_a_stop_during_an_evaluation_abandons_it_and_the_resume_plays_it_whole(t
     """Evaluations on a CPU at paper quality outlast a scheduler's grace period: a stop between two of its
     episodes ends the run at once, and the resumed run plays that evaluation again from its first episode, so
     its logs and weights equal the unbroken run's."""
-    extra = ["num_eval_episodes=2", "num_train_frames=1700", "eval_every_frames=800"]
-    unbroken = Trainer(config(tmp_path / "unbroken", *extra, method="drqv2"))
+    # the evaluation at 1496 follows that step's feedback session: the checkpoint holds the session, and its
+    # feedback.csv row stays
+    extra = ["num_eval_episodes=2", "num_train_frames=1600", "eval_every_frames=1496", "feedback.every_frames=496",
+             "cer.enabled=false", "image_size=48"]  # a quicker run (no raised replay ratio, smaller frames), the same stop
+    unbroken = Trainer(config(tmp_path / "unbroken", *extra))
     unbroken.train()
     run_dir = tmp_path / "stopped"
-    trainer = StopInEval(config(run_dir, *extra, method="drqv2"))
-    trainer.stop_frame = 1600
+    trainer = StopInEval(config(run_dir, *extra))
+    trainer.stop_frame = 1496
     with pytest.raises(RunStopped):
         trainer.train()
-    assert trainer.frame == 1600 and [r["frame"] for r in clockless_logs(run_dir)["eval.csv"]] == ["0", "800"]
-    resumed = Trainer(config(run_dir, *extra, "resume=true", method="drqv2"))
+    logs = clockless_logs(run_dir)
+    assert trainer.frame == 1496 and [r["frame"] for r in logs["eval.csv"]] == ["0"]
+    assert [r["frame"] for r in logs["feedback.csv"]] == ["1000", "1496"]
+    resumed = Trainer(config(run_dir, *extra, "resume=true"))
     resumed.train()
     assert clockless_logs(run_dir) == clockless_logs(tmp_path / "unbroken")
-    expected = unbroken.agent.state_dict()["critic"]
-    for name, value in resumed.agent.state_dict()["critic"].items():
+    expected = weights(unbroken)
+    for name, value in weights(resumed).items():
         assert torch.equal(value, expected[name]), name
