@@ -57,7 +57,7 @@ class Progress:
         self.training_s = 0.0  # time in training steps only: what frames/s divides by
         self.left_s: float | None = None
         self.eval_return: float | None = None
-        self.last_line = -float("inf")
+        self.last_line = self.figures_at = -float("inf")
         self.bar: Any = None
         if enabled and not self.plain:
             from tqdm import tqdm
@@ -95,11 +95,15 @@ class Progress:
         self._show(changed=False)
 
     def advance(self, frame: int) -> None:
+        """Every step: cheap unless a line or the bar's figures are due (at most one a second)."""
         self.frame = frame
         if self.bar is not None:
+            now = time.monotonic()
+            if now - self.figures_at >= 1.0:
+                self.figures_at = now
+                self.bar.set_postfix_str(self._figures(), refresh=False)
             self.bar.update(frame - self.bar.n)
-            self.bar.set_postfix_str(self._figures(), refresh=False)
-        elif self.plain:
+        elif self.plain and self.enabled and time.monotonic() - self.last_line >= self.interval:
             self._show(changed=False)
 
     def estimate(self, left_s: float | None) -> None:
