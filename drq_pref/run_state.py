@@ -152,6 +152,21 @@ def versions() -> dict[str, str]:
     return out
 
 
+def read_config(run_dir: Path) -> dict[str, Any]:
+    """The resolved config a run recorded in its run_info.json, checked: a tool reading a run (drq-pref-eval, the
+    diagnosis scripts) refuses in one line what is not one."""
+    path = run_dir / "run_info.json"
+    if not path.is_file():
+        raise DrqPrefError(f"{run_dir} is not a run directory (no run_info.json)")
+    try:
+        config = json.loads(path.read_text())["config"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise DrqPrefError(f"{path} does not hold a run's config ({type(exc).__name__}: {exc})") from None
+    if not isinstance(config, dict):
+        raise DrqPrefError(f"{path} does not hold a run's config (its config is a {type(config).__name__})")
+    return config
+
+
 class RunState:
     """The run directory and its checkpoints. `identity` (task, method, buffer size) must match on resume."""
 

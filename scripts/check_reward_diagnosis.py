@@ -60,17 +60,16 @@ def diagnose(args: argparse.Namespace) -> dict:
     from drq_pref.replay import ReplayBuffer
     from drq_pref.reward import RewardEnsemble
     from drq_pref.reward_learning import train_reward
+    from drq_pref.run_state import read_config
     from drq_pref.teachers import ScriptedTeacher
 
-    info_path = args.run_dir / "run_info.json"
-    if not info_path.exists():
-        raise DrqPrefError(f"{args.run_dir} is not a run directory (no run_info.json)")
+    cfg = read_config(args.run_dir)
     try:
-        cfg = json.loads(info_path.read_text())["config"]
         stack, nstep, discount = cfg["frame_stack"], cfg["nstep"], cfg["discount"]
         segment, rw = cfg["feedback"]["segment"], cfg["reward"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise DrqPrefError(f"{info_path} does not hold a run's config ({type(exc).__name__}: {exc})") from None
+    except (KeyError, TypeError) as exc:
+        raise DrqPrefError(f"{args.run_dir}/run_info.json does not hold a run's config ({type(exc).__name__}: "
+                           f"{exc})") from None
     state, arrays, meta = checkpoint.load(args.run_dir)
     torch.set_num_threads(args.threads)
     missing = [k for k in ("replay_frames", "replay_actions") if k not in arrays]

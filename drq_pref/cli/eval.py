@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -38,20 +37,6 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
-def run_config(run_dir: Path) -> Any:
-    from omegaconf import OmegaConf
-
-    from drq_pref.errors import DrqPrefError
-
-    path = run_dir / "run_info.json"
-    if not path.is_file():
-        raise DrqPrefError(f"{run_dir} is not a run directory (no run_info.json)")
-    try:
-        return OmegaConf.create(json.loads(path.read_text())["config"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise DrqPrefError(f"{path} does not hold a run's config ({type(exc).__name__}: {exc})") from None
-
-
 def free_name(path: Path) -> Path:
     """`path`, or path_2, path_3, ... where an earlier evaluation's file is: nothing is overwritten."""
     k, candidate = 1, path
@@ -67,10 +52,13 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     from drq_pref import checkpoint
     from drq_pref.agent import resolve_device
     from drq_pref.build import build_agent, build_env
+    from omegaconf import OmegaConf
+
     from drq_pref.errors import DrqPrefError
     from drq_pref.evaluation import play, write_video
+    from drq_pref.run_state import read_config
 
-    cfg = run_config(args.run_dir)
+    cfg = OmegaConf.create(read_config(args.run_dir))
     path = args.checkpoint or checkpoint.find(args.run_dir)
     if path is None or not (path / "meta.json").is_file():
         raise DrqPrefError(f"no checkpoint in {args.checkpoint or args.run_dir} (a checkpoint folder holds "
