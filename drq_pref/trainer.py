@@ -92,16 +92,17 @@ class Trainer:
         self.logs = [self.train_log, self.eval_log, self.timing_log, *self.source.open_logs(self.run_dir)]
         if self.run_state.pending is not None:
             self._truncate_logs()
-        self.tb = Scalars(TensorBoard(self.run_dir / "tb") if cfg.use_tb else None, WandB(
-            self.run_dir, OmegaConf.to_container(cfg, resolve=True), cfg.wandb.project, cfg.wandb.entity,
-            cfg.wandb.mode, f"{cfg.task_name}/{cfg.method.name}/seed_{cfg.seed}") if cfg.use_wandb else None)
+        resolved = OmegaConf.to_container(cfg, resolve=True)
+        self.scalars = Scalars(TensorBoard(self.run_dir / "tb") if cfg.use_tb else None, WandB(
+            self.run_dir, resolved, cfg.wandb.project, cfg.wandb.entity, cfg.wandb.mode,
+            f"{cfg.task_name}/{cfg.method.name}/seed_{cfg.seed}") if cfg.use_wandb else None)
         people = self.source.waits_for_people
         self.progress = Progress(cfg.num_train_frames, self.frame, cfg.num_seed_frames,
                                  "people" if people else "teacher", enabled=cfg.progress_bar)
         self.timer.listener = self.progress
         self.estimate = RunEstimate(cfg, self.device, self.run_dir, self.train_env.episode_length, people)
         self.run_state.write_info({
-            "config": OmegaConf.to_container(cfg, resolve=True),
+            "config": resolved,
             "device": str(self.device),
             "device_name": torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else cpu_name(),
             "precision": self.agent.precision, **machine_info(self.device), "host": socket.gethostname(),
@@ -224,9 +225,9 @@ class Trainer:
         row = {"frame": self.frame, "step": self.step, "episode": self.episode, **means,
                "total_time": self.total_time()}
         self.eval_log.write(row)
-        self.tb.write("eval", row, self.frame)
+        self.scalars.write("eval", row, self.frame)
         if video is not None and video.exists():
-            self.tb.video("eval/video", video, self.frame)
+            self.scalars.video("eval/video", video, self.frame)
         self.progress.evaluated(row["episode_return"])
         return row
 
@@ -258,7 +259,7 @@ class Trainer:
         return float(np.mean(self.recent_returns)) if self.recent_returns else 0.0
 
     def log_scalars(self, group: str, row: dict[str, Any]) -> None:
-        self.tb.write(group, row, self.frame)
+        self.scalars.write(group, row, self.frame)
 
     def _begin_episode(self) -> TimeStep:
         with self.timer.phase("env"):
@@ -301,7 +302,7 @@ class Trainer:
                "fps": stats.length * self.cfg.action_repeat / max(seconds, 1e-9), "total_time": self.total_time(),
                "buffer_size": len(self.replay), **stats.mean_metrics()}
         self.train_log.write(row)
-        self.tb.write("train", row, self.frame)
+        self.scalars.write("train", row, self.frame)
         if self.frame < self.cfg.num_train_frames:  # the run's last row comes after its final eval and checkpoint
             self.write_timing()
             self.refine_estimate()
@@ -385,6 +386,6 @@ class Trainer:
         self.timing_log.close()
         self.train_log.close()
         self.eval_log.close()
-        self.tb.close()
+        self.scalars.close()
         self.source.close()
         self.run_state.release()
