@@ -8,13 +8,13 @@ a reset at every session after the first (an upper bound).
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from drq_pref.logs import read_rows
 from drq_pref.timing import PHASES as TIMED
 
 
@@ -175,13 +175,6 @@ def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = N
         else 0)
 
 
-def _rows(path: Path) -> list[dict[str, str]]:
-    if not path.exists():
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
 @dataclass
 class MeasuredRun:
     cfg: dict[str, Any]
@@ -199,14 +192,14 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     """Unit costs of a finished run, from its timing.csv, feedback.csv, eval.csv and run_info.json."""
     info = json.loads((run_dir / "run_info.json").read_text())
     cfg = dict(info["config"], num_train_frames_full=full_frames)
-    timing = _rows(run_dir / "timing.csv")[-1]
+    timing = read_rows(run_dir / "timing.csv")[-1]
     seconds = {k[:-2]: float(v) for k, v in timing.items() if k.endswith("_s")}
     # checkpoints are left out of the model: how often to write one is the user's choice, not the method's
     other = float(timing["total_time"]) - sum(seconds.values())
     steps, updates = int(timing["step"]), int(timing["updates"])
-    train = _rows(run_dir / "train.csv")
+    train = read_rows(run_dir / "train.csv")
     episode_length = int(train[0]["episode_length"])
-    sessions = _rows(run_dir / "feedback.csv")
+    sessions = read_rows(run_dir / "feedback.csv")
     resets = sum(int(r["reset"]) for r in sessions)
     reset_rate = resets / (len(sessions) - 1) if len(sessions) >= 2 else 1.0
     labels = [int(r["labels_total"]) for r in sessions]
@@ -225,7 +218,7 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
                            epoch_fraction=epoch_fraction, retrain_fraction=retrain_fraction)
     pair_epochs = sum(schedule.pairs_per_epoch(n) * (e + again)
                       for n, e, again in zip(labels, run_epochs, retrain_epochs))
-    evals = len(_rows(run_dir / "eval.csv"))
+    evals = len(read_rows(run_dir / "eval.csv"))
     relabelled = sum((1 + again) * min(int(r["frame"]) // schedule.action_repeat, schedule.capacity)
                      for r, again in zip(sessions, retrained))
     counts = {"env_step": steps, "act_step": steps, "update": updates,

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from drq_pref.errors import DrqPrefError
+from drq_pref.logs import read_rows
 from drq_pref.methods import METHODS
 from drq_pref.wallclock import PHASES
 from drq_pref.preemption import EXIT_STATUS
@@ -42,8 +43,7 @@ def finished(run_dir: Path, frames: int) -> bool:
     timing = run_dir / "timing.csv"
     if not timing.exists() or not (run_dir / "run_info.json").exists():
         return False
-    with open(timing, newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_rows(timing)
     try:
         return bool(rows) and int(rows[-1]["frame"]) >= frames
     except (KeyError, TypeError, ValueError):
