@@ -5,7 +5,10 @@
 #   TORCH_INDEX  the wheel index torch comes from: empty = PyPI, whose Linux torch 2.13.0 is a CUDA 13 build
 #           (host driver 580 or newer); for an older driver, PyTorch's index of a CUDA it supports, e.g.
 #           https://download.pytorch.org/whl/cu128 (driver 570 or newer); .../whl/cpu for no GPU
-#   WHEELS  a folder of the build context that pip looks in first (e.g. .whl with a CPU torch wheel)
+#   WHEELS  a folder of the build context where pip also looks for torch, e.g. the CUDA torch wheel that fits the
+#           host's driver, fetched elsewhere (a CPU torch wheel there builds a CPU-only image). Not .whl/: that is
+#           scripts/device_check.sh's folder, which refuses torch-* and numpy-* wheels (they would shadow the GPU
+#           machine's own CUDA torch)
 #   PIP_CERT  a CA bundle in the build context for pip to trust (behind a TLS-inspecting proxy)
 ARG BASE=ubuntu:24.04
 FROM ${BASE}
