@@ -10,10 +10,12 @@ import argparse
 import csv
 import json
 import shutil
+import signal
 import subprocess
 import sys
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from drq_pref.errors import DrqPrefError
 from drq_pref.logs import read_rows
@@ -57,19 +59,52 @@ def keep_record(run_dir: Path, dest: Path) -> None:
             shutil.copy(run_dir / name, dest / name)
 
 
-def run_forwarding_stops(cmd: list[str]) -> subprocess.CompletedProcess:
-    """The training run as a child that gets this process's stop signals (SIGTERM from `timeout` or a scheduler,
-    SIGUSR1): it checkpoints and ends, rather than training on, orphaned, beside whatever runs next."""
-    import signal
+class RunWasStopped(DrqPrefError):
+    """A training run of the table ended on a stop signal (it checkpointed): no further run starts, and the table
+    is written from the runs that finished."""
 
-    proc = subprocess.Popen(cmd, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    stops = (signal.SIGTERM, signal.SIGUSR1)
-    before = {s: signal.signal(s, lambda signum, _: proc.send_signal(signum)) for s in stops}
-    try:
-        stdout, stderr = proc.communicate()
-    finally:
-        for s, handler in before.items():
-            signal.signal(s, handler)
+
+class Stops:
+    """This process's stop signals (SIGTERM from `timeout` or a scheduler, SIGUSR1): passed on to the training
+    run under way, and remembered, so that no run starts after one."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGUSR1)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.child: subprocess.Popen | None = None
+
+    def handle(self, signum: int, _frame: object) -> None:
+        if self.signum is None:
+            self.signum = signum
+        if self.child is not None and self.child.poll() is None:
+            self.child.send_signal(signum)
+
+    @contextmanager
+    def listening(self) -> Iterator[None]:
+        before = {s: signal.signal(s, self.handle) for s in self.SIGNALS}
+        try:
+            yield
+        finally:
+            for s, handler in before.items():
+                signal.signal(s, handler)
+
+
+STOPS = Stops()
+
+
+def run_forwarding_stops(cmd: list[str]) -> subprocess.CompletedProcess:
+    """The training run as a child that gets this process's stop signals: it checkpoints and ends, rather than
+    training on, orphaned, beside whatever runs next."""
+    with STOPS.listening():
+        proc = subprocess.Popen(cmd, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        STOPS.child = proc
+        if STOPS.signum is not None:  # the stop came as the run was launched
+            proc.send_signal(STOPS.signum)
+        try:
+            stdout, stderr = proc.communicate()
+        finally:
+            STOPS.child = None
     return subprocess.CompletedProcess(cmd, proc.returncode, stdout, stderr)
 
 
@@ -78,6 +113,9 @@ def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]
     meta = run_dir / "checkpoint" / "meta.json"
     if finished(run_dir, frames):
         return run_dir  # measured before: reuse
+    if STOPS.signum is not None:
+        raise RunWasStopped(f"stopped by {signal.Signals(STOPS.signum).name} before the {method} run on {task} "
+                            f"began; run the same command to go on")
     resume = meta.exists()
     cmd = [sys.executable, "-m", "drq_pref.cli.train", f"task={task}", f"method={method}",
            f"num_train_frames={frames}", f"run_dir={run_dir}", "checkpoint_every_frames=1000000000",
@@ -85,7 +123,7 @@ def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]
     print(f"[wallclock] {task} {method}: {frames} frames", flush=True)
     done = run_forwarding_stops(cmd)
     if done.returncode == EXIT_STATUS:  # a stop signal: the run checkpointed, and the next invocation resumes it
-        raise DrqPrefError(f"the {method} run on {task} was stopped at a checkpoint; run the same command to resume")
+        raise RunWasStopped(f"the {method} run on {task} was stopped at a checkpoint; run the same command to resume")
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
         raise DrqPrefError(f"the {method} run on {task} failed: {last}")
@@ -126,13 +164,17 @@ def main() -> None:
         for method in args.methods:
             if method not in METHODS:
                 raise DrqPrefError(f"unknown method {method!r}: choose from {', '.join(METHODS)}")
-        rows, missing = table(args)
+        with STOPS.listening():  # a stop between two runs, too, ends the call with the table of those finished
+            rows, missing, stopped = table(args)
         if not rows:
-            raise DrqPrefError(f"no finished run of {args.frames} frames in {args.out} to tabulate")
+            raise stopped or DrqPrefError(f"no finished run of {args.frames} frames in {args.out} to tabulate")
     except DrqPrefError as exc:
         print(f"drq-pref-wallclock: error: {exc}", file=sys.stderr)
         sys.exit(2)
     write(args.out, rows, missing)
+    if stopped is not None:  # the table holds what finished before the stop; the stop is still an error
+        print(f"drq-pref-wallclock: error: {stopped}", file=sys.stderr)
+        sys.exit(2)
 
 
 # The same computation in every method (same networks, batch, precision, renderer): pooled per task, so that a
@@ -140,21 +182,28 @@ def main() -> None:
 SHARED_UNITS = ("env_step", "act_step", "update", "eval_step", "other_step")
 
 
-def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str]]:
+def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str], RunWasStopped | None]:
+    """The table's rows, the runs not measured, and the stop that ended a run, if one did: after it no run
+    starts, so that one call for several methods cut off by a time limit still tabulates those that finished."""
     import statistics
     from dataclasses import replace
 
     from drq_pref.wallclock import measure, project
 
-    rows, missing = [], []
+    rows, missing, stopped = [], [], None
     for task in args.tasks:
         measured = {}
         for method in args.methods:
-            if args.table_only and not finished(args.out / task / method, args.frames):
+            if stopped is not None or (args.table_only and not finished(args.out / task / method, args.frames)):
                 missing.append(f"{task} {method}")
                 continue
             cfg = composed(task, method, args.overrides)
-            run_dir = run_one(args.out, task, method, args.frames, args.overrides)
+            try:
+                run_dir = run_one(args.out, task, method, args.frames, args.overrides)
+            except RunWasStopped as exc:
+                stopped = exc
+                missing.append(f"{task} {method} (stopped)")
+                continue
             try:
                 measured[method] = (cfg, run_dir, measure(run_dir, full_frames=cfg.num_train_frames))
             except (KeyError, IndexError, TypeError, ValueError) as exc:
@@ -188,7 +237,7 @@ def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str]]:
         row["ratio_no_reset"] = row["projected_no_reset_h"] / base["projected_h"] if base else None
         paper_base = composed(row["task"], "drqv2", []).paper_wallclock_hours.get("drqv2")
         row["paper_ratio"] = row["paper_h"] / paper_base if row["paper_h"] and paper_base else None
-    return rows, missing
+    return rows, missing, stopped
 
 
 def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> None:

@@ -101,6 +101,15 @@ def check_render_quality(quality: str) -> str:
     return quality
 
 
+# what to do when a backend cannot start, by backend
+GL_HINTS = {
+    "egl": "with a GPU, install the NVIDIA driver's EGL (libnvidia-egl) or pick another GPU with "
+    "MUJOCO_EGL_DEVICE_ID; without one, install Mesa (apt-get install libegl1 libgl1-mesa-dri)",
+    "osmesa": "install OSMesa (apt-get install libosmesa6) or use MUJOCO_GL=egl",
+    "glfw": "glfw needs a display (set DISPLAY or run under xvfb-run); headless machines use MUJOCO_GL=egl",
+}
+
+
 def check_gl() -> None:
     """Start one tiny GL context so a broken EGL fails here, in one line, not deep inside a render call."""
     global _checked
@@ -113,10 +122,8 @@ def check_gl() -> None:
     if device is not None and not device.isdigit():
         raise DrqPrefError(f"MUJOCO_EGL_DEVICE_ID must be a GPU index (0, 1, ...), got {device!r}")
     if backend == "egl":
-        if device is None:  # render on the GPU that device=auto (cuda:0) trains on
-            index = egl_index_of_cuda_device(0, egl_devices())
-            if index is not None:
-                os.environ["MUJOCO_EGL_DEVICE_ID"] = str(index)
+        # the libraries first: egl_devices() loads libEGL, and one that is missing or cannot be loaded (a
+        # broken file, the wrong architecture) must be one line, not an OSError traceback
         for lib, pkg in (("EGL", "libegl1"), ("OpenGL", "libopengl0")):
             if ctypes.util.find_library(lib) is None:
                 raise DrqPrefError(
@@ -124,6 +131,13 @@ def check_gl() -> None:
                     f"(Debian/Ubuntu: apt-get install libegl1 libopengl0 libgl1-mesa-dri), "
                     f"or set MUJOCO_GL=osmesa"
                 )
+        if device is None:  # render on the GPU that device=auto (cuda:0) trains on
+            try:
+                index = egl_index_of_cuda_device(0, egl_devices())
+            except OSError as exc:
+                raise DrqPrefError(f"could not start egl rendering (OSError: {exc}); {GL_HINTS['egl']}") from None
+            if index is not None:
+                os.environ["MUJOCO_EGL_DEVICE_ID"] = str(index)
     try:
         import mujoco
         from dm_control import _render  # noqa: F401  (dm_control picks its backend at import)
@@ -133,14 +147,9 @@ def check_gl() -> None:
         _gl_strings.update(_read_gl_strings(), egl_device=os.environ.get("MUJOCO_EGL_DEVICE_ID", "first"))
         ctx.free()
     except Exception as exc:  # any GL failure becomes one readable line
-        hint = {
-            "egl": "with a GPU, install the NVIDIA driver's EGL (libnvidia-egl) or pick another GPU with "
-            "MUJOCO_EGL_DEVICE_ID; without one, install Mesa (apt-get install libegl1 libgl1-mesa-dri)",
-            "osmesa": "install OSMesa (apt-get install libosmesa6) or use MUJOCO_GL=egl",
-            "glfw": "glfw needs a display (set DISPLAY or run under xvfb-run); headless machines use MUJOCO_GL=egl",
-        }[backend]
         raise DrqPrefError(
-            f"could not start {backend} rendering ({type(exc).__name__}: {str(exc) or 'no message'}); {hint}"
+            f"could not start {backend} rendering ({type(exc).__name__}: {str(exc) or 'no message'}); "
+            f"{GL_HINTS[backend]}"
         ) from None
     _checked = True
 
