@@ -100,7 +100,9 @@ replay_mixing:
   until: feedback_end      # feedback_end: uniform replay once the last session has passed (official QPA) | run_end
 
 # guarded training (drq_pref/guards.py): what a NaN, a critic past the reward bound or a stuck reward model does
-on_divergence: stop        # stop | rollback (to the last checkpoint, with fresh random draws)
+on_divergence: train_on    # train_on: log it to divergence.csv, warn in one line and train on, as the official code
+                           # (a reproduction keeps every seed's curve) | stop | rollback (to the last checkpoint,
+                           # with fresh random draws)
 guard:
   q_margin: 1.5            # |Q| may reach q_margin * max step reward / (1 - discount)
   max_rollbacks: 3
@@ -112,7 +114,10 @@ paper_wallclock_hours: {}  # paper Table 15 (set by the paper's three tasks); re
 # runtime
 seed: 1
 device: auto            # auto: cuda when present
-precision: auto         # auto (bf16 where native: AMX or AVX512-BF16 CPUs, CUDA >= 8.0; else fp32) | fp32 | bf16
+precision: auto         # auto = fp32 everywhere, as the official code (no autocast) | fp32 | bf16 (opt-in speed:
+                        # autocast, the values a network hands on as data kept in fp32; slow where emulated)
+tf32: true              # CUDA: TF32 in fp32 matmuls and cuDNN convolutions, torch 1.11's defaults, under which the
+                        # official code ran (false: strict fp32); both flags go into run_info.json
 channels_last: true
 compile: false          # torch.compile the encoder, actor and critics (first updates take a minute to compile)
 num_threads: null       # torch CPU threads; null keeps torch's default

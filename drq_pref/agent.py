@@ -1,7 +1,9 @@
 """The DrQ-v2 agent: a shared encoder trained by the critic, a deterministic actor with scheduled noise,
 twin Q with an EMA target, and random-shift augmentation.
 
-Speed knobs that do not change the maths: channels-last tensors and bf16 autocast (`precision`).
+Channels-last tensors are a speed knob that does not change the maths. bf16 autocast (`precision=bf16`) is a
+speed knob that does: it is opt-in (`auto` is fp32, the official code's numerics), and under it the values
+that leave a network as data (Q, the policy's mean) are still computed in fp32 (`networks.fp32_output`).
 """
 from __future__ import annotations
 

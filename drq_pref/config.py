@@ -160,7 +160,7 @@ CHECKS: dict[str, Check] = {
                      "reward.aug_ratio", "guard.reward_patience"), positive_int),
     **dict.fromkeys(("num_seed_frames", "num_eval_episodes", "num_expl_steps", "reward.image_shift",
                      "feedback.first_session.updates", "guard.max_rollbacks"), non_negative_int),
-    **dict.fromkeys(("allow_software_rendering", "channels_last", "compile", "deterministic", "tune_malloc",
+    **dict.fromkeys(("allow_software_rendering", "tf32", "channels_last", "compile", "deterministic", "tune_malloc",
                      "resume", "use_tb", "use_wandb", "save_video", "progress_bar", "reward.learned", "cer.enabled",
                      "reward.semi_supervised.enabled", "teacher.human.serve", "feedback.first_session.reset_critic"),
                     switch),

@@ -57,21 +57,32 @@ def bf16_emulated(device: Any, flags: list[str] | None = None) -> str | None:
 
 
 def resolve_precision(precision: str, device: Any) -> str:
-    """`auto`: bf16 where the hardware runs it natively, fp32 elsewhere. `bf16` asked for where it is emulated
-    is kept, with one warning: there it is slower than fp32, not faster."""
+    """`auto` is fp32 on every device: the official pixel code ran fp32 with no autocast, and bf16 changes the
+    maths (Q values of a few hundred round to whole units, tanh saturates), so it is a speed setting a user
+    opts into. `bf16` asked for where it is emulated is kept, with one warning: there it is slower, not faster."""
     if precision not in PRECISIONS:
         from drq_pref.errors import DrqPrefError
 
         raise DrqPrefError(f"unknown precision {precision!r}: choose one of {', '.join(PRECISIONS)}")
-    if precision == "fp32":
-        return precision
+    if precision in ("auto", "fp32"):
+        return "fp32"
     emulated = bf16_emulated(device)
-    if precision == "auto":
-        return "fp32" if emulated else "bf16"
     if emulated:
         warn_once(f"precision=bf16 is emulated here ({emulated}) and slower than fp32 (an update took about 10x "
-                  f"as long on an AVX2-only AMD EPYC); precision=auto picks fp32")
+                  f"as long on an AVX2-only AMD EPYC); precision=fp32 is faster here")
     return precision
+
+
+def set_tf32(enabled: bool) -> dict[str, bool]:
+    """TF32 for CUDA matmuls and cuDNN convolutions in fp32 maths. `True` is torch 1.11's default for both, the
+    torch the official pixel code ran (torch 1.12 turned it off for matmuls): the numerics of the paper's
+    numbers. `False` is strict fp32. Returns both flags as set, for run_info.json; a CPU ignores them."""
+    import torch
+
+    torch.backends.cuda.matmul.allow_tf32 = enabled
+    torch.backends.cudnn.allow_tf32 = enabled
+    return {"tf32_matmul": bool(torch.backends.cuda.matmul.allow_tf32),
+            "tf32_cudnn": bool(torch.backends.cudnn.allow_tf32)}
 
 
 def nvidia_gpus() -> list[str]:

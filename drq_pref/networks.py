@@ -90,14 +90,15 @@ class TruncatedNormal(torch.distributions.Normal):
         return self._clamp(self.loc + eps)
 
 
-def fp32_output(head: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
-    """A head whose last Linear runs in fp32 even under bf16 autocast. In bf16, Q values of a few hundred
-    round to whole units (coarser than the TD errors they learn from) and tanh saturates to exactly ±1 above
-    about 3.8, where its gradient becomes exactly zero. The heavy encoder and trunks stay bf16; this costs
+def fp32_output(head: nn.Sequential, x: torch.Tensor, tail: int = 1) -> torch.Tensor:
+    """A head whose last `tail` modules (its output Linear, and a squashing tanh after it) run in fp32 even under
+    bf16 autocast: what leaves a network as data is fp32. In bf16, Q values of a few hundred round to whole units
+    (coarser than the TD errors they learn from), and tanh(3.5) rounds to exactly 1.0, where its gradient is
+    exactly zero and a relabelled reward is quantised to 2^-8. The heavy encoder and trunks stay bf16; this costs
     one small layer per head."""
-    hidden = head[:-1](x)
+    hidden = head[:-tail](x)
     with torch.autocast(hidden.device.type, enabled=False):
-        return head[-1](hidden.float())
+        return head[-tail:](hidden.float())
 
 
 class Actor(nn.Module):

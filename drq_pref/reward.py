@@ -14,7 +14,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from drq_pref.machine import resolve_precision
-from drq_pref.networks import Encoder, random_shift, weight_init
+from drq_pref.networks import Encoder, fp32_output, random_shift, weight_init
 
 
 class RewardMember(nn.Module):
@@ -29,8 +29,9 @@ class RewardMember(nn.Module):
         self.head.apply(weight_init)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """r̂ in fp32 under any precision: the last Linear and its tanh run outside bf16 autocast."""
         h = self.encoder(obs)
-        return self.head(torch.cat([h, action.to(h.dtype)], dim=-1)).squeeze(-1).float()
+        return fp32_output(self.head, torch.cat([h, action.to(h.dtype)], dim=-1), tail=2).squeeze(-1)
 
 
 class RewardEnsemble:

@@ -165,6 +165,7 @@ class Settings:
     seed: int = MISSING
     device: str = MISSING
     precision: str = MISSING
+    tf32: bool = MISSING
     channels_last: bool = MISSING
     compile: bool = MISSING
     num_threads: Optional[int] = MISSING

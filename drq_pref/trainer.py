@@ -21,8 +21,8 @@ from drq_pref.envs import TimeStep
 from drq_pref.envs.rendering import check_renderer_fits, gl_strings
 from drq_pref.errors import DrqPrefError
 from drq_pref.evaluation import evaluate_policy
-from drq_pref.guards import DIVERGENCE_FIELDS, DivergenceGuard, Diverged
-from drq_pref.machine import cpu_name, machine_info
+from drq_pref.guards import DivergenceGuard, DivergenceLog, Diverged
+from drq_pref.machine import cpu_name, machine_info, set_tf32
 from drq_pref.preemption import EvaluationStopped, LabellingStopped, RunStopped, StopRequests
 from drq_pref.logs import EVAL_FIELDS, TRAIN_FIELDS, CSVLog, EpisodeStats, Scalars, TensorBoard, WandB
 from drq_pref.progress import Progress, opening_line
@@ -58,15 +58,17 @@ class Trainer:
         check_renderer_fits(self.device, cfg.allow_software_rendering)
         # cuDNN picks the fastest convolution for the batch's shape once; the pick may differ between runs
         torch.backends.cudnn.benchmark = self.device.type == "cuda" and not cfg.deterministic
+        self.tf32 = set_tf32(cfg.tf32)
         RandomState.seed(cfg.seed)
         self.replay = build_replay(cfg, self.train_env, self.device)
         self.agent = build_agent(cfg, self.train_env, self.device)
-        self.timer = PhaseTimer()
+        self.timer = PhaseTimer(torch.cuda.synchronize if self.device.type == "cuda" else None)
         self.pending = PendingMetrics(cfg.metrics_every_updates or (32 if self.device.type == "cuda" else 1))
         self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.run_dir)
+        self.divergences = DivergenceLog(self.run_dir)
         self.guard = DivergenceGuard(cfg.guard.q_margin * self.source.reward_bound(self.train_env) / (1 - cfg.discount),
-                                     cfg.guard.min_reward_acc, cfg.guard.reward_patience)
-        self.divergence_log: CSVLog | None = None
+                                     cfg.guard.min_reward_acc, cfg.guard.reward_patience,
+                                     self._train_on if cfg.on_divergence == "train_on" else None)
         self.rollbacks = 0
         self.recent_returns: deque[float] = deque(maxlen=10)  # true returns, for the teacher's margin
         self.last_episode_length = 0
@@ -105,7 +107,7 @@ class Trainer:
             "config": resolved,
             "device": str(self.device),
             "device_name": torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else cpu_name(),
-            "precision": self.agent.precision, **machine_info(self.device), "host": socket.gethostname(),
+            "precision": self.agent.precision, **self.tf32, **machine_info(self.device), "host": socket.gethostname(),
             "torch_threads": torch.get_num_threads(),
             "replay_on_device": self.replay.mirror is not None, "malloc_tuned": self.malloc_tuned, "parameters": self.agent.param_counts()})
 
@@ -117,16 +119,15 @@ class Trainer:
         self.source.truncate_logs(self.frame)
 
     # ------------------------------------------------------------------ guarded training
+    def _train_on(self, event: Diverged) -> None:
+        self.divergences.write(event, self.step, "train_on")
+
     def _on_divergence(self, event: Diverged) -> TimeStep:
         """Log it; then roll back to the last checkpoint with fresh random draws, or stop."""
         newest = self.run_state.newest_frame()
         rollback = (self.cfg.on_divergence == "rollback" and newest is not None
                     and self.rollbacks < self.cfg.guard.max_rollbacks)
-        if self.divergence_log is None:
-            self.divergence_log = CSVLog(self.run_dir / "divergence.csv", DIVERGENCE_FIELDS)
-            self.logs.append(self.divergence_log)
-        self.divergence_log.write({"frame": event.frame, "step": self.step, "reason": event.reason,
-                                   "action": "rollback" if rollback else "stop"})
+        self.divergences.write(event, self.step, "rollback" if rollback else "stop")
         if not rollback:
             self.close()
             kept = (f"the last checkpoint (frame {newest}) is kept" if newest is not None
@@ -164,7 +165,7 @@ class Trainer:
     def save_checkpoint(self) -> None:
         self.read_metrics()  # a checkpoint holds what every update so far measured
         with self.timer.phase("checkpoint"):
-            for log in self.logs:  # the rows it counts reach the disk first
+            for log in (*self.logs, self.divergences):  # the rows it counts reach the disk first
                 log.sync()
             self.run_state.save(self.frame, {"step": self.step, "episode": self.episode})
 
@@ -335,9 +336,13 @@ class Trainer:
         with StopRequests() as stop:
             self.stop_requested = lambda: stop.signum is not None
             self.source.start(self.stop_requested)
-            while self.frame < cfg.num_train_frames and stop.signum is None:
+            while True:
                 try:
-                    time_step = self._train_step(time_step)
+                    if self.frame < cfg.num_train_frames and stop.signum is None:
+                        time_step = self._train_step(time_step)
+                    else:  # the updates not yet read are checked here, inside the guard, not in the last checkpoint
+                        self.read_metrics()
+                        break
                 except Diverged as event:
                     time_step = self._on_divergence(event)
                 except LabellingStopped:
@@ -381,8 +386,7 @@ class Trainer:
         return time_step
 
     def close(self) -> None:
-        if self.divergence_log is not None:
-            self.divergence_log.close()
+        self.divergences.close()
         self.timing_log.close()
         self.train_log.close()
         self.eval_log.close()

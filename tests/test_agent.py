@@ -182,25 +182,38 @@ def test_state_vector_agent_has_no_encoder_and_learns():
     assert agent.act(states["obs"][0], step=10_000, eval_mode=True).shape == (2,)
 
 
-def test_precision_auto_is_bf16_only_where_the_hardware_runs_it(monkeypatch, capsys):
-    """auto: bf16 on AMX / AVX512-BF16 CPUs, fp32 on the others; bf16 asked for where it is emulated is kept with
-    one warning (it is about 10x slower than fp32 on an AVX2-only CPU)."""
+def test_precision_auto_is_fp32_everywhere_and_bf16_is_opt_in(monkeypatch, capsys):
+    """auto is the official code's fp32 on every device, native bf16 or not; bf16 asked for where it is emulated
+    is kept with one warning (it is about 10x slower than fp32 on an AVX2-only CPU)."""
     from drq_pref import machine
 
     assert machine.bf16_emulated("cpu", ["sse2", "avx2", "amx_bf16"]) is None
     assert machine.bf16_emulated("cpu", ["sse2", "avx512f", "avx512_bf16"]) is None
     assert "neither AMX-BF16 nor AVX512-BF16" in machine.bf16_emulated("cpu", ["sse2", "avx2", "avx512f"])
-    native = machine.bf16_emulated("cpu") is None  # this machine, from /proc/cpuinfo
-    agent = DrQV2Agent(OBS, (1,), "cpu", feature_dim=8, hidden_dim=16, precision="auto")
-    assert agent.precision == ("bf16" if native else "fp32")
-    monkeypatch.setattr(machine, "cpu_flags", lambda: ["sse2", "avx2"])
     monkeypatch.setattr(machine, "_warned", set())
+    monkeypatch.setattr(machine, "cpu_flags", lambda: ["sse2", "avx512f", "amx_bf16"])  # bf16 native
+    assert DrQV2Agent(OBS, (1,), "cpu", feature_dim=8, hidden_dim=16, precision="auto").precision == "fp32"
+    assert machine.resolve_precision("bf16", "cpu") == "bf16" and not capsys.readouterr().err
+    monkeypatch.setattr(machine, "cpu_flags", lambda: ["sse2", "avx2"])  # bf16 emulated
     assert machine.resolve_precision("auto", "cpu") == "fp32"
     assert machine.resolve_precision("bf16", "cpu") == "bf16" and machine.resolve_precision("bf16", "cpu") == "bf16"
     warnings = capsys.readouterr().err.strip().splitlines()
-    assert len(warnings) == 1 and "precision=bf16 is emulated here" in warnings[0] and "auto picks fp32" in warnings[0]
+    assert len(warnings) == 1 and "precision=bf16 is emulated here" in warnings[0] and "fp32 is faster" in warnings[0]
     with pytest.raises(DrqPrefError, match="unknown precision 'fp8'"):
         machine.resolve_precision("fp8", "cpu")
+
+
+def test_tf32_follows_the_setting_and_is_reported():
+    """tf32=true is torch 1.11's default (TF32 in CUDA matmuls and cuDNN convolutions); false is strict fp32."""
+    from drq_pref.machine import set_tf32
+
+    before = torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32
+    try:
+        assert set_tf32(True) == {"tf32_matmul": True, "tf32_cudnn": True}
+        assert set_tf32(False) == {"tf32_matmul": False, "tf32_cudnn": False}
+        assert not torch.backends.cuda.matmul.allow_tf32 and not torch.backends.cudnn.allow_tf32
+    finally:
+        torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = before
 
 
 def test_device_auto_says_so_when_it_trains_on_the_cpu_beside_a_gpu(monkeypatch, capsys):

@@ -1,6 +1,8 @@
-"""Guarded training: a NaN, a critic past the reward bound or a stuck reward model stops or rolls back."""
+"""Guarded training: a NaN, a critic past the reward bound or a stuck reward model is logged and trained on
+(the default, as the official code trains on), or stops, or rolls back."""
 import json
 import math
+import re
 
 import pytest
 from cli_helpers import one_line_error, rows, run
@@ -26,6 +28,23 @@ def test_update_guard(bad, pattern):
     assert caught.value.frame == 1234 and str(caught.value).startswith("training diverged at frame 1234: ")
 
 
+def test_train_on_notices_a_symptom_once_while_it_lasts():
+    seen = []
+    guard = DivergenceGuard(q_bound=150.0, min_reward_acc=0.5, reward_patience=2, notice=seen.append)
+    for q in (12.0, 151.0, 160.0, math.nan, 12.0, 170.0):
+        guard.check_update(GOOD | {"actor_q": q}, frame=int(q) if math.isfinite(q) else 0)
+    assert [str(e) for e in seen] == ["training diverged at frame 151: mean Q 151 is past the reward bound 150",
+                                      "training diverged at frame 0: actor_q is nan",
+                                      "training diverged at frame 170: mean Q 170 is past the reward bound 150"]
+    for accuracy in (0.4, 0.3, 0.2, 0.9, 0.1, 0.1):
+        guard.check_reward(accuracy, True, 1)
+    assert [e.reason.startswith("the reward model has stopped") for e in seen[3:]] == [True, True]
+    restored = DivergenceGuard(150.0, 0.5, 2, notice=seen.append)
+    restored.load_state_dict(guard.state_dict())  # a resume under way of a symptom does not log it again
+    restored.check_update(GOOD | {"actor_q": 170.0}, frame=9)
+    assert len(seen) == 5
+
+
 def test_reward_guard_needs_poor_sessions_in_a_row():
     guard = DivergenceGuard(q_bound=100.0, min_reward_acc=0.5, reward_patience=2)
     guard.check_reward(0.4, True, 100)
@@ -43,7 +62,7 @@ def test_divergence_stops_the_run_in_one_line_and_logs_it(tmp_path, train_cmd):
     for every in (1, 5):  # metrics read after each update, or five at a time as on a GPU: the same frame
         run_dir = tmp_path / f"run_{every}"
         out = run(train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "guard.q_margin=1e-6",
-                  f"metrics_every_updates={every}")
+                  f"metrics_every_updates={every}", "on_divergence=stop")
         one_line_error(out, r"training diverged at frame 10\d\d: mean Q .* is past the reward bound .*; stopped "
                             r"\(on_divergence=stop\); the last checkpoint \(frame 1000\) is kept")
         log = rows(run_dir / "divergence.csv")
@@ -62,3 +81,47 @@ def test_rollback_retries_from_the_checkpoint_then_gives_up(tmp_path, train_cmd)
     assert [r["action"] for r in rows(run_dir / "divergence.csv")] == ["rollback", "rollback", "stop"]
     train = [int(r["frame"]) for r in rows(run_dir / "train.csv")]
     assert train == [1000]  # the rolled-back steps left no rows behind
+
+
+def test_train_on_logs_warns_once_and_trains_to_the_end(tmp_path, train_cmd):
+    """The default: the event in divergence.csv, one warning line, and the whole curve."""
+    run_dir = tmp_path / "run"
+    out = run(train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "guard.q_margin=1e-6")
+    assert out.returncode == 0, out.stderr[-2000:]
+    warnings = [line for line in out.stderr.splitlines() if "diverged" in line]
+    assert len(warnings) == 1 and re.match(r"drq-pref-train: warning: training diverged at frame 10\d\d: mean Q .* "
+                                           r"training on \(on_divergence=train_on", warnings[0])
+    log = rows(run_dir / "divergence.csv")
+    assert len(log) == 1 and log[0]["action"] == "train_on"  # the symptom lasted: logged as it began
+    assert [int(r["frame"]) for r in rows(run_dir / "eval.csv")] == [0, 1000, 2000]
+
+
+@pytest.mark.parametrize("policy", ["stop", "train_on"])
+def test_a_divergence_in_the_last_metrics_read_is_handled_like_any_other(root, tmp_path, policy):
+    """Metrics read 32 updates at a time: a run's last updates are first read after the loop. A NaN there is
+    the policy's event (a line, a divergence.csv row), never a traceback from the final checkpoint."""
+    from test_fidelity import compose_cfg
+
+    from drq_pref.errors import DrqPrefError
+    from drq_pref.trainer import Trainer
+
+    cfg = compose_cfg(root, *TINY, "action_repeat=8", "num_train_frames=1400", "num_eval_episodes=0",
+                      "metrics_every_updates=32", f"on_divergence={policy}", f"run_dir={tmp_path / policy}")
+    trainer = Trainer(cfg)
+    update = trainer.agent.update_on_device
+
+    def poisoned(batch, step):  # the run's last update measures a NaN loss
+        metrics = update(batch, step)
+        if trainer.frame >= cfg.num_train_frames - cfg.action_repeat * cfg.update_every_steps:
+            metrics["critic_loss"] = metrics["critic_loss"] * float("nan")
+        return metrics
+
+    trainer.agent.update_on_device = poisoned
+    if policy == "stop":
+        with pytest.raises(DrqPrefError, match=r"training diverged at frame 13\d\d: critic_loss is nan; stopped"):
+            trainer.train()
+    else:
+        trainer.train()
+        assert json.loads((tmp_path / policy / "checkpoint" / "meta.json").read_text())["frame"] == 1400
+    log = rows(tmp_path / policy / "divergence.csv")
+    assert [(r["action"], r["reason"]) for r in log] == [(policy, "critic_loss is nan")]

@@ -326,3 +326,41 @@ def test_no_true_reward_reaches_a_learned_reward_run(root):
     expected = feedback.ensemble.predict(buffer.observations(index), buffer.actions[index + 1])
     np.testing.assert_allclose(buffer.rewards[index + 1], expected, rtol=1e-5, atol=1e-6)
     assert not np.allclose(buffer.rewards[index + 1], buffer.true_rewards[index + 1])
+
+
+def test_under_bf16_what_leaves_a_network_as_data_is_fp32(filled):
+    """precision=bf16 (opt-in): the reward members' last Linear and tanh, the relabelled rewards, PLS's
+    log-likelihoods and the ensemble's preference probabilities are fp32. A member's output equals the fp32 head
+    applied to the same bf16 features, and a pre-activation of 3.5 is not rounded to a saturated 1.0."""
+    torch.manual_seed(0)
+    ensemble = small_ensemble(members=1, precision="bf16")
+    member = ensemble.members[0]
+    obs, act = filled.window(np.arange(5, 13), None, "obs", "action")
+    obs_t, act_t = ensemble._inputs(obs, act)
+    with ensemble.autocast():
+        hidden = member.head[:-2](torch.cat([member.encoder(obs_t), act_t.bfloat16()], dim=-1))
+        out = member(obs_t, act_t)
+    assert hidden.dtype == torch.bfloat16 and out.dtype == torch.float32
+    torch.testing.assert_close(out, member.head[-2:](hidden.float()).squeeze(-1), rtol=0, atol=0)
+    with torch.no_grad():  # the last layer puts every pre-activation at 3.5: tanh 0.99818, never exactly 1.0
+        member.head[-2].weight.zero_()
+        member.head[-2].bias.fill_(3.5)
+    rewards = ensemble.rewards(obs, act)
+    assert rewards.dtype == np.float32 and np.allclose(rewards, np.tanh(np.float32(3.5)), rtol=0, atol=1e-7)
+    assert np.all(rewards < 1.0)
+    member.head[-2].bias.requires_grad_(True)
+    member.zero_grad()
+    ensemble.member_rewards(0, obs, act).sum().backward()
+    assert member.head[-2].bias.grad.abs().item() > 0  # bf16's saturated tanh would give exactly zero
+    relabel(ensemble, filled, 5, 13)
+    assert filled.rewards.dtype == np.float32 and np.allclose(filled.window(np.arange(5, 12), None, "reward")[0],
+                                                              np.tanh(np.float32(3.5)), atol=1e-7)
+    probs = ensemble.preference_probabilities(obs[None, :4], act[None, :4], obs[None, 4:], act[None, 4:])
+    assert probs.dtype in (np.float32, np.float64) and np.allclose(probs, 0.5)
+    agent = DrQV2Agent((9, 84, 84), (1,), "cpu", feature_dim=16, hidden_dim=32, seed=0, precision="bf16")
+    loglik = policy_loglik(agent, filled, np.array([5, 70]), 4, step=100)
+    assert loglik.dtype == np.float64 and np.all(np.isfinite(loglik))
+    with torch.no_grad(), agent.autocast():
+        mean = agent.policy(agent.encode(torch.as_tensor(obs[:2])), 100).mean
+        q1, q2 = agent.critic(agent.encode(torch.as_tensor(obs[:2])), torch.as_tensor(act[:2]))
+    assert mean.dtype == q1.dtype == q2.dtype == torch.float32

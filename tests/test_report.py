@@ -138,3 +138,27 @@ def test_a_run_with_a_huge_csv_field_or_a_damaged_meta_is_a_note_not_a_traceback
     assert "seed_3: unreadable (Error: field larger than field limit" in text
     assert "seed_2: unreadable (DrqPrefError: checkpoint" in text and "has no frame count" in text
     assert len(json.loads((sweep / "report" / "report.json").read_text())["final_scores"]["walker_walk/drqv2"]) == 1
+
+
+def test_every_run_with_a_divergence_event_is_listed_beside_its_score(sweep, capsys):
+    """A run trained on through an event keeps its score in every table and is named with its events; one that
+    stopped is listed too, where it stands."""
+    def diverge(task, method, seed, events):
+        with open(sweep / task / method / f"seed_{seed}" / "divergence.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, ["frame", "step", "reason", "action"])
+            w.writeheader()
+            w.writerows(events)
+
+    diverge("walker_walk", "policer", 2, [{"frame": 3000, "step": 1500, "reason": "mean Q 400 is past the reward "
+                                           "bound 150", "action": "train_on"},
+                                          {"frame": 7000, "step": 3500, "reason": "critic_loss is nan",
+                                           "action": "train_on"}])
+    diverge("walker_walk", "pebble", 2, [{"frame": 5002, "step": 2501, "reason": "actor_q is nan", "action": "stop"}])
+    report_main([str(sweep), "--reps", "50"])
+    summary = json.loads((sweep / "report" / "report.json").read_text())
+    assert summary["divergences"] == [["walker_walk", "pebble", 2, 1], ["walker_walk", "policer", 2, 2]]
+    assert final_score("walker_walk", "policer", 2) in summary["final_scores"]["walker_walk/policer"]
+    text = (sweep / "report" / "report.md").read_text()
+    assert (f"| walker_walk / policer / seed 2 | {final_score('walker_walk', 'policer', 2):.3g} | 2 | frame 3000: "
+            f"mean Q 400 is past the reward bound 150 | train_on |") in text
+    assert "| walker_walk / pebble / seed 2 | at frame 5000 of 10000 | 1 | frame 5002: actor_q is nan | stop |" in text

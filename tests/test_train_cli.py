@@ -34,6 +34,7 @@ def test_train_writes_csvs_checkpoint_and_run_info(finished_run):
     assert info["versions"]["mujoco"] == "3.3.0" and info["device"] == "cpu"
     # what it ran on: the precision as resolved, the CPU's flags, no GPU, and the renderer that drew the frames
     assert info["precision"] == "fp32" and "sse2" in info["cpu_flags"] and info["gpu"] is None
+    assert info["tf32_matmul"] is True and info["tf32_cudnn"] is True  # torch 1.11's defaults, as the paper ran
     assert info["gl"]["renderer"] and info["gl"]["vendor"]
     assert list((run_dir / "videos").glob("eval_*.mp4")) and list((run_dir / "tb").iterdir())
     assert "final eval at frame 2000" in out.stdout

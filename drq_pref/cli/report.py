@@ -85,6 +85,19 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     lines.append("")
 
+    diverged = sorted((r for r in runs if r.divergences), key=lambda r: (r.task, r.method, r.seed))
+    if diverged:  # every run with an event, scored or not: an aggregate never loses the runs that struggled unseen
+        lines += ["## Divergence events", "", "Runs whose guard logged an event (divergence.csv), beside their score; "
+                  "runs trained on are in the scores above.", "",
+                  "| run | score | events | first event | actions |", "|---|---|---|---|---|"]
+        for r in diverged:
+            first = r.divergences[0]
+            score = _fmt(r.final_score) if r.finished and r.final_score is not None else r.stands_at
+            actions = ", ".join(sorted({e.get("action") or "?" for e in r.divergences}))
+            lines.append(f"| {r.task} / {r.method} / seed {r.seed} | {score} | {len(r.divergences)} | frame "
+                         f"{first.get('frame')}: {first.get('reason')} | {actions} |")
+        lines.append("")
+
     scores, agg_tasks, agg_notes = normalised_scores(runs, baseline)
     estimates = interval_estimates(scores, reps=reps) if scores else {}
     lines += ["## Aggregate metrics", "", f"Final scores divided by {baseline}'s mean on each task "
@@ -117,6 +130,7 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
     summary = {"runs": len(runs), "missing": [list(m) for m in missing],
                "unfinished": [[r.task, r.method, r.seed, r.frame] for r in unfinished],
                "final_scores": {f"{t}/{m}": v for (t, m), v in finals.items()},
+               "divergences": [[r.task, r.method, r.seed, len(r.divergences)] for r in diverged],
                "aggregate_tasks": agg_tasks, "aggregates": estimates}
     (out / "report.json").write_text(json.dumps(summary, indent=1) + "\n")
     return out / "report.md"

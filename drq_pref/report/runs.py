@@ -30,6 +30,7 @@ class Run:
     config: dict[str, Any]
     eval: list[dict[str, float | None]] = field(default_factory=list)
     feedback: list[dict[str, Any]] = field(default_factory=list)
+    divergences: list[dict[str, str]] = field(default_factory=list)  # divergence.csv: every event, whatever its action
 
     @property
     def finished(self) -> bool:
@@ -72,7 +73,7 @@ def load_run(path: Path) -> Run:
     feedback = [{k: (v if k == "sampler" else _number(v)) for k, v in row.items()}
                 for row in read_rows(path / "feedback.csv")]
     return Run(path, cfg["task_name"], cfg["method"]["name"], int(cfg["seed"]), int(cfg["num_train_frames"]), frame,
-               cfg, evals, feedback)
+               cfg, evals, feedback, read_rows(path / "divergence.csv"))
 
 
 def find_runs(root: Path) -> tuple[list[Run], list[str]]:
