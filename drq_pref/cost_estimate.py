@@ -1,8 +1,8 @@
 """How long this run will take: the wall-clock cost model (`wallclock.py`) applied to the run's own schedule.
 
 Before the run has measured anything, the unit costs come from the reference records of the nearest machine
-class (`reference_costs.json`, made by scripts/make_reference_costs.py from docs/results): a bf16-native CPU
-takes the Intel Xeon's, any other CPU the AMD EPYC's; a GPU has no records yet and gets no estimate until it has
+class (`reference_costs.json`, made by scripts/make_reference_costs.py from docs/results): a bf16 run on a
+bf16-native CPU takes the Intel Xeon's (recorded in bf16), any other CPU run the AMD EPYC's (fp32); a GPU has no records yet and gets no estimate until it has
 measured its own steps. As the run goes, every unit it has done once (an update, an evaluation step, a
 feedback session's sampling) is replaced by its own measured cost.
 """
@@ -19,13 +19,14 @@ from drq_pref.wallclock import Schedule, UnitCosts, measure, project, schedule_o
 SUITE_REFERENCE = {"dmc": "walker_walk", "metaworld": "window_open"}  # a task without records takes its suite's
 
 
-def machine_class(device: Any) -> str | None:
-    """Which records fit: a CPU doing bf16 natively (AMX, AVX512-BF16) or any other CPU; None for a GPU."""
+def machine_class(device: Any, precision: str) -> str | None:
+    """Which records fit: a bf16 run on a CPU doing bf16 natively (AMX, AVX512-BF16), or any other CPU run (fp32,
+    the default); None for a GPU."""
     from drq_pref.machine import bf16_emulated
 
     if getattr(device, "type", str(device)) != "cpu":
         return None
-    return "cpu" if bf16_emulated(device) else "cpu-bf16"
+    return "cpu-bf16" if precision == "bf16" and not bf16_emulated(device) else "cpu"
 
 
 def reference_units(cfg: Any, device: Any) -> tuple[UnitCosts, str] | None:
@@ -34,7 +35,7 @@ def reference_units(cfg: Any, device: Any) -> tuple[UnitCosts, str] | None:
     machine class need not hold every method)."""
     from drq_pref.envs import resolve_task
 
-    kind = machine_class(device)
+    kind = machine_class(device, cfg.precision)
     if kind is None:
         return None
     costs = json.loads(files("drq_pref").joinpath("reference_costs.json").read_text())

@@ -74,7 +74,7 @@ CONFIG_MISTAKES = [
     (["method=pebble", "reward.image_shift=-2"], r"reward.image_shift must be an integer >= 0, got -2"),
     (["method=policer", "feedback.segment=600"], r"longer than an episode of cartpole_balance \(500 agent steps\)"),
     # guarded training
-    (["on_divergence=ignore"], r"unknown on_divergence 'ignore': choose one of stop, rollback"),
+    (["on_divergence=ignore"], r"unknown on_divergence 'ignore': choose one of train_on, stop, rollback"),
     (["guard.q_margin=0"], r"guard.q_margin must be a positive number, got 0"),
     (["guard.max_rollbacks=-1"], r"guard.max_rollbacks must be an integer >= 0"),
     (["guard.reward_patience=0"], r"guard.reward_patience must be a positive integer"),
