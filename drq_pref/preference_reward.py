@@ -66,7 +66,8 @@ class PreferenceReward(RewardSource):
         row = feedback.session(loop.frame, loop.step, loop.mean_recent_return(), loop.last_episode_length or 1)
         self.log.write(row)
         loop.log_scalars("feedback", row)
-        finite = all(bool(torch.isfinite(p).all()) for p in feedback.ensemble.members.parameters())
+        # one read for the whole ensemble, not one sync per parameter tensor
+        finite = bool(torch.stack([torch.isfinite(p).all() for p in feedback.ensemble.members.parameters()]).all())
         accuracy = row["retrain_acc"] if row["reset"] and row["retrain_epochs"] else row["reward_acc"]
         loop.guard.check_reward(accuracy if finite else float("nan"), finite, loop.frame)
         if row["session"] != 1:

@@ -208,15 +208,7 @@ class ReplayBuffer:
         ('obs', 'action', 'reward', 'true_reward', 'physics'), each shaped (*starts.shape, length, ...); with
         `length=None`, one transition per start, (*starts.shape, ...). The one place that reads the row
         convention: transition t is observation t with the action, rewards and simulator state of row t + 1."""
-        starts = np.asarray(starts, np.int64)
-        index = starts if length is None else starts[..., None] + np.arange(length)
-        last = starts + (1 if length is None else length)
-        self._check_held(np.concatenate([starts.ravel(), last.ravel()]))
-        if length is not None and np.any(self.step_in_episode[last % self.capacity]
-                                         != self.step_in_episode[starts % self.capacity] + length):
-            raise DrqPrefError(f"a window of {length} steps from {starts.ravel()[:4].tolist()} crosses an "
-                               f"episode boundary")
-        rows = (index + 1) % self.capacity
+        index, rows = self.window_index(starts, length)
         columns = {"action": self.actions, "reward": self.rewards, "true_reward": self.true_rewards,
                    "physics": self.physics}
         out = []
@@ -228,6 +220,19 @@ class ReplayBuffer:
             else:
                 raise DrqPrefError(f"the replay buffer holds no {field!r} (fields: obs, {', '.join(columns)})")
         return tuple(out)
+
+    def window_index(self, starts: Any, length: int | None) -> tuple[np.ndarray, np.ndarray]:
+        """What `window` reads, checked (held, and inside one episode): the observation index of each transition,
+        and the row of its action, rewards and simulator state. The device mirror gathers by the same two."""
+        starts = np.asarray(starts, np.int64)
+        index = starts if length is None else starts[..., None] + np.arange(length)
+        last = starts + (1 if length is None else length)
+        self._check_held(np.concatenate([starts.ravel(), last.ravel()]))
+        if length is not None and np.any(self.step_in_episode[last % self.capacity]
+                                         != self.step_in_episode[starts % self.capacity] + length):
+            raise DrqPrefError(f"a window of {length} steps from {starts.ravel()[:4].tolist()} crosses an "
+                               f"episode boundary")
+        return index, (index + 1) % self.capacity
 
     def has_transition(self, index: np.ndarray) -> np.ndarray:
         """Where a transition starts at `index`: the next step belongs to the same episode."""

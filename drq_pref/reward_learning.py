@@ -9,9 +9,11 @@ import torch
 from drq_pref.errors import DrqPrefError
 from drq_pref.preferences import PreferenceStore
 from drq_pref.replay import ReplayBuffer
+from drq_pref.replay_device import window as read_window
 from drq_pref.reward import RewardEnsemble, bradley_terry
+from drq_pref.staging import PinnedStaging
 from drq_pref.surf import SemiSupervised, UnlabeledBatches, pseudo_label_loss
-from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
+from drq_pref.temporal_augmentation import crop_masks, cropped_logits, pair_windows, window_rewards
 
 
 class RewardTraining(NamedTuple):
@@ -46,6 +48,10 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
     momentum-only step, as under the torch 1.11 that code ran on. `joint` steps all members once together.
     With `ssl` (SURF) each minibatch adds the pseudo-label loss on `ssl.batch_ratio`·`batch_size` unlabelled
     pairs. `on_epoch(epochs done, accuracy)` tells the person watching how far it has come.
+
+    Nothing here waits for the device but the epoch's accuracy, read once (the early stop needs it): windows come
+    from the device mirror when there is one, crop masks and targets cross in one non-blocking copy, and the
+    hits add up on the device.
     """
     check_optimizer_step(optimizer_step)
     pairs = store.held(buffer)
@@ -54,13 +60,13 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
     per_member = optimizer_step == "per_member"
     augmented = bool(crop or store.time_shift)
     repeats = aug_ratio if augmented else 1
-    window = window_length(store.segment, store.time_shift)
+    staging = PinnedStaging(ensemble.device)
     unlabeled_batches = (UnlabeledBatches(ssl, buffer, len(ensemble), ssl.batch_ratio * batch_size, rng)
                          if ssl is not None and len(ssl.unlabeled) else None)
     accuracy, done = float("nan"), 0
     for done in range(1, epochs + 1):
         orders = [rng.permutation(pairs) for _ in range(len(ensemble))]
-        hits, decided = 0.0, 0
+        hits, decided = torch.zeros((), dtype=torch.int64, device=ensemble.device), 0
         confident, unlabelled = 0, 0
         for lo in range(0, len(pairs), batch_size):
             if not per_member:
@@ -70,34 +76,35 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
                     ensemble.opt.zero_grad(set_to_none=False)
                 # each member's loss is backpropagated on its own: only one member's graph is alive at a time
                 chosen = order[lo:lo + batch_size]
-                r1, r2 = ensemble.pair_rewards(
-                    member, *buffer.window(store.starts_1[chosen] - store.time_shift, window, "obs", "action"),
-                    *buffer.window(store.starts_2[chosen] - store.time_shift, window, "obs", "action"), augment=True)
+                r1, r2 = window_rewards(ensemble, member, *pair_windows(buffer, store, chosen), augment=True)
+                targets = np.tile(store.targets[chosen], repeats)
                 if augmented:
-                    logits = cropped_logits(r1, r2, *crop_masks(len(chosen), store.segment, store.time_shift,
-                                                                crop, repeats, rng))
+                    mask_1, mask_2, target = staging.pack(*crop_masks(len(chosen), store.segment, store.time_shift,
+                                                                      crop, repeats, rng), targets)
+                    logits = cropped_logits(r1, r2, mask_1, mask_2)
                 else:
+                    (target,) = staging.pack(targets)
                     logits = torch.stack([r1.sum(-1), r2.sum(-1)], dim=-1)
-                target = torch.as_tensor(np.tile(store.targets[chosen], repeats), device=ensemble.device)
                 loss, member_hits = bradley_terry(logits, target)
                 loss.backward()
                 unlabeled = unlabeled_batches(member) if unlabeled_batches is not None else ()
                 if len(unlabeled):
                     for part in np.array_split(unlabeled, -(-len(unlabeled) // batch_size)):  # bounded memory
                         pseudo = pseudo_label_loss(ensemble, member, ssl, buffer, part, crop, rng,
-                                                   expected_share=confident / unlabelled if unlabelled else 0.0)
+                                                   expected_share=confident / unlabelled if unlabelled else 0.0,
+                                                   staging=staging)
                         if pseudo.loss is not None:
                             (pseudo.loss * (len(part) / len(unlabeled))).backward()
                         confident, unlabelled = confident + pseudo.confident, unlabelled + len(part)
-                hits += member_hits.sum().item()
-                decided += member_hits.numel()
+                hits += member_hits.sum()
+                decided += int(np.count_nonzero(targets != 0.5))  # bradley_terry's decided pairs
                 if per_member:
                     ensemble.opt.step()
             if not per_member:
                 ensemble.opt.step()
             if unlabeled_batches is not None:
                 unlabeled_batches.advance()
-        accuracy = hits / decided if decided else float("nan")
+        accuracy = hits.item() / decided if decided else float("nan")  # the epoch's one read
         if on_epoch is not None:
             on_epoch(done, accuracy)
         if stop_accuracy is not None and accuracy > stop_accuracy:
@@ -107,7 +114,9 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
 
 def relabel(ensemble: RewardEnsemble, buffer: ReplayBuffer, start: int | None = None, end: int | None = None,
             chunk: int = 1024) -> int:
-    """Overwrite, in place, the reward of every held transition starting in [start, end); returns how many."""
+    """Overwrite, in place, the reward of every held transition starting in [start, end); returns how many.
+    The frames are read from the device mirror when there is one (gathering every held frame on the host is
+    many GB late in a run); the rewards go to the host column, and the mirror's follows at its next batch."""
     start = buffer.oldest if start is None else max(start, buffer.oldest)
     end = buffer.total - 1 if end is None else min(end, buffer.total - 1)
     done = 0
@@ -116,7 +125,7 @@ def relabel(ensemble: RewardEnsemble, buffer: ReplayBuffer, start: int | None = 
         index = index[buffer.has_transition(index)]  # an episode's last step starts none
         if index.size == 0:
             continue
-        obs, action = buffer.window(index, None, "obs", "action")
+        obs, action = read_window(buffer, index, None, "obs", "action")
         buffer.set_rewards(index, ensemble.predict(obs, action))
         done += index.size
     return done

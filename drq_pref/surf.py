@@ -17,7 +17,8 @@ import torch.nn.functional as F
 from drq_pref.preferences import PreferenceStore
 from drq_pref.replay import ReplayBuffer
 from drq_pref.reward import RewardEnsemble
-from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
+from drq_pref.staging import PinnedStaging
+from drq_pref.temporal_augmentation import crop_masks, cropped_logits, pair_windows, window_rewards
 
 
 class SemiSupervised(NamedTuple):
@@ -66,7 +67,7 @@ TWO_PASS_BELOW = 0.5
 
 def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised, buffer: ReplayBuffer,
                       chosen: np.ndarray, crop: int, rng: np.random.Generator,
-                      expected_share: float = 0.0) -> PseudoLabels:
+                      expected_share: float = 0.0, staging: PinnedStaging | None = None) -> PseudoLabels:
     """λ × the cross-entropy of one temporal crop of each chosen pair against the member's own confident
     labels, summed over the confident pairs and divided by all chosen (a mask over the chosen pairs).
 
@@ -74,32 +75,39 @@ def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised
     caller's running estimate; at a 0.99 threshold, much of training) the labels come from a pass without
     gradients and only the confident pairs are forwarded again and backpropagated; otherwise one pass with
     gradients serves both. The loss and its gradient are the same either way.
+
+    Which pairs are confident is read once (what is forwarded again, and the count, depend on it); the windows
+    come from the device mirror when there is one, and masks and the confident rows cross without blocking
+    (`staging`, the caller's, or one of its own).
     """
     store = ssl.unlabeled
     if len(chosen) == 0:
         return PseudoLabels(None, 0)
-    shift, window = store.time_shift, window_length(store.segment, store.time_shift)
-
-    windows = (*buffer.window(store.starts_1[chosen] - shift, window, "obs", "action"),
-               *buffer.window(store.starts_2[chosen] - shift, window, "obs", "action"))  # (obs, act) of each side
-    masks = crop_masks(len(chosen), store.segment, shift, crop, 1, rng) if crop or shift else None
+    staging = staging if staging is not None else PinnedStaging(ensemble.device)
+    shift = store.time_shift
+    obs, action = pair_windows(buffer, store, chosen)  # (2·pairs, window, ...): first segments, then second
+    masks = (staging.pack(*crop_masks(len(chosen), store.segment, shift, crop, 1, rng))
+             if crop or shift else None)
     two_pass = expected_share < TWO_PASS_BELOW
     with torch.set_grad_enabled(not two_pass):
-        r1, r2 = ensemble.pair_rewards(member, *windows)
+        r1, r2 = window_rewards(ensemble, member, obs, action)
     with torch.no_grad():  # pseudo-labels from the central, unaugmented segments
         central = torch.stack([r1[:, shift:shift + store.segment].sum(-1), r2[:, shift:shift + store.segment].sum(-1)],
                               dim=-1)
         confidence, label = central.softmax(-1).max(-1)
-    confident = (confidence >= ssl.threshold).cpu().numpy()
-    if not confident.any():
+    confident = np.flatnonzero((confidence >= ssl.threshold).cpu().numpy())  # the call's one read
+    if confident.size == 0:
         return PseudoLabels(None, 0)
+    sides = np.concatenate([confident, confident + len(chosen)])  # their rows in both segments' windows
+    keep, keep_sides = staging.pack(confident, sides)
     if two_pass:
-        r1, r2 = ensemble.pair_rewards(member, *(w[confident] for w in windows))  # the frames read once
+        rows = sides if isinstance(obs, np.ndarray) else keep_sides.to(obs.device)
+        r1, r2 = window_rewards(ensemble, member, obs[rows], action[rows])  # the frames read once
     else:
-        r1, r2 = r1[confident], r2[confident]
+        r1, r2 = r1[keep], r2[keep]
     if masks is not None:
-        logits = cropped_logits(r1, r2, masks[0][:, confident], masks[1][:, confident])
+        logits = cropped_logits(r1, r2, masks[0][:, keep], masks[1][:, keep])
     else:
         logits = torch.stack([r1.sum(-1), r2.sum(-1)], dim=-1)
-    loss = ssl.weight * F.cross_entropy(logits, label[confident], reduction="sum") / len(chosen)
-    return PseudoLabels(loss, int(confident.sum()))
+    loss = ssl.weight * F.cross_entropy(logits, label[keep], reduction="sum") / len(chosen)
+    return PseudoLabels(loss, int(confident.size))

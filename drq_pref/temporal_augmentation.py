@@ -8,10 +8,13 @@ window, not τ (the official pixel code does the same), and all τ share the pai
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 
 from drq_pref.errors import DrqPrefError
+from drq_pref.replay_device import window as read_window
 
 
 def window_length(segment: int, time_shift: int) -> int:
@@ -34,9 +37,28 @@ def crop_masks(pairs: int, segment: int, time_shift: int, crop: int, repeats: in
     return masks[0], masks[1]
 
 
-def cropped_logits(r1: torch.Tensor, r2: torch.Tensor, mask_1: np.ndarray, mask_2: np.ndarray) -> torch.Tensor:
-    """(repeats·pairs, 2) Bradley–Terry logits from per-step window rewards (pairs, window) and masks;
-    rows run repeat-major, so targets are `np.tile(targets, repeats)`."""
+def pair_windows(buffer: Any, store: Any, chosen: np.ndarray) -> tuple[Any, Any]:
+    """(obs, action) of the windows around both segments of the chosen pairs of a `PreferenceStore`, in one read:
+    (2·pairs, window, ...), the first segments then the second. From the device mirror when the buffer has one
+    (the frames are there already), else the host's arrays."""
+    starts = np.concatenate([store.starts_1[chosen], store.starts_2[chosen]]) - store.time_shift
+    return read_window(buffer, starts, window_length(store.segment, store.time_shift), "obs", "action")
+
+
+def window_rewards(ensemble: Any, member: int, obs: Any, action: Any, augment: bool = False
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-step rewards (pairs, window) of both segments from `pair_windows`, one forward pass with gradients:
+    `RewardEnsemble.pair_rewards` on segments read side by side, so nothing is concatenated (on the host)."""
+    sides, steps = obs.shape[:2]
+    r = ensemble.member_rewards(member, obs.reshape(sides * steps, *obs.shape[2:]),
+                                action.reshape(sides * steps, -1), augment).reshape(2, sides // 2, steps)
+    return r[0], r[1]
+
+
+def cropped_logits(r1: torch.Tensor, r2: torch.Tensor, mask_1: np.ndarray | torch.Tensor,
+                   mask_2: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """(repeats·pairs, 2) Bradley–Terry logits from per-step window rewards (pairs, window) and masks (arrays,
+    or tensors already on the device); rows run repeat-major, so targets are `np.tile(targets, repeats)`."""
     m1 = torch.as_tensor(mask_1, device=r1.device)
     m2 = torch.as_tensor(mask_2, device=r2.device)
     return torch.stack([(m1 * r1).sum(-1).reshape(-1), (m2 * r2).sum(-1).reshape(-1)], dim=-1)
