@@ -124,7 +124,7 @@ def test_reward_training_learns_oracle_preferences(filled):
     clear = np.abs(r1 - r2) > np.median(np.abs(r1 - r2)) / 2  # drop near-ties: they teach nothing
     store.add(s1[clear], s2[clear], (r1 < r2)[clear].astype(np.float32))
     torch.manual_seed(0)
-    ensemble = small_ensemble(precision="bf16")
+    ensemble = small_ensemble()  # fp32: bf16 is tested on its own (it is 10x slower where emulated)
     first = train_reward(ensemble, store, filled, epochs=1, batch_size=8, aug_ratio=1, crop=0, rng=rng)
     last = train_reward(ensemble, store, filled, epochs=10, batch_size=8, aug_ratio=2, crop=1, rng=rng)
     assert first.epochs == 1 and last.epochs == 10
