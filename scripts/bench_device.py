@@ -2,9 +2,9 @@
 
 Environment step with rendering (paper and fast quality), batch sampling from the host buffer and from its
 device mirror, host-to-device copies of a batch (pageable, pinned, and through the agent's staging), the agent update in fp32 and bf16 (CUDA
-events on a GPU), and the host syncs per update of the trainer's update path (`torch.cuda.set_sync_debug_mode`).
+events on a GPU; on a GPU fp32 both strict and with TF32 for matmuls and cuDNN, each row naming its flags), and the host syncs per update of the trainer's update path (`torch.cuda.set_sync_debug_mode`).
 Medians over rounds. On a CPU (`--device cpu`) it runs as a dry run of itself: the CUDA-only rows are left out.
-`scripts/device_check.sh` runs it first.
+`scripts/device_check.sh` runs it after the end-to-end runs.
 
     python scripts/bench_device.py --device cuda --batch-size 512 --out bench_device.json
 """
@@ -123,13 +123,22 @@ def main() -> None:
         staging = PinnedStaging(device)  # the host path as the agent takes it: into page-locked buffers, queued
         result["copy_staged_s"] = timed(lambda: staging.to_device(host_batch), args.rounds, args.updates, device)
     action_shape = env.action_spec().shape
-    for precision in ("fp32", "bf16"):
+    # TF32 as this machine's torch has it, then on a GPU fp32 both ways: strict, and TF32 for matmuls and cuDNN
+    # (torch 1.11's default, the official code's numerics), so the update's cost is known whichever a run uses
+    found = (torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32)
+    result["tf32_as_found_matmul"], result["tf32_as_found_cudnn"] = found
+    variants = [("fp32", "fp32", found), ("bf16", "bf16", found)]
+    if device.type == "cuda":
+        variants[:1] = [("fp32", "fp32", (False, False)), ("fp32_tf32", "fp32", (True, True))]
+    for label, precision, (tf32_matmul, tf32_cudnn) in variants:
+        torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = tf32_matmul, tf32_cudnn
         agent = DrQV2Agent(env.observation_spec().shape, action_shape, device, precision=precision)
         device_batch = mirrored.batch(index)
-        result[f"update_{precision}_s"] = timed(lambda: agent.update_on_device(device_batch, 10_000),
-                                                args.rounds, args.updates, device)
-        result[f"precision_{precision}_resolved"] = agent.precision
-        if device.type == "cuda":
+        result[f"update_{label}_s"] = timed(lambda: agent.update_on_device(device_batch, 10_000),
+                                            args.rounds, args.updates, device)
+        result[f"precision_{label}_resolved"] = agent.precision
+        result[f"tf32_{label}"] = f"matmul {tf32_matmul}, cudnn {tf32_cudnn}"
+        if device.type == "cuda" and label != "fp32_tf32":
             result[f"syncs_per_update_{precision}"] = syncs_per_update(agent, mirrored, args.batch_size,
                                                                        4 * args.updates, 32)
             result[f"syncs_per_update_host_replay_{precision}"] = syncs_per_update(agent, replay, args.batch_size,

@@ -138,25 +138,31 @@ finish() {  # the last summary; exit 0 only when every step ran and passed
     exit 1
 }
 step() {  # step NAME OWN_LIMIT COMMAND...: the command under timeout (SIG: the signal at the limit, TERM: a
-    local name=$1 own=$2 left rc  # training run checkpoints; KILL 10 s later), one line in steps.tsv
+    local name=$1 own=$2 left rc offset note  # training run checkpoints; KILL 10 s later), one line in steps.tsv
     shift 2
     left=$((deadline - SECONDS - 15))
     limit=$((own < left ? own : left))
     if [ "$limit" -le 0 ]; then
         echo "== $name: skipped (no time left before the ${deadline} s deadline)"
-        record "$name" skipped 0 "$own" "no time left before the deadline"
+        record "$name" skipped 0 "$own"
         unfinished+=" $name"
         summarise "after step $name"
         return 0
     fi
     echo "== $name (limit ${limit} s)"
     current=$name begin=$SECONDS
+    offset=$(stat -c %s "$work/device_check.log" 2>/dev/null || echo 0)
     timeout -k 10 -s "${SIG:-TERM}" "$limit" "$@" &
     child=$!
     wait "$child"
     rc=$?
     child=''
-    record "$name" "$rc" "$((SECONDS - begin))" "$limit"
+    note=''
+    if [ "$rc" -ne 0 ]; then  # the step's last error line, for the summary's table
+        sleep 0.2  # what the step said last is still passing through the log's tee
+        note=$(tail -c +"$((offset + 1))" "$work/device_check.log" | grep -a 'error' | tail -n 1 | tr '\t|' '  ' | cut -c 1-300)
+    fi
+    record "$name" "$rc" "$((SECONDS - begin))" "$limit" "$note"
     [ "$rc" -eq 0 ] || unfinished+=" $name"
     echo "== $name: exit $rc after $((SECONDS - begin)) s"
     summarise "after step $name"

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from typing import Callable
 
-RESULTS = {"0": "ok", "124": "cut off at its limit (SIGTERM, or its SIG)", "137": "killed 10 s after its limit",
+RESULTS = {"0": "ok", "124": "cut off at its limit", "137": "killed 10 s after its limit",
            "skipped": "skipped: no time left before the deadline", "stopped": "stopped by a signal to the check",
            "n/a": "not applicable", "failed": "failed"}
 

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # What scripts/device_check.sh needs on a GPU machine with no network, fetched here: wheels into .whl/ and the
-# GL loader libraries as Debian packages into .gl/ (both git-ignored; name both in the device tool's `carry`).
+# GL loader libraries as Debian packages into .gl/ (both git-ignored; name both in the device tool's `carry`;
+# device_check.sh stops in one line without them, unless NO_WHEELS).
 # The GPU image has Python 3.12 with torch, numpy, scipy, absl, lxml, protobuf, tqdm, imageio, cloudpickle and
 # tensorboard; this adds the simulator, dm_control, Meta-World (for window_open) and Hydra. dm_control's wheel
 # is slimmed to the suite (the locomotion soccer/walker assets and the dog assets are 45 MB no check loads), so
@@ -36,4 +37,9 @@ mkdir -p "$gl" /tmp/amd64/partial
 apt=(-oAPT::Architecture=amd64 -oAPT::Architectures=amd64 -oDir::State::Lists=/tmp/amd64)
 apt-get "${apt[@]}" update -qq
 (cd "$gl" && apt-get "${apt[@]}" download -qq libegl1 libglvnd0 libopengl0 libgl1 libglx0)
+# device_check.sh refuses a torch or numpy wheel here (installed first on the path, it would shadow the GPU
+# image's own CUDA torch and the numpy that torch was built against): say so now, where it can be fixed
+for f in "$dir"/torch-*.whl "$dir"/numpy-*.whl; do
+    [ -e "$f" ] && { echo "fetch_device_wheels: error: $f would shadow the GPU machine's own torch / numpy, and device_check.sh refuses it: delete it" >&2; exit 1; }
+done
 du -sh "$dir" "$gl"

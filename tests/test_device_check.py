@@ -153,9 +153,14 @@ def test_a_libegl_that_does_not_load_is_one_line_not_a_traceback(tmp_path):
     assert "libnvidia-egl" in done.stdout
 
 
-def test_a_stopped_wallclock_call_still_tabulates_the_runs_that_finished(tmp_path, monkeypatch, capsys):
-    """drqv2 finished (a committed record), policer's run is stopped: the table has drqv2's row and names
-    policer as stopped, no run starts after the stop, and the stop is still the call's one error line."""
+@pytest.mark.parametrize("status, stderr, said, error", [
+    (143, "", "stopped", "the policer run on walker_walk was stopped at a checkpoint; run the same command to resume"),
+    (1, "drq-pref-train: error: boom\n", "failed", "the policer run on walker_walk failed: drq-pref-train: error: boom"),
+])
+def test_a_wallclock_call_ended_by_a_run_still_tabulates_the_runs_that_finished(tmp_path, monkeypatch, capsys,
+                                                                                 status, stderr, said, error):
+    """drqv2 finished (a committed record), policer's run is stopped or fails: the table has drqv2's row and
+    names policer, no run starts after it, and the stop or failure is still the call's one error line."""
     import subprocess as sp
 
     from drq_pref.cli import wallclock
@@ -163,20 +168,18 @@ def test_a_stopped_wallclock_call_still_tabulates_the_runs_that_finished(tmp_pat
     shutil.copytree(RECORD, tmp_path / "walker_walk" / "drqv2")
     launched = []
 
-    def stopped_run(cmd):
+    def ended_run(cmd):
         launched.append(cmd)
-        return sp.CompletedProcess(cmd, 143, "", "")
+        return sp.CompletedProcess(cmd, status, "", stderr)
 
-    monkeypatch.setattr(wallclock, "run_forwarding_stops", stopped_run)
+    monkeypatch.setattr(wallclock, "run_forwarding_stops", ended_run)
     monkeypatch.setattr(sys, "argv", ["drq-pref-wallclock", "--frames", "5000", "--tasks", "walker_walk", "--methods",
                                       "drqv2", "policer", "qpa", "--out", str(tmp_path), "--", "precision=bf16",
                                       "render_quality=fast", "num_threads=1"])
     with pytest.raises(SystemExit) as exit_:
         wallclock.main()
     assert exit_.value.code == 2 and len(launched) == 1 and "method=policer" in launched[0]
-    err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1] == ("drq-pref-wallclock: error: the policer run on walker_walk was stopped at a checkpoint; run "
-                       "the same command to resume")
+    assert capsys.readouterr().err.strip().splitlines()[-1] == f"drq-pref-wallclock: error: {error}"
     table = (tmp_path / "wallclock.md").read_text()
     assert "| walker_walk | drqv2 | 5000 |" in table and "| walker_walk | policer |" not in table
-    assert "Not measured yet: walker_walk policer (stopped), walker_walk qpa." in table
+    assert f"Not measured yet: walker_walk policer ({said}), walker_walk qpa." in table

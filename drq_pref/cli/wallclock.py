@@ -60,8 +60,7 @@ def keep_record(run_dir: Path, dest: Path) -> None:
 
 
 class RunWasStopped(DrqPrefError):
-    """A training run of the table ended on a stop signal (it checkpointed): no further run starts, and the table
-    is written from the runs that finished."""
+    """A training run of the table ended on a stop signal (it checkpointed)."""
 
 
 class Stops:
@@ -165,15 +164,15 @@ def main() -> None:
             if method not in METHODS:
                 raise DrqPrefError(f"unknown method {method!r}: choose from {', '.join(METHODS)}")
         with STOPS.listening():  # a stop between two runs, too, ends the call with the table of those finished
-            rows, missing, stopped = table(args)
+            rows, missing, ended_by = table(args)
         if not rows:
-            raise stopped or DrqPrefError(f"no finished run of {args.frames} frames in {args.out} to tabulate")
+            raise ended_by or DrqPrefError(f"no finished run of {args.frames} frames in {args.out} to tabulate")
     except DrqPrefError as exc:
         print(f"drq-pref-wallclock: error: {exc}", file=sys.stderr)
         sys.exit(2)
     write(args.out, rows, missing)
-    if stopped is not None:  # the table holds what finished before the stop; the stop is still an error
-        print(f"drq-pref-wallclock: error: {stopped}", file=sys.stderr)
+    if ended_by is not None:  # the table holds what finished before it; the stop or failure is still an error
+        print(f"drq-pref-wallclock: error: {ended_by}", file=sys.stderr)
         sys.exit(2)
 
 
@@ -182,27 +181,28 @@ def main() -> None:
 SHARED_UNITS = ("env_step", "act_step", "update", "eval_step", "other_step")
 
 
-def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str], RunWasStopped | None]:
-    """The table's rows, the runs not measured, and the stop that ended a run, if one did: after it no run
-    starts, so that one call for several methods cut off by a time limit still tabulates those that finished."""
+def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str], DrqPrefError | None]:
+    """The table's rows, the runs not measured, and the stop or failure that ended a run, if one did: after it
+    no run starts, and one call for several methods cut off by a time limit (or failing in its last method)
+    still tabulates those that finished."""
     import statistics
     from dataclasses import replace
 
     from drq_pref.wallclock import measure, project
 
-    rows, missing, stopped = [], [], None
+    rows, missing, ended_by = [], [], None
     for task in args.tasks:
         measured = {}
         for method in args.methods:
-            if stopped is not None or (args.table_only and not finished(args.out / task / method, args.frames)):
+            if ended_by is not None or (args.table_only and not finished(args.out / task / method, args.frames)):
                 missing.append(f"{task} {method}")
                 continue
             cfg = composed(task, method, args.overrides)
             try:
                 run_dir = run_one(args.out, task, method, args.frames, args.overrides)
-            except RunWasStopped as exc:
-                stopped = exc
-                missing.append(f"{task} {method} (stopped)")
+            except DrqPrefError as exc:
+                ended_by = exc
+                missing.append(f"{task} {method} ({'stopped' if isinstance(exc, RunWasStopped) else 'failed'})")
                 continue
             try:
                 measured[method] = (cfg, run_dir, measure(run_dir, full_frames=cfg.num_train_frames))
@@ -237,7 +237,7 @@ def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str], Ru
         row["ratio_no_reset"] = row["projected_no_reset_h"] / base["projected_h"] if base else None
         paper_base = composed(row["task"], "drqv2", []).paper_wallclock_hours.get("drqv2")
         row["paper_ratio"] = row["paper_h"] / paper_base if row["paper_h"] and paper_base else None
-    return rows, missing, stopped
+    return rows, missing, ended_by
 
 
 def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> None:
