@@ -22,7 +22,9 @@ DEVICE=cpu NO_WHEELS=1 DEADLINE_S=90 FRAMES=2000 EXTRA="num_eval_episodes=1 rend
     timeout -s TERM -k 60 60 "$root/scripts/device_check.sh" "$out"
 rc=$?
 took=$((SECONDS - begin))
-echo "check_device_dry_run: device_check.sh exited $rc after $took s ($([ "$rc" = 124 ] && echo "stopped by the TERM at 60 s" || echo "before the TERM"))"
+how="before the TERM"
+[ "$rc" = 124 ] && how="stopped by the TERM at 60 s"
+echo "check_device_dry_run: device_check.sh exited $rc after $took s ($how)"
 summary=$out/summary.md
 [ -s "$summary" ] || fail "no $summary"
 [ -s "$out/device_check.tar.gz" ] || fail "no $out/device_check.tar.gz"

@@ -19,9 +19,10 @@
 #              software rendering on a GPU. Not applicable with DEVICE=cpu (a dry run).
 #   renderer   GL_VENDOR / GL_RENDERER and EGL's devices; software rendering on a GPU stops the check.
 #   e2e        drqv2 and policer on walker_walk, FRAMES each, in one drq-pref-wallclock call: one table with
-#              both (a stop tabulates the runs that finished); frames/s over training time only.
-#   bench      scripts/bench_device.py (env step + render, sampling, host-to-device copies, update fp32 / bf16
-#              with CUDA events, syncs per update).
+#              both (a stop or failure tabulates the runs that finished); frames/s over training time only (the
+#              evaluations the schedule asks for, which the table projects, and checkpoints left out).
+#   bench      scripts/bench_device.py (env step + render, sampling, host-to-device copies, the update in fp32
+#              strict and with TF32 and in bf16, with CUDA events, syncs per update).
 #   resume     an exact resume on this device (scripts/check_resume.py).
 #   learn      (PART=learn, in place of e2e, bench and resume) both methods side by side, no checkpoint but
 #              the one a stop or the run's end writes (checkpoint_every_frames past the budget).
@@ -33,7 +34,10 @@
 # per method, 10000), BATCH (512), LEARN_FRAMES (100000), LEARN_LIMIT_S (450), EXTRA (Hydra overrides for every
 # run), DEVICE (cuda; cpu = a dry run), NO_WHEELS (set: use the Python environment as it is, e.g. for a dry run
 # here; on a CPU add EXTRA="num_eval_episodes=1 render_quality=fast" FRAMES=2000, or the end-to-end steps
-# outlast their limits). scripts/check_device_dry_run.sh runs the CPU dry run, stopped by SIGTERM after 60 s.
+# outlast their limits), TMPDIR (/tmp: where the working directory is made). Give the device tool's run a
+# timeout_s of DEADLINE_S + 30 or more, so the check ends by its own deadline. scripts/check_device_dry_run.sh
+# runs the CPU dry run, stopped by SIGTERM after 60 s. Exit status: 0 when every step passed, 1 when one failed,
+# was cut off or skipped (summary.md says which), 2 for bad settings, 128 + N on signal N.
 set -uo pipefail
 die() { echo "device_check: error: $*" >&2; exit 2; }
 out=${1:-}
@@ -56,7 +60,7 @@ done
 command -v "$py" >/dev/null || die "PYTHON=$py is not a command"
 mkdir -p "$out" || die "cannot make OUT_DIR $out"
 out=$(cd "$out" && pwd)
-work=$(mktemp -d /tmp/device_check.XXXXXX) || die "cannot make a working directory in /tmp"
+work=$(mktemp -d "${TMPDIR:-/tmp}/device_check.XXXXXX") || die "cannot make a working directory in ${TMPDIR:-/tmp}"
 site=/tmp/drq_pref_site
 # the log's tee ignores TERM and INT, so what this script says while it stops still reaches the output
 exec > >(trap '' TERM INT; exec tee -a "$work/device_check.log") 2>&1

@@ -31,6 +31,12 @@ def tsv(path: Path) -> list[list[str]]:
     return [line.split("\t") for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
 
 
+def training_seconds(row: dict[str, str]) -> float:
+    """A timing.csv row's total less the evaluations and checkpoints it also timed: the time frames/s is over
+    (with ten evaluation episodes, two evaluations cost about as much as 10k frames of training)."""
+    return float(row["total_time"]) - float(row.get("eval_s") or 0) - float(row.get("checkpoint_s") or 0)
+
+
 def header(work: Path, status: str) -> list[str]:
     settings = dict((r + [""])[:2] for r in tsv(work / "settings.tsv"))
     lines = ["# Device check", "", f"Written {status}."]
@@ -60,7 +66,8 @@ def versions(work: Path) -> list[str]:
     info = json.loads(path.read_text())
     v = info.get("versions", {})
     lines = [f"Versions that ran: Python {info.get('python')}, torch {info.get('torch')} (CUDA build "
-             f"{info.get('cuda_build')}, cuDNN {info.get('cudnn', '–')}), NVIDIA driver {info.get('driver') or 'none'}, "
+             f"{info.get('cuda_build')}, cuDNN {info.get('cudnn', '–')}), "
+             f"NVIDIA driver {info.get('driver') or 'none'}, "
              + ", ".join(f"{k} {v[k]}" for k in ("numpy", "mujoco", "dm_control", "hydra", "OpenGL", "metaworld")
                          if k in v) + ".",
              f"CUDA available: {info.get('cuda_available')}; GPU: {info.get('gpu', 'none')}"
@@ -95,8 +102,7 @@ def renderer(work: Path) -> list[str]:
 
 
 def end_to_end(work: Path) -> list[str]:
-    """Frames/s over training time: the total less the evaluations and checkpoints the run also timed (with ten
-    evaluation episodes, two evaluations cost about as much as 10k frames of training)."""
+    """Frames/s over training time (`training_seconds`), never over a total that holds evaluations."""
     settings = dict((r + [""])[:2] for r in tsv(work / "settings.tsv"))
     lines = []
     for timing in sorted(work.glob("runs/walker_walk/*/timing.csv")):
@@ -107,8 +113,7 @@ def end_to_end(work: Path) -> list[str]:
         info = json.loads((run / "run_info.json").read_text()) if (run / "run_info.json").exists() else {}
         episodes = info.get("config", {}).get("num_eval_episodes", "?")
         evals = len(rows(run / "eval.csv")) if (run / "eval.csv").exists() else 0
-        total, evaluating = float(last["total_time"]), float(last.get("eval_s") or 0)
-        train = total - evaluating - float(last.get("checkpoint_s") or 0)
+        total, evaluating, train = float(last["total_time"]), float(last.get("eval_s") or 0), training_seconds(last)
         frame = int(float(last["frame"]))
         wanted = int(settings.get("FRAMES") or 0)
         # an unfinished run's last row is where it last wrote one (an evaluation): no rate to quote
@@ -152,13 +157,13 @@ def resume(work: Path) -> list[str]:
 def learning(work: Path) -> list[str]:
     lines = []
     for eval_csv in sorted(work.glob("learn/*/eval.csv")):
-        curve = ", ".join(f"{int(float(r['frame'])) // 1000}k: {float(r['episode_return']):.0f}" for r in rows(eval_csv))
+        curve = ", ".join(f"{int(float(r['frame'])) // 1000}k: {float(r['episode_return']):.0f}"
+                          for r in rows(eval_csv))
         line = f"Learning, {eval_csv.parent.name} on walker_walk: {curve or 'no evaluation yet'}"
         timing = rows(eval_csv.parent / "timing.csv") if (eval_csv.parent / "timing.csv").exists() else []
-        if timing:
-            last = timing[-1]
-            train = float(last["total_time"]) - float(last.get("eval_s") or 0) - float(last.get("checkpoint_s") or 0)
-            line += f" ({int(float(last['frame']))} frames, {float(last['frame']) / train:.0f} frames/s over training time)"
+        if timing and training_seconds(timing[-1]) > 0:
+            frame, train = float(timing[-1]["frame"]), training_seconds(timing[-1])
+            line += f" ({frame:.0f} frames by its last timing row, {frame / train:.0f} frames/s over training time)"
         lines.append(line)
     return lines
 

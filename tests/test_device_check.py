@@ -19,9 +19,10 @@ SCRIPT = ROOT / "scripts" / "device_check.sh"
 RECORD = ROOT / "docs" / "results" / "wallclock_intel_runs" / "walker_walk" / "drqv2"
 
 
-def check_env(**extra: str) -> dict[str, str]:
+def check_env(tmp_path: Path, **extra: str) -> dict[str, str]:
+    """The check's settings, and its working directory under the test's own (TMPDIR), not left in /tmp."""
     env = {k: v for k, v in os.environ.items() if k not in ("DEADLINE_S", "NO_WHEELS", "DEVICE", "PART", "EXTRA")}
-    return env | {"PYTHON": sys.executable} | extra
+    return env | {"PYTHON": sys.executable, "TMPDIR": str(tmp_path)} | extra
 
 
 def bare_repo(tmp_path: Path) -> Path:
@@ -61,8 +62,8 @@ def test_a_setup_the_check_cannot_use_is_one_line(tmp_path, files, extra, status
         (root / name).parent.mkdir(exist_ok=True)
         (root / name).write_bytes(b"")
     out = tmp_path / "out"
-    done = subprocess.run(["bash", str(root / "scripts" / "device_check.sh"), str(out)], env=check_env(**extra),
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(["bash", str(root / "scripts" / "device_check.sh"), str(out)],
+                          env=check_env(tmp_path, **extra), capture_output=True, text=True, timeout=60)
     assert done.returncode == status and re.search(message, one_line(done)), done.stdout + done.stderr
     if status == 1:  # past the settings: the summary says why it stopped, with every step it did not reach
         summary = (out / "summary.md").read_text()
@@ -74,7 +75,7 @@ def test_a_term_during_the_preflight_leaves_the_summary_and_the_archive(tmp_path
     """SIGTERM to the check's process group, as a time limit sends it, while the preflight imports torch: the
     step is stopped with it (its `timeout` leads a group of its own), and OUT holds what there was."""
     out = tmp_path / "out"
-    proc = subprocess.Popen(["bash", str(SCRIPT), str(out)], env=check_env(DEVICE="cpu", NO_WHEELS="1",
+    proc = subprocess.Popen(["bash", str(SCRIPT), str(out)], env=check_env(tmp_path, DEVICE="cpu", NO_WHEELS="1",
                             DEADLINE_S="60"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     seen, deadline = "", time.time() + 30
@@ -103,9 +104,26 @@ def _cmdline(pid: str) -> bytes:
         return b""
 
 
+def test_cuda_asked_for_where_there_is_none_stops_after_the_preflight_in_one_line(tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    out = tmp_path / "out"
+    done = subprocess.run(["bash", str(SCRIPT), str(out)], env=check_env(tmp_path, DEVICE="cuda", NO_WHEELS="1"),
+                          capture_output=True, text=True, timeout=120)
+    errors = [line for line in done.stdout.splitlines() if "error" in line]
+    assert done.returncode == 1 and len(errors) == 1, done.stdout + done.stderr
+    assert errors[0].startswith("device_check: error: DEVICE=cuda but torch ") and "sees no GPU" in errors[0]
+    summary = (out / "summary.md").read_text()
+    assert "| preflight | failed (exit 1) |" in summary and "| egl | not reached |" in summary
+    assert "CUDA available: False" in summary
+
+
 def test_a_deadline_with_no_time_left_skips_every_step_and_says_so(tmp_path):
     out = tmp_path / "out"
-    done = subprocess.run(["bash", str(SCRIPT), str(out)], env=check_env(DEVICE="cpu", NO_WHEELS="1", DEADLINE_S="10"),
+    done = subprocess.run(["bash", str(SCRIPT), str(out)],
+                          env=check_env(tmp_path, DEVICE="cpu", NO_WHEELS="1", DEADLINE_S="10"),
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 1 and "failed, cut off or skipped: preflight renderer e2e bench resume" in done.stdout
     summary = (out / "summary.md").read_text()
