@@ -51,5 +51,6 @@ for proc in /proc/[0-9]*; do
     cmd=$(tr '\0' ' ' < "$proc/cmdline" 2>/dev/null) || continue
     case $cmd in *"$work"*) fail "a process of the check is still running: ${proc#/proc/} $cmd" ;; esac
 done
+case $work in */device_check.??????) rm -rf -- "$work" ;; esac  # the run's own files, checkpoint too: OUT has the rest
 echo "check_device_dry_run: OK in $took s: $summary and $out/device_check.tar.gz; the steps:"
 awk '/^\| step \|/ {on = 1} on && !/^\|/ {exit} on' "$summary"

@@ -91,8 +91,10 @@ summarise() {  # summary.md and the archive, each replaced whole (a kill mid-wri
     mv -f "$work/summary.md.new" "$work/summary.md"
     cp "$work/summary.md" "$out/summary.md.part" && mv -f "$out/summary.md.part" "$out/summary.md"
     tar -czf "$out/device_check.tar.gz.part" --exclude='checkpoint*' --exclude='*.new' -C "$work" . \
-        2>>"$work/device_check.log"  # files being written as it reads them are fine: what was there is kept
-    mv -f "$out/device_check.tar.gz.part" "$out/device_check.tar.gz"
+        2>>"$work/device_check.log"
+    # status 1: a file changed as tar read it (what was there is kept); more: tar failed or was killed, and the
+    # previous archive stays
+    if [ $? -le 1 ]; then mv -f "$out/device_check.tar.gz.part" "$out/device_check.tar.gz"; fi
 }
 # shellcheck disable=SC2329  # the traps call it
 stop_child() {  # after the TERM to the step's timeout (which passes it on, and KILLs 10 s later): its whole group
