@@ -49,9 +49,9 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
     With `ssl` (SURF) each minibatch adds the pseudo-label loss on `ssl.batch_ratio`·`batch_size` unlabelled
     pairs. `on_epoch(epochs done, accuracy)` tells the person watching how far it has come.
 
-    Nothing here waits for the device but the epoch's accuracy, read once (the early stop needs it): windows come
-    from the device mirror when there is one, crop masks and targets cross in one non-blocking copy, and the
-    hits add up on the device.
+    The hits add up on the device and are read once an epoch (the early stop needs them); SURF reads which pairs
+    are confident once a chunk. Windows come from the device mirror when there is one, and crop masks and targets
+    cross in one non-blocking copy, so the host does not wait for the members queued before them.
     """
     check_optimizer_step(optimizer_step)
     pairs = store.held(buffer)
@@ -60,7 +60,7 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
     per_member = optimizer_step == "per_member"
     augmented = bool(crop or store.time_shift)
     repeats = aug_ratio if augmented else 1
-    staging = PinnedStaging(ensemble.device)
+    staging = PinnedStaging(ensemble.device, slots=4)
     unlabeled_batches = (UnlabeledBatches(ssl, buffer, len(ensemble), ssl.batch_ratio * batch_size, rng)
                          if ssl is not None and len(ssl.unlabeled) else None)
     accuracy, done = float("nan"), 0
