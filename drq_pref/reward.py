@@ -77,17 +77,17 @@ class RewardEnsemble:
         """(members, N) predicted rewards. Each chunk is converted to float once and fed to every member;
         chunks of 128 keep a member's activations in cache (1.6-1.7x faster per transition than 512-1024 on
         the 2-core CPU: see docs/results/README.md)."""
-        out = np.empty((len(self.members), len(obs)), np.float32)
+        out = torch.empty((len(self.members), len(obs)), dtype=torch.float32, device=self.device)
         self.members.eval()
         try:
             for i in range(0, len(obs), chunk):
                 obs_t, action_t = self._inputs(obs[i:i + chunk], action[i:i + chunk])
                 with self.autocast():
                     for m, member in enumerate(self.members):
-                        out[m, i:i + chunk] = member(obs_t, action_t).cpu().numpy()
+                        out[m, i:i + chunk] = member(obs_t, action_t)
         finally:
             self.members.train()
-        return out
+        return out.cpu().numpy()  # one read for all chunks and members
 
     def predict(self, obs: np.ndarray, action: np.ndarray, chunk: int = 128) -> np.ndarray:
         """The ensemble mean: the reward the agent learns from."""
@@ -126,9 +126,8 @@ class RewardEnsemble:
 
 def bradley_terry(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Cross-entropy of P(second preferred) = softmax(R̂1, R̂2)[1] against soft targets {0, 0.5, 1}; and the
-    hits on decided (non-equal) pairs."""
+    hits, a mask over all pairs true where a decided (non-equal) pair is ordered right."""
     log_p = F.log_softmax(logits, dim=-1)
     loss = -((1 - target) * log_p[:, 0] + target * log_p[:, 1]).mean()
-    decided = target != 0.5
-    hits = ((logits[:, 1] > logits[:, 0]).float() == target)[decided]
+    hits = ((logits[:, 1] > logits[:, 0]).float() == target) & (target != 0.5)  # a mask: no sync on a GPU
     return loss, hits
