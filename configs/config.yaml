@@ -1,7 +1,7 @@
 # drq-pref-train's defaults. Keys follow DrQ-v2's own config; the task group sets the paper's per-task values.
 # Order: these defaults, then the task's values, then the method's (a method may switch a task value off).
 defaults:
-  - settings_schema        # the types of every key (drq_pref/settings.py); the values are below
+  - settings_schema        # the types of every key (drq_pref/run/settings.py); the values are below
   - _self_
   - task: walker_walk
   - method: drqv2
@@ -99,7 +99,7 @@ replay_mixing:
   recent_episodes: 10
   until: feedback_end      # feedback_end: uniform replay once the last session has passed (official QPA) | run_end
 
-# guarded training (drq_pref/guards.py): what a NaN, a critic past the reward bound or a stuck reward model does
+# guarded training (drq_pref/run/guards.py): what a NaN, a critic past the reward bound or a stuck reward model does
 on_divergence: train_on    # train_on: log it to divergence.csv, warn in one line and train on, as the official code
                            # (a reproduction keeps every seed's curve) | stop | rollback (to the last checkpoint,
                            # with fresh random draws)
@@ -123,7 +123,7 @@ compile: false          # torch.compile the encoder, actor and critics (first up
 num_threads: null       # torch CPU threads; null keeps torch's default
 deterministic: false    # true: torch's deterministic algorithms, so a resumed run repeats an unbroken one
 metrics_every_updates: null  # read agent update metrics every N updates (null: 1 on a CPU, 32 on a GPU)
-tune_malloc: true       # keep freed memory in glibc's heap (faster CPU updates; see drq_pref/allocator.py)
+tune_malloc: true       # keep freed memory in glibc's heap (faster CPU updates; see drq_pref/run/allocator.py)
 run_dir: runs/${task_name}/${method.name}/seed_${seed}   # unless given: hydra.run.dir=D (one run) writes to D, and a
                                                          # sweep (-m) job to its own directory
 resume: false           # in a sweep: true wherever the job's directory holds a checkpoint (a requeued job)

@@ -9,9 +9,9 @@ from typing import Any
 from drq_pref.envs import rendering as _rendering  # noqa: F401  (MUJOCO_GL=egl before mujoco loads)
 
 __version__ = "0.1.0"
-_WHERE = {"make_env": "drq_pref.envs", "TimeStep": "drq_pref.envs", "ReplayBuffer": "drq_pref.replay",
-          "DrQV2Agent": "drq_pref.agent", "DrqPrefError": "drq_pref.errors", "ScriptedTeacher": "drq_pref.teachers",
-          "pls_probabilities": "drq_pref.pls", "cer_threshold": "drq_pref.cer", "selective_reset": "drq_pref.cer"}
+_WHERE = {"make_env": "drq_pref.envs", "TimeStep": "drq_pref.envs", "ReplayBuffer": "drq_pref.rl.replay",
+          "DrQV2Agent": "drq_pref.rl.agent", "DrqPrefError": "drq_pref.foundations.errors", "ScriptedTeacher": "drq_pref.preference.teachers",
+          "pls_probabilities": "drq_pref.preference.pls", "cer_threshold": "drq_pref.preference.cer", "selective_reset": "drq_pref.preference.cer"}
 __all__ = [*_WHERE, "__version__"]
 
 
@@ -29,7 +29,7 @@ def _register_config_layer() -> None:
         return float(numerator) / action_dim(str(task_name))
 
     OmegaConf.register_new_resolver("cer_delta", cer_delta, replace=True)
-    from drq_pref.settings import register
+    from drq_pref.run.settings import register
 
     register()
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from drq_pref.logs import read_rows
+from drq_pref.foundations.files import read_rows
 
 CLOCK_FIELDS = frozenset({"total_time", "fps", "reward_train_s", "relabel_s"})  # the only columns allowed to differ
 RESULT_LOGS = ("eval.csv", "feedback.csv", "train.csv")

@@ -88,7 +88,7 @@ def main() -> None:
         finally:
             for checkout in checkouts.values():
                 git("worktree", "remove", "--force", str(checkout))
-    from drq_pref.machine import cpu_name
+    from drq_pref.foundations.machine import cpu_name
 
     medians = {side: {k: statistics.median(v) for k, v in per.items()} for side, per in values.items()}
     ratios = {k: medians["head"][k] / medians["base"][k] for k in medians["head"]}

@@ -24,9 +24,9 @@ from _random_episodes import fill_with_random_episodes
 
 from drq_pref import DrQV2Agent, ReplayBuffer, make_env
 from drq_pref.envs.rendering import gl_strings
-from drq_pref.machine import cpu_name
-from drq_pref.staging import PinnedStaging
-from drq_pref.update_metrics import PendingMetrics
+from drq_pref.foundations.machine import cpu_name
+from drq_pref.rl.staging import PinnedStaging
+from drq_pref.rl.update_metrics import PendingMetrics
 
 
 def timed(fn: Callable[[], object], rounds: int, repeat: int, device: torch.device) -> float:

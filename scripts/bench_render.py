@@ -19,7 +19,7 @@ import numpy as np
 
 import drq_pref
 from drq_pref.envs import make_env
-from drq_pref.machine import cpu_name
+from drq_pref.foundations.machine import cpu_name
 
 TASKS = ("walker_walk", "cheetah_run", "window_open")
 

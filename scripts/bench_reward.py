@@ -22,12 +22,12 @@ from _random_episodes import fill_with_random_episodes
 
 import drq_pref
 from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
-from drq_pref.allocator import keep_freed_memory
-from drq_pref.machine import cpu_name
-from drq_pref.preferences import PreferenceStore
-from drq_pref.reward import RewardEnsemble
-from drq_pref.reward_learning import relabel, train_reward
-from drq_pref.surf import SemiSupervised
+from drq_pref.run.allocator import keep_freed_memory
+from drq_pref.foundations.machine import cpu_name
+from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.reward import RewardEnsemble
+from drq_pref.preference.reward_learning import relabel, train_reward
+from drq_pref.preference.surf import SemiSupervised
 
 # Paper settings (REFERENCE.md): segment, time shift, crop, epochs; τ = 10, batch 16, 3 members.
 TASKS = {"walker_walk": (50, 2, 2, 20), "cheetah_run": (50, 5, 5, 20), "window_open": (25, 2, 2, 40)}

@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from drq_pref import DrQV2Agent
-from drq_pref.allocator import keep_freed_memory
-from drq_pref.machine import cpu_name
+from drq_pref.run.allocator import keep_freed_memory
+from drq_pref.foundations.machine import cpu_name
 
 BUILDS = {"fp32_nchw (baseline)": ("fp32", False, False), "fp32_channels_last": ("fp32", True, False),
           "bf16_channels_last": ("bf16", True, False)}

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from _run_logs import clockless_logs
 
-from drq_pref.logs import read_rows as rows
+from drq_pref.foundations.files import read_rows as rows
 
 FRAMES, EVERY, QUERIES, MAX_FEEDBACK, SEED_FRAMES = 6000, 1000, 4, 16, 1000
 RUN = ["task=cartpole_balance", "method=policer", "action_repeat=4", f"num_seed_frames={SEED_FRAMES}",

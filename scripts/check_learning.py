@@ -23,8 +23,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from drq_pref.methods import METHODS
-from drq_pref.preemption import EXIT_STATUS
+from drq_pref.run.methods import METHODS
+from drq_pref.foundations.preemption import EXIT_STATUS
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs" / "learning_check"

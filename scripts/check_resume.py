@@ -20,9 +20,9 @@ from _run_logs import clockless_logs
 from hydra import compose, initialize_config_dir
 
 from drq_pref.cli.train import CONFIG_DIR
-from drq_pref.machine import cpu_name
-from drq_pref.preemption import RunStopped
-from drq_pref.trainer import Trainer
+from drq_pref.foundations.machine import cpu_name
+from drq_pref.foundations.preemption import RunStopped
+from drq_pref.run.trainer import Trainer
 
 RUN = ["task=cartpole_balance", "method=policer", "action_repeat=8", "num_train_frames=2500", "num_seed_frames=1000",
        "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=800", "num_eval_episodes=1",

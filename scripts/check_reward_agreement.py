@@ -36,12 +36,12 @@ import numpy as np
 import torch
 
 from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
-from drq_pref.agent import resolve_device
-from drq_pref.allocator import keep_freed_memory
-from drq_pref.checkpoint import load_data
-from drq_pref.preferences import PreferenceStore
-from drq_pref.reward import RewardEnsemble, bradley_terry
-from drq_pref.reward_learning import train_reward
+from drq_pref.rl.agent import resolve_device
+from drq_pref.run.allocator import keep_freed_memory
+from drq_pref.run.checkpoint import load_data
+from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.reward import RewardEnsemble, bradley_terry
+from drq_pref.preference.reward_learning import train_reward
 from _random_episodes import fill_with_random_episodes
 
 

@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from drq_pref.errors import DrqPrefError
+from drq_pref.foundations.errors import DrqPrefError
 
 
 def random_starts(buffer, count: int, segment: int, shift: int, rng: np.random.Generator) -> np.ndarray:
     """Segment starts drawn as a feedback session draws its candidates, over every episode the buffer holds."""
-    from drq_pref.samplers import SamplerContext, candidate_pool
+    from drq_pref.preference.samplers import SamplerContext, candidate_pool
 
     ctx = SamplerContext(buffer, None, None, 0, rng, segment, shift, query_buffer_episodes=len(buffer.episodes()))
     return candidate_pool(ctx, count)
@@ -55,13 +55,13 @@ def main() -> None:
 def diagnose(args: argparse.Namespace) -> dict:
     import torch
 
-    from drq_pref import checkpoint
-    from drq_pref.preferences import PreferenceStore
-    from drq_pref.replay import ReplayBuffer
-    from drq_pref.reward import RewardEnsemble
-    from drq_pref.reward_learning import train_reward
-    from drq_pref.run_state import read_config
-    from drq_pref.teachers import ScriptedTeacher
+    from drq_pref.run import checkpoint
+    from drq_pref.preference.preferences import PreferenceStore
+    from drq_pref.rl.replay import ReplayBuffer
+    from drq_pref.preference.reward import RewardEnsemble
+    from drq_pref.preference.reward_learning import train_reward
+    from drq_pref.run.run_state import read_config
+    from drq_pref.preference.teachers import ScriptedTeacher
 
     cfg = read_config(args.run_dir)
     try:

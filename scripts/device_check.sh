@@ -245,13 +245,13 @@ except Exception as exc:
     problems.append(f"import torch: {type(exc).__name__}: {exc}")
 versions = {}
 for module, dist in (("numpy", "numpy"), ("mujoco", "mujoco"), ("dm_control", "dm-control"),
-                     ("hydra", "hydra-core"), ("OpenGL", "PyOpenGL"), ("drq_pref", None), ("drq_pref.trainer", None)):
+                     ("hydra", "hydra-core"), ("OpenGL", "PyOpenGL"), ("drq_pref", None), ("drq_pref.run.trainer", None)):
     try:
         mod = import_module(module)
         versions[module] = (dist and dist_version(dist)) or getattr(mod, "__version__", "?")
     except Exception as exc:
         problems.append(f"import {module}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
-versions.pop("drq_pref.trainer", None)
+versions.pop("drq_pref.run.trainer", None)
 versions["metaworld"] = dist_version("metaworld") or "not installed"
 info |= {"versions": versions, "problems": problems}
 device = os.environ.get("DEVICE", "cuda")
@@ -310,7 +310,7 @@ cat > "$work/renderer.py" <<'PY'
 import json, os, sys
 from drq_pref.envs import make_env
 from drq_pref.envs.rendering import egl_devices, gl_strings, is_software_renderer
-from drq_pref.errors import DrqPrefError
+from drq_pref.foundations.errors import DrqPrefError
 try:
     make_env("walker_walk", seed=1).reset()  # EGL starts here, or fails in one line
 except DrqPrefError as exc:

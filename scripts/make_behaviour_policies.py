@@ -20,8 +20,8 @@ import torch
 from dm_control import suite
 
 from drq_pref import DrQV2Agent
-from drq_pref.allocator import keep_freed_memory
-from drq_pref.checkpoint import load_data
+from drq_pref.run.allocator import keep_freed_memory
+from drq_pref.run.checkpoint import load_data
 
 
 def state_features(physics_state: np.ndarray) -> np.ndarray:

@@ -1,7 +1,7 @@
-"""Writes drq_pref/reference_costs.json: the unit costs (seconds per env step, per update, per reward epoch over
+"""Writes drq_pref/run/reference_costs.json: the unit costs (seconds per env step, per update, per reward epoch over
 a pair, ...) of the wall-clock records in docs/results, per machine class, and the seconds per render at each
 render quality (render_speed.json), for the time estimate a run prints before it has measured anything of its
-own (drq_pref/cost_estimate.py).
+own (drq_pref/run/cost_estimate.py).
 
     python scripts/make_reference_costs.py
 """
@@ -12,7 +12,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-from drq_pref.wallclock import measure
+from drq_pref.run.wallclock import measure
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDS = {"cpu-bf16": ROOT / "docs/results/wallclock_intel_runs", "cpu": ROOT / "docs/results/wallclock_amd_runs"}
@@ -34,7 +34,7 @@ def references(records: Path) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=ROOT / "drq_pref" / "reference_costs.json")
+    parser.add_argument("--out", type=Path, default=ROOT / "drq_pref" / "run" / "reference_costs.json")
     args = parser.parse_args()
     out = {name: references(path) for name, path in RECORDS.items()}
     # seconds per 84x84 render at each quality (bench_render.py): what a run at the other quality adds or saves

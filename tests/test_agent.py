@@ -5,7 +5,7 @@ import torch
 import torch.nn.functional as F
 
 from drq_pref import DrqPrefError, DrQV2Agent
-from drq_pref.networks import TruncatedNormal, random_shift, schedule_value
+from drq_pref.rl.networks import TruncatedNormal, random_shift, schedule_value
 
 OBS = (9, 84, 84)
 
@@ -185,7 +185,7 @@ def test_state_vector_agent_has_no_encoder_and_learns():
 def test_precision_auto_is_fp32_everywhere_and_bf16_is_opt_in(monkeypatch, capsys):
     """auto is the official code's fp32 on every device, native bf16 or not; bf16 asked for where it is emulated
     is kept with one warning (it is about 10x slower than fp32 on an AVX2-only CPU)."""
-    from drq_pref import machine
+    from drq_pref.foundations import machine
 
     assert machine.bf16_emulated("cpu", ["sse2", "avx2", "amx_bf16"]) is None
     assert machine.bf16_emulated("cpu", ["sse2", "avx512f", "avx512_bf16"]) is None
@@ -205,7 +205,7 @@ def test_precision_auto_is_fp32_everywhere_and_bf16_is_opt_in(monkeypatch, capsy
 
 def test_tf32_follows_the_setting_and_is_reported():
     """tf32=true is torch 1.11's default (TF32 in CUDA matmuls and cuDNN convolutions); false is strict fp32."""
-    from drq_pref.machine import set_tf32
+    from drq_pref.foundations.machine import set_tf32
 
     before = torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32
     try:
@@ -219,8 +219,8 @@ def test_tf32_follows_the_setting_and_is_reported():
 def test_device_auto_says_so_when_it_trains_on_the_cpu_beside_a_gpu(monkeypatch, capsys):
     """A GPU the driver knows of but torch cannot use (a CPU build, a hidden device) is one warning line at
     start, never a silent CPU run; device=cuda without CUDA is refused."""
-    from drq_pref import agent as agent_module
-    from drq_pref import machine
+    from drq_pref.rl import agent as agent_module
+    from drq_pref.foundations import machine
 
     monkeypatch.setattr(machine, "_warned", set())
     if not machine.nvidia_gpus():

@@ -93,7 +93,7 @@ def cli(argv):
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from drq_pref.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError
 
     err = io.StringIO()
     with redirect_stderr(err), redirect_stdout(io.StringIO()):
@@ -175,7 +175,7 @@ def test_damaged_checkpoint_is_one_line_and_left_alone(finished, tmp_path, train
     elif damage == "a counter of the wrong type":
         import torch
 
-        from drq_pref.checkpoint import load_data
+        from drq_pref.run.checkpoint import load_data
 
         state = load_data(ckpt / "state.pt")
         torch.save({**state, "counters": {**state["counters"], "step": "125"}}, ckpt / "state.pt")
@@ -270,7 +270,7 @@ def test_full_disk_keeps_the_last_checkpoint(finished, tmp_path, train_cmd):
 
 
 def test_hydra_rejects_wrong_types_against_the_settings_schema():
-    """Types are Hydra's to check (drq_pref/settings.py), for the task and method files as for overrides."""
+    """Types are Hydra's to check (drq_pref/run/settings.py), for the task and method files as for overrides."""
     from hydra import compose, initialize_config_dir
     from hydra.errors import ConfigCompositionException
 
@@ -284,7 +284,7 @@ def test_hydra_rejects_wrong_types_against_the_settings_schema():
 
 def test_good_overrides_pass_the_checks_as_typed():
     """Interpolations, sweeps and quoted schedules are left to Hydra and the composed config's checks."""
-    from drq_pref.config import check_overrides
+    from drq_pref.run.config import check_overrides
 
     check_overrides(["lr=${oc.env:DRQ_PREF_TEST_LR,0.001}", "seed=1,2", "hydra/launcher=local",
                      "stddev_schedule='linear(1.0,0.1,500000)'", "teacher.human.criteria=[a,b]", "compile=true"])

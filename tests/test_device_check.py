@@ -135,7 +135,7 @@ def test_a_deadline_with_no_time_left_skips_every_step_and_says_so(tmp_path):
 def test_the_summary_rates_training_time_only_and_survives_a_damaged_file(tmp_path):
     """Frames/s over the run's total less its evaluations and checkpoints; a file that cannot be read is one
     line of the summary, never a summary missing."""
-    from drq_pref.logs import read_rows
+    from drq_pref.foundations.files import read_rows
 
     work = tmp_path / "work"
     shutil.copytree(RECORD, work / "runs" / "walker_walk" / "drqv2")
@@ -162,7 +162,7 @@ def test_a_libegl_that_does_not_load_is_one_line_not_a_traceback(tmp_path):
         pytest.skip("no libEGL on this machine")
     (tmp_path / "libEGL.so.1").write_bytes(b"not a shared library")
     env = {k: v for k, v in os.environ.items() if k != "MUJOCO_EGL_DEVICE_ID"}
-    code = ("import sys\nfrom drq_pref.errors import DrqPrefError\nfrom drq_pref.envs.rendering import check_gl\n"
+    code = ("import sys\nfrom drq_pref.foundations.errors import DrqPrefError\nfrom drq_pref.envs.rendering import check_gl\n"
             "try:\n    check_gl()\nexcept DrqPrefError as exc:\n    print(exc)\n    sys.exit(3)\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
                           env=env | {"MUJOCO_GL": "egl", "LD_LIBRARY_PATH": str(tmp_path)})

@@ -9,12 +9,12 @@ import torch
 
 from drq_pref import DrqPrefError, ReplayBuffer
 from drq_pref.envs.timestep import TimeStep
-from drq_pref.preferences import PreferenceStore
-from drq_pref.replay_device import window
-from drq_pref.reward import RewardEnsemble
-from drq_pref.reward_learning import relabel, train_reward
-from drq_pref.staging import PinnedStaging
-from drq_pref.surf import SemiSupervised
+from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.rl.replay_device import window
+from drq_pref.preference.reward import RewardEnsemble
+from drq_pref.preference.reward_learning import relabel, train_reward
+from drq_pref.rl.staging import PinnedStaging
+from drq_pref.preference.surf import SemiSupervised
 
 SIDE, STACK, EPISODE = 24, 3, 40  # small frames: the encoder's arithmetic is the same at any size
 

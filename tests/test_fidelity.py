@@ -7,11 +7,11 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from drq_pref.cer import CER
-from drq_pref.preferences import PreferenceStore
-from drq_pref.reward import RewardEnsemble
-from drq_pref.reward_learning import train_reward
-from drq_pref.surf import SemiSupervised
+from drq_pref.preference.cer import CER
+from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.reward import RewardEnsemble
+from drq_pref.preference.reward_learning import train_reward
+from drq_pref.preference.surf import SemiSupervised
 from test_preference_parts import filled  # noqa: F401  (the fixture: three real cartpole episodes)
 
 TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "num_seed_frames=1000",
@@ -51,7 +51,7 @@ def test_qpa_mixes_recent_episodes_only_while_feedback_continues_and_the_first_s
         root, tmp_path):
     """A tiny QPA run, watched from inside: every batch after the last session is uniform replay, and the
     first session re-creates the critic and runs its burst of updates in place of that step's one."""
-    from drq_pref.trainer import Trainer
+    from drq_pref.run.trainer import Trainer
 
     cfg = compose_cfg(root, *TINY, "method=qpa", "feedback.first_session.updates=7", f"run_dir={tmp_path / 'qpa'}")
     trainer = Trainer(cfg)
@@ -104,7 +104,7 @@ def labelled(buffer, pairs, segment=4, time_shift=1, seed=0):
 
 
 def test_surf_minibatch_takes_16_unlabelled_pairs_and_every_epoch_runs(filled, monkeypatch):
-    import drq_pref.reward_learning as rl
+    import drq_pref.preference.reward_learning as rl
 
     store = labelled(filled, 20)
     unlabeled = labelled(filled, 90, seed=1)

@@ -8,7 +8,7 @@ import pytest
 from cli_helpers import one_line_error, rows, run
 from test_train_cli import TINY
 
-from drq_pref.guards import DivergenceGuard, Diverged
+from drq_pref.run.guards import DivergenceGuard, Diverged
 
 GOOD = {"critic_loss": 0.3, "actor_loss": -2.0, "actor_q": 12.0, "batch_reward": 0.1}
 
@@ -102,8 +102,8 @@ def test_a_divergence_in_the_last_metrics_read_is_handled_like_any_other(root, t
     the policy's event (a line, a divergence.csv row), never a traceback from the final checkpoint."""
     from test_fidelity import compose_cfg
 
-    from drq_pref.errors import DrqPrefError
-    from drq_pref.trainer import Trainer
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.run.trainer import Trainer
 
     cfg = compose_cfg(root, *TINY, "action_repeat=8", "num_train_frames=1400", "num_eval_episodes=0",
                       "metrics_every_updates=32", f"on_divergence={policy}", f"run_dir={tmp_path / policy}")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from drq_pref import ReplayBuffer, make_env
-from drq_pref.errors import DrqPrefError
+from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.human.clips import render_clip, write_filmstrip
 from drq_pref.human.label_db import LabelDB
 from drq_pref.human.service import LabelService

@@ -91,6 +91,6 @@ def test_paper_settings_resolve_per_task(train_cmd):
 
 
 def test_the_method_list_is_the_method_configs(root):
-    from drq_pref.methods import METHODS
+    from drq_pref.run.methods import METHODS
 
     assert sorted(METHODS) == sorted(p.stem for p in (root / "configs" / "method").glob("*.yaml"))

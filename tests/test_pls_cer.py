@@ -4,8 +4,8 @@ import pytest
 import torch
 
 from drq_pref import DrqPrefError, DrQV2Agent
-from drq_pref.cer import cer_threshold, selective_reset
-from drq_pref.pls import pls_probabilities
+from drq_pref.preference.cer import cer_threshold, selective_reset
+from drq_pref.preference.pls import pls_probabilities
 
 
 def test_pls_inverse_rank_weights():

@@ -12,7 +12,7 @@ from cli_helpers import one_line_error, rows, run
 from test_resume import StopAt, config
 from test_train_cli import TINY
 
-from drq_pref.preemption import RunStopped
+from drq_pref.foundations.preemption import RunStopped
 
 
 def stop_during_training(train_cmd, run_dir, sig, frames=40_000):
@@ -111,7 +111,7 @@ def test_sigterm_checkpoints_and_the_run_resumes_to_the_end(tmp_path, train_cmd)
 def test_a_stop_while_starting_whose_exception_was_swallowed_still_stops(monkeypatch):
     """CPython can drop the exception a signal handler raises while a module is being compiled; the stop is
     recorded as well, and the training loop refuses to start on it."""
-    import drq_pref.preemption as preemption
+    import drq_pref.foundations.preemption as preemption
 
     monkeypatch.setattr(preemption, "_STARTING_STOPS", [])
     try:

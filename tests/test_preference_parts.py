@@ -4,13 +4,13 @@ import pytest
 import torch
 
 from drq_pref import DrqPrefError, DrQV2Agent, ReplayBuffer, make_env
-from drq_pref.cer import CER
-from drq_pref.networks import random_shift
-from drq_pref.preferences import PreferenceStore
-from drq_pref.temporal_augmentation import crop_masks, cropped_logits, window_length
-from drq_pref.reward import RewardEnsemble
-from drq_pref.reward_learning import relabel, train_reward
-from drq_pref.samplers import SamplerContext, candidate_pool, disagreement, pls, policy_loglik, uniform
+from drq_pref.preference.cer import CER
+from drq_pref.rl.networks import random_shift
+from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.temporal_augmentation import crop_masks, cropped_logits, window_length
+from drq_pref.preference.reward import RewardEnsemble
+from drq_pref.preference.reward_learning import relabel, train_reward
+from drq_pref.preference.samplers import SamplerContext, candidate_pool, disagreement, pls, policy_loglik, uniform
 
 EPISODE = 60  # agent steps per episode (cartpole: 1000 frames / action repeat 16 ≈ 63; we cut at 60)
 
@@ -232,7 +232,7 @@ def test_cer_rule_and_replay_ratio():
 
 
 def test_surf_pseudo_labels_only_confident_pairs(filled):
-    from drq_pref.surf import SemiSupervised, UnlabeledBatches, pseudo_label_loss
+    from drq_pref.preference.surf import SemiSupervised, UnlabeledBatches, pseudo_label_loss
 
     ensemble = small_ensemble()
     unlabeled = PreferenceStore(segment=4, time_shift=1)
@@ -254,8 +254,8 @@ def test_surf_loss_backpropagates_the_confident_pairs_only_with_the_masked_mean_
     """However it is computed, the pseudo-label loss has the gradient of the masked mean over all pairs."""
     import torch.nn.functional as F
 
-    from drq_pref.surf import SemiSupervised, pseudo_label_loss
-    from drq_pref.temporal_augmentation import crop_masks, cropped_logits
+    from drq_pref.preference.surf import SemiSupervised, pseudo_label_loss
+    from drq_pref.preference.temporal_augmentation import crop_masks, cropped_logits
 
     ensemble = small_ensemble()
     unlabeled = PreferenceStore(segment=4, time_shift=1)
@@ -303,7 +303,7 @@ def test_no_true_reward_reaches_a_learned_reward_run(root):
     """Every step a learned-reward run may sample carries the ensemble's reward, never the environment's."""
     from hydra import compose, initialize_config_dir
 
-    from drq_pref.build import build_feedback
+    from drq_pref.run.build import build_feedback
 
     with initialize_config_dir(str(root / "configs"), version_base="1.3"):
         cfg = compose("config", ["task=cartpole_balance", "method=pebble", "reward.ensemble_size=2",

@@ -12,7 +12,7 @@ import pytest
 from cli_helpers import rows, run
 from test_methods import TINY
 
-from drq_pref.progress import Progress
+from drq_pref.run.progress import Progress
 
 WATCHED = [*TINY, "method=policer", "progress_bar=true", "num_eval_episodes=2", "cer.beta0=-1000"]  # a reset
 
@@ -161,8 +161,8 @@ def test_the_estimate_takes_each_unit_from_the_run_once_it_has_done_it(root):
     import torch
     from omegaconf import OmegaConf
 
-    from drq_pref.cost_estimate import reference_units, units_so_far, whole_and_left
-    from drq_pref.wallclock import UnitCosts, measure
+    from drq_pref.run.cost_estimate import reference_units, units_so_far, whole_and_left
+    from drq_pref.run.wallclock import UnitCosts, measure
 
     record = root / "docs" / "results" / "wallclock_intel_runs" / "walker_walk" / "drqv2"
     reference = UnitCosts(**dict.fromkeys(UnitCosts.__dataclass_fields__, 1.0))
@@ -186,4 +186,4 @@ def test_the_reference_costs_are_what_the_records_give(root, tmp_path):
     made = subprocess.run([sys.executable, str(root / "scripts" / "make_reference_costs.py"), "--out", str(out)],
                           capture_output=True, text=True, timeout=120)
     assert made.returncode == 0, made.stderr
-    assert json.loads(out.read_text()) == json.loads((root / "drq_pref" / "reference_costs.json").read_text())
+    assert json.loads(out.read_text()) == json.loads((root / "drq_pref" / "run" / "reference_costs.json").read_text())

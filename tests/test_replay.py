@@ -223,7 +223,7 @@ def test_staged_batches_arrive_whole_while_their_buffers_are_reused():
     batch size changes, and no batch handed out is changed by a later one."""
     import torch
 
-    from drq_pref.staging import PinnedStaging
+    from drq_pref.rl.staging import PinnedStaging
 
     buffer = make(capacity=60, nstep=3)
     t = 0

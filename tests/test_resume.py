@@ -11,8 +11,8 @@ from hydra import compose, initialize_config_dir
 from test_methods import TINY
 
 from drq_pref.cli.train import CONFIG_DIR
-from drq_pref.preemption import RunStopped
-from drq_pref.trainer import Trainer
+from drq_pref.foundations.preemption import RunStopped
+from drq_pref.run.trainer import Trainer
 
 FRAMES = 2500
 POLICER = [*TINY, "reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1",
@@ -98,7 +98,7 @@ def test_a_log_resumed_with_new_columns_keeps_its_header(tmp_path):
     """A run resumed by a version that logs more columns appends rows under the file's own header."""
     import csv
 
-    from drq_pref.logs import CSVLog
+    from drq_pref.foundations.files import CSVLog
 
     path = tmp_path / "feedback.csv"
     old = CSVLog(path, ["frame", "reward_acc"])
@@ -153,8 +153,8 @@ def test_replay_on_the_device_trains_the_same_run(tmp_path, unbroken):
 def test_run_state_loads_parts_by_their_old_names_and_defaults(tmp_path):
     """A checkpoint written before a part was renamed or added still loads; one missing a required part fails
     in one line."""
-    from drq_pref.errors import DrqPrefError
-    from drq_pref.run_state import RunState, StatePart
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.run.run_state import RunState, StatePart
 
     old = RunState(tmp_path, False, {"task_name": "t"}, 10)
     old.register("feedback", StatePart(lambda: {"labels": 4}, None))
@@ -177,7 +177,7 @@ def test_run_state_loads_parts_by_their_old_names_and_defaults(tmp_path):
 
 def test_a_row_with_an_undeclared_column_is_refused(tmp_path):
     """The declared fields are the one list of a log's columns: a misspelt key fails instead of vanishing."""
-    from drq_pref.logs import CSVLog
+    from drq_pref.foundations.files import CSVLog
 
     log = CSVLog(tmp_path / "eval.csv", ["frame", "episode_return"])
     log.write({"frame": 1, "episode_return": 2.0})

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from drq_pref import DrqPrefError
-from drq_pref.teachers import PRESETS, ScriptedTeacher
+from drq_pref.preference.teachers import PRESETS, ScriptedTeacher
 
 # four pairs of 3-step segments; second-segment sums: 3 > 2, 1 < 2, equal-ish, both zero
 R1 = np.array([[1, 1, 0], [1, 0, 1], [1, 1, 1], [0, 0, 0]], float)

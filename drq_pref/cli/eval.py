@@ -49,14 +49,14 @@ def free_name(path: Path) -> Path:
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
-    from drq_pref import checkpoint
-    from drq_pref.agent import resolve_device
-    from drq_pref.build import build_agent, build_env
+    from drq_pref.run import checkpoint
+    from drq_pref.rl.agent import resolve_device
+    from drq_pref.run.build import build_agent, build_env
     from omegaconf import OmegaConf
 
-    from drq_pref.errors import DrqPrefError
-    from drq_pref.evaluation import play, write_video
-    from drq_pref.run_state import read_config
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.rl.evaluation import play, write_video
+    from drq_pref.run.run_state import read_config
 
     cfg = OmegaConf.create(read_config(args.run_dir))
     path = args.checkpoint or checkpoint.find(args.run_dir)
@@ -112,7 +112,7 @@ def write_csv(rows: list[dict[str, Any]], out: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from drq_pref.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError
 
     args = parse(argv)
     try:

@@ -18,7 +18,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--token", default=None, help="default: none on loopback, a random one elsewhere")
     parser.add_argument("--export", type=Path, metavar="CSV", help="write every label to CSV and exit")
     args = parser.parse_args(argv)
-    from drq_pref.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError
 
     import sqlite3
 
@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from drq_pref.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError
     from drq_pref.human.label_db import LabelDB
     from drq_pref.human.service import LabelService, label_dir
 

@@ -24,7 +24,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
     parser.add_argument("--baseline", default="drqv2", help="the method scores are normalised by")
     args = parser.parse_args(argv)
-    from drq_pref.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError
 
     try:
         print(f"report written to {write_report(args.sweep_dir, args.out, args.reps, args.baseline)}")
@@ -42,7 +42,7 @@ def _fmt(value: float) -> str:
 
 
 def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) -> Path:
-    from drq_pref.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError
     from drq_pref.report import figures
     from drq_pref.report.aggregates import METRICS, interval_estimates, normalised_scores
     from drq_pref.report.runs import expected_grid, find_runs

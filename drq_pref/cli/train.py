@@ -13,7 +13,7 @@ CONFIG_DIR = Path(os.environ.get("DRQ_PREF_CONFIG_DIR", Path(__file__).resolve()
 
 
 def _rewrite_task(argv: list[str]) -> list[str]:
-    from drq_pref.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError
 
     out = []
     for arg in argv:
@@ -40,8 +40,8 @@ def _rewrite_task(argv: list[str]) -> list[str]:
 def _preflight(overrides: list[str]) -> None:
     """Refuse, in one line, what Hydra would accept or word at length: adding or deleting keys, and values
     outside their range (on the values as typed, before any run directory exists)."""
-    from drq_pref.config import check_overrides
-    from drq_pref.errors import DrqPrefError
+    from drq_pref.run.config import check_overrides
+    from drq_pref.foundations.errors import DrqPrefError
 
     if any(a in ("-m", "--multirun") or a.startswith("-") for a in overrides):
         return  # sweeps and Hydra's own flags (--cfg, --help) go to Hydra as they are
@@ -60,7 +60,7 @@ def _composition_error(exc: Exception) -> Exception:
     one line."""
     import re
 
-    from drq_pref.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError
 
     text = str(exc).strip()
     unknown = re.search(r"Could not override '([^']+)'", text) or re.search(r"Key '([^']+)' not in", text)
@@ -93,7 +93,7 @@ def _sweep_job(cfg) -> bool:
     pre-emption resumes from the checkpoint its first attempt wrote there. False: the run is already done."""
     from hydra.core.hydra_config import HydraConfig
 
-    from drq_pref import checkpoint
+    from drq_pref.run import checkpoint
 
     if not HydraConfig.initialized():  # composed by hand (tests, scripts): run_dir is what it says
         return True
@@ -132,9 +132,9 @@ _composed = False  # set once Hydra hands over a config: errors after that are t
 def _run(cfg) -> None:
     global _composed
     _composed = True
-    from drq_pref.errors import DrqPrefError
-    from drq_pref.preemption import EXIT_STATUS, RunStopped, StoppedWhileStarting
-    from drq_pref.trainer import Trainer
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.foundations.preemption import EXIT_STATUS, RunStopped, StoppedWhileStarting
+    from drq_pref.run.trainer import Trainer
 
     try:
         if not _sweep_job(cfg):
@@ -155,9 +155,9 @@ def _run(cfg) -> None:
 
 
 def main() -> None:
-    from drq_pref.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError
 
-    from drq_pref.preemption import EXIT_STATUS, StoppedWhileStarting, stop_cleanly_while_starting
+    from drq_pref.foundations.preemption import EXIT_STATUS, StoppedWhileStarting, stop_cleanly_while_starting
 
     stop_cleanly_while_starting()
     try:

@@ -17,11 +17,11 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-from drq_pref.errors import DrqPrefError
-from drq_pref.logs import read_rows
-from drq_pref.methods import METHODS
-from drq_pref.wallclock import PHASES
-from drq_pref.preemption import EXIT_STATUS
+from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.files import read_rows
+from drq_pref.run.methods import METHODS
+from drq_pref.run.wallclock import PHASES
+from drq_pref.foundations.preemption import EXIT_STATUS
 
 TASKS = ("walker_walk", "cheetah_run", "window_open")
 
@@ -188,7 +188,7 @@ def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str], Dr
     import statistics
     from dataclasses import replace
 
-    from drq_pref.wallclock import measure, project
+    from drq_pref.run.wallclock import measure, project
 
     rows, missing, ended_by = [], [], None
     for task in args.tasks:

@@ -3,6 +3,9 @@
 Naming: DMC tasks are `<domain>_<task>` as in DrQ-v2 (`walker_walk`, `cheetah_run`, `ball_in_cup_catch`,
 `quadruped_walk`). Meta-World tasks are their v3 names, with or without `-v3` and with `_` or `-`
 (`window_open`, `window-open`, `window-open-v3` are the same task).
+
+The environments part owns the simulators behind one `PixelEnv` (DMC, Meta-World), EGL rendering and its quality
+settings, and `TimeStep`. May import `foundations` only; knows nothing of agents, rewards learned or runs.
 """
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ from drq_pref.envs import rendering  # noqa: F401  (sets MUJOCO_GL before mujoco
 from drq_pref.envs.pixel_env import PixelEnv
 from drq_pref.envs.rendering import check_gl, check_render_quality
 from drq_pref.envs.timestep import TimeStep
-from drq_pref.errors import DrqPrefError, require_int
+from drq_pref.foundations.errors import DrqPrefError, require_int
 
 __all__ = ["action_dim", "make_env", "resolve_task", "task_names", "PixelEnv", "TimeStep"]
 

@@ -14,7 +14,7 @@ import numpy as np
 from dm_env import specs
 
 from drq_pref.envs.timestep import TimeStep
-from drq_pref.errors import DrqPrefError
+from drq_pref.foundations.errors import DrqPrefError
 
 
 class FrameSource(Protocol):

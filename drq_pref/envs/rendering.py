@@ -12,7 +12,7 @@ import os
 
 import numpy as np
 
-from drq_pref.errors import DrqPrefError
+from drq_pref.foundations.errors import DrqPrefError
 
 # PyOpenGL says at INFO that its optional accelerator is missing; under Hydra's logging that line opened every
 # run. What it says is no concern of the user's: only its warnings get through.
@@ -177,7 +177,7 @@ def check_renderer_fits(device, allow_software: bool) -> None:
             f"(install libnvidia-egl; in a container add 'graphics' to NVIDIA_DRIVER_CAPABILITIES); "
             f"allow_software_rendering=true runs anyway")
     if (device.index or 0) != 0 and _gl_strings.get("egl_device") not in (None, "first"):
-        from drq_pref.machine import warn_once
+        from drq_pref.foundations.machine import warn_once
 
         warn_once(f"frames render on CUDA device 0 while training runs on {device}; CUDA_VISIBLE_DEVICES="
                   f"<that GPU> with device=cuda puts both on one GPU")

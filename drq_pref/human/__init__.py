@@ -1,1 +1,6 @@
-"""People in the loop: clips re-rendered for people, a label store, a web service, and the teacher that waits."""
+"""People in the loop: clips re-rendered for people, a label store, a web service, and the teacher that waits.
+
+`HumanTeacher` fills the same teacher seam as the scripted B-Pref teachers. May import `preference` (the teacher
+seam), `rl` (the replay buffer the clips come from), `envs` (re-rendering) and `foundations`. Must not import
+`run`: the run builds the human teacher, never the other way round.
+"""

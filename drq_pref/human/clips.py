@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 
 from drq_pref.envs import PixelEnv
-from drq_pref.errors import DrqPrefError
-from drq_pref.replay import ReplayBuffer
+from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.rl.replay import ReplayBuffer
 
 
 def render_clip(env: PixelEnv, buffer: ReplayBuffer, start: int, length: int, size: int) -> np.ndarray:

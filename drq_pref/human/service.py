@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
-from drq_pref.errors import DrqPrefError
+from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.human.label_db import LabelDB, Rejected
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")

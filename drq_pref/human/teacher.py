@@ -15,13 +15,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from drq_pref.checkpoint import fsync_dir
-from drq_pref.errors import DrqPrefError
+from drq_pref.foundations.files import fsync_dir
+from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.human.clips import readable_clip, render_clip, write_filmstrip
 from drq_pref.human.label_db import TARGETS, LabelDB
 from drq_pref.human.service import LabelService, label_dir
-from drq_pref.preemption import LabellingStopped
-from drq_pref.teachers import Labels, Question
+from drq_pref.foundations.preemption import LabellingStopped
+from drq_pref.preference.teachers import Labels, Question
 
 
 class HumanTeacher:

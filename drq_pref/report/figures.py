@@ -11,7 +11,7 @@ import numpy as np
 
 from drq_pref.report.runs import Run
 
-from drq_pref.methods import METHODS as METHOD_ORDER
+from drq_pref.run.methods import METHODS as METHOD_ORDER
 
 
 def _plt():

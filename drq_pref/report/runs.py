@@ -7,9 +7,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from drq_pref import checkpoint
-from drq_pref.errors import DrqPrefError
-from drq_pref.logs import read_rows
+from drq_pref.run import checkpoint
+from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.files import read_rows
 
 
 def _number(value: str) -> float | None:
@@ -101,7 +101,7 @@ def expected_grid(root: Path) -> set[tuple[str, str, int]] | None:
 
     from hydra.errors import HydraException
 
-    from drq_pref.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError
 
     try:
         multirun = yaml.safe_load(path.read_text())

@@ -1,0 +1,6 @@
+"""Foundations: what every part shares and none owns.
+
+Owns the project's errors (`DrqPrefError`, one line for the person at the terminal), the phase timer, the machine's
+facts (CPU flags, bf16 where native, TF32, why no CUDA), stop signals, and files that survive a crash (fsync'd
+folders, append-only CSV logs). It imports nothing of the package: every other part may import it.
+"""

@@ -1,0 +1,91 @@
+"""Files that survive a crash: folders whose entries reach the disk, and append-only CSV logs whose rows do.
+
+Shared by every part that writes to a run directory (checkpoints, logs, people's labels and clips)."""
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+from typing import Any, Iterable
+
+
+def fsync_dir(path: Path) -> None:
+    """A folder's entries (new names, renames) on disk, not only its files."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _drop_torn_line(path: Path) -> None:
+    """A row cut short (a full disk, a kill mid-write) is dropped, so the next row starts on a line of its own."""
+    data = path.read_bytes()
+    if data.endswith(b"\n"):
+        return
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data[:data.rfind(b"\n") + 1])
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class CSVLog:
+    """Append-only CSV with a fixed header; `truncate_after(frame)` drops rows a resumed run will redo.
+
+    `fields` is the one list of the file's columns: a row naming a column it does not declare is refused, so a
+    row's keys and the header cannot drift apart unseen."""
+
+    def __init__(self, path: Path, fields: Iterable[str]):
+        self.path = path
+        self.fields = list(fields)
+        self.declared = frozenset(self.fields)
+        new = not path.exists() or path.stat().st_size == 0
+        if not new:
+            _drop_torn_line(path)
+            with open(path, newline="") as f:  # a run resumed by a newer version keeps its file's columns
+                self.fields = next(csv.reader(f), None) or self.fields
+        self._file = open(path, "a", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
+        if new:
+            self._writer.writeheader()
+            self._file.flush()
+
+    def write(self, row: dict[str, Any]) -> None:
+        undeclared = row.keys() - self.declared
+        if undeclared:
+            raise KeyError(f"{self.path.name}: columns {sorted(undeclared)} are not among its declared fields")
+        self._writer.writerow({k: ("" if row.get(k) is None else row[k]) for k in self.fields})
+        self._file.flush()
+
+    def sync(self) -> None:
+        """On disk, not only in the kernel's cache: called before a checkpoint that counts these rows is written,
+        so that after a power cut no checkpoint is ahead of its logs."""
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def truncate_after(self, frame: int) -> None:
+        """Rewritten beside and renamed over: a kill half-way leaves the whole old log, never half of it."""
+        self._file.close()
+        with open(self.path, newline="") as f:
+            rows = [r for r in csv.DictReader(f) if r.get("frame") and int(float(r["frame"])) <= frame]
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(rows)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)
+        self._file = open(self.path, "a", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
+
+    def close(self) -> None:
+        self._file.close()

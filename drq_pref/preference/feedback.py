@@ -1,0 +1,193 @@
+"""The feedback session (paper Algorithm 3, lines 7–12) and the state it carries between sessions.
+
+    sample queries → label them → decide on a reset (CER) → train the reward model → relabel the buffer
+
+A method is a choice of parts: the sampler, the teacher, whether CER runs, the temporal augmentation.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from drq_pref.rl.agent import DrQV2Agent
+from drq_pref.preference.cer import CER
+from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.rl.replay import ReplayBuffer
+from drq_pref.preference.reward import RewardEnsemble
+from drq_pref.preference.reward_learning import RewardTraining, relabel, train_reward
+from drq_pref.preference.samplers import SamplerContext, candidate_pool, get_sampler, policy_loglik
+from drq_pref.preference.surf import SemiSupervised
+from drq_pref.preference.teachers import Question
+from drq_pref.foundations.timing import PhaseTimer
+
+FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
+                   "uniform_loglik", "reward_acc", "reward_epochs", "q_max", "threshold", "reset", "replay_ratio",
+                   "reward_train_s", "relabel_s", "pseudo_label_share", "retrain_acc", "retrain_epochs")
+
+
+class Feedback:
+    """Everything preference learning adds to a DrQ-v2 run."""
+
+    def __init__(self, feedback: Any, reward: Any, sampler: Any, cer: Any, teacher: Any, buffer: ReplayBuffer,
+                 agent: DrQV2Agent, seed: int, num_seed_frames: int, timer: PhaseTimer | None = None):
+        """`feedback`, `reward`, `sampler`, `cer`: those sections of the settings; `teacher`: who answers."""
+        self.schedule, self.rw, self.sampler, self.cer_order = feedback, reward, sampler, cer.order
+        self.num_seed_frames = num_seed_frames
+        self.buffer, self.agent, self.teacher = buffer, agent, teacher
+        self.timer = timer or PhaseTimer()
+        obs_shape = (buffer.frame_shape[0] * buffer.frame_stack, *buffer.frame_shape[1:])
+        rw = reward
+        self.ensemble = RewardEnsemble(obs_shape, agent.action_dim, agent.device, rw.ensemble_size, rw.lr,
+                                       rw.hidden_dim, agent.precision, agent.channels_last, rw.image_shift)
+        self.store = PreferenceStore(feedback.segment, rw.time_shift)
+        self.cer: CER | None = None
+        if cer.enabled:
+            delta = cer.delta if cer.delta is not None else cer.delta_numerator / agent.action_dim
+            self.cer = CER(cer.beta0, delta, cer.rho, cer.max_replay_ratio, cer.reset_layers, cer.scope,
+                           cer.threshold_cap)
+        self.ssl: SemiSupervised | None = None
+        if rw.semi_supervised.enabled:
+            ss = rw.semi_supervised
+            self.ssl = SemiSupervised(PreferenceStore(feedback.segment, rw.time_shift), ss.ratio, ss.threshold,
+                                      ss.weight, ss.batch_ratio)
+        self.rng = np.random.default_rng(seed + 12345)
+        self.sessions = 0
+        self.labels_total = 0
+        self.last_session_frame = -math.inf
+
+    # ------------------------------------------------------------------ schedule
+    @property
+    def active(self) -> bool:
+        """Feedback continues while the label budget lasts."""
+        return self.labels_total < self.schedule.max_feedback
+
+    def due(self, frame: int) -> bool:
+        """First session right after the seed frames, then every `feedback.every_frames` until the budget is spent."""
+        return (self.active and frame >= self.num_seed_frames
+                and frame - self.last_session_frame >= self.schedule.every_frames)
+
+    def replay_ratio(self) -> int:
+        """Updates per update step: CER's raised ratio while feedback continues, 1 afterwards (Alg. 3, 13–15)."""
+        return self.cer.replay_ratio if self.cer is not None and self.active else 1
+
+    def observe_q(self, actor_q: float) -> None:
+        if self.cer is not None:
+            self.cer.observe(actor_q)
+
+    def forget_q(self) -> None:
+        if self.cer is not None:
+            self.cer.q_max = -math.inf
+
+    # ------------------------------------------------------------------ the session
+    def session(self, frame: int, step: int, mean_return: float, episode_length: int) -> dict[str, Any]:
+        with self.timer.section(f"feedback session {self.sessions + 1}"):
+            return self._session(frame, step, mean_return, episode_length)
+
+    def _session(self, frame: int, step: int, mean_return: float, episode_length: int) -> dict[str, Any]:
+        schedule, sp = self.schedule, self.sampler
+        num_queries = min(schedule.queries_per_session, schedule.max_feedback - self.labels_total)
+        segment = schedule.segment
+        ctx = SamplerContext(self.buffer, self.agent, self.ensemble, step, self.rng, segment, self.rw.time_shift,
+                             sp.query_buffer_episodes, sp.pool_scale, sp.alpha)
+        # disagreement (PEBBLE's own rule) asks its first queries uniformly: an ensemble that has seen no label
+        # disagrees at random
+        sampler = "uniform" if sp.name == "disagreement" and len(self.store) == 0 else sp.name
+        with self.timer.phase("sampling"):
+            query = get_sampler(sampler)(ctx, num_queries)
+            uniform_draw = self.rng.choice(query.pool, size=min(2 * num_queries, len(query.pool)), replace=False)
+
+        with self.timer.phase("labelling"):
+            # a human session resumed after a stop answers the pairs it published then, not a new draw
+            starts_1, starts_2, labels = self.teacher.answer(Question(
+                self.buffer, query.starts_1, query.starts_2, segment, self.sessions + 1, frame, mean_return,
+                episode_length))
+            self.store.add(starts_1[labels.kept], starts_2[labels.kept], labels.targets)
+            if self.ssl is not None:  # SURF's unlabelled pairs: μ per query, uniform from the query buffer
+                pool = candidate_pool(ctx, 2 * self.ssl.ratio * num_queries)
+                half = len(pool) // 2
+                self.ssl.unlabeled.add(pool[:half], pool[half:], np.full(half, np.nan, np.float32))
+            self.labels_total += num_queries  # a skipped query still costs the teacher's attention
+
+        with self.timer.phase("sampling"):
+            chosen = np.concatenate([starts_1, starts_2])
+            query_ll = policy_loglik(self.agent, self.buffer, chosen, segment, step).mean()
+            uniform_ll = policy_loglik(self.agent, self.buffer, uniform_draw, segment, step).mean()
+
+        q_max = self.cer.q_max if self.cer is not None else float("nan")
+        threshold = self.cer.threshold if self.cer is not None else float("nan")
+        reset = self.cer is not None and self.sessions > 0 and self.cer.check()
+        retrain_first = reset and self.cer_order == "train_reset_retrain"
+        if reset and not retrain_first:  # the paper's order: reset, then the session's one training
+            with self.timer.phase("reset"):
+                self._reset()
+        training, train_s, relabel_s = self._train_and_relabel()
+        retraining = None
+        if retrain_first:  # the official order: the session trains as ever, then reset and train again
+            with self.timer.phase("reset"):
+                self._reset()
+            retraining, again_s, relabel_again_s = self._train_and_relabel()
+            train_s, relabel_s = train_s + again_s, relabel_s + relabel_again_s
+        self.buffer.commit()
+        self.sessions += 1
+        self.last_session_frame = frame
+        return {"frame": frame, "session": self.sessions, "labels_total": self.labels_total,
+                "labels_session": len(labels.kept), "skipped": len(labels.skipped), "sampler": sampler,
+                "query_loglik": float(query_ll), "uniform_loglik": float(uniform_ll),
+                "reward_acc": training.accuracy, "reward_epochs": training.epochs,
+                "q_max": q_max, "threshold": threshold, "reset": int(reset), "replay_ratio": self.replay_ratio(),
+                "reward_train_s": train_s, "relabel_s": relabel_s,
+                "pseudo_label_share": training.pseudo_label_share,
+                "retrain_acc": retraining.accuracy if retraining else float("nan"),
+                "retrain_epochs": retraining.epochs if retraining else 0}
+
+    def _train_and_relabel(self) -> tuple[RewardTraining, float, float]:
+        """Train the reward model on the store, relabel the buffer; and the seconds each took."""
+        rw = self.rw
+        with self.timer.phase("reward_train"):
+            training = train_reward(self.ensemble, self.store, self.buffer, rw.epochs, rw.batch_size, rw.aug_ratio,
+                                    rw.time_crop, self.rng, self.ssl, rw.stop_accuracy, rw.optimizer_step,
+                                    on_epoch=lambda done, acc: self.timer.detail(
+                                        f"epoch {done} of {rw.epochs}, accuracy {acc:.2f}"))
+        with self.timer.phase("relabel"):
+            relabel(self.ensemble, self.buffer)
+        return training, self.timer.last["reward_train"], self.timer.last["relabel"]
+
+    def _reset(self) -> None:
+        """CER's reset of the reward heads and the critic (what is reset: `cer.scope`)."""
+        self.cer.reset_reward(self.ensemble)
+        self.cer.reset_critic(self.agent)
+
+    def scaled_return(self, obs: np.ndarray, action: np.ndarray, env: Any) -> float:
+        """R̂ of an episode on the true reward's scale: tanh outputs mapped from [-1, 1] to [0, max step reward]."""
+        predicted = self.ensemble.predict(obs, action)
+        return float(((predicted + 1.0) / 2.0 * env.max_step_reward).sum())
+
+    def finish_episode(self) -> None:
+        """Predict the rewards of every step stored since the last commit (the episode just ended, and the
+        steps of one a resume could not continue) in one batched pass, then let updates sample them."""
+        with self.timer.phase("reward_inference"):
+            relabel(self.ensemble, self.buffer, start=max(self.buffer.committed - 1, 0))
+        self.buffer.commit()
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        return {"ensemble": self.ensemble.state_dict(), "store": self.store.state_dict(),
+                "unlabeled": self.ssl.unlabeled.state_dict() if self.ssl is not None else None,
+                "cer": self.cer.state_dict() if self.cer is not None else None,
+                "teacher": self.teacher.state_dict(), "rng": self.rng.bit_generator.state,
+                "sessions": self.sessions, "labels_total": self.labels_total,
+                "last_session_frame": self.last_session_frame}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.ensemble.load_state_dict(state["ensemble"])
+        self.store.load_state_dict(state["store"])
+        if self.ssl is not None and state.get("unlabeled") is not None:
+            self.ssl.unlabeled.load_state_dict(state["unlabeled"])
+        if self.cer is not None and state["cer"] is not None:
+            self.cer.load_state_dict(state["cer"])
+        self.teacher.load_state_dict(state["teacher"] if "teacher" in state else {"rng": state["teacher_rng"]})
+        self.rng.bit_generator.state = state["rng"]
+        self.sessions, self.labels_total = state["sessions"], state["labels_total"]
+        self.last_session_frame = state["last_session_frame"]

@@ -1,0 +1,83 @@
+"""Builds a run's parts from its settings: the environments, the replay buffer, the agent and the reward source
+(the only place where the loop's parts and preference learning meet)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from drq_pref.rl.agent import DrQV2Agent
+from drq_pref.envs import PixelEnv, make_env
+from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.rl.replay import ReplayBuffer
+from drq_pref.rl.replay_device import DeviceReplay, fits_on_device
+from drq_pref.rl.replay_mixing import HybridReplay
+from drq_pref.rl.reward_source import RewardSource
+from drq_pref.foundations.timing import PhaseTimer
+
+
+def build_env(cfg: Any) -> PixelEnv:
+    return make_env(cfg.task_name, cfg.seed, action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack,
+                    image_size=cfg.image_size, render_quality=cfg.render_quality)
+
+
+def build_replay(cfg: Any, env: PixelEnv, device: Any = None) -> ReplayBuffer:
+    """The host buffer; mirrored on the training device when `replay_device` says so (auto: a GPU with room)."""
+    replay = ReplayBuffer(cfg.replay_buffer_size, env.observation_spec().shape, env.action_spec().shape,
+                          cfg.frame_stack, cfg.nstep, cfg.discount, seed=cfg.seed)
+    if device is not None and (cfg.replay_device == "device" or cfg.replay_device == "auto" and fits_on_device(
+            DeviceReplay.columns_nbytes(replay), device)):
+        replay.store_on(device)
+    return replay
+
+
+def build_agent(cfg: Any, env: PixelEnv, device: Any) -> DrQV2Agent:
+    return DrQV2Agent(
+        env.observation_spec().shape, env.action_spec().shape, device, lr=cfg.lr, feature_dim=cfg.feature_dim,
+        hidden_dim=cfg.hidden_dim, critic_target_tau=cfg.critic_target_tau, num_expl_steps=cfg.num_expl_steps,
+        update_every_steps=cfg.update_every_steps, stddev_schedule=cfg.stddev_schedule, stddev_clip=cfg.stddev_clip,
+        precision=cfg.precision, channels_last=cfg.channels_last, compile=cfg.compile, seed=cfg.seed)
+
+
+def check_reward_source(cfg: Any, episode_length: int) -> None:
+    """What the settings alone cannot tell: checked before the run directory is touched."""
+    if cfg.reward.learned:
+        from drq_pref.preference.preference_reward import check_segment_fits
+
+        check_segment_fits(cfg, episode_length)
+
+
+def build_teacher(cfg: Any, run_dir: Path | None) -> Any:
+    """B-Pref's scripted teachers by name, or `human`: people labelling in a browser (drq_pref/human/)."""
+    from drq_pref.preference.teachers import ScriptedTeacher
+
+    if cfg.teacher.name != "human":
+        return ScriptedTeacher.preset(cfg.teacher.name, seed=cfg.seed)
+    if run_dir is None:
+        raise DrqPrefError("teacher=human needs a run directory for its label store")
+    from drq_pref.human.teacher import HumanTeacher
+
+    run = {"task": cfg.task_name, "method": cfg.method.name, "segment": cfg.feedback.segment,
+           "max_feedback": cfg.feedback.max_feedback}
+    clip_env = lambda: make_env(cfg.task_name, cfg.seed, action_repeat=cfg.action_repeat,  # noqa: E731
+                                frame_stack=cfg.frame_stack, image_size=cfg.image_size,
+                                render_quality=cfg.teacher.human.render_quality)
+    return HumanTeacher(cfg.teacher.human, run_dir, run, clip_env)
+
+
+def build_feedback(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer | None = None,
+                   run_dir: Path | None = None) -> Any:
+    """The feedback session's parts, each given its own section of the settings."""
+    from drq_pref.preference.feedback import Feedback
+
+    return Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run_dir), replay, agent,
+                    cfg.seed, cfg.num_seed_frames, timer)
+
+
+def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run_dir: Path) -> RewardSource:
+    mixing = HybridReplay(cfg.replay_mixing.recent_ratio, cfg.replay_mixing.recent_episodes, cfg.replay_mixing.until)
+    if not cfg.reward.learned:
+        return RewardSource(replay, mixing)
+    from drq_pref.preference.preference_reward import PreferenceReward
+
+    return PreferenceReward(build_feedback(cfg, replay, agent, timer, run_dir), cfg.feedback.first_session, replay,
+                            mixing)

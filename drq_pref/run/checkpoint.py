@@ -1,0 +1,133 @@
+"""Atomic checkpoints: a run directory holds `checkpoint/` (whole) or nothing, never a half-written one.
+
+Small state goes through torch.save; large arrays (replay frames) as .npy files beside it, so loading
+them is a plain read. A write goes to `checkpoint.tmp/` and is swapped in by renames.
+
+A checkpoint is data: run directories travel between people and nodes, and sweeps resume by themselves, so
+loading never unpickles an arbitrary object. `state.pt` is read with torch's weights-only unpickler, allowed
+tensors, plain Python values and numeric numpy arrays and scalars (RNG states) and nothing else; `.npy` files
+are read without pickle.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.files import fsync_dir
+
+NAME = "checkpoint"
+
+
+def save(run_dir: Path, state: dict[str, Any], arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
+    import torch  # in here: a report reads meta.json without loading torch
+
+    final, tmp, old = run_dir / NAME, run_dir / f"{NAME}.tmp", run_dir / f"{NAME}.old"
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        tmp.mkdir(parents=True)
+        torch.save(state, tmp / "state.pt")
+        for name, array in arrays.items():
+            np.save(tmp / f"{name}.npy", np.ascontiguousarray(array))
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")  # written last: marks it complete
+        for path in tmp.iterdir():
+            with open(path, "rb") as f:
+                os.fsync(f.fileno())
+        fsync_dir(tmp)
+    except BaseException:  # a full disk, an interrupt: the half-written copy goes, the previous one stays
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if final.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        final.rename(old)
+    tmp.rename(final)
+    fsync_dir(run_dir)
+    shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def find(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint; after a crash between the two renames that is `checkpoint.old`."""
+    for name in (NAME, f"{NAME}.old"):
+        path = run_dir / name
+        if (path / "meta.json").exists():
+            return path
+    return None
+
+
+def _numpy_globals() -> list[Any]:
+    """What pickled numeric numpy arrays and scalars need: their constructors and dtypes, never object dtype."""
+    try:
+        from numpy._core import multiarray
+    except ImportError:  # numpy 1.x
+        from numpy.core import multiarray
+    kinds = ("Bool", "Int8", "Int16", "Int32", "Int64", "UInt8", "UInt16", "UInt32", "UInt64", "Float16",
+             "Float32", "Float64")
+    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, bytes,  # bytes: how b"" pickles
+            *(getattr(np.dtypes, f"{kind}DType") for kind in kinds)]
+
+
+def load_data(path: Path) -> Any:
+    """torch.load of a file this project wrote, as data only: a file holding any other object is refused in one
+    line, and nothing in it runs."""
+    import pickle
+
+    import torch
+
+    try:
+        with torch.serialization.safe_globals(_numpy_globals()):
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        import re
+
+        found = re.search(r"GLOBAL (\S+)|got <class '([^']+)'>", str(exc))
+        if found is None:
+            raise  # a damaged file, not a foreign object: load() calls it unreadable
+        what = next(g for g in found.groups() if g)
+        raise DrqPrefError(f"{path} holds {what}, which is not data (tensors, arrays, numbers, strings): refused "
+                           f"unread, nothing in it was run") from None
+
+
+def load(run_dir: Path) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, Any]]:
+    path = find(run_dir)
+    if path is None:
+        raise DrqPrefError(f"no checkpoint to resume from in {run_dir} (expected {run_dir / NAME}/meta.json)")
+    return load_at(path)
+
+
+def load_at(path: Path, arrays: bool = True) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, Any]]:
+    """The checkpoint in folder `path`: its state, its arrays (unless `arrays` is false: a replay buffer's
+    frames can run to gigabytes that an evaluation does not need) and its meta, each checked."""
+    meta = read_meta(path)
+    try:
+        state = load_data(path / "state.pt")
+        arrays = {p.stem: np.load(p, allow_pickle=False) for p in sorted(path.glob("*.npy"))} if arrays else {}
+    except DrqPrefError:
+        raise
+    except Exception as exc:
+        raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {_gist(exc)}); it may be "
+                           f"corrupted") from None
+    return state, arrays, meta
+
+
+def _gist(exc: Exception) -> str:
+    """One line of an exception whose text may run to a paragraph (torch's unpickler explains itself at length)."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    telling = [line for line in lines if not line.startswith(("Check the documentation", "Please file", "("))]
+    return (telling[-1] if len(lines) > 1 and telling else (lines[0] if lines else type(exc).__name__))[:200]
+
+
+def read_meta(path: Path) -> dict[str, Any]:
+    """A checkpoint's meta.json (frame, step, what run it is), checked: a damaged one is one line."""
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); it may be corrupted") from None
+    if not isinstance(meta, dict) or type(meta.get("frame")) is not int or meta["frame"] < 0:
+        raise DrqPrefError(f"checkpoint {path}/meta.json has no frame count (got {str(meta)[:80]}); it may be corrupted")
+    return meta

@@ -1,0 +1,239 @@
+"""Range checks on the run's settings, all in one place (Hydra checks keys and types against drq_pref/run/settings.py).
+
+`CHECKS` holds one check per key. Each runs twice: on a command-line override as typed, before Hydra composes
+(so that a wrong value is this one line rather than Hydra's report, and `compile=1` is not read as true), and on
+the composed config, where values from the task and method files and the rules between keys (`RULES`) are checked
+too. Mistakes stop a run before anything is written.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from omegaconf import ListConfig, OmegaConf
+
+from drq_pref.foundations.errors import DrqPrefError, is_number, require_int
+
+Check = Callable[[str, Any], None]
+
+
+def positive_int(key: str, value: Any) -> None:
+    require_int(key, value)
+
+
+def non_negative_int(key: str, value: Any) -> None:
+    require_int(key, value, minimum=0)
+
+
+def switch(key: str, value: Any) -> None:
+    if not isinstance(value, bool):  # a string such as 'maybe', or 1, would otherwise read as true
+        raise DrqPrefError(f"{key} must be true or false, got {value!r}")
+
+
+def positive_number(key: str, value: Any) -> None:
+    if not is_number(value) or value <= 0:
+        raise DrqPrefError(f"{key} must be a positive number, got {value!r}")
+
+
+def one_of(*names: str) -> Check:
+    def check(key: str, value: Any) -> None:
+        if value not in names:
+            raise DrqPrefError(f"unknown {key} {value!r}: choose one of {', '.join(names)}")
+    return check
+
+
+def both(*checks: Check) -> Check:
+    def check(key: str, value: Any) -> None:
+        for part in checks:
+            part(key, value)
+    return check
+
+
+def or_null(part: Check) -> Check:
+    """null (the setting's automatic choice) or what `part` accepts."""
+    def check(key: str, value: Any) -> None:
+        if value is not None:
+            part(key, value)
+    return check
+
+
+def value_check(function: Callable[[Any], Any]) -> Check:
+    """A module's own check of a name (a task, a device, a sampler): it raises its own one line."""
+    return lambda key, value: function(value)
+
+
+def _image_size(key: str, value: Any) -> None:
+    if value < 16:
+        raise DrqPrefError(f"image_size must be at least 16 for the conv encoder, got {value}")
+
+
+def _discount(key: str, value: Any) -> None:
+    if not 0 < value <= 1:
+        raise DrqPrefError(f"discount must lie in (0, 1], got {value}")
+
+
+def _seed(key: str, value: Any) -> None:
+    require_int("seed", value, minimum=-(2**63))
+
+
+def _unit_interval(key: str, value: Any) -> None:
+    if not is_number(value) or not 0.0 <= value <= 1.0:
+        raise DrqPrefError(f"{key} must be in [0, 1], got {value}")
+
+
+def _stop_accuracy(key: str, value: Any) -> None:
+    if value is not None and not (is_number(value) and 0 < value <= 1):
+        raise DrqPrefError(f"reward.stop_accuracy must be a number in (0, 1] or null, got {value!r}")
+
+
+def _alpha(key: str, value: Any) -> None:
+    if not is_number(value) or value < 0:
+        raise DrqPrefError(f"sampler.alpha must be non-negative, got {value}")
+
+
+def _pool_scale(key: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise DrqPrefError(f"sampler.pool_scale must be an integer >= 1 (candidates = pool_scale x queries), "
+                           f"got {value!r}: a session cannot ask for more queries than it has candidates")
+
+
+def _query_buffer(key: str, value: Any) -> None:
+    if not is_number(value) or value < 1:
+        raise DrqPrefError(f"sampler.query_buffer_episodes must be >= 1, got {value}")
+
+
+def _cer_delta(key: str, value: Any) -> None:
+    if value is not None and not (is_number(value) and value > 0):
+        raise DrqPrefError(f"cer.delta must be a positive number (or null for delta_numerator / |A|), got {value!r}")
+
+
+def _teacher(key: str, value: Any) -> None:
+    if value != "human":
+        from drq_pref.preference.teachers import ScriptedTeacher
+
+        ScriptedTeacher.preset(value)  # an unknown name stops here, with the valid ones
+
+
+def _port(key: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 65535:
+        raise DrqPrefError(f"teacher.human.port must be an integer in 0..65535, got {value!r}")
+
+
+def _clip_size(key: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 32:
+        raise DrqPrefError(f"teacher.human.clip_size must be an integer of at least 32 pixels, got {value!r}")
+
+
+def _criteria(key: str, value: Any) -> None:
+    if not isinstance(value, (list, tuple, ListConfig)) or not all(isinstance(c, str) for c in value):
+        raise DrqPrefError("teacher.human.criteria must be a list of sentences")
+
+
+def _names() -> dict[str, Check]:
+    """The checks that need a module's list of names (imported here, not at import time of this module)."""
+    from drq_pref.rl.agent import resolve_device
+    from drq_pref.foundations.machine import PRECISIONS
+    from drq_pref.preference.cer import CER, check_rho
+    from drq_pref.envs import resolve_task
+    from drq_pref.envs.rendering import check_render_quality
+    from drq_pref.run.guards import POLICIES
+    from drq_pref.rl.networks import parse_schedule
+    from drq_pref.rl.replay_device import STORAGE
+    from drq_pref.rl.replay_mixing import UNTIL
+    from drq_pref.preference.reward_learning import check_optimizer_step
+    from drq_pref.preference.samplers import get_sampler
+
+    return {
+        "precision": one_of(*PRECISIONS), "device": value_check(resolve_device), "task_name": value_check(resolve_task),
+        "render_quality": value_check(check_render_quality), "stddev_schedule": value_check(parse_schedule),
+        "on_divergence": one_of(*POLICIES), "cer.rho": value_check(check_rho), "cer.scope": one_of(*CER.SCOPES),
+        "cer.order": one_of(*CER.ORDERS), "replay_mixing.until": one_of(*UNTIL),
+        "reward.optimizer_step": value_check(check_optimizer_step), "sampler.name": value_check(get_sampler),
+        "teacher.human.render_quality": value_check(check_render_quality), "replay_device": one_of(*STORAGE),
+    }
+
+
+CHECKS: dict[str, Check] = {
+    **dict.fromkeys(("num_train_frames", "action_repeat", "frame_stack", "batch_size", "nstep", "replay_buffer_size",
+                     "eval_every_frames", "checkpoint_every_frames", "update_every_steps", "feature_dim", "hidden_dim",
+                     "feedback.max_feedback", "feedback.queries_per_session", "feedback.every_frames",
+                     "feedback.segment", "reward.ensemble_size", "reward.batch_size", "reward.epochs",
+                     "reward.aug_ratio", "guard.reward_patience"), positive_int),
+    **dict.fromkeys(("num_seed_frames", "num_eval_episodes", "num_expl_steps", "reward.image_shift",
+                     "feedback.first_session.updates", "guard.max_rollbacks"), non_negative_int),
+    **dict.fromkeys(("allow_software_rendering", "tf32", "channels_last", "compile", "deterministic", "tune_malloc",
+                     "resume", "use_tb", "use_wandb", "save_video", "progress_bar", "reward.learned", "cer.enabled",
+                     "reward.semi_supervised.enabled", "teacher.human.serve", "feedback.first_session.reset_critic"),
+                    switch),
+    **dict.fromkeys(("lr", "critic_target_tau", "stddev_clip", "guard.q_margin", "teacher.human.fps",
+                     "teacher.human.poll_seconds"), positive_number),
+    "image_size": both(positive_int, _image_size), "discount": both(positive_number, _discount), "seed": _seed,
+    "replay_mixing.recent_ratio": _unit_interval, "reward.stop_accuracy": _stop_accuracy, "sampler.alpha": _alpha,
+    "sampler.pool_scale": _pool_scale, "sampler.query_buffer_episodes": _query_buffer, "cer.delta": _cer_delta,
+    "teacher.name": _teacher, "teacher.human.port": _port, "teacher.human.clip_size": _clip_size,
+    "teacher.human.criteria": _criteria, "metrics_every_updates": or_null(positive_int),
+    "wandb.mode": one_of("auto", "online", "offline", "disabled"),
+}
+_LAZY = ("precision", "device", "task_name", "render_quality", "stddev_schedule", "on_divergence", "cer.rho",
+         "cer.scope", "cer.order", "replay_mixing.until", "reward.optimizer_step", "sampler.name",
+         "teacher.human.render_quality", "replay_device")
+
+
+def check(key: str, value: Any) -> None:
+    """The check of one key, if it has one."""
+    if key in CHECKS:
+        CHECKS[key](key, value)
+    elif key in _LAZY:
+        _names()[key](key, value)
+
+
+def _time_crop(cfg: Any) -> None:
+    rw, segment = cfg.reward, cfg.feedback.segment
+    if not 0 <= rw.time_crop <= rw.time_shift or rw.time_crop >= segment:
+        raise DrqPrefError(f"need 0 <= reward.time_crop <= reward.time_shift and time_crop < segment, "
+                           f"got crop {rw.time_crop}, shift {rw.time_shift}, segment {segment}")
+
+
+def _semi_supervised(cfg: Any) -> None:
+    ss = cfg.reward.semi_supervised
+    whole = lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1  # noqa: E731
+    if ss.enabled and (not whole(ss.ratio) or not whole(ss.batch_ratio) or not 0.5 <= ss.threshold <= 1
+                       or ss.weight < 0):
+        raise DrqPrefError(f"reward.semi_supervised needs ratio >= 1, batch_ratio >= 1, threshold in [0.5, 1], "
+                           f"weight >= 0; got ratio {ss.ratio}, batch_ratio {ss.batch_ratio}, threshold "
+                           f"{ss.threshold}, weight {ss.weight}")
+
+
+def _disagreement(cfg: Any) -> None:
+    if cfg.sampler.name == "disagreement" and cfg.reward.ensemble_size < 2:
+        raise DrqPrefError(f"sampler.name=disagreement needs reward.ensemble_size >= 2 (members to disagree), got "
+                           f"{cfg.reward.ensemble_size}")
+
+
+RULES: tuple[Callable[[Any], None], ...] = (_time_crop, _semi_supervised, _disagreement)
+
+
+def validate(cfg: Any) -> None:
+    """Every key's check on the composed config (for drqv2 too: a misspelt sampler or teacher is an error, not
+    silently unused), then the rules between keys."""
+    for key in (*CHECKS, *_LAZY):
+        check(key, OmegaConf.select(cfg, key))
+    for rule in RULES:
+        rule(cfg)
+
+
+def check_overrides(overrides: list[str]) -> None:
+    """The checks of the keys a command line sets, on the values as typed."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except HydraException as exc:
+        raise DrqPrefError(f"bad override: {str(exc).strip().splitlines()[0]}") from None
+    for override in parsed:
+        if override.is_sweep_override() or override.is_delete() or override.package:
+            continue
+        value = override.value()
+        if isinstance(value, str) and "${" in value:
+            continue  # an interpolation: its resolved value is checked once composed
+        check(override.key_or_group, value)

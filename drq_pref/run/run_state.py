@@ -1,0 +1,258 @@
+"""A run's life on disk: its directory, a checkpoint of every registered part, and resuming from it.
+
+Parts register under a name (the agent, the replay buffer, the reward source, the random generators, the loop's
+counters); a checkpoint holds each part's `state_dict()` under its name, and a resume loads each back. A new part
+registers itself here instead of being written into the trainer's save and restore.
+"""
+from __future__ import annotations
+
+import json
+import platform
+import random
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+import numpy as np
+import torch
+
+from drq_pref.run import checkpoint
+from drq_pref.foundations.errors import DrqPrefError
+
+Loaded = tuple[dict[str, Any], dict[str, np.ndarray], dict[str, Any]]
+
+
+class Part(Protocol):
+    def state_dict(self) -> Any: ...
+    def load_state_dict(self, state: Any) -> Any: ...
+
+
+REQUIRED = object()  # a part's state that every checkpoint holds
+
+
+@dataclass
+class Entry:
+    part: Part
+    default: Any
+    arrays: bool
+    was: str | None
+
+
+class StatePart:
+    """A part made of two functions, for state that is not one object's (the loop's counters)."""
+
+    def __init__(self, get: Callable[[], Any], put: Callable[[Any], None]):
+        self.state_dict, self.load_state_dict = get, put
+
+
+class RandomState:
+    """Every random generator a step draws from: Python's, NumPy's and torch's global ones, the envs', and the
+    generator of the one GPU the run trains on (not every visible GPU's: a checkpoint written on a 4-GPU node
+    resumes on a 1-GPU one)."""
+
+    def __init__(self, device: torch.device | None = None, **envs: Any):
+        self.device = device if device is not None and device.type == "cuda" else None
+        self.envs = envs
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+                "device": torch.cuda.get_rng_state(self.device) if self.device is not None else None,
+                **{name: env.get_rng_state() for name, env in self.envs.items()}}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        random.setstate(state["python"])
+        np.random.set_state(state["numpy"])
+        torch.set_rng_state(state["torch"])
+        device_rng = state.get("device")
+        if device_rng is None and state.get("cuda"):  # written before: every visible GPU's, the run's first
+            device_rng = state["cuda"][0]
+        if device_rng is not None and self.device is not None:
+            torch.cuda.set_rng_state(device_rng, self.device)
+        for name, env in self.envs.items():
+            env.set_rng_state(state[name])
+
+    @staticmethod
+    def seed(seed: int) -> None:
+        random.seed(seed)
+        np.random.seed(seed)
+        torch.manual_seed(seed)
+
+
+def prepare_run_dir(run_dir: Path, resume: bool) -> None:
+    """Refuse to write into someone else's run; refuse to resume what has no checkpoint."""
+    holds_run = run_dir.exists() and any(
+        (run_dir / name).exists()
+        for name in ("train.csv", "eval.csv", "checkpoint", "checkpoint.old", "run_info.json", "labels")
+    )
+    if resume:
+        if checkpoint.find(run_dir) is None:
+            raise DrqPrefError(f"resume=true but {run_dir} holds no checkpoint to resume from")
+    elif holds_run and checkpoint.find(run_dir) is None:
+        raise DrqPrefError(f"{run_dir} holds a run that stopped before its first checkpoint: delete it (nothing in "
+                           f"it can be resumed) or choose another run_dir")
+    elif holds_run:
+        raise DrqPrefError(f"{run_dir} already holds a run: pass resume=true to continue it, or choose another run_dir")
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".write_test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise DrqPrefError(f"cannot write to run_dir {run_dir}: {exc.strerror or exc}") from None
+
+
+class RunLock:
+    """One trainer per run directory: an exclusive lock on `run.lock`, held for the run's life, so that two
+    trainers (`resume=true` twice, a requeued sweep job beside a live one) can never interleave their rows or
+    checkpoints. The file names the holder; the kernel drops the lock when its process ends, however it ends."""
+
+    NAME = "run.lock"
+
+    def __init__(self, run_dir: Path):
+        import fcntl
+        import os
+        import socket
+        import time
+
+        self.file = open(run_dir / self.NAME, "a+")
+        try:
+            fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.file.seek(0)
+            holder = self.file.read().strip() or "another process"
+            self.file.close()
+            raise DrqPrefError(f"{run_dir} is in use by {holder}: one trainer per run directory (wait for it to end, "
+                               f"or choose another run_dir)") from None
+        self.file.seek(0)
+        self.file.truncate()
+        self.file.write(f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        self.file.flush()
+
+    def release(self) -> None:
+        if not self.file.closed:
+            self.file.close()  # closing the descriptor releases the lock
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for pkg in ("drq_pref", "torch", "numpy", "mujoco", "dm-control", "metaworld", "hydra-core"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "not installed"
+    try:
+        repo = Path(__file__).resolve().parents[1]
+        out["git_commit"] = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True,
+                                           text=True, timeout=5).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        out["git_commit"] = "unknown"
+    return out
+
+
+def read_config(run_dir: Path) -> dict[str, Any]:
+    """The resolved config a run recorded in its run_info.json, checked: a tool reading a run (drq-pref-eval, the
+    diagnosis scripts) refuses in one line what is not one."""
+    path = run_dir / "run_info.json"
+    if not path.is_file():
+        raise DrqPrefError(f"{run_dir} is not a run directory (no run_info.json)")
+    try:
+        config = json.loads(path.read_text())["config"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise DrqPrefError(f"{path} does not hold a run's config ({type(exc).__name__}: {exc})") from None
+    if not isinstance(config, dict):
+        raise DrqPrefError(f"{path} does not hold a run's config (its config is a {type(config).__name__})")
+    return config
+
+
+class RunState:
+    """The run directory and its checkpoints. `identity` (task, method, buffer size) must match on resume."""
+
+    def __init__(self, run_dir: Path, resume: bool, identity: dict[str, Any], num_train_frames: int):
+        self.run_dir, self.identity = run_dir, identity
+        self.parts: dict[str, Entry] = {}
+        self.last_frame = 0  # the frame of the newest checkpoint this process wrote or loaded
+        # loaded before anything is created, so that a damaged checkpoint fails cleanly
+        self.pending: Loaded | None = checkpoint.load(run_dir) if resume and checkpoint.find(run_dir) else None
+        if self.pending is not None:
+            meta = self.pending[2]
+            self._check_fits(meta)
+            if meta["frame"] >= num_train_frames:
+                raise DrqPrefError(f"{run_dir} already reached num_train_frames={num_train_frames} (frame "
+                                   f"{meta['frame']}): nothing to resume; raise num_train_frames to train on")
+
+    def prepare(self, resume: bool) -> None:
+        prepare_run_dir(self.run_dir, resume)
+        self.lock = RunLock(self.run_dir)
+
+    def release(self) -> None:
+        lock = getattr(self, "lock", None)
+        if lock is not None:
+            lock.release()
+
+    def register(self, name: str, part: Part, *, default: Any = REQUIRED, arrays: bool = False,
+                 was: str | None = None) -> None:
+        """`default`: the state to load from a checkpoint written before the part existed; `arrays`: the part's
+        state_dict is (state, large arrays), which go beside the state as .npy files; `was`: the part's name in
+        older checkpoints."""
+        self.parts[name] = Entry(part, default, arrays, was)
+
+    def save(self, frame: int, meta: dict[str, Any]) -> None:
+        state, arrays = {}, {}
+        for name, entry in self.parts.items():
+            if entry.arrays:
+                state[name], part_arrays = entry.part.state_dict()
+                arrays.update({f"{name}_{k}": v for k, v in part_arrays.items()})
+            else:
+                state[name] = entry.part.state_dict()
+        checkpoint.save(self.run_dir, state, arrays, {"frame": frame, **meta, **self.identity})
+        self.last_frame = frame
+
+    def restore(self, loaded: Loaded | None = None) -> dict[str, Any]:
+        """Loads every part from `loaded` (default: the checkpoint found at start); returns its meta."""
+        state, arrays, meta = loaded if loaded is not None else self.pending
+        try:
+            for name, entry in self.parts.items():
+                key = entry.was if name not in state and entry.was in state else name
+                value = state[key] if entry.default is REQUIRED or key in state else entry.default
+                if entry.arrays:
+                    entry.part.load_state_dict(value, {k.removeprefix(f"{name}_"): v for k, v in arrays.items()
+                                                       if k.startswith(f"{name}_")})
+                else:
+                    entry.part.load_state_dict(value)
+        except (KeyError, RuntimeError, ValueError) as exc:
+            raise DrqPrefError(f"checkpoint in {self.run_dir} does not fit this run ({type(exc).__name__}: {exc})") from None
+        self.last_frame = meta["frame"]
+        return meta
+
+    def rollback(self) -> dict[str, Any]:
+        return self.restore(checkpoint.load(self.run_dir))
+
+    def newest_frame(self) -> int | None:
+        found = checkpoint.find(self.run_dir)
+        return json.loads((found / "meta.json").read_text())["frame"] if found is not None else None
+
+    def write_info(self, info: dict[str, Any]) -> None:
+        """run_info.json: the resolved config, versions and machine; `resumes` counts the restarts."""
+        import os
+
+        path = self.run_dir / "run_info.json"
+        try:
+            resumes = json.loads(path.read_text()).get("resumes", 0) + 1 if path.exists() else 0
+        except (ValueError, AttributeError):  # emptied by a crash of an older version, which wrote it in place
+            resumes = 1
+        tmp = path.with_name(path.name + ".tmp")  # beside and renamed over: never half a file
+        with open(tmp, "w") as f:
+            f.write(json.dumps({**info, "versions": versions(), "resumes": resumes}, indent=2) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+
+    def _check_fits(self, meta: dict[str, Any]) -> None:
+        for key, value in self.identity.items():
+            if key == "method" and meta.get(key) != value:
+                raise DrqPrefError(f"checkpoint is of method {meta.get(key)!r}, not {value!r}")
+            if meta.get(key) != value:
+                raise DrqPrefError(f"checkpoint has {key}={meta.get(key)!r} but the config says {value!r}")

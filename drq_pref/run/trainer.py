@@ -1,0 +1,397 @@
+"""The one training loop: act, step, store, update, evaluate, checkpoint (DrQ-v2's order of a step)."""
+from __future__ import annotations
+
+import socket
+import sys
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from drq_pref.rl.agent import resolve_device
+from drq_pref.run.allocator import keep_freed_memory
+from drq_pref.run.cost_estimate import RunEstimate
+from drq_pref.run.build import build_agent, build_env, build_replay, build_reward_source, check_reward_source
+from drq_pref.run.config import validate
+from drq_pref.envs import TimeStep
+from drq_pref.envs.rendering import check_renderer_fits, gl_strings
+from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.rl.evaluation import evaluate_policy
+from drq_pref.run.guards import DivergenceGuard, DivergenceLog, Diverged
+from drq_pref.foundations.machine import cpu_name, set_tf32
+from drq_pref.run.machine_info import machine_info
+from drq_pref.foundations.preemption import EvaluationStopped, LabellingStopped, RunStopped, StopRequests
+from drq_pref.foundations.files import CSVLog
+from drq_pref.run.logs import EVAL_FIELDS, TRAIN_FIELDS, EpisodeStats, Scalars, TensorBoard, WandB
+from drq_pref.run.progress import Progress, opening_line
+from drq_pref.run.run_state import RandomState, RunState, StatePart
+from drq_pref.foundations.timing import TIMING_FIELDS, PhaseTimer
+from drq_pref.rl.update_metrics import PendingMetrics
+
+def use_deterministic_algorithms() -> None:
+    """`deterministic=true`: the same seed gives the same run, bit for bit (on one machine, one thread count)."""
+    import os
+
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # cuBLAS needs it before its first call
+    torch.use_deterministic_algorithms(True)
+    torch.backends.cudnn.benchmark = False
+
+
+class Trainer:
+    def __init__(self, cfg: DictConfig):
+        validate(cfg)
+        self.cfg = cfg
+        self.run_dir = Path(cfg.run_dir)
+        self.run_state = RunState(self.run_dir, cfg.resume, {"task_name": cfg.task_name, "replay_buffer_size":
+                                  cfg.replay_buffer_size, "method": cfg.method.name}, cfg.num_train_frames)
+        self.train_env, self.eval_env = build_env(cfg), build_env(cfg)
+        check_reward_source(cfg, self.train_env.episode_length)
+        self.run_state.prepare(cfg.resume)
+        if cfg.num_threads:
+            torch.set_num_threads(int(cfg.num_threads))
+        if cfg.deterministic:
+            use_deterministic_algorithms()
+        self.malloc_tuned = keep_freed_memory() if cfg.tune_malloc else False
+        self.device = resolve_device(cfg.device)
+        check_renderer_fits(self.device, cfg.allow_software_rendering)
+        # cuDNN picks the fastest convolution for the batch's shape once; the pick may differ between runs
+        torch.backends.cudnn.benchmark = self.device.type == "cuda" and not cfg.deterministic
+        self.tf32 = set_tf32(cfg.tf32)
+        RandomState.seed(cfg.seed)
+        self.replay = build_replay(cfg, self.train_env, self.device)
+        self.agent = build_agent(cfg, self.train_env, self.device)
+        self.timer = PhaseTimer(torch.cuda.synchronize if self.device.type == "cuda" else None)
+        self.pending = PendingMetrics(cfg.metrics_every_updates or (32 if self.device.type == "cuda" else 1))
+        self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.run_dir)
+        self.divergences = DivergenceLog(self.run_dir)
+        self.guard = DivergenceGuard(cfg.guard.q_margin * self.source.reward_bound(self.train_env) / (1 - cfg.discount),
+                                     cfg.guard.min_reward_acc, cfg.guard.reward_patience,
+                                     self._train_on if cfg.on_divergence == "train_on" else None)
+        self.rollbacks = 0
+        self.recent_returns: deque[float] = deque(maxlen=10)  # true returns, for the teacher's margin
+        self.last_episode_length = 0
+        self.step = self.episode = self.updates = 0
+        self.elapsed_before = 0.0  # wall time of earlier sessions of this run
+        self.episode_start_rng: Any = None  # the train env's RNG as the episode under way began
+        self._open_episode: dict[str, Any] | None = None  # an unfinished episode a checkpoint holds
+        # the eval env's stream as the latest evaluation began: drq-pref-eval plays that evaluation again
+        self.eval_start: dict[str, Any] | None = None
+        for name, part, options in (
+                ("agent", self.agent, {}), ("replay", self.replay, {"arrays": True}),
+                ("rng", RandomState(self.device, train_env=self.train_env, eval_env=self.eval_env), {}),
+                ("counters", StatePart(self._counters, self._load_counters), {}),
+                ("open_episode", StatePart(self._episode_under_way, self._load_episode_under_way), {"default": None}),
+                ("guard", self.guard, {"default": {}}), ("reward_source", self.source, {"was": "feedback"}),
+                ("eval_start", StatePart(lambda: self.eval_start, self._load_eval_start), {"default": None})):
+            self.run_state.register(name, part, **options)
+        if self.run_state.pending is not None:
+            self.run_state.restore()
+        self.train_log = CSVLog(self.run_dir / "train.csv", TRAIN_FIELDS)
+        self.eval_log = CSVLog(self.run_dir / "eval.csv", EVAL_FIELDS)
+        self.timing_log = CSVLog(self.run_dir / "timing.csv", TIMING_FIELDS)
+        self.logs = [self.train_log, self.eval_log, self.timing_log, *self.source.open_logs(self.run_dir)]
+        if self.run_state.pending is not None:
+            self._truncate_logs()
+        resolved = OmegaConf.to_container(cfg, resolve=True)
+        self.scalars = Scalars(TensorBoard(self.run_dir / "tb") if cfg.use_tb else None, WandB(
+            self.run_dir, resolved, cfg.wandb.project, cfg.wandb.entity, cfg.wandb.mode,
+            f"{cfg.task_name}/{cfg.method.name}/seed_{cfg.seed}") if cfg.use_wandb else None)
+        people = self.source.waits_for_people
+        self.progress = Progress(cfg.num_train_frames, self.frame, cfg.num_seed_frames,
+                                 "people" if people else "teacher", enabled=cfg.progress_bar)
+        self.timer.listener = self.progress
+        self.estimate = RunEstimate(cfg, self.device, self.run_dir, self.train_env.episode_length, people)
+        self.run_state.write_info({
+            "config": resolved,
+            "device": str(self.device),
+            "device_name": torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else cpu_name(),
+            "precision": self.agent.precision, **self.tf32, **machine_info(self.device), "host": socket.gethostname(),
+            "torch_threads": torch.get_num_threads(),
+            "replay_on_device": self.replay.mirror is not None, "malloc_tuned": self.malloc_tuned, "parameters": self.agent.param_counts()})
+
+    def _truncate_logs(self) -> None:
+        """Drop the rows a resumed (or rolled back) run will write again."""
+        self.train_log.truncate_after(self.frame)
+        self.timing_log.truncate_after(self.frame)
+        self.eval_log.truncate_after(self.frame - 1)  # the eval at this frame, if due, runs again
+        self.source.truncate_logs(self.frame)
+
+    # ------------------------------------------------------------------ guarded training
+    def _train_on(self, event: Diverged) -> None:
+        self.divergences.write(event, self.step, "train_on")
+
+    def _on_divergence(self, event: Diverged) -> TimeStep:
+        """Log it; then roll back to the last checkpoint with fresh random draws, or stop."""
+        newest = self.run_state.newest_frame()
+        rollback = (self.cfg.on_divergence == "rollback" and newest is not None
+                    and self.rollbacks < self.cfg.guard.max_rollbacks)
+        self.divergences.write(event, self.step, "rollback" if rollback else "stop")
+        if not rollback:
+            self.close()
+            kept = (f"the last checkpoint (frame {newest}) is kept" if newest is not None
+                    else "no checkpoint had been written")
+            why = "" if self.cfg.on_divergence == "stop" else f" after {self.rollbacks} rollbacks"
+            raise DrqPrefError(f"{event}; stopped{why} (on_divergence={self.cfg.on_divergence}); {kept}")
+        rollbacks = self.rollbacks + 1  # counted across the checkpoints it goes back to
+        elapsed, phases = self.total_time(), self.timer.state_dict()  # time spent stays spent
+        self.run_state.rollback()
+        self.rollbacks = rollbacks
+        self.elapsed_before, self._start = elapsed, time.time()
+        self.timer.load_state_dict(phases)
+        self._truncate_logs()
+        RandomState.seed(self.cfg.seed + 7919 * self.rollbacks)  # the same draws would diverge the same way
+        self.replay.rng = np.random.default_rng(self.cfg.seed + 7919 * self.rollbacks)
+        return self._continue_or_begin_episode()
+
+    # ------------------------------------------------------------------ bookkeeping
+    @property
+    def frame(self) -> int:
+        return self.step * self.cfg.action_repeat
+
+    @property
+    def last_checkpoint_frame(self) -> int:
+        return self.run_state.last_frame
+
+    def write_timing(self) -> None:
+        self.timing_log.write({"frame": self.frame, "step": self.step, "updates": self.updates,
+                               "total_time": self.total_time(), **self.timer.row()})
+
+    def total_time(self) -> float:
+        return self.elapsed_before + time.time() - self._start
+
+    # ------------------------------------------------------------------ checkpoints
+    def save_checkpoint(self) -> None:
+        self.read_metrics()  # a checkpoint holds what every update so far measured
+        with self.timer.phase("checkpoint"):
+            for log in (*self.logs, self.divergences):  # the rows it counts reach the disk first
+                log.sync()
+            self.run_state.save(self.frame, {"step": self.step, "episode": self.episode})
+
+    def _counters(self) -> dict[str, Any]:
+        return {"step": self.step, "episode": self.episode, "updates": self.updates, "total_time": self.total_time(),
+                "recent_returns": list(self.recent_returns), "last_episode_length": self.last_episode_length,
+                "rollbacks": self.rollbacks, "phase_seconds": self.timer.state_dict()}
+
+    def _load_counters(self, counters: dict[str, Any]) -> None:
+        for name in ("step", "episode", "updates", "last_episode_length", "rollbacks"):
+            if name in counters and (type(counters[name]) is not int or counters[name] < 0):
+                raise ValueError(f"counter {name} is {counters[name]!r}, not a count")
+        if not isinstance(counters.get("total_time"), (int, float)):
+            raise ValueError(f"counter total_time is {counters.get('total_time')!r}, not seconds")
+        self.step, self.episode = counters["step"], counters["episode"]
+        self.updates = counters.get("updates", 0)
+        self.elapsed_before = counters["total_time"]
+        self.recent_returns.clear()  # a rollback drops the returns of the timeline it abandons
+        self.recent_returns.extend(counters.get("recent_returns", []))
+        self.rollbacks = counters.get("rollbacks", self.rollbacks)
+        self.last_episode_length = counters.get("last_episode_length", 0)
+        self.timer.load_state_dict(counters.get("phase_seconds", {}))
+
+    def _episode_under_way(self) -> dict[str, Any] | None:
+        return ({"start_rng": self.episode_start_rng, "stats": self.stats.state_dict()}
+                if self.replay.episode_open else None)
+
+    def _load_episode_under_way(self, state: dict[str, Any] | None) -> None:
+        self._open_episode = state
+
+    def _load_eval_start(self, state: dict[str, Any] | None) -> None:
+        self.eval_start = state
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, stoppable: bool = False) -> dict[str, Any]:
+        """`stoppable`: a stop signal abandons it between episodes (EvaluationStopped), to be played again whole."""
+        with self.timer.phase("eval"):
+            return self._evaluate(stoppable)
+
+    def _eval_episode(self, k: int, episodes: int, stoppable: bool) -> None:
+        self.timer.detail(f"episode {k + 1} of {episodes}")
+        if stoppable and self.stop_requested():
+            raise EvaluationStopped
+
+    def stop_requested(self) -> bool:
+        return False  # outside train(): nothing listens for stops
+
+    def _evaluate(self, stoppable: bool) -> dict[str, Any]:
+        video = self.run_dir / "videos" / f"eval_{self.frame}.mp4" if self.cfg.save_video else None
+        episodes = self.cfg.num_eval_episodes
+        self.eval_start = {"frame": self.frame, "step": self.step, "rng": self.eval_env.get_rng_state()}
+        try:
+            means = evaluate_policy(self.agent, self.eval_env, episodes, self.step, self.source, video,
+                                    lambda k: self._eval_episode(k, episodes, stoppable))
+        except EvaluationStopped:
+            self.eval_env.set_rng_state(self.eval_start["rng"])  # as it stood: the resumed run plays the same
+            raise
+        row = {"frame": self.frame, "step": self.step, "episode": self.episode, **means,
+               "total_time": self.total_time()}
+        self.eval_log.write(row)
+        self.scalars.write("eval", row, self.frame)
+        if video is not None and video.exists():
+            self.scalars.video("eval/video", video, self.frame)
+        self.progress.evaluated(row["episode_return"])
+        return row
+
+    # ------------------------------------------------------------------ training
+    def updates_due(self) -> int:
+        """Agent updates this step: one every `update_every_steps` after the seed frames, × the source's ratio."""
+        if self.frame < self.cfg.num_seed_frames or self.step % self.cfg.update_every_steps:
+            return 0
+        return self.source.replay_ratio()
+
+    def run_updates(self, count: int) -> None:
+        with self.timer.phase("update"):
+            for _ in range(count):
+                metrics = self.agent.update_on_device(self.source.sample_batch(self.cfg.batch_size, self.frame),
+                                                      self.step)
+                self.updates += 1
+                if self.pending.add(metrics, self.frame):
+                    self.read_metrics()
+
+    def read_metrics(self) -> None:
+        """What the pending updates measured, each seen by the guard, the reward source and the episode's
+        means in the order they ran."""
+        for frame, metrics in self.pending.read():
+            self.guard.check_update(metrics, frame)
+            self.source.after_update(metrics)
+            self.stats.add_metrics(metrics)
+
+    def mean_recent_return(self) -> float:
+        return float(np.mean(self.recent_returns)) if self.recent_returns else 0.0
+
+    def log_scalars(self, group: str, row: dict[str, Any]) -> None:
+        self.scalars.write(group, row, self.frame)
+
+    def _begin_episode(self) -> TimeStep:
+        with self.timer.phase("env"):
+            self.episode_start_rng = self.train_env.get_rng_state()
+            time_step = self.train_env.reset()
+            self.replay.add(time_step)
+        self.stats = EpisodeStats()
+        return time_step
+
+    def _continue_or_begin_episode(self) -> TimeStep:
+        """After a resume: carry on with the episode the checkpoint was written in, exactly where it stood."""
+        open_episode, self._open_episode = self._open_episode, None
+        if open_episode is None:
+            return self._begin_episode()
+        replay = self.replay
+        start, last = replay.episode_starts[-1], replay.total - 1
+        if start < replay.oldest:  # a buffer smaller than an episode: its actions are gone, start afresh
+            print(f"drq-pref-train: warning: the episode under way at frame {self.frame} is no longer held in the "
+                  f"replay buffer; a new one begins (this resume is not exact)", file=sys.stderr, flush=True)
+            return self._begin_episode()
+        with self.timer.phase("env"):
+            (actions,) = replay.window(start, last - start, "action")
+            self.episode_start_rng = open_episode["start_rng"]
+            time_step = self.train_env.replay_episode(self.episode_start_rng, actions,
+                                                      replay.observations(np.array(last)))
+        self.stats = EpisodeStats()
+        self.stats.load_state_dict(open_episode["stats"])
+        return time_step
+
+    def _end_episode(self, time_step: TimeStep) -> None:
+        self.read_metrics()
+        self.episode += 1
+        stats = self.stats
+        self.recent_returns.append(stats.episode_return)
+        self.last_episode_length = stats.length
+        self.source.end_episode()
+        seconds = time.time() - stats.start
+        row = {"frame": self.frame, "step": self.step, "episode": self.episode,
+               "episode_return": stats.episode_return, "episode_length": stats.length, "success": time_step.success,
+               "fps": stats.length * self.cfg.action_repeat / max(seconds, 1e-9), "total_time": self.total_time(),
+               "buffer_size": len(self.replay), **stats.mean_metrics()}
+        self.train_log.write(row)
+        self.scalars.write("train", row, self.frame)
+        if self.frame < self.cfg.num_train_frames:  # the run's last row comes after its final eval and checkpoint
+            self.write_timing()
+            self.refine_estimate()
+        if self.frame - self.last_checkpoint_frame >= self.cfg.checkpoint_every_frames:
+            self.save_checkpoint()
+
+    # ------------------------------------------------------------------ what a person watching sees
+    def opening_line(self) -> str:
+        estimate = self.estimate.opening(self.frame)
+        if estimate is not None:
+            self.progress.estimate(estimate[1])
+        where = torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else cpu_name()
+        return opening_line(self.cfg, self.run_dir, self.device, where, self.agent.precision,
+                            gl_strings().get("renderer", "unknown"), estimate, self.frame)
+
+    def refine_estimate(self) -> None:
+        left = self.estimate.refined(self.frame, self.updates) if self.cfg.progress_bar else None
+        if left is not None:
+            self.progress.estimate(left)
+
+    def train(self) -> dict[str, Any]:
+        """Steps until the budget is spent or a stop signal arrives; a divergence stops or rolls back."""
+        cfg = self.cfg
+        self._start = time.time()
+        if cfg.progress_bar:
+            print(self.opening_line(), file=sys.stderr, flush=True)
+        bar = self.progress
+        self.last_eval: dict[str, Any] = {}
+        time_step = self._continue_or_begin_episode()
+        with StopRequests() as stop:
+            self.stop_requested = lambda: stop.signum is not None
+            self.source.start(self.stop_requested)
+            while True:
+                try:
+                    if self.frame < cfg.num_train_frames and stop.signum is None:
+                        time_step = self._train_step(time_step)
+                    else:  # the updates not yet read are checked here, inside the guard, not in the last checkpoint
+                        self.read_metrics()
+                        break
+                except Diverged as event:
+                    time_step = self._on_divergence(event)
+                except LabellingStopped:
+                    break  # the checkpoint written as the session began is where a resume picks it up
+                except EvaluationStopped:
+                    self.save_checkpoint()  # with what this step did before its evaluation (a feedback session)
+                    break
+                bar.advance(self.frame)
+            if self.frame >= cfg.num_train_frames:
+                stop.signum = None  # a stop after the last step: the run finishes (its final eval and checkpoint)
+            if stop.signum is None and cfg.num_eval_episodes:
+                self.last_eval = self.evaluate()
+            if self.frame != self.last_checkpoint_frame:
+                self.save_checkpoint()
+            self.write_timing()
+            bar.close()
+            self.close()
+        if stop.signum is not None:
+            raise RunStopped(stop.signum, self.frame)
+        return self.last_eval
+
+    def _train_step(self, time_step: TimeStep) -> TimeStep:
+        """DrQ-v2's step order: (feedback session), evaluate, act, update, step the env, store."""
+        cfg = self.cfg
+        updated = self.source.before_step(self)
+        if self.step % (cfg.eval_every_frames // cfg.action_repeat or 1) == 0 and cfg.num_eval_episodes:
+            # not after a first session's burst of updates: a resume could not tell they stood in for this step's
+            self.last_eval = self.evaluate(stoppable=not updated)
+        with self.timer.phase("act"):
+            action = self.agent.act(time_step.observation, self.step, eval_mode=False)
+        if not updated:
+            self.run_updates(self.updates_due())
+        with self.timer.phase("env"):
+            time_step = self.train_env.step(action)
+            self.replay.add(time_step)
+        self.stats.add_step(time_step.reward)
+        self.step += 1
+        if time_step.last():
+            self._end_episode(time_step)
+            time_step = self._begin_episode()
+        return time_step
+
+    def close(self) -> None:
+        self.divergences.close()
+        self.timing_log.close()
+        self.train_log.close()
+        self.eval_log.close()
+        self.scalars.close()
+        self.source.close()
+        self.run_state.release()
