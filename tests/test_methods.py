@@ -20,8 +20,8 @@ TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "nu
     ("pebble", []),
     ("surf", ["reward.semi_supervised.ratio=1", "reward.time_shift=1", "reward.time_crop=1"]),
     ("qpa", ["reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1"]),
-    ("policer", ["reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1", "cer.beta0=-1000"]),
-    # the speed and regularisation switches on: a compiled agent through PLS, a forced reset and checkpoints
+    # PoLiCER with the speed and regularisation switches on: a compiled agent through PLS, a forced reset and
+    # checkpoints (its eager path runs end to end in test_progress's watched run and in test_resume)
     ("policer", ["reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1", "cer.beta0=-1000",
                  "compile=true", "reward.image_shift=2"]),
 ])

@@ -87,8 +87,8 @@ def test_the_resumed_episode_is_the_interrupted_one(tmp_path):
     env, replay = trainer.train_env, trainer.replay
     resumed = Trainer(config(run_dir, "num_train_frames=800", "num_eval_episodes=0", "resume=true",
                                method="drqv2"))
-    time_step = resumed._continue_or_begin_episode()
-    assert not time_step.first() and resumed.stats.length == 50
+    time_step = resumed.open_episode.carry_on_or_begin(resumed.frame)
+    assert not time_step.first() and resumed.open_episode.stats.length == 50
     assert np.array_equal(time_step.observation, replay.observations(np.array(replay.total - 1)))
     action = np.full(env.action_spec().shape, 0.3, np.float32)
     assert np.array_equal(resumed.train_env.step(action).observation, env.step(action).observation)
@@ -192,10 +192,19 @@ class StopInEval(Trainer):
 
     stop_frame = -1
 
-    def _eval_episode(self, k, episodes, stoppable):
-        if self.frame == self.stop_frame and k == 1:
-            os.kill(os.getpid(), signal.SIGTERM)
-        super()._eval_episode(k, episodes, stoppable)
+    def evaluate(self, stoppable=False):
+        detail = self.timer.detail
+
+        def on_detail(text):  # said as each episode begins, just before the evaluation asks whether to stop
+            if self.frame == self.stop_frame and text.startswith("episode 2 "):
+                os.kill(os.getpid(), signal.SIGTERM)
+            detail(text)
+
+        self.timer.detail = on_detail
+        try:
+            return super().evaluate(stoppable)
+        finally:
+            self.timer.detail = detail
 
 
 def test_a_stop_during_an_evaluation_abandons_it_and_the_resume_plays_it_whole(tmp_path):

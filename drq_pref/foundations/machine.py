@@ -34,6 +34,25 @@ def cpu_name() -> str:
     return _cpuinfo("model name") or platform.processor() or platform.machine()
 
 
+def device_name(device: Any) -> str:
+    """The GPU's name, or the CPU model: what a person reads as 'where it ran'."""
+    import torch
+
+    device = torch.device(device)
+    return torch.cuda.get_device_name(device) if device.type == "cuda" else cpu_name()
+
+
+def use_deterministic_algorithms() -> None:
+    """`deterministic=true`: the same seed gives the same run, bit for bit (on one machine, one thread count)."""
+    import os
+
+    import torch
+
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # cuBLAS needs it before its first call
+    torch.use_deterministic_algorithms(True)
+    torch.backends.cudnn.benchmark = False
+
+
 def cpu_flags() -> list[str]:
     return (_cpuinfo("flags") or "").split()
 

@@ -2,9 +2,9 @@
 adds (how far a learned return lies above the true one).
 
 Seeding: the evaluation env is made with the run's seed and never reseeded, so each evaluation's episodes
-start from the next initial states of one stream (DrQ-v2's way). The trainer keeps that stream's state as each
-evaluation begins (`EvalStart`), so `drq-pref-eval` can play the very episodes of the trainer's evaluation at a
-checkpoint's frame.
+start from the next initial states of one stream (DrQ-v2's way). `Evaluations` keeps that stream's state as each
+evaluation begins, so `drq-pref-eval` can play the very episodes of the trainer's evaluation at a checkpoint's
+frame, and a stop can abandon one between episodes with the stream put back, to be played again whole.
 """
 from __future__ import annotations
 
@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
+
+from drq_pref.foundations.preemption import EvaluationStopped
 
 
 def mean_or_none(values: list[float]) -> float | None:
@@ -83,3 +85,34 @@ def evaluate_policy(agent: Any, env: Any, episodes: int, step: int, source: Any,
     return {"episode_return": mean_or_none(returns), "success": mean_or_none(successes),
             "episode_length": mean_or_none(lengths), "critic_q": mean_or_none(critic_q),
             "reward_overestimation": mean_or_none(overestimation)}
+
+
+class Evaluations:
+    """A run's periodic evaluations of `episodes` episodes; `start` (frame, step, the eval env's RNG state as the
+    latest began) is checkpointed."""
+
+    def __init__(self, agent: Any, env: Any, source: Any, episodes: int):
+        self.agent, self.env, self.source, self.episodes = agent, env, source, episodes
+        self.start: dict[str, Any] | None = None
+
+    def run(self, frame: int, step: int, video_path: Path | None, detail: Callable[[str], None],
+            should_stop: Callable[[], bool] | None = None) -> dict[str, float | None]:
+        """eval.csv's means; with `should_stop`, a stop between episodes raises EvaluationStopped."""
+        self.start = {"frame": frame, "step": step, "rng": self.env.get_rng_state()}
+
+        def on_episode(k: int) -> None:
+            detail(f"episode {k + 1} of {self.episodes}")
+            if should_stop is not None and should_stop():
+                raise EvaluationStopped
+
+        try:
+            return evaluate_policy(self.agent, self.env, self.episodes, step, self.source, video_path, on_episode)
+        except EvaluationStopped:
+            self.env.set_rng_state(self.start["rng"])  # as it stood: the resumed run plays the same episodes
+            raise
+
+    def state_dict(self) -> dict[str, Any] | None:
+        return self.start
+
+    def load_state_dict(self, state: dict[str, Any] | None) -> None:
+        self.start = state

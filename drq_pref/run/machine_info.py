@@ -1,12 +1,14 @@
-"""What a run was measured on, for run_info.json: the CPU and its flags, the GPU it trains on, the renderer that
-draws its frames (the machine's facts themselves: foundations/machine.py)."""
+"""What a run was measured on, for run_info.json: the host, the device and its name, torch's threads, the CPU and
+its flags, the GPU it trains on, the renderer that draws its frames (the facts themselves:
+foundations/machine.py)."""
 from __future__ import annotations
 
 import os
+import socket
 from typing import Any
 
 from drq_pref.envs.rendering import gl_strings
-from drq_pref.foundations.machine import cpu_flags, cpu_name, nvidia_gpus
+from drq_pref.foundations.machine import cpu_flags, cpu_name, device_name, nvidia_gpus
 
 
 def machine_info(device: Any) -> dict[str, Any]:
@@ -20,5 +22,6 @@ def machine_info(device: Any) -> dict[str, Any]:
         gpu = {"name": torch.cuda.get_device_name(device), "capability": f"{major}.{minor}",
                "memory_gb": round(torch.cuda.get_device_properties(device).total_memory / 2**30, 1),
                "cuda": torch.version.cuda}
-    return {"cpu": cpu_name(), "cpu_flags": cpu_flags(), "gpu": gpu, "nvidia_gpus": nvidia_gpus(),
+    return {"device": str(device), "device_name": device_name(device), "host": socket.gethostname(),
+            "torch_threads": torch.get_num_threads(), "cpu": cpu_name(), "cpu_flags": cpu_flags(), "gpu": gpu, "nvidia_gpus": nvidia_gpus(),
             "cuda_visible_devices": os.environ.get("CUDA_VISIBLE_DEVICES"), "gl": gl_strings()}

@@ -42,6 +42,15 @@ def opening_line(cfg: Any, run_dir: Any, device: Any, device_name: str, precisio
     return line + f" · whole run {span} (estimate {basis}; refined as it measures its own)"
 
 
+def announce(progress: "Progress", estimate: Any, cfg: Any, run_dir: Any, device: Any, device_name: str,
+             precision: str, renderer: str, frame: int) -> str:
+    """The opening line, from the run's estimate (`cost_estimate.RunEstimate`); the bar's time left starts there."""
+    found = estimate.opening(frame)
+    if found is not None:
+        progress.estimate(found[1])
+    return opening_line(cfg, run_dir, device, device_name, precision, renderer, found, frame)
+
+
 class Progress:
     """`enter(phase)` comes from the timer; `section` and `detail` from the parts that know more (the feedback
     session's number, the evaluation's episode, the reward training's epoch)."""
@@ -108,6 +117,12 @@ class Progress:
 
     def estimate(self, left_s: float | None) -> None:
         self.left_s = left_s
+
+    def refine(self, estimate: Any, frame: int, updates: int) -> None:
+        """The time left from the run's own measured costs, when the estimate has a new figure."""
+        left = estimate.refined(frame, updates) if self.enabled else None
+        if left is not None:
+            self.left_s = left
 
     def evaluated(self, episode_return: float) -> None:
         self.eval_return = episode_return

@@ -1,7 +1,6 @@
 """The one training loop: act, step, store, update, evaluate, checkpoint (DrQ-v2's order of a step)."""
 from __future__ import annotations
 
-import socket
 import sys
 import time
 from collections import deque
@@ -12,33 +11,26 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from drq_pref.rl.agent import resolve_device
-from drq_pref.run.allocator import keep_freed_memory
-from drq_pref.run.cost_estimate import RunEstimate
-from drq_pref.run.build import build_agent, build_env, build_replay, build_reward_source, check_reward_source
-from drq_pref.run.config import validate
 from drq_pref.envs import TimeStep
 from drq_pref.envs.rendering import check_renderer_fits, gl_strings
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.rl.evaluation import evaluate_policy
-from drq_pref.run.guards import DivergenceGuard, DivergenceLog, Diverged
-from drq_pref.foundations.machine import cpu_name, set_tf32
-from drq_pref.run.machine_info import machine_info
-from drq_pref.foundations.preemption import EvaluationStopped, LabellingStopped, RunStopped, StopRequests
 from drq_pref.foundations.files import CSVLog
-from drq_pref.run.logs import EVAL_FIELDS, TRAIN_FIELDS, EpisodeStats, Scalars, TensorBoard, WandB
-from drq_pref.run.progress import Progress, opening_line
-from drq_pref.run.run_state import RandomState, RunState, StatePart
+from drq_pref.foundations.machine import device_name, set_tf32, use_deterministic_algorithms
+from drq_pref.foundations.preemption import EvaluationStopped, LabellingStopped, RunStopped, StopRequests
 from drq_pref.foundations.timing import TIMING_FIELDS, PhaseTimer
+from drq_pref.rl.agent import resolve_device
+from drq_pref.rl.evaluation import Evaluations
 from drq_pref.rl.update_metrics import PendingMetrics
-
-def use_deterministic_algorithms() -> None:
-    """`deterministic=true`: the same seed gives the same run, bit for bit (on one machine, one thread count)."""
-    import os
-
-    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # cuBLAS needs it before its first call
-    torch.use_deterministic_algorithms(True)
-    torch.backends.cudnn.benchmark = False
+from drq_pref.run.allocator import keep_freed_memory
+from drq_pref.run.build import build_agent, build_env, build_replay, build_reward_source, check_reward_source
+from drq_pref.run.config import validate
+from drq_pref.run.cost_estimate import RunEstimate
+from drq_pref.run.episode import EpisodeUnderWay
+from drq_pref.run.guards import DivergenceGuard, DivergenceLog, Diverged
+from drq_pref.run.logs import EVAL_FIELDS, TRAIN_FIELDS, Scalars, TensorBoard, WandB
+from drq_pref.run.machine_info import machine_info
+from drq_pref.run.progress import Progress, announce
+from drq_pref.run.run_state import RandomState, RunState, StatePart
 
 
 class Trainer:
@@ -76,17 +68,15 @@ class Trainer:
         self.last_episode_length = 0
         self.step = self.episode = self.updates = 0
         self.elapsed_before = 0.0  # wall time of earlier sessions of this run
-        self.episode_start_rng: Any = None  # the train env's RNG as the episode under way began
-        self._open_episode: dict[str, Any] | None = None  # an unfinished episode a checkpoint holds
-        # the eval env's stream as the latest evaluation began: drq-pref-eval plays that evaluation again
-        self.eval_start: dict[str, Any] | None = None
+        self.open_episode = EpisodeUnderWay(self.train_env, self.replay, self.timer)
+        self.evaluations = Evaluations(self.agent, self.eval_env, self.source, cfg.num_eval_episodes)
         for name, part, options in (
                 ("agent", self.agent, {}), ("replay", self.replay, {"arrays": True}),
                 ("rng", RandomState(self.device, train_env=self.train_env, eval_env=self.eval_env), {}),
                 ("counters", StatePart(self._counters, self._load_counters), {}),
-                ("open_episode", StatePart(self._episode_under_way, self._load_episode_under_way), {"default": None}),
+                ("open_episode", self.open_episode, {"default": None}),
                 ("guard", self.guard, {"default": {}}), ("reward_source", self.source, {"was": "feedback"}),
-                ("eval_start", StatePart(lambda: self.eval_start, self._load_eval_start), {"default": None})):
+                ("eval_start", self.evaluations, {"default": None})):
             self.run_state.register(name, part, **options)
         if self.run_state.pending is not None:
             self.run_state.restore()
@@ -105,13 +95,9 @@ class Trainer:
                                  "people" if people else "teacher", enabled=cfg.progress_bar)
         self.timer.listener = self.progress
         self.estimate = RunEstimate(cfg, self.device, self.run_dir, self.train_env.episode_length, people)
-        self.run_state.write_info({
-            "config": resolved,
-            "device": str(self.device),
-            "device_name": torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else cpu_name(),
-            "precision": self.agent.precision, **self.tf32, **machine_info(self.device), "host": socket.gethostname(),
-            "torch_threads": torch.get_num_threads(),
-            "replay_on_device": self.replay.mirror is not None, "malloc_tuned": self.malloc_tuned, "parameters": self.agent.param_counts()})
+        self.run_state.write_info({"config": resolved, "precision": self.agent.precision, **self.tf32,
+                                   **machine_info(self.device), "replay_on_device": self.replay.mirror is not None,
+                                   "malloc_tuned": self.malloc_tuned, "parameters": self.agent.param_counts()})
 
     def _truncate_logs(self) -> None:
         """Drop the rows a resumed (or rolled back) run will write again."""
@@ -145,7 +131,7 @@ class Trainer:
         self._truncate_logs()
         RandomState.seed(self.cfg.seed + 7919 * self.rollbacks)  # the same draws would diverge the same way
         self.replay.rng = np.random.default_rng(self.cfg.seed + 7919 * self.rollbacks)
-        return self._continue_or_begin_episode()
+        return self.open_episode.carry_on_or_begin(self.frame)
 
     # ------------------------------------------------------------------ bookkeeping
     @property
@@ -191,48 +177,24 @@ class Trainer:
         self.last_episode_length = counters.get("last_episode_length", 0)
         self.timer.load_state_dict(counters.get("phase_seconds", {}))
 
-    def _episode_under_way(self) -> dict[str, Any] | None:
-        return ({"start_rng": self.episode_start_rng, "stats": self.stats.state_dict()}
-                if self.replay.episode_open else None)
-
-    def _load_episode_under_way(self, state: dict[str, Any] | None) -> None:
-        self._open_episode = state
-
-    def _load_eval_start(self, state: dict[str, Any] | None) -> None:
-        self.eval_start = state
-
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, stoppable: bool = False) -> dict[str, Any]:
         """`stoppable`: a stop signal abandons it between episodes (EvaluationStopped), to be played again whole."""
         with self.timer.phase("eval"):
-            return self._evaluate(stoppable)
-
-    def _eval_episode(self, k: int, episodes: int, stoppable: bool) -> None:
-        self.timer.detail(f"episode {k + 1} of {episodes}")
-        if stoppable and self.stop_requested():
-            raise EvaluationStopped
+            video = self.run_dir / "videos" / f"eval_{self.frame}.mp4" if self.cfg.save_video else None
+            means = self.evaluations.run(self.frame, self.step, video, self.timer.detail,
+                                         self.stop_requested if stoppable else None)
+            row = {"frame": self.frame, "step": self.step, "episode": self.episode, **means,
+                   "total_time": self.total_time()}
+            self.eval_log.write(row)
+            self.scalars.write("eval", row, self.frame)
+            if video is not None and video.exists():
+                self.scalars.video("eval/video", video, self.frame)
+            self.progress.evaluated(row["episode_return"])
+            return row
 
     def stop_requested(self) -> bool:
         return False  # outside train(): nothing listens for stops
-
-    def _evaluate(self, stoppable: bool) -> dict[str, Any]:
-        video = self.run_dir / "videos" / f"eval_{self.frame}.mp4" if self.cfg.save_video else None
-        episodes = self.cfg.num_eval_episodes
-        self.eval_start = {"frame": self.frame, "step": self.step, "rng": self.eval_env.get_rng_state()}
-        try:
-            means = evaluate_policy(self.agent, self.eval_env, episodes, self.step, self.source, video,
-                                    lambda k: self._eval_episode(k, episodes, stoppable))
-        except EvaluationStopped:
-            self.eval_env.set_rng_state(self.eval_start["rng"])  # as it stood: the resumed run plays the same
-            raise
-        row = {"frame": self.frame, "step": self.step, "episode": self.episode, **means,
-               "total_time": self.total_time()}
-        self.eval_log.write(row)
-        self.scalars.write("eval", row, self.frame)
-        if video is not None and video.exists():
-            self.scalars.video("eval/video", video, self.frame)
-        self.progress.evaluated(row["episode_return"])
-        return row
 
     # ------------------------------------------------------------------ training
     def updates_due(self) -> int:
@@ -256,7 +218,7 @@ class Trainer:
         for frame, metrics in self.pending.read():
             self.guard.check_update(metrics, frame)
             self.source.after_update(metrics)
-            self.stats.add_metrics(metrics)
+            self.open_episode.stats.add_metrics(metrics)
 
     def mean_recent_return(self) -> float:
         return float(np.mean(self.recent_returns)) if self.recent_returns else 0.0
@@ -264,38 +226,10 @@ class Trainer:
     def log_scalars(self, group: str, row: dict[str, Any]) -> None:
         self.scalars.write(group, row, self.frame)
 
-    def _begin_episode(self) -> TimeStep:
-        with self.timer.phase("env"):
-            self.episode_start_rng = self.train_env.get_rng_state()
-            time_step = self.train_env.reset()
-            self.replay.add(time_step)
-        self.stats = EpisodeStats()
-        return time_step
-
-    def _continue_or_begin_episode(self) -> TimeStep:
-        """After a resume: carry on with the episode the checkpoint was written in, exactly where it stood."""
-        open_episode, self._open_episode = self._open_episode, None
-        if open_episode is None:
-            return self._begin_episode()
-        replay = self.replay
-        start, last = replay.episode_starts[-1], replay.total - 1
-        if start < replay.oldest:  # a buffer smaller than an episode: its actions are gone, start afresh
-            print(f"drq-pref-train: warning: the episode under way at frame {self.frame} is no longer held in the "
-                  f"replay buffer; a new one begins (this resume is not exact)", file=sys.stderr, flush=True)
-            return self._begin_episode()
-        with self.timer.phase("env"):
-            (actions,) = replay.window(start, last - start, "action")
-            self.episode_start_rng = open_episode["start_rng"]
-            time_step = self.train_env.replay_episode(self.episode_start_rng, actions,
-                                                      replay.observations(np.array(last)))
-        self.stats = EpisodeStats()
-        self.stats.load_state_dict(open_episode["stats"])
-        return time_step
-
     def _end_episode(self, time_step: TimeStep) -> None:
         self.read_metrics()
         self.episode += 1
-        stats = self.stats
+        stats = self.open_episode.stats
         self.recent_returns.append(stats.episode_return)
         self.last_episode_length = stats.length
         self.source.end_episode()
@@ -308,33 +242,21 @@ class Trainer:
         self.scalars.write("train", row, self.frame)
         if self.frame < self.cfg.num_train_frames:  # the run's last row comes after its final eval and checkpoint
             self.write_timing()
-            self.refine_estimate()
+            self.progress.refine(self.estimate, self.frame, self.updates)
         if self.frame - self.last_checkpoint_frame >= self.cfg.checkpoint_every_frames:
             self.save_checkpoint()
-
-    # ------------------------------------------------------------------ what a person watching sees
-    def opening_line(self) -> str:
-        estimate = self.estimate.opening(self.frame)
-        if estimate is not None:
-            self.progress.estimate(estimate[1])
-        where = torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else cpu_name()
-        return opening_line(self.cfg, self.run_dir, self.device, where, self.agent.precision,
-                            gl_strings().get("renderer", "unknown"), estimate, self.frame)
-
-    def refine_estimate(self) -> None:
-        left = self.estimate.refined(self.frame, self.updates) if self.cfg.progress_bar else None
-        if left is not None:
-            self.progress.estimate(left)
 
     def train(self) -> dict[str, Any]:
         """Steps until the budget is spent or a stop signal arrives; a divergence stops or rolls back."""
         cfg = self.cfg
         self._start = time.time()
         if cfg.progress_bar:
-            print(self.opening_line(), file=sys.stderr, flush=True)
+            print(announce(self.progress, self.estimate, cfg, self.run_dir, self.device, device_name(self.device),
+                           self.agent.precision, gl_strings().get("renderer", "unknown"), self.frame),
+                  file=sys.stderr, flush=True)
         bar = self.progress
         self.last_eval: dict[str, Any] = {}
-        time_step = self._continue_or_begin_episode()
+        time_step = self.open_episode.carry_on_or_begin(self.frame)
         with StopRequests() as stop:
             self.stop_requested = lambda: stop.signum is not None
             self.source.start(self.stop_requested)
@@ -380,11 +302,11 @@ class Trainer:
         with self.timer.phase("env"):
             time_step = self.train_env.step(action)
             self.replay.add(time_step)
-        self.stats.add_step(time_step.reward)
+        self.open_episode.stats.add_step(time_step.reward)
         self.step += 1
         if time_step.last():
             self._end_episode(time_step)
-            time_step = self._begin_episode()
+            time_step = self.open_episode.begin()
         return time_step
 
     def close(self) -> None:
