@@ -183,8 +183,7 @@ def test_masked_window_logits_equal_each_crop_read_on_its_own(filled):
     rng = np.random.default_rng(3)
     m1, m2 = crop_masks(3, segment, shift, crop, repeats=2, rng=rng)
     with torch.no_grad():
-        r1, r2 = ensemble.pair_rewards(0, *filled.window(s1 - shift, window, "obs", "action"),
-                                       *filled.window(s2 - shift, window, "obs", "action"))
+        r1, r2 = ensemble.pair_rewards(0, *filled.window(np.concatenate([s1, s2]) - shift, window, "obs", "action"))
         logits = cropped_logits(r1, r2, m1, m2).numpy()
         for k, (rep, pair) in enumerate(np.ndindex(2, 3)):
             for col, (mask, starts) in enumerate(((m1, s1), (m2, s2))):
@@ -262,7 +261,7 @@ def test_surf_loss_backpropagates_the_confident_pairs_only_with_the_masked_mean_
     starts = np.array([b + 2 + o for b, _ in filled.episodes() for o in range(0, 50, 5)])
     unlabeled.add(starts[:15], starts[15:30], np.full(15, np.nan, np.float32))
     chosen = np.arange(15)
-    windows = (*filled.window(unlabeled.starts_1 - 1, 6, "obs", "action"), *filled.window(unlabeled.starts_2 - 1, 6, "obs", "action"))
+    windows = filled.window(np.concatenate([unlabeled.starts_1, unlabeled.starts_2]) - 1, 6, "obs", "action")
     with torch.no_grad():
         r1, r2 = ensemble.pair_rewards(0, *windows)
         confidence = torch.stack([r1[:, 1:5].sum(-1), r2[:, 1:5].sum(-1)], -1).softmax(-1).max(-1).values

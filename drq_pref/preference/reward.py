@@ -102,13 +102,13 @@ class RewardEnsemble:
         r2 = self.rewards(flat(obs_2), flat(act_2)).reshape(len(self), pairs, steps).sum(-1)
         return 1.0 / (1.0 + np.exp(r1 - r2))
 
-    def pair_rewards(self, member: int, obs_1, act_1, obs_2, act_2, augment: bool = False
-                     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per-step rewards (pairs, steps) of both segments of each pair, in one forward pass, with gradients."""
-        pairs, steps = obs_1.shape[:2]
-        obs = np.concatenate([obs_1, obs_2]).reshape(2 * pairs * steps, *obs_1.shape[2:])
-        act = np.concatenate([act_1, act_2]).reshape(2 * pairs * steps, -1)
-        r = self.member_rewards(member, obs, act, augment).reshape(2, pairs, steps)
+    def pair_rewards(self, member: int, obs, action, augment: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-step rewards (pairs, steps) of both segments of each pair, in one forward pass, with gradients.
+        `obs`, `action`: (2·pairs, steps, ...), the first segments then the second, read side by side (arrays, or
+        tensors from the device mirror), so nothing is concatenated on the host."""
+        sides, steps = obs.shape[:2]
+        r = self.member_rewards(member, obs.reshape(sides * steps, *obs.shape[2:]),
+                                action.reshape(sides * steps, -1), augment).reshape(2, sides // 2, steps)
         return r[0], r[1]
 
     def state_dict(self) -> dict:

@@ -13,7 +13,7 @@ from drq_pref.rl.replay_device import window as read_window
 from drq_pref.preference.reward import RewardEnsemble, bradley_terry
 from drq_pref.rl.staging import PinnedStaging
 from drq_pref.preference.surf import SemiSupervised, UnlabeledBatches, pseudo_label_loss
-from drq_pref.preference.temporal_augmentation import crop_masks, cropped_logits, pair_windows, window_rewards
+from drq_pref.preference.temporal_augmentation import crop_masks, cropped_logits, pair_windows
 
 
 class RewardTraining(NamedTuple):
@@ -76,7 +76,7 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
                     ensemble.opt.zero_grad(set_to_none=False)
                 # each member's loss is backpropagated on its own: only one member's graph is alive at a time
                 chosen = order[lo:lo + batch_size]
-                r1, r2 = window_rewards(ensemble, member, *pair_windows(buffer, store, chosen), augment=True)
+                r1, r2 = ensemble.pair_rewards(member, *pair_windows(buffer, store, chosen), augment=True)
                 targets = np.tile(store.targets[chosen], repeats)
                 if augmented:
                     mask_1, mask_2, target = staging.pack(*crop_masks(len(chosen), store.segment, store.time_shift,

@@ -18,7 +18,7 @@ from drq_pref.preference.preferences import PreferenceStore
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.rl.staging import PinnedStaging
-from drq_pref.preference.temporal_augmentation import crop_masks, cropped_logits, pair_windows, window_rewards
+from drq_pref.preference.temporal_augmentation import crop_masks, cropped_logits, pair_windows
 
 
 class SemiSupervised(NamedTuple):
@@ -90,7 +90,7 @@ def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised
              if crop or shift else None)
     two_pass = expected_share < TWO_PASS_BELOW
     with torch.set_grad_enabled(not two_pass):
-        r1, r2 = window_rewards(ensemble, member, obs, action)
+        r1, r2 = ensemble.pair_rewards(member, obs, action)
     with torch.no_grad():  # pseudo-labels from the central, unaugmented segments
         central = torch.stack([r1[:, shift:shift + store.segment].sum(-1), r2[:, shift:shift + store.segment].sum(-1)],
                               dim=-1)
@@ -102,7 +102,7 @@ def pseudo_label_loss(ensemble: RewardEnsemble, member: int, ssl: SemiSupervised
     keep, keep_sides = staging.pack(confident, sides)
     if two_pass:
         rows = sides if isinstance(obs, np.ndarray) else keep_sides.to(obs.device)
-        r1, r2 = window_rewards(ensemble, member, obs[rows], action[rows])  # the frames read once
+        r1, r2 = ensemble.pair_rewards(member, obs[rows], action[rows])  # the frames read once
     else:
         r1, r2 = r1[keep], r2[keep]
     if masks is not None:

@@ -45,16 +45,6 @@ def pair_windows(buffer: Any, store: Any, chosen: np.ndarray) -> tuple[Any, Any]
     return read_window(buffer, starts, window_length(store.segment, store.time_shift), "obs", "action")
 
 
-def window_rewards(ensemble: Any, member: int, obs: Any, action: Any, augment: bool = False
-                   ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-step rewards (pairs, window) of both segments from `pair_windows`, one forward pass with gradients:
-    `RewardEnsemble.pair_rewards` on segments read side by side, so nothing is concatenated (on the host)."""
-    sides, steps = obs.shape[:2]
-    r = ensemble.member_rewards(member, obs.reshape(sides * steps, *obs.shape[2:]),
-                                action.reshape(sides * steps, -1), augment).reshape(2, sides // 2, steps)
-    return r[0], r[1]
-
-
 def cropped_logits(r1: torch.Tensor, r2: torch.Tensor, mask_1: np.ndarray | torch.Tensor,
                    mask_2: np.ndarray | torch.Tensor) -> torch.Tensor:
     """(repeats·pairs, 2) Bradley–Terry logits from per-step window rewards (pairs, window) and masks (arrays,
