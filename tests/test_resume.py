@@ -214,7 +214,7 @@ def test_a_stop_during_an_evaluation_abandons_it_and_the_resume_plays_it_whole(t
     # the evaluation at 1496 follows that step's feedback session: the checkpoint holds the session, and its
     # feedback.csv row stays
     extra = ["num_eval_episodes=2", "num_train_frames=1600", "eval_every_frames=1496", "feedback.every_frames=496",
-             "cer.enabled=false", "image_size=48"]  # a quicker run (no raised replay ratio, smaller frames), the same stop
+             "cer.enabled=false"]  # a quicker run (no raised replay ratio), the same stop
     unbroken = Trainer(config(tmp_path / "unbroken", *extra))
     unbroken.train()
     run_dir = tmp_path / "stopped"
