@@ -14,6 +14,9 @@ frame_stack: 3
 image_size: 84
 render_quality: paper   # paper | fast (MSAA, shadows and reflections off: ~10x faster on a CPU renderer)
 allow_software_rendering: false  # a run on a GPU whose frames Mesa draws in software stops at start unless true
+env_kwargs: {}           # task=gym:ID or task=module:factory: keyword arguments for gymnasium.make or the factory
+reward_bound: null       # largest reward of one simulator step (the guard's Q bound, R-hat's scale); null: the
+                         # suite's own (DMC 1, Meta-World 10), 1 for any other environment
 # schedule
 num_seed_frames: 4000
 eval_every_frames: 10000
@@ -50,6 +53,7 @@ reward:
   hidden_dim: 256
   epochs: 20               # most passes over the preference store each session ...
   stop_accuracy: 0.97      # ... ending after an epoch above this accuracy, as the official code does (null: never)
+  learner: bradley_terry   # who trains the ensemble on the store: bradley_terry | module.path:Name (your own)
   optimizer_step: per_member  # per_member: each member's minibatch is its own Adam step on the shared optimiser,
                            # whose other members' zeroed gradients take momentum-only steps (the official code
                            # under torch 1.11) | joint: one step for all members
@@ -64,12 +68,13 @@ reward:
     threshold: 0.99
     weight: 0.1            # lambda
 sampler:
-  name: uniform            # uniform | disagreement | recent | pls
+  name: uniform            # uniform | disagreement | recent | pls | module.path:Name (your own)
   alpha: 1.0               # PLS weight exponent
   pool_scale: 10           # L: candidates per query
   query_buffer_episodes: 20
 teacher:
-  name: oracle             # oracle | mistake | noisy | skip | myopic | equal (B-Pref) | human (a browser page)
+  name: oracle             # oracle | mistake | noisy | skip | myopic | equal (B-Pref) | human (a browser page) |
+                           # module.path:Name (your own)
   human:                   # teacher=human (drq_pref/human/): people label clips while training waits
     serve: true            # start the label service in the trainer; false: run `drq-pref-label RUN_DIR` yourself
     host: 127.0.0.1        # any other address requires a token
@@ -82,6 +87,7 @@ teacher:
     criteria: [Prefer the clip that does the task better., "If both do it equally well (or badly), choose equal."]
 cer:
   enabled: false
+  rule: cer                # the reset rule: cer (paper Algorithm 2) | module.path:Name (your own)
   beta0: 25
   rho: 0.9
   delta: ${cer_delta:${cer.delta_numerator},${task_name}}  # δ = delta_numerator / |A| (paper C.2)

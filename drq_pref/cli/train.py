@@ -1,7 +1,8 @@
 """`drq-pref-train`: the Hydra app that trains one run, e.g. `drq-pref-train task=walker_walk method=drqv2 seed=1`.
 
 `task=<name>` takes a file from configs/task/ when there is one; any other DMC or Meta-World task name is
-rewritten to the generic `task=dmc task_name=<name>` (or `metaworld`) before Hydra sees it.
+rewritten to the generic `task=dmc task_name=<name>` (or `metaworld`) before Hydra sees it. `env_kwargs=...` holds
+keys of the user's own (keyword arguments of an environment), which Hydra adds only when forced (`++`).
 """
 from __future__ import annotations
 
@@ -17,6 +18,9 @@ def _rewrite_task(argv: list[str]) -> list[str]:
 
     out = []
     for arg in argv:
+        if arg.startswith("env_kwargs"):  # a mapping of the user's own keys: Hydra adds them only with '++'
+            out.append(f"++{arg}")
+            continue
         unknown = [m for m in arg[7:].split(",") if not (CONFIG_DIR / "method" / f"{m}.yaml").exists()]
         if arg.startswith("method=") and unknown:
             names = sorted(p.stem for p in (CONFIG_DIR / "method").glob("*.yaml"))
@@ -47,6 +51,8 @@ def _preflight(overrides: list[str]) -> None:
         return  # sweeps and Hydra's own flags (--cfg, --help) go to Hydra as they are
     plain = [a for a in overrides if not a.startswith(("hydra.", "hydra/", "~hydra", "+hydra"))]
     for arg in plain:
+        if arg.startswith("++env_kwargs"):
+            continue
         if arg.startswith("+"):
             raise DrqPrefError(f"{arg!r} adds a key the trainer does not read; set an existing key without '+' "
                                f"(drq-pref-train --cfg job lists them)")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-from omegaconf import ListConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from drq_pref.foundations.errors import DrqPrefError, is_number, require_int
 
@@ -128,6 +128,12 @@ def _criteria(key: str, value: Any) -> None:
         raise DrqPrefError("teacher.human.criteria must be a list of sentences")
 
 
+def _env_kwargs(key: str, value: Any) -> None:
+    if not isinstance(value, (dict, DictConfig)):
+        raise DrqPrefError(f"env_kwargs must be a mapping of keyword arguments, e.g. env_kwargs={{reset_noise_scale:0.1}}, "
+                           f"got {value!r}")
+
+
 def _names() -> dict[str, Check]:
     """The checks that need a module's list of names (imported here, not at import time of this module)."""
     from drq_pref.rl.agent import resolve_device
@@ -171,7 +177,8 @@ CHECKS: dict[str, Check] = {
     "sampler.pool_scale": _pool_scale, "sampler.query_buffer_episodes": _query_buffer, "cer.delta": _cer_delta,
     "teacher.name": _teacher, "teacher.human.port": _port, "teacher.human.clip_size": _clip_size,
     "teacher.human.criteria": _criteria, "metrics_every_updates": or_null(positive_int),
-    "wandb.mode": one_of("auto", "online", "offline", "disabled"),
+    "wandb.mode": one_of("auto", "online", "offline", "disabled"), "reward_bound": or_null(positive_number),
+    "env_kwargs": _env_kwargs,
 }
 _LAZY = ("precision", "device", "task_name", "render_quality", "stddev_schedule", "on_divergence", "cer.rho",
          "cer.scope", "cer.order", "replay_mixing.until", "reward.optimizer_step", "sampler.name",

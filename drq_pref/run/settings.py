@@ -5,7 +5,7 @@ field here is MISSING. Range checks are in `drq_pref.run.config`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional
+from typing import Any, Dict, List, Optional
 
 from omegaconf import MISSING
 
@@ -45,6 +45,7 @@ class RewardSettings:
     hidden_dim: int = MISSING
     epochs: int = MISSING
     stop_accuracy: Optional[float] = MISSING
+    learner: str = MISSING
     optimizer_step: str = MISSING
     aug_ratio: int = MISSING
     time_shift: int = MISSING
@@ -90,6 +91,7 @@ class TeacherSettings:
 @dataclass
 class CERSettings:
     enabled: bool = MISSING
+    rule: str = MISSING
     beta0: float = MISSING
     rho: float = MISSING
     delta: Optional[float] = MISSING
@@ -130,6 +132,8 @@ class Settings:
     image_size: int = MISSING
     render_quality: str = MISSING
     allow_software_rendering: bool = MISSING
+    env_kwargs: Dict[str, Any] = MISSING
+    reward_bound: Optional[float] = MISSING
     # schedule
     num_train_frames: int = MISSING
     num_seed_frames: int = MISSING
