@@ -90,7 +90,7 @@ cer:
   rule: cer                # the reset rule: cer (paper Algorithm 2) | module.path:Name (your own)
   beta0: 25
   rho: 0.9
-  delta: ${cer_delta:${cer.delta_numerator},${task_name}}  # δ = delta_numerator / |A| (paper C.2)
+  delta: ${cer_delta:${cer.delta_numerator},${task_name},${env_kwargs}}  # δ = delta_numerator / |A| (paper C.2)
   delta_numerator: 30
   max_replay_ratio: 4
   reset_layers: 3

@@ -9,7 +9,7 @@ from typing import Any
 from drq_pref.envs import rendering as _rendering  # noqa: F401  (MUJOCO_GL=egl before mujoco loads)
 
 __version__ = "0.1.0"
-_WHERE = {"make_env": "drq_pref.envs", "TimeStep": "drq_pref.envs", "ReplayBuffer": "drq_pref.rl.replay",
+_WHERE = {"train": "drq_pref.cli.api", "load": "drq_pref.cli.api", "compose": "drq_pref.cli.api", "make_env": "drq_pref.envs", "TimeStep": "drq_pref.envs", "ReplayBuffer": "drq_pref.rl.replay",
           "DrQV2Agent": "drq_pref.rl.agent", "DrqPrefError": "drq_pref.foundations.errors", "ScriptedTeacher": "drq_pref.preference.teachers",
           "pls_probabilities": "drq_pref.preference.pls", "cer_threshold": "drq_pref.preference.cer", "selective_reset": "drq_pref.preference.cer"}
 __all__ = [*_WHERE, "__version__"]
@@ -23,10 +23,12 @@ def _register_config_layer() -> None:
     except ImportError:  # the package without its config layer (e.g. a bare `pip install --no-deps`)
         return
 
-    def cer_delta(numerator: float, task_name: str) -> float:
+    def cer_delta(numerator: float, task_name: str, env_kwargs: Any = None) -> float:
         from drq_pref.envs import action_dim
 
-        return float(numerator) / action_dim(str(task_name))
+        kwargs = OmegaConf.to_container(env_kwargs) if env_kwargs is not None and not isinstance(env_kwargs, dict) \
+            else env_kwargs
+        return float(numerator) / (action_dim(str(task_name), kwargs) if kwargs else action_dim(str(task_name)))
 
     OmegaConf.register_new_resolver("cer_delta", cer_delta, replace=True)
     from drq_pref.run.settings import register

@@ -47,37 +47,12 @@ def free_name(path: Path) -> Path:
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
-    import torch
-
-    from drq_pref.run import checkpoint
-    from drq_pref.rl.agent import resolve_device
-    from drq_pref.run.build import build_agent, build_env
-    from omegaconf import OmegaConf
-
-    from drq_pref.foundations.errors import DrqPrefError
     from drq_pref.rl.evaluation import play, write_video
-    from drq_pref.run.run_state import read_config
+    from drq_pref.run.saved_run import SavedRun
 
-    cfg = OmegaConf.create(read_config(args.run_dir))
-    path = args.checkpoint or checkpoint.find(args.run_dir)
-    if path is None or not (path / "meta.json").is_file():
-        raise DrqPrefError(f"no checkpoint in {args.checkpoint or args.run_dir} (a checkpoint folder holds "
-                           f"meta.json and state.pt)")
-    state, _, meta = checkpoint.load_at(path, arrays=False)
-    if meta.get("task_name") != cfg.task_name:
-        raise DrqPrefError(f"checkpoint {path} is of task {meta.get('task_name')!r}, but {args.run_dir} trains "
-                           f"{cfg.task_name!r}")
-    if cfg.num_threads:
-        torch.set_num_threads(int(cfg.num_threads))
-    if args.seed is not None:
-        cfg.seed = args.seed
-    env = build_env(cfg)
-    agent = build_agent(cfg, env, resolve_device(args.device or cfg.device))
-    try:
-        agent.load_state_dict(state["agent"])
-    except (KeyError, TypeError, RuntimeError, ValueError) as exc:
-        raise DrqPrefError(f"checkpoint {path} does not fit {args.run_dir}'s settings ({type(exc).__name__}: "
-                           f"{str(exc).splitlines()[0][:200]})") from None
+    run = SavedRun(args.run_dir, args.checkpoint, args.device)
+    state, meta, agent = run.state, run.meta, run.agent
+    env = run.env(args.seed)
     step, seeding = meta.get("step", 0), f"seed {args.seed}"
     if args.seed is None:  # the trainer's evaluation at this frame: the one it played, or the one it would play
         start = state.get("eval_start")
@@ -98,7 +73,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     if video:
         filmed = free_name(args.video)
         write_video(filmed, video)
-    return {"rows": rows, "checkpoint": path, "frame": meta["frame"], "seeding": seeding, "video": filmed}
+    return {"rows": rows, "checkpoint": run.checkpoint, "frame": meta["frame"], "seeding": seeding, "video": filmed}
 
 
 def write_csv(rows: list[dict[str, Any]], out: Path) -> Path:

@@ -1,7 +1,8 @@
 """`drq-pref-train`: the Hydra app that trains one run, e.g. `drq-pref-train task=walker_walk method=drqv2 seed=1`.
 
 `task=<name>` takes a file from configs/task/ when there is one; any other DMC or Meta-World task name is
-rewritten to the generic `task=dmc task_name=<name>` (or `metaworld`) before Hydra sees it. `env_kwargs=...` holds
+rewritten to the generic `task=dmc task_name=<name>` (or `metaworld`) before Hydra sees it, and your own task
+(`task=gym:ID`, `task=module.path:factory`) to `task=custom task_name=...`. `env_kwargs=...` holds
 keys of the user's own (keyword arguments of an environment), which Hydra adds only when forced (`++`).
 """
 from __future__ import annotations
@@ -10,6 +11,7 @@ import os
 import sys
 from pathlib import Path
 
+TASK_FILES = {"gym": "custom", "factory": "custom"}  # the task file of each kind of task without one of its own
 CONFIG_DIR = Path(os.environ.get("DRQ_PREF_CONFIG_DIR", Path(__file__).resolve().parents[2] / "configs"))
 
 
@@ -35,7 +37,7 @@ def _rewrite_task(argv: list[str]) -> list[str]:
             from drq_pref.envs import resolve_task
 
             suite, _ = resolve_task(arg[5:])  # an unknown name stops here with the list of valid ones
-            out += [f"task={suite}", f"task_name={arg[5:]}"]
+            out += [f"task={TASK_FILES.get(suite, suite)}", f"task_name={arg[5:]}"]
         else:
             out.append(arg)
     return out
