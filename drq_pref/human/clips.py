@@ -1,5 +1,6 @@
 """Clips people can judge: a segment re-rendered from its stored simulator states at a human size, not the
-agent's 84x84 frames blown up. A clip is one JPEG filmstrip (frames side by side), so the page can play two
+agent's 84x84 frames blown up (an environment that keeps no simulator state leaves only those: then they are
+what people see, enlarged pixel for pixel). A clip is one JPEG filmstrip (frames side by side), so the page can play two
 clips in lockstep from one timer and needs no video codec."""
 from __future__ import annotations
 
@@ -16,8 +17,10 @@ from drq_pref.rl.replay import ReplayBuffer
 
 def render_clip(env: PixelEnv, buffer: ReplayBuffer, start: int, length: int, size: int) -> np.ndarray:
     """(length, H, W, 3): the state each of the segment's `length` actions led to."""
-    if buffer.physics is None:
-        raise DrqPrefError("the replay buffer holds no simulator states to render clips from")
+    if not getattr(env, "rerenders", True) or buffer.physics is None:
+        (frames,) = buffer.window(start, length, "frame")
+        return np.stack([cv2.resize(np.ascontiguousarray(f.transpose(1, 2, 0)), (size, size),
+                                    interpolation=cv2.INTER_NEAREST) for f in frames])
     scene = buffer.scenes.get(buffer.episode_start(start))
     if scene is None:
         raise DrqPrefError(f"the episode of segment {start} is no longer held in the replay buffer")

@@ -7,6 +7,7 @@ feedback ends; evaluations report how far the learned return lies above the true
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any, Callable
 
@@ -38,6 +39,7 @@ class PreferenceReward(RewardSource):
         replay.auto_commit = False  # a step becomes sampleable once its predicted reward is in
         self.feedback, self.first_session = feedback, first_session
         self.log: CSVLog | None = None
+        self._waiting = False  # a due session waits for an episode long enough to hold a segment
 
     @property
     def waits_for_people(self) -> bool:
@@ -58,7 +60,7 @@ class PreferenceReward(RewardSource):
         """A feedback session when one is due. True when it ran this step's agent updates (the first session's
         burst)."""
         feedback = self.feedback
-        if not feedback.due(loop.frame):
+        if not feedback.due(loop.frame) or not self._segments_held(loop.frame):
             return False
         loop.read_metrics()  # CER's Q_max has seen every update so far
         if feedback.teacher.waits_for_people and loop.frame != loop.last_checkpoint_frame:
@@ -81,6 +83,24 @@ class PreferenceReward(RewardSource):
         loop.read_metrics()
         feedback.forget_q()  # Q_max counts from here, as after a reset
         return True
+
+    def _segments_held(self, frame: int) -> bool:
+        """Segments never cross an episode's end, so only episodes at least a query window long give candidates.
+        Where episodes end early (a Gymnasium env's `terminated`) a due session waits, step by step, until the
+        query buffer holds one such episode; the wait is said once."""
+        feedback = self.feedback
+        window = feedback.schedule.segment + 2 * feedback.rw.time_shift
+        held = self.replay.episodes(last=feedback.sampler.query_buffer_episodes)
+        if any(n >= window for _, n in held):
+            self._waiting = False
+            return True
+        if not self._waiting:
+            longest = max((n for _, n in held), default=0)
+            print(f"drq-pref-train: feedback session {feedback.sessions + 1} waits from frame {frame}: no episode in "
+                  f"the query buffer lasts {window} steps (the longest: {longest}); segments never cross an "
+                  f"episode's end", file=sys.stderr, flush=True)
+        self._waiting = True
+        return False
 
     def after_update(self, metrics: dict[str, float]) -> None:
         self.feedback.observe_q(metrics["actor_q"])

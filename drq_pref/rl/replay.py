@@ -205,12 +205,13 @@ class ReplayBuffer:
 
     def window(self, starts: Any, length: int | None, *fields: str) -> tuple[np.ndarray, ...]:
         """The transitions from absolute `starts` (any shape) over `length` steps, one array per field asked
-        ('obs', 'action', 'reward', 'true_reward', 'physics'), each shaped (*starts.shape, length, ...); with
+        ('obs', 'action', 'reward', 'true_reward', 'physics', and 'frame': the newest frame of the observation the
+        action led to), each shaped (*starts.shape, length, ...); with
         `length=None`, one transition per start, (*starts.shape, ...). The one place that reads the row
         convention: transition t is observation t with the action, rewards and simulator state of row t + 1."""
         index, rows = self.window_index(starts, length)
         columns = {"action": self.actions, "reward": self.rewards, "true_reward": self.true_rewards,
-                   "physics": self.physics}
+                   "physics": self.physics, "frame": self.frames}
         out = []
         for field in fields:
             if field == "obs":

@@ -35,9 +35,15 @@ class EpisodeUnderWay:
             return self.begin()
         replay = self.replay
         start, last = replay.episode_starts[-1], replay.total - 1
-        if start < replay.oldest:  # a buffer smaller than an episode: its actions are gone, start afresh
-            print(f"drq-pref-train: warning: the episode under way at frame {frame} is no longer held in the "
-                  f"replay buffer; a new one begins (this resume is not exact)", file=sys.stderr, flush=True)
+        why = None
+        if not getattr(self.env, "exact_resume", True):
+            why = "this environment cannot be put back where it stood (it keeps no simulator state)"
+        elif start < replay.oldest:  # a buffer smaller than an episode: its actions are gone
+            why = "it is no longer held in the replay buffer"
+        if why is not None:  # the steps already stored stay, as an episode cut short (their rewards are predicted
+            # with the next episode's, see Feedback.finish_episode)
+            print(f"drq-pref-train: warning: the episode under way at frame {frame} is not carried on: {why}; "
+                  f"a new one begins (this resume is not exact)", file=sys.stderr, flush=True)
             return self.begin()
         with self.timer.phase("env"):
             (actions,) = replay.window(start, last - start, "action")

@@ -30,11 +30,19 @@ def duration(seconds: float) -> str:
     return f"{int(seconds // 60)}m" if seconds >= 60 else f"{int(seconds)}s"
 
 
+def guarantees(env: Any) -> str:
+    """What the environment lets a run promise: a MuJoCo simulator's states re-render people's clips at their size
+    and replay the episode under way on a resume; any other environment offers neither."""
+    if getattr(env, "rerenders", True) and getattr(env, "exact_resume", True):
+        return "simulator states kept: clips re-render, a resume is exact"
+    return "no simulator states: clips from the stored frames, a resume begins a new episode"
+
+
 def opening_line(cfg: Any, run_dir: Any, device: Any, device_name: str, precision: str, renderer: str,
-                 estimate: tuple[float, float, str] | None, frame: int) -> str:
-    """Before any work: what runs, where, drawn by what, and for about how long."""
+                 estimate: tuple[float, float, str] | None, frame: int, env: Any = None) -> str:
+    """Before any work: what runs, where, drawn by what, what it can promise, and for about how long."""
     line = (f"drq-pref-train: {cfg.task_name} · {cfg.method.name} · seed {cfg.seed} · run_dir {run_dir} · "
-            f"{device} ({device_name}), {precision} · renderer {renderer}")
+            f"{device} ({device_name}), {precision} · renderer {renderer} · {guarantees(env)}")
     if estimate is None:
         return line + " · time: estimated once this run has measured its own steps"
     whole, left, basis = estimate
@@ -43,12 +51,12 @@ def opening_line(cfg: Any, run_dir: Any, device: Any, device_name: str, precisio
 
 
 def announce(progress: "Progress", estimate: Any, cfg: Any, run_dir: Any, device: Any, device_name: str,
-             precision: str, renderer: str, frame: int) -> str:
+             precision: str, renderer: str, frame: int, env: Any = None) -> str:
     """The opening line, from the run's estimate (`cost_estimate.RunEstimate`); the bar's time left starts there."""
     found = estimate.opening(frame)
     if found is not None:
         progress.estimate(found[1])
-    return opening_line(cfg, run_dir, device, device_name, precision, renderer, found, frame)
+    return opening_line(cfg, run_dir, device, device_name, precision, renderer, found, frame, env)
 
 
 class Progress:

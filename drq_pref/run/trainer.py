@@ -252,7 +252,7 @@ class Trainer:
         self._start = time.time()
         if cfg.progress_bar:
             print(announce(self.progress, self.estimate, cfg, self.run_dir, self.device, device_name(self.device),
-                           self.agent.precision, gl_strings().get("renderer", "unknown"), self.frame),
+                           self.agent.precision, gl_strings().get("renderer", "unknown"), self.frame, self.train_env),
                   file=sys.stderr, flush=True)
         bar = self.progress
         self.last_eval: dict[str, Any] = {}
