@@ -16,13 +16,32 @@ def dmc_task_names() -> dict[str, tuple[str, str]]:
 
 
 class DMCSource:
-    """One DMC task. Seeded as dm_control does it, so seed s replays `suite.load(..., random=s)` exactly."""
+    """One DMC task. Seeded as dm_control does it, so seed s replays `suite.load(..., random=s)` exactly.
+
+    `from_env` wraps a dm_control environment a user's factory built (a custom domain, `suite.load(...)`): both
+    paths share `_attach`, so a factory returning `suite.load(d, t, task_kwargs={"random": s})` is this task.
+    """
+
+    rerenders = True  # clips re-render from stored physics states at any size
+    exact_resume = True  # MuJoCo replays an episode's actions bit for bit
 
     def __init__(self, domain: str, task: str, seed: int, image_size: int, render_quality: str):
         from dm_control import suite
 
-        self._env = suite.load(domain, task, task_kwargs={"random": seed}, visualize_reward=False)
-        self.camera_id = 2 if domain == "quadruped" else 0
+        env = suite.load(domain, task, task_kwargs={"random": seed}, visualize_reward=False)
+        self._attach(env, 2 if domain == "quadruped" else 0, image_size, render_quality, 1.0)
+
+    @classmethod
+    def from_env(cls, env: Any, image_size: int, render_quality: str, max_reward: float = 1.0,
+                 camera_id: int = 0) -> "DMCSource":
+        """A frame source over an environment built elsewhere; its step limit is `env._step_limit`."""
+        source = cls.__new__(cls)
+        source._attach(env, camera_id, image_size, render_quality, max_reward)
+        return source
+
+    def _attach(self, env: Any, camera_id: int, image_size: int, render_quality: str, max_reward: float) -> None:
+        self._env = env
+        self.camera_id = camera_id
         self.image_size = image_size
         self._flags: dict[str, bool] | None = None
         self._cameras: dict[int, Any] = {}
@@ -33,7 +52,7 @@ class DMCSource:
         spec = self._env.action_spec()
         self.action_dim = int(spec.shape[0])
         self._low, self._high = spec.minimum, spec.maximum
-        self.max_reward = 1.0  # every suite reward lies in [0, 1]
+        self.max_reward = max_reward  # 1 for the suite: every suite reward lies in [0, 1]
         self.has_success = False
         self.max_steps = int(round(self._env._step_limit))  # simulator steps an episode (1000 in the suite)
 

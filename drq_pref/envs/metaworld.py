@@ -22,6 +22,9 @@ def metaworld_task_names() -> list[str]:
 class MetaWorldSource:
     """One Meta-World task with its goal observable and re-drawn every episode, as PEBBLE and SURF use it."""
 
+    rerenders = True  # clips re-render from stored physics states (both views) at any size
+    exact_resume = True  # replaying an episode's actions from its start RNG puts the task back bit for bit
+
     def __init__(self, name: str, seed: int, image_size: int, render_quality: str):
         import mujoco
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE

@@ -22,12 +22,14 @@ class FrameSource(Protocol):
     has_success: bool
     max_steps: int  # simulator steps an episode
     max_reward: float  # largest reward of one simulator step
+    rerenders: bool  # clips for people can be re-rendered from stored simulator states, at any size
+    exact_resume: bool  # replay_episode puts the simulator back exactly where it stood
 
     def reset(self) -> None: ...
     def step(self, action: np.ndarray) -> tuple[float, float, bool, float | None]: ...
     def render(self, size: int | None = None) -> np.ndarray: ...
-    def physics_state(self) -> np.ndarray: ...
-    def scene_state(self) -> np.ndarray: ...
+    def physics_state(self) -> np.ndarray | None: ...  # None: no simulator state to store (nor to re-render)
+    def scene_state(self) -> np.ndarray | None: ...
     def render_state(self, state: np.ndarray, scene: np.ndarray, size: int) -> np.ndarray: ...
     def get_rng_state(self) -> Any: ...
     def set_rng_state(self, state: Any) -> None: ...
@@ -50,6 +52,17 @@ class PixelEnv:
     def episode_length(self) -> int:
         """Agent steps an episode (time limit over the action repeat)."""
         return -(-self.source.max_steps // self.action_repeat)
+
+    @property
+    def rerenders(self) -> bool:
+        """Clips for people can be re-rendered from stored states (`render_state`) at any size; where False
+        they come from the frames the replay buffer stored, and steps carry no physics state."""
+        return bool(self.source.rerenders)
+
+    @property
+    def exact_resume(self) -> bool:
+        """`replay_episode` puts the simulator back exactly where an unfinished episode stood."""
+        return bool(self.source.exact_resume)
 
     @property
     def max_step_reward(self) -> float:
@@ -112,7 +125,8 @@ class PixelEnv:
 
         Resets from the RNG state the episode began with and repeats its actions unrendered: MuJoCo is
         deterministic, so physics, warm starts and whatever a task keeps outside the physics (targets, step
-        counters) come back bit for bit, for any DMC or Meta-World task. The frames come from the replay buffer
+        counters) come back bit for bit, for any source whose `exact_resume` holds (DMC, Meta-World, MuJoCo
+        Gymnasium envs, dm_control factories); elsewhere it is a best effort. The frames come from the replay buffer
         (`observation`, the stacked frames the agent saw last); the RNG ends where it stood before the call.
         """
         now = self.get_rng_state()
