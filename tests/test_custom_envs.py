@@ -3,9 +3,10 @@ gymnasium's MuJoCo InvertedPendulum, a numpy toy env and dm_control envs from te
 import cv2
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 
 from drq_pref import DrqPrefError, make_env
-from drq_pref.envs import _cached_action_dim, action_dim, resolve_task
+from drq_pref.envs import action_dim, resolve_task
 
 PENDULUM = "gym:InvertedPendulum-v5"
 
@@ -156,9 +157,9 @@ def test_task_forms_and_action_dims():
     assert resolve_task("toy_envs:make_dot") == ("factory", "toy_envs:make_dot")
     assert action_dim(PENDULUM) == 1 and action_dim("toy_envs:make_cartpole") == 1
     assert action_dim("toy_envs:make_dot", {"max_episode_steps": 5}) == 2
-    hits = _cached_action_dim.cache_info().hits
-    assert action_dim("toy_envs:make_dot", {"max_episode_steps": 5}) == 2
-    assert _cached_action_dim.cache_info().hits == hits + 1
+    hits = action_dim.cache_info().hits
+    assert action_dim("toy_envs:make_dot", OmegaConf.create({"max_episode_steps": 5})) == 2  # Hydra's mapping
+    assert action_dim.cache_info().hits == hits + 1
 
 
 @pytest.mark.parametrize("task, kwargs, message", [

@@ -12,19 +12,23 @@ own). Custom envs need a continuous action space with finite bounds (the agent's
 and a time limit (a TimeLimit wrapper, a registered max_episode_steps, or dm_control's time_limit).
 
 Seeds: a factory whose signature has a `seed` parameter that env_kwargs does not set is called with
-`seed=<seed>`. A Gymnasium env is then reset once with `reset(seed=seed)` (its action space seeded too) and
-later resets draw from its own generator; a dm_control env built without a seed is seeded through
-`env.task.random`, so `suite.load(d, t)` from a factory runs as the suite task `d_t` with the same seed.
+`seed=<seed>` (`action_dim`, which builds the env once to read |A|, passes seed=0). Every Gymnasium env, from
+`gym:` or a factory, is reset once with `reset(seed=seed)` (its action space seeded too) and later resets draw
+from its own generator; a dm_control env from a factory without a seed parameter is seeded through
+`env.task.random`, so a factory returning `suite.load(d, t)` runs as the suite task `d_t` with the same seed.
 
 Reward bound (`max_reward`, the largest reward of one simulator step, the scale of R̂): 1 for DMC, 10 for
 Meta-World, 1 for custom envs, which do not say; `reward_bound=<number>` overrides it for any task.
 
 Short episodes: a custom env may end an episode before its time limit. A terminated episode's last step has
 discount 0; a truncated one (the time limit) keeps discount 1. `episode_length` (the time limit over the action
-repeat, rounded up) is then an upper bound, not every episode's length, and a terminating step inside an action
-repeat ends it early. Only MuJoCo-based envs (DMC, Meta-World, gymnasium's MuJoCo envs, dm_control factories)
-store simulator states: they re-render clips at any size and resume exactly (`env.rerenders`,
-`env.exact_resume`); any other env's steps carry no physics state and its clips come from the stored frames.
+repeat, rounded up) is then an upper bound, not every episode's length; a short time limit makes it small too
+(`max_episode_steps=5` with action_repeat 2 is 3 agent steps), and a terminating step inside an action repeat
+ends that agent step early. Whatever cuts fixed-length segments from episodes must allow for shorter ones.
+
+Only MuJoCo-based envs (DMC, Meta-World, gymnasium's MuJoCo envs, dm_control factories) store simulator states:
+they re-render clips at any size and resume exactly (`env.rerenders`, `env.exact_resume`); any other env's
+steps carry no physics state (`TimeStep.physics` is None) and its clips come from the stored frames.
 
 The environments part owns the simulators behind one `PixelEnv` (DMC, Meta-World, Gymnasium, factories), EGL
 rendering and its quality settings, and `TimeStep`. May import `foundations` only; knows nothing of agents,
@@ -120,6 +124,10 @@ def action_dim(task_name: str, env_kwargs: Mapping[str, Any] | None = None) -> i
 @functools.cache
 def _cached_action_dim(task_name: str, key: _Kwargs) -> int:
     return _action_dim(task_name, key.kwargs)
+
+
+action_dim.cache_info = _cached_action_dim.cache_info  # type: ignore[attr-defined]  (as when it was cached itself)
+action_dim.cache_clear = _cached_action_dim.cache_clear  # type: ignore[attr-defined]
 
 
 def _action_dim(task_name: str, env_kwargs: dict[str, Any]) -> int:

@@ -122,8 +122,7 @@ def build_env(kind: str, name: str, seed: int, env_kwargs: dict[str, Any]) -> tu
     if kind == "gym":
         import gymnasium
 
-        check_gym_id(name)
-        try:
+        try:  # the ID was checked by resolve_task
             return gymnasium.make(name, **{"render_mode": "rgb_array", **env_kwargs}), False
         except Exception as exc:
             raise DrqPrefError(f"task {GYM_PREFIX + name!r}: gymnasium.make raised {one_line(exc)}") from None
@@ -181,15 +180,28 @@ def make_custom_source(kind: str, name: str, seed: int, image_size: int, render_
 
     task = _task_name(kind, name)
     env, seeded = build_env(kind, name, seed, env_kwargs)
-    if _is_gymnasium(env):
-        return GymnasiumSource(env, task, seed, image_size, render_quality, reward_bound)
-    if not _is_dm_control(env):
-        _refuse_other(env, task)
-    dm_control_bounds(env, task)
+    try:
+        if _is_gymnasium(env):
+            return GymnasiumSource(env, task, seed, image_size, render_quality, reward_bound)
+        if not _is_dm_control(env):
+            _refuse_other(env, task)
+        dm_control_bounds(env, task)
+    except DrqPrefError:
+        _close(env)  # a refused env lets go of what it holds
+        raise
     random = getattr(getattr(env, "task", None), "random", None)
     if not seeded and random is not None:
         random.seed(seed)
     return DMCSource.from_env(env, image_size, render_quality, 1.0 if reward_bound is None else reward_bound)
+
+
+def _close(env: Any) -> None:
+    close = getattr(env, "close", None)
+    if callable(close):
+        try:
+            close()
+        except Exception:
+            pass
 
 
 def custom_action_dim(kind: str, name: str, env_kwargs: dict[str, Any]) -> int:
@@ -203,6 +215,4 @@ def custom_action_dim(kind: str, name: str, env_kwargs: dict[str, Any]) -> int:
             _refuse_other(env, task)
         return dm_control_bounds(env, task)
     finally:
-        close = getattr(env, "close", None)
-        if callable(close):
-            close()
+        _close(env)
