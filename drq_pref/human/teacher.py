@@ -25,6 +25,9 @@ from drq_pref.preference.teachers import Labels, Question
 
 
 class HumanTeacher:
+    """A `Teacher` (drq_pref.preference.teachers) whose answers come from people: it waits for them, keeps no
+    state of its own (the label store is its memory) and closes its label service at the run's end."""
+
     waits_for_people = True
 
     def __init__(self, human: Any, run_dir: Path, run: dict[str, Any], clip_env: Callable[[], Any]):

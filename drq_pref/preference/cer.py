@@ -5,11 +5,12 @@ session but the first, if Q_max > β_i: raise the replay ratio, β_{i+1} = min(�
 (scope `heads`, the paper's C.2) only the last three Linear layers of the Q heads and reward heads, keeping every
 encoder, or (scope `critic`, the official code) the whole critic with its target and optimiser. The session then
 trains the reward model again (`cer.order`; docs/fidelity.md has the whole comparison).
+CER is the built-in `cer.rule=cer`; your own rule (`module.path:Name`) satisfies `ResetRule`.
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from typing import Any, Callable, Protocol, runtime_checkable
 
 import torch
 from torch import nn
@@ -53,6 +54,49 @@ def _forget_optimizer_state(opt: torch.optim.Optimizer, module: nn.Module) -> No
         opt.state.pop(p, None)
 
 
+def with_delta(settings: Any, action_dim: int) -> Any:
+    """The `cer` section with δ filled in where it is null: delta_numerator / |A| (paper C.2)."""
+    if settings.delta is not None:
+        return settings
+    from omegaconf import OmegaConf
+
+    return OmegaConf.merge(settings, {"delta": settings.delta_numerator / action_dim})
+
+
+@runtime_checkable
+class ResetRule(Protocol):
+    """The seam `cer.rule` (with `cer.enabled`): when the critic has exploited the learned reward, and what a
+    reset re-initialises.
+
+    `observe(q)` is called after every actor update with the batch mean of min(Q1, Q2); `q_max` is read for
+    feedback.csv each session and set to -inf after the first session's burst of updates. `check()` is called
+    once a feedback session after the teacher, never at the first: True means reset, and then
+    `reset_reward(ensemble)` and `reset_critic(agent)` are called (their return values are not used) and the
+    reward model is trained again (`cer.order`). `threshold` (β now) is read for feedback.csv; `replay_ratio`
+    (updates per update step) is read every step while feedback lasts (1 afterwards). Its state goes into every
+    checkpoint by `state_dict()` (data only: tensors, numeric arrays, numbers, strings, lists and dicts of them)
+    and comes back on resume by `load_state_dict(state)`. The session builds it from the `cer` section with a
+    null `cer.delta` filled in (delta_numerator / |A|); the run's check, from the section as composed."""
+
+    q_max: float
+    replay_ratio: int
+
+    @property
+    def threshold(self) -> float: ...
+
+    def observe(self, q: float) -> None: ...
+
+    def check(self) -> bool: ...
+
+    def reset_reward(self, ensemble: Any) -> Any: ...
+
+    def reset_critic(self, agent: Any) -> Any: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
 class CER:
     """The reset rule and its state: Q_max since the last reset, resets so far, the raised replay ratio."""
 
@@ -71,6 +115,12 @@ class CER:
         self.q_max = -math.inf
         self.num_resets = 0
         self.replay_ratio = 1
+
+    @classmethod
+    def from_settings(cls, settings: Any, seed: int) -> "CER":
+        """`cer.rule=cer`, built from the `cer` section like any rule (it draws nothing: the seed is unused)."""
+        s = settings
+        return cls(s.beta0, s.delta, s.rho, s.max_replay_ratio, s.reset_layers, s.scope, s.threshold_cap)
 
     @property
     def threshold(self) -> float:

@@ -2,7 +2,9 @@
 
     sample queries → label them → decide on a reset (CER) → train the reward model → relabel the buffer
 
-A method is a choice of parts: the sampler, the teacher, whether CER runs, the temporal augmentation.
+A method is a choice of parts: the sampler, the teacher, the reward learner, whether CER (or another reset rule)
+runs, the temporal augmentation. The sampler, learner and reset rule are built here by drq_pref.preference.parts
+from their sections (built-ins and your own alike); the teacher comes built (`drq_pref.run.build`).
 """
 from __future__ import annotations
 
@@ -12,14 +14,15 @@ from typing import Any
 import numpy as np
 
 from drq_pref.rl.agent import DrQV2Agent
-from drq_pref.preference.cer import CER
+from drq_pref.preference.cer import ResetRule, with_delta
+from drq_pref.preference.parts import load_part, restore, state_of
 from drq_pref.preference.preferences import PreferenceStore
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.preference.reward import RewardEnsemble
-from drq_pref.preference.reward_learning import RewardTraining, relabel, train_reward
-from drq_pref.preference.samplers import SamplerContext, candidate_pool, get_sampler, policy_loglik
+from drq_pref.preference.reward_learning import RewardTraining, relabel
+from drq_pref.preference.samplers import SamplerContext, candidate_pool, policy_loglik
 from drq_pref.preference.surf import SemiSupervised
-from drq_pref.preference.teachers import Question
+from drq_pref.preference.teachers import Question, Teacher
 from drq_pref.foundations.timing import PhaseTimer
 
 FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
@@ -30,7 +33,7 @@ FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skippe
 class Feedback:
     """Everything preference learning adds to a DrQ-v2 run."""
 
-    def __init__(self, feedback: Any, reward: Any, sampler: Any, cer: Any, teacher: Any, buffer: ReplayBuffer,
+    def __init__(self, feedback: Any, reward: Any, sampler: Any, cer: Any, teacher: Teacher, buffer: ReplayBuffer,
                  agent: DrQV2Agent, seed: int, num_seed_frames: int, timer: PhaseTimer | None = None):
         """`feedback`, `reward`, `sampler`, `cer`: those sections of the settings; `teacher`: who answers."""
         self.schedule, self.rw, self.sampler, self.cer_order = feedback, reward, sampler, cer.order
@@ -42,11 +45,14 @@ class Feedback:
         self.ensemble = RewardEnsemble(obs_shape, agent.action_dim, agent.device, rw.ensemble_size, rw.lr,
                                        rw.hidden_dim, agent.precision, agent.channels_last, rw.image_shift)
         self.store = PreferenceStore(feedback.segment, rw.time_shift)
-        self.cer: CER | None = None
-        if cer.enabled:
-            delta = cer.delta if cer.delta is not None else cer.delta_numerator / agent.action_dim
-            self.cer = CER(cer.beta0, delta, cer.rho, cer.max_replay_ratio, cer.reset_layers, cer.scope,
-                           cer.threshold_cap)
+        self.query_sampler = load_part("sampler", sampler.name, sampler, seed)
+        # disagreement (PEBBLE's own rule) asks its first queries uniformly: an ensemble that has seen no label
+        # disagrees at random
+        self.first_sampler = ((sampler.name, self.query_sampler) if sampler.name != "disagreement"
+                              else ("uniform", load_part("sampler", "uniform", sampler, seed)))
+        self.learner = load_part("learner", reward.learner, reward, seed)
+        self.cer: ResetRule | None = (load_part("rule", cer.rule, with_delta(cer, agent.action_dim), seed)
+                                      if cer.enabled else None)
         self.ssl: SemiSupervised | None = None
         if rw.semi_supervised.enabled:
             ss = rw.semi_supervised
@@ -91,11 +97,9 @@ class Feedback:
         segment = schedule.segment
         ctx = SamplerContext(self.buffer, self.agent, self.ensemble, step, self.rng, segment, self.rw.time_shift,
                              sp.query_buffer_episodes, sp.pool_scale, sp.alpha)
-        # disagreement (PEBBLE's own rule) asks its first queries uniformly: an ensemble that has seen no label
-        # disagrees at random
-        sampler = "uniform" if sp.name == "disagreement" and len(self.store) == 0 else sp.name
+        sampler, sample = self.first_sampler if len(self.store) == 0 else (sp.name, self.query_sampler)
         with self.timer.phase("sampling"):
-            query = get_sampler(sampler)(ctx, num_queries)
+            query = sample(ctx, num_queries)
             uniform_draw = self.rng.choice(query.pool, size=min(2 * num_queries, len(query.pool)), replace=False)
 
         with self.timer.phase("labelling"):
@@ -146,16 +150,15 @@ class Feedback:
         """Train the reward model on the store, relabel the buffer; and the seconds each took."""
         rw = self.rw
         with self.timer.phase("reward_train"):
-            training = train_reward(self.ensemble, self.store, self.buffer, rw.epochs, rw.batch_size, rw.aug_ratio,
-                                    rw.time_crop, self.rng, self.ssl, rw.stop_accuracy, rw.optimizer_step,
-                                    on_epoch=lambda done, acc: self.timer.detail(
-                                        f"epoch {done} of {rw.epochs}, accuracy {acc:.2f}"))
+            training = self.learner.train(self.ensemble, self.store, self.buffer, self.rng, self.ssl,
+                                          lambda done, acc: self.timer.detail(
+                                              f"epoch {done} of {rw.epochs}, accuracy {acc:.2f}"))
         with self.timer.phase("relabel"):
             relabel(self.ensemble, self.buffer)
         return training, self.timer.last["reward_train"], self.timer.last["relabel"]
 
     def _reset(self) -> None:
-        """CER's reset of the reward heads and the critic (what is reset: `cer.scope`)."""
+        """The reset rule's reset of the reward heads and the critic (CER's: what `cer.scope` says)."""
         self.cer.reset_reward(self.ensemble)
         self.cer.reset_critic(self.agent)
 
@@ -173,20 +176,25 @@ class Feedback:
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
+        """Everything between sessions, the parts' own states included (None: a part that keeps none)."""
         return {"ensemble": self.ensemble.state_dict(), "store": self.store.state_dict(),
                 "unlabeled": self.ssl.unlabeled.state_dict() if self.ssl is not None else None,
                 "cer": self.cer.state_dict() if self.cer is not None else None,
+                "sampler": state_of(self.query_sampler), "learner": state_of(self.learner),
                 "teacher": self.teacher.state_dict(), "rng": self.rng.bit_generator.state,
                 "sessions": self.sessions, "labels_total": self.labels_total,
                 "last_session_frame": self.last_session_frame}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """A checkpoint's state; one written before a key existed leaves that part's own (default) state."""
         self.ensemble.load_state_dict(state["ensemble"])
         self.store.load_state_dict(state["store"])
         if self.ssl is not None and state.get("unlabeled") is not None:
             self.ssl.unlabeled.load_state_dict(state["unlabeled"])
-        if self.cer is not None and state["cer"] is not None:
-            self.cer.load_state_dict(state["cer"])
+        if self.cer is not None:
+            restore(self.cer, state.get("cer"))
+        restore(self.query_sampler, state.get("sampler"))
+        restore(self.learner, state.get("learner"))
         self.teacher.load_state_dict(state["teacher"] if "teacher" in state else {"rng": state["teacher_rng"]})
         self.rng.bit_generator.state = state["rng"]
         self.sessions, self.labels_total = state["sessions"], state["labels_total"]

@@ -1,7 +1,11 @@
-"""Training the reward ensemble on the preference store, and relabelling the replay buffer with it."""
+"""Training the reward ensemble on the preference store, and relabelling the replay buffer with it.
+
+Who trains it is the seam `reward.learner` (`RewardLearner`): the built-in `bradley_terry` is `train_reward`
+with the reward section's settings; your own is `module.path:Name`, loaded by drq_pref.preference.parts.
+"""
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -110,6 +114,40 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
         if stop_accuracy is not None and accuracy > stop_accuracy:
             break
     return RewardTraining(accuracy, done, confident / unlabelled if unlabelled else float("nan"))
+
+
+@runtime_checkable
+class RewardLearner(Protocol):
+    """The seam `reward.learner`: trains the reward ensemble on the preference store.
+
+    `train` is called once a feedback session after the teacher's labels are stored (and once more after a CER
+    reset in the official order `cer.order=train_reset_retrain`), before the buffer is relabelled with the
+    ensemble. It receives the ensemble (its members and shared optimiser, trained in place), the store of
+    labelled pairs, the replay buffer their windows are read from, the session's generator `rng` (checkpointed
+    with the session), SURF's unlabelled pool (`None` without `reward.semi_supervised`) and `on_epoch(done,
+    accuracy)` for the progress line (may be None). It returns a `RewardTraining` (feedback.csv's reward_acc,
+    reward_epochs, pseudo_label_share). A learner with state of its own gives it to each checkpoint by
+    `state_dict()` (data only: tensors, numeric arrays, numbers, strings, lists and dicts of them) and takes it
+    back on resume by `load_state_dict(state)`; both optional."""
+
+    def train(self, ensemble: RewardEnsemble, store: PreferenceStore, buffer: ReplayBuffer,
+              rng: np.random.Generator, ssl: SemiSupervised | None,
+              on_epoch: Callable[[int, float], None] | None) -> RewardTraining: ...
+
+
+class BradleyTerry:
+    """`reward.learner=bradley_terry`: Eq. 2 by `train_reward`, with the `reward` section's epochs, batch size,
+    τ crops, early stop and optimiser step. It keeps no state: the ensemble and its optimiser are the session's."""
+
+    def __init__(self, settings: Any, seed: int):
+        self.settings = settings
+
+    def train(self, ensemble: RewardEnsemble, store: PreferenceStore, buffer: ReplayBuffer,
+              rng: np.random.Generator, ssl: SemiSupervised | None = None,
+              on_epoch: Callable[[int, float], None] | None = None) -> RewardTraining:
+        rw = self.settings
+        return train_reward(ensemble, store, buffer, rw.epochs, rw.batch_size, rw.aug_ratio, rw.time_crop, rng, ssl,
+                            rw.stop_accuracy, rw.optimizer_step, on_epoch=on_epoch)
 
 
 def relabel(ensemble: RewardEnsemble, buffer: ReplayBuffer, start: int | None = None, end: int | None = None,

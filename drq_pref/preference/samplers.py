@@ -5,11 +5,12 @@ All draw candidates uniformly from the query buffer (the most recent N complete 
                 session; QPA's `recent` is this over a short query buffer);
   disagreement  L·K candidate pairs, keep the K on which the reward ensemble disagrees most (PEBBLE's own paper);
   pls           2·L·K candidates, drawn by inverse rank of their likelihood under the current policy (PoLiCER).
+Your own sampler (`sampler.name=module.path:Name`) satisfies `Sampler`; drq_pref.preference.parts loads it.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, NamedTuple
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -39,6 +40,22 @@ class Query(NamedTuple):
     starts_1: np.ndarray
     starts_2: np.ndarray
     pool: np.ndarray  # every candidate start the sampler looked at
+
+
+@runtime_checkable
+class Sampler(Protocol):
+    """The seam `sampler.name`: which segment pairs a feedback session asks its teacher about.
+
+    Called once a session, before the teacher (from `Feedback.session`, when `PreferenceReward.before_step` finds
+    a session due), with the session's `SamplerContext` (buffer, agent, ensemble, the agent's step, the session's
+    generator `rng`, segment length, query buffer) and the number of queries K. Returns a `Query`: K starts for
+    each side and the candidates it looked at (`pool`, at least one; feedback.csv compares the policy's
+    likelihood of the pairs with a uniform draw from it). Draws from `ctx.rng` are checkpointed with the session.
+    A sampler with state of its own gives it to each checkpoint by `state_dict()` (data only: tensors, numeric
+    arrays, numbers, strings, lists and dicts of them) and takes it back on resume by `load_state_dict(state)`;
+    both are optional (the built-ins are plain functions and keep none)."""
+
+    def __call__(self, ctx: SamplerContext, num_queries: int) -> Query: ...
 
 
 def candidate_pool(ctx: SamplerContext, size: int) -> np.ndarray:
@@ -110,12 +127,5 @@ def pls(ctx: SamplerContext, num_queries: int) -> Query:
     return Query(pool[chosen[:num_queries]], pool[chosen[num_queries:]], pool)
 
 
-SAMPLERS: dict[str, Callable[[SamplerContext, int], Query]] = {
-    "uniform": uniform, "recent": uniform, "disagreement": disagreement, "pls": pls,
-}
-
-
-def get_sampler(name: str) -> Callable[[SamplerContext, int], Query]:
-    if name not in SAMPLERS:
-        raise DrqPrefError(f"unknown sampler {name!r}: choose one of {', '.join(SAMPLERS)}")
-    return SAMPLERS[name]
+# the built-ins by name (drq_pref.preference.parts loads them as it loads yours)
+SAMPLERS: dict[str, Sampler] = {"uniform": uniform, "recent": uniform, "disagreement": disagreement, "pls": pls}

@@ -2,11 +2,12 @@
 
 Order of operations (B-Pref's): skip → equal mask → myopic weighting → rational label → Boltzmann (β > 0)
 → mistakes → equal pairs become 0.5. A target is the probability that the *second* segment is preferred.
+Every teacher (these, `human`'s people, your own as `teacher.name=module.path:Name`) satisfies `Teacher`.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -44,8 +45,36 @@ class Question:
     episode_length: int
 
 
+@runtime_checkable
+class Teacher(Protocol):
+    """The seam `teacher.name`: who answers a feedback session's queries.
+
+    `answer` is called once a session, after the sampler, with the session's `Question` (the buffer, both sides'
+    segment starts, the segment length, the session's number, frame, recent mean return and episode length). It
+    returns the pairs it answered (`starts_1`, `starts_2`: as asked, or, for people resuming a session, as they
+    were published) and their `Labels` (targets P(second preferred) of the kept pairs, the indices kept and those
+    skipped). `waits_for_people` is read at start (the progress line) and before each session (True: a
+    checkpoint is written first, for labelling takes a while); `should_stop`, a function, is set on the teacher
+    at start for one that waits to poll. Its state goes into every checkpoint by `state_dict()` (data only:
+    tensors, numeric arrays, numbers, strings, lists and dicts of them; e.g. its RNG's state) and comes back on
+    resume by `load_state_dict(state)`. `close()` is called once when the run ends."""
+
+    waits_for_people: bool
+
+    def answer(self, question: Question) -> tuple[np.ndarray, np.ndarray, Labels]: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+    def close(self) -> None: ...
+
+
 class ScriptedTeacher:
+    """B-Pref's teachers from the true reward; `PRESETS` names the six."""
+
     waits_for_people = False
+
     def __init__(self, beta: float = -1.0, gamma: float = 1.0, eps_mistake: float = 0.0, eps_skip: float = 0.0,
                  eps_equal: float = 0.0, seed: int = 0):
         if not 0.0 < gamma <= 1.0:

@@ -15,9 +15,18 @@ from drq_pref.rl.reward_source import RewardSource
 from drq_pref.foundations.timing import PhaseTimer
 
 
+def env_settings(cfg: Any) -> dict[str, Any]:
+    """What `make_env` takes from the settings besides the task and the seed (old runs' configs lack the last two)."""
+    from omegaconf import OmegaConf
+
+    kwargs = cfg.get("env_kwargs")
+    return {"action_repeat": cfg.action_repeat, "frame_stack": cfg.frame_stack, "image_size": cfg.image_size,
+            "env_kwargs": OmegaConf.to_container(kwargs) if kwargs is not None else None,
+            "reward_bound": cfg.get("reward_bound")}
+
+
 def build_env(cfg: Any) -> PixelEnv:
-    return make_env(cfg.task_name, cfg.seed, action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack,
-                    image_size=cfg.image_size, render_quality=cfg.render_quality)
+    return make_env(cfg.task_name, cfg.seed, render_quality=cfg.render_quality, **env_settings(cfg))
 
 
 def build_replay(cfg: Any, env: PixelEnv, device: Any = None) -> ReplayBuffer:
@@ -47,11 +56,12 @@ def check_reward_source(cfg: Any, episode_length: int) -> None:
 
 
 def build_teacher(cfg: Any, run_dir: Path | None) -> Any:
-    """B-Pref's scripted teachers by name, or `human`: people labelling in a browser (drq_pref/human/)."""
-    from drq_pref.preference.teachers import ScriptedTeacher
-
+    """B-Pref's scripted teachers by name or your own as `module.path:Name` (both by the parts' loader), or
+    `human`: people labelling in a browser (drq_pref/human/). Each is a `Teacher`."""
     if cfg.teacher.name != "human":
-        return ScriptedTeacher.preset(cfg.teacher.name, seed=cfg.seed)
+        from drq_pref.preference.parts import load_part
+
+        return load_part("teacher", cfg.teacher.name, cfg.teacher, cfg.seed)
     if run_dir is None:
         raise DrqPrefError("teacher=human needs a run directory for its label store")
     from drq_pref.human.teacher import HumanTeacher
@@ -66,7 +76,8 @@ def build_teacher(cfg: Any, run_dir: Path | None) -> Any:
 
 def build_feedback(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer | None = None,
                    run_dir: Path | None = None) -> Any:
-    """The feedback session's parts, each given its own section of the settings."""
+    """The feedback session's parts, each given its own section of the settings (the session builds its sampler,
+    reward learner and reset rule from theirs)."""
     from drq_pref.preference.feedback import Feedback
 
     return Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run_dir), replay, agent,

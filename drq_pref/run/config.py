@@ -106,11 +106,19 @@ def _cer_delta(key: str, value: Any) -> None:
         raise DrqPrefError(f"cer.delta must be a positive number (or null for delta_numerator / |A|), got {value!r}")
 
 
-def _teacher(key: str, value: Any) -> None:
-    if value != "human":
-        from drq_pref.preference.teachers import ScriptedTeacher
+def part(kind: str) -> Check:
+    """A built-in's name or your own part's `module.path:Name` at one of preference learning's seams (the module
+    is imported here): an unknown name, a module that does not import, a missing name stop here, in one line."""
+    def check(key: str, value: Any) -> None:
+        from drq_pref.preference.parts import factory
 
-        ScriptedTeacher.preset(value)  # an unknown name stops here, with the valid ones
+        factory(kind, value)
+    return check
+
+
+def _teacher(key: str, value: Any) -> None:
+    if value != "human":  # people: built by the run, not by the parts' loader
+        part("teacher")(key, value)
 
 
 def _port(key: str, value: Any) -> None:
@@ -146,15 +154,15 @@ def _names() -> dict[str, Check]:
     from drq_pref.rl.replay_device import STORAGE
     from drq_pref.rl.replay_mixing import UNTIL
     from drq_pref.preference.reward_learning import check_optimizer_step
-    from drq_pref.preference.samplers import get_sampler
 
     return {
         "precision": one_of(*PRECISIONS), "device": value_check(resolve_device), "task_name": value_check(resolve_task),
         "render_quality": value_check(check_render_quality), "stddev_schedule": value_check(parse_schedule),
         "on_divergence": one_of(*POLICIES), "cer.rho": value_check(check_rho), "cer.scope": one_of(*CER.SCOPES),
         "cer.order": one_of(*CER.ORDERS), "replay_mixing.until": one_of(*UNTIL),
-        "reward.optimizer_step": value_check(check_optimizer_step), "sampler.name": value_check(get_sampler),
+        "reward.optimizer_step": value_check(check_optimizer_step), "sampler.name": part("sampler"),
         "teacher.human.render_quality": value_check(check_render_quality), "replay_device": one_of(*STORAGE),
+        "reward.learner": part("learner"),
     }
 
 
@@ -182,7 +190,7 @@ CHECKS: dict[str, Check] = {
 }
 _LAZY = ("precision", "device", "task_name", "render_quality", "stddev_schedule", "on_divergence", "cer.rho",
          "cer.scope", "cer.order", "replay_mixing.until", "reward.optimizer_step", "sampler.name",
-         "teacher.human.render_quality", "replay_device")
+         "teacher.human.render_quality", "replay_device", "reward.learner")
 
 
 def check(key: str, value: Any) -> None:
@@ -216,7 +224,23 @@ def _disagreement(cfg: Any) -> None:
                            f"{cfg.reward.ensemble_size}")
 
 
-RULES: tuple[Callable[[Any], None], ...] = (_time_crop, _semi_supervised, _disagreement)
+def _parts(cfg: Any) -> None:
+    """The parts a learned-reward run builds at its seams, built here once from their sections and checked
+    against their Protocols, so that your own part that does not fit stops the run before anything is written.
+    `cer.rule` matters only with `cer.enabled` (a null cer.delta is still null here)."""
+    from drq_pref.preference.parts import load_part
+
+    if cfg.cer.enabled:
+        load_part("rule", cfg.cer.rule, cfg.cer, cfg.seed)
+    if not cfg.reward.learned:
+        return
+    load_part("sampler", cfg.sampler.name, cfg.sampler, cfg.seed)
+    load_part("learner", cfg.reward.learner, cfg.reward, cfg.seed)
+    if cfg.teacher.name != "human":
+        load_part("teacher", cfg.teacher.name, cfg.teacher, cfg.seed)
+
+
+RULES: tuple[Callable[[Any], None], ...] = (_time_crop, _semi_supervised, _disagreement, _parts)
 
 
 def validate(cfg: Any) -> None:
