@@ -9,15 +9,15 @@ dm_control environment (a `dm_env.Environment` with `.physics`): one without a s
 from __future__ import annotations
 
 import difflib
-import importlib
 import inspect
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from drq_pref.envs.gymnasium_source import box_bounds, one_line
+from drq_pref.envs.gymnasium_source import box_bounds
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.imports import import_module, import_named, one_line
 
 GYM_PREFIX = "gym:"
 KINDS = ("gym", "factory")
@@ -47,7 +47,7 @@ def check_gym_id(env_id: str) -> None:
 
     task = f"{GYM_PREFIX}{env_id}"
     if ":" in env_id:  # gymnasium's own `module:ID`: the module registers the ID when imported
-        _import(env_id.partition(":")[0], task)
+        import_module(env_id.partition(":")[0], f"task {task!r}")
         env_id = env_id.partition(":")[2]
     try:
         gymnasium.spec(env_id)
@@ -63,34 +63,9 @@ def check_gym_id(env_id: str) -> None:
         raise DrqPrefError(f"task {task!r}: looking up its Gymnasium env raised {one_line(exc)}") from None
 
 
-def _import(module: str, task: str) -> Any:
-    try:
-        return importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name and (module == exc.name or module.startswith(f"{exc.name}.")):
-            raise DrqPrefError(f"task {task!r}: cannot import module {module!r} ({one_line(exc)}): put the folder "
-                               f"that holds it on PYTHONPATH, or install it") from None
-        raise DrqPrefError(f"task {task!r}: importing module {module!r} raised {one_line(exc)}") from None
-    except Exception as exc:
-        raise DrqPrefError(f"task {task!r}: importing module {module!r} raised {one_line(exc)}") from None
-
-
 def load_factory(name: str) -> Any:
     """The callable `module.path:callable` names (the callable may be dotted: `module:Class.build`)."""
-    module_name, _, attr = name.partition(":")
-    found: Any = _import(module_name, name)
-    for part in attr.split("."):
-        if not hasattr(found, part):
-            names = [n for n in dir(found) if not n.startswith("_")]
-            close = difflib.get_close_matches(part, names, n=3)
-            hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            raise DrqPrefError(f"task {name!r}: cannot import {attr!r} from module {module_name!r}: it has no "
-                               f"{part!r}{hint}")
-        found = getattr(found, part)
-    if not callable(found):
-        raise DrqPrefError(f"task {name!r}: {attr!r} in module {module_name!r} is a {type(found).__name__}, not a "
-                           f"callable that builds an environment")
-    return found
+    return import_named(name, f"task {name!r}", "an environment")
 
 
 def takes_seed(factory: Any) -> bool:

@@ -14,14 +14,10 @@ import numpy as np
 
 from drq_pref.envs.gymnasium_frames import MujocoFrames, RgbFrames, is_mujoco
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.imports import one_line
 
 SUCCESS_KEYS = ("success", "is_success")  # Meta-World's and gymnasium-robotics' names
 DEFAULT_REWARD_BOUND = 1.0  # the largest reward of one step when neither the env nor the user says
-
-
-def one_line(exc: BaseException) -> str:
-    """`Type: message` with the message's lines joined: what a refusal quotes of an exception."""
-    return f"{type(exc).__name__}: {' '.join(str(exc).split()) or 'no message'}"
 
 
 def box_bounds(space: Any, task: str) -> tuple[np.ndarray, np.ndarray]:

@@ -14,12 +14,11 @@ written; the feedback session and `drq_pref.run.build` then build the parts the 
 """
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
-from functools import reduce
 from typing import Any, Callable, Mapping
 
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.imports import import_named
 from drq_pref.preference.cer import CER, ResetRule
 from drq_pref.preference.reward_learning import BradleyTerry, RewardLearner
 from drq_pref.preference.samplers import SAMPLERS, Sampler
@@ -54,29 +53,8 @@ SEAMS: dict[str, Seam] = {
 }
 
 
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return f"{type(exc).__name__}: {text.splitlines()[0]}" if text else type(exc).__name__
-
-
 def _imported(key: str, path: str) -> Factory:
-    where = f"{key}={path!r}"
-    module_name, _, attr = path.partition(":")
-    if not module_name or not attr:
-        raise DrqPrefError(f"{where}: name your own part as module.path:Name")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise DrqPrefError(f"{where}: cannot import {module_name} ({_first_line(exc)}); is its folder on "
-                           f"PYTHONPATH?") from None
-    try:
-        found = reduce(getattr, attr.split("."), module)
-    except AttributeError:
-        raise DrqPrefError(f"{where}: module {module_name} has no {attr}") from None
-    if not callable(found):
-        raise DrqPrefError(f"{where}: {attr} is not callable; name a class or function that builds the part as "
-                           f"{attr}(settings, seed)")
-    return found
+    return import_named(path, f"{key}={path!r}", "the part as Name(settings, seed)")
 
 
 def factory(kind: str, name: Any) -> Factory:

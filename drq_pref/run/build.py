@@ -68,9 +68,8 @@ def build_teacher(cfg: Any, run_dir: Path | None) -> Any:
 
     run = {"task": cfg.task_name, "method": cfg.method.name, "segment": cfg.feedback.segment,
            "max_feedback": cfg.feedback.max_feedback}
-    clip_env = lambda: make_env(cfg.task_name, cfg.seed, action_repeat=cfg.action_repeat,  # noqa: E731
-                                frame_stack=cfg.frame_stack, image_size=cfg.image_size,
-                                render_quality=cfg.teacher.human.render_quality)
+    clip_env = lambda: make_env(cfg.task_name, cfg.seed, render_quality=cfg.teacher.human.render_quality,  # noqa: E731
+                                **env_settings(cfg))
     return HumanTeacher(cfg.teacher.human, run_dir, run, clip_env)
 
 
