@@ -243,11 +243,27 @@ def _parts(cfg: Any) -> None:
 RULES: tuple[Callable[[Any], None], ...] = (_time_crop, _semi_supervised, _disagreement, _parts)
 
 
+def resolved(cfg: Any, key: str) -> Any:
+    """A key's value; an interpolation whose resolver refused (e.g. cer.delta, which builds the task's env to read
+    |A|) gives the resolver's own one line, not OmegaConf's report around it."""
+    from omegaconf.errors import InterpolationResolutionError
+
+    try:
+        return OmegaConf.select(cfg, key)
+    except InterpolationResolutionError as exc:
+        cause = exc.__cause__ or exc.__context__
+        while cause is not None and not isinstance(cause, DrqPrefError):
+            cause = cause.__cause__ or cause.__context__
+        if cause is None:
+            raise
+        raise cause from None
+
+
 def validate(cfg: Any) -> None:
     """Every key's check on the composed config (for drqv2 too: a misspelt sampler or teacher is an error, not
     silently unused), then the rules between keys."""
     for key in (*CHECKS, *_LAZY):
-        check(key, OmegaConf.select(cfg, key))
+        check(key, resolved(cfg, key))
     for rule in RULES:
         rule(cfg)
 
