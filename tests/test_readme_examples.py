@@ -14,7 +14,7 @@ def example(root, heading):
     return blocks[0]
 
 
-@pytest.mark.parametrize("heading", ["Your own task"])
+@pytest.mark.parametrize("heading", ["Your own task", "Your own part"])
 def test_the_readme_example_runs(root, tmp_path, heading):
     script = tmp_path / "example.py"
     script.write_text(example(root, heading))
