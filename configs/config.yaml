@@ -54,6 +54,10 @@ reward:
   epochs: 20               # most passes over the preference store each session ...
   stop_accuracy: 0.97      # ... ending after an epoch above this accuracy, as the official code does (null: never)
   learner: bradley_terry   # who trains the ensemble on the store: bradley_terry | module.path:Name (your own)
+  pretrain_from: null      # a preference dataset (docs/dataset.md) the ensemble trains on before the first session
+                           # (its labels logged apart, not counted against feedback.max_feedback)
+  init_from: null          # another run's directory: start from its trained ensemble ...
+  init_mode: fine_tune     # ... and train it on as usual (fine_tune) or keep it as it is (frozen)
   optimizer_step: per_member  # per_member: each member's minibatch is its own Adam step on the shared optimiser,
                            # whose other members' zeroed gradients take momentum-only steps (the official code
                            # under torch 1.11) | joint: one step for all members
@@ -84,6 +88,7 @@ teacher:
     render_quality: paper
     fps: 20                # a 50-step segment plays in 2.5 s, as in the paper's human study
     poll_seconds: 0.5
+    labels_per_pair: 1     # k: each pair is shown to k different annotators; its target is their majority
     criteria: [Prefer the clip that does the task better., "If both do it equally well (or badly), choose equal."]
 cer:
   enabled: false

@@ -186,6 +186,7 @@ CHECKS: dict[str, Check] = {
     "teacher.name": _teacher, "teacher.human.port": _port, "teacher.human.clip_size": _clip_size,
     "teacher.human.criteria": _criteria, "metrics_every_updates": or_null(positive_int),
     "wandb.mode": one_of("auto", "online", "offline", "disabled"), "reward_bound": or_null(positive_number),
+    "reward.init_mode": one_of("fine_tune", "frozen"), "teacher.human.labels_per_pair": positive_int,
     "env_kwargs": _env_kwargs,
 }
 _LAZY = ("precision", "device", "task_name", "render_quality", "stddev_schedule", "on_divergence", "cer.rho",

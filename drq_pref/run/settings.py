@@ -46,6 +46,9 @@ class RewardSettings:
     epochs: int = MISSING
     stop_accuracy: Optional[float] = MISSING
     learner: str = MISSING
+    pretrain_from: Optional[str] = MISSING
+    init_from: Optional[str] = MISSING
+    init_mode: str = MISSING
     optimizer_step: str = MISSING
     aug_ratio: int = MISSING
     time_shift: int = MISSING
@@ -79,6 +82,7 @@ class HumanSettings:
     render_quality: str = MISSING
     fps: float = MISSING
     poll_seconds: float = MISSING
+    labels_per_pair: int = MISSING
     criteria: List[str] = MISSING
 
 
