@@ -365,3 +365,78 @@ def test_a_page_on_another_origin_takes_no_lease_in_a_real_browser(service):
             browser.close()
     finally:
         hostile.shutdown()
+
+
+@pytest.fixture
+def service_k2(tmp_path, episode):
+    """One session of two pairs, each to be answered by two annotators (k = 2), the oracle's choices beside."""
+    env, buffer = episode
+    clips = tmp_path / "labels" / "clips"
+    clips.mkdir(parents=True)
+    db = LabelDB(tmp_path / "labels" / "labels.sqlite")
+    db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=SEGMENT, criteria="[]")
+    pairs = []
+    for i, (a, b) in enumerate([(0, 10), (5, 20)]):
+        names = [f"s0001_{i:03d}_{side}.jpg" for side in (1, 2)]
+        for name, start in zip(names, (a, b)):
+            write_filmstrip(render_clip(env, buffer, start, 4, 16), clips / name)
+        pairs.append((a, b, *names))
+    db.publish(1, 1000, pairs, labels_per_pair=2, oracle=["left", "left"])
+    svc = LabelService(tmp_path, port=0).start()
+    yield svc, db
+    svc.stop()
+
+
+def lease(svc, client, annotator=None):
+    query = f"client={client}" + (f"&annotator={annotator}" if annotator else "")
+    status, body = request(svc.url + f"api/next?{query}", body={})
+    assert status == 200
+    return json.loads(body)
+
+
+def test_with_k_2_two_annotators_share_a_pair_and_nobody_gets_it_twice(service_k2):
+    """Two annotators are shown the same pair; one annotator's second page never gets the pair their first page
+    holds, nor one they answered; a pair held as often as it needs answers goes to nobody else; a duplicate answer
+    stays 409; the pair counts as labelled with its two answers, and progress carries the session's agreement."""
+    svc, db = service_k2
+    first = lease(svc, "ana")["pair"]
+    second = lease(svc, "page-2", "ana")["pair"]
+    assert second["id"] != first["id"]  # ana's other page: not the pair ana holds, though it needs two answers
+    assert lease(svc, "ben")["pair"]["id"] == first["id"]  # k = 2: a second annotator is shown it too
+    assert lease(svc, "ana")["pair"]["id"] == first["id"]  # a page keeps its pair
+    assert lease(svc, "cy")["pair"]["id"] == second["id"]  # the first is held twice: cy gets the other
+    assert lease(svc, "dan")["pair"] is None  # a third annotator: both pairs held as often as they need answers
+    assert "oracle" not in first  # never served
+    assert request(svc.url + "api/label", {"pair_id": first["id"], "choice": "left", "annotator": "ana"})[0] == 200
+    status, text = request(svc.url + "api/label", {"pair_id": first["id"], "choice": "right", "annotator": "ana"})
+    assert status == 409 and "already labelled by ana" in json.loads(text)["error"]
+    assert db.answers(1) == {}  # one answer of two
+    assert lease(svc, "ana")["pair"] is None  # the one she answered never again; her other page holds the other
+    assert lease(svc, "page-2", "ana")["pair"]["id"] == second["id"]
+    assert request(svc.url + "api/label", {"pair_id": first["id"], "choice": "right", "annotator": "ben"})[0] == 200
+    status, text = request(svc.url + "api/label", {"pair_id": first["id"], "choice": "left", "annotator": "dan"})
+    assert status == 409 and "already labelled" in json.loads(text)["error"]  # its two answers are in
+    assert db.answers(1) == {0: "equal"}  # left against right: a tie, equal
+    body = lease(svc, "dan")
+    assert body["pair"] is None and body["meta"]["labels_per_pair"] == "2"
+    session = body["progress"]["sessions"][0]
+    assert (session["labels_per_pair"], session["answered"], session["labels"], session["annotators"]) == (2, 1, 2, 2)
+    agreement = session["agreement"]
+    # one pair, ana left, ben right: Fleiss P̄ = 0, P_e = 1/2 → −1; Cohen p_o = 0, p_e = 1·0 + 0·1 = 0 → 0
+    assert agreement["fleiss_kappa"] == pytest.approx(-1.0) and agreement["cohen_kappa"] == pytest.approx(0.0)
+    assert agreement["majority_agreement"] == pytest.approx(0.0)  # neither answered equal
+    assert agreement["oracle_agreement"] is None  # the session is open: nothing that could steer the rest
+    db.close_session(1)
+    closed = json.loads(request(svc.url + "api/progress")[1])["sessions"][0]["agreement"]
+    assert closed["oracle_agreement"] == pytest.approx(0.0)  # equal against the oracle's left
+
+
+def test_a_lease_with_k_2_expires_for_the_next_annotator(service_k2, monkeypatch):
+    from drq_pref.human import service as service_module
+
+    svc, _ = service_k2
+    first = lease(svc, "ana")["pair"]
+    assert lease(svc, "ben")["pair"]["id"] == first["id"]
+    assert lease(svc, "cy")["pair"]["id"] != first["id"]
+    monkeypatch.setattr(service_module, "LEASE_SECONDS", -1.0)  # every lease has run out
+    assert lease(svc, "dan")["pair"]["id"] == first["id"]

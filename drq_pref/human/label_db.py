@@ -1,8 +1,14 @@
 """The labels people give, in SQLite (WAL) in the run directory: each one is on disk the moment it is accepted.
 
-The trainer publishes a feedback session's pairs; the label service (any number of annotators, possibly in
-another process) adds at most one answer per pair; the trainer reads the answers and closes the session.
-A session published before a crash is found again by number on resume, with the answers it already has.
+The trainer publishes a feedback session's pairs with k (`teacher.human.labels_per_pair`); the label service (any
+number of annotators, possibly in another process) adds at most one answer per pair and annotator, k per pair;
+the trainer reads each pair's aggregate (drq_pref/human/agreement.py) and closes the session. A session published
+before a crash is found again by number on resume, with the answers it already has.
+
+Schema version 2 (`meta.schema_version`): a label is keyed by (pair, annotator); a session keeps its own k; a pair
+keeps the oracle's choice (the label by true return, NULL where the task has none), which no route serves. A
+store of version 1 (one answer per pair: `labels.pair_id` its primary key, no version) is migrated in place as it
+is opened, in one transaction: every row kept, each session's k 1.
 """
 from __future__ import annotations
 
@@ -13,24 +19,36 @@ import time
 from contextlib import closing, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, NamedTuple
+
+from drq_pref.human.agreement import aggregate
 
 CHOICES = ("left", "right", "equal", "skip")
 # P(second segment preferred), the target a choice stands for; a skip has none
 TARGETS = {"left": 0.0, "right": 1.0, "equal": 0.5}
+SCHEMA_VERSION = 2
 
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS sessions (
-    session INTEGER PRIMARY KEY, frame INTEGER NOT NULL, opened REAL NOT NULL, closed REAL);
-CREATE TABLE IF NOT EXISTS pairs (
-    id INTEGER PRIMARY KEY, session INTEGER NOT NULL REFERENCES sessions(session), idx INTEGER NOT NULL,
-    start_1 INTEGER NOT NULL, start_2 INTEGER NOT NULL, clip_1 TEXT NOT NULL, clip_2 TEXT NOT NULL,
-    UNIQUE (session, idx));
-CREATE TABLE IF NOT EXISTS labels (
-    pair_id INTEGER PRIMARY KEY REFERENCES pairs(id), choice TEXT NOT NULL, annotator TEXT NOT NULL,
-    submitted REAL NOT NULL);
-"""
+SCHEMA = (
+    "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)",
+    "CREATE TABLE IF NOT EXISTS sessions (session INTEGER PRIMARY KEY, frame INTEGER NOT NULL, opened REAL NOT NULL, "
+    "closed REAL, labels_per_pair INTEGER NOT NULL DEFAULT 1)",
+    "CREATE TABLE IF NOT EXISTS pairs (id INTEGER PRIMARY KEY, session INTEGER NOT NULL REFERENCES sessions(session), "
+    "idx INTEGER NOT NULL, start_1 INTEGER NOT NULL, start_2 INTEGER NOT NULL, clip_1 TEXT NOT NULL, "
+    "clip_2 TEXT NOT NULL, oracle TEXT, UNIQUE (session, idx))",
+    "CREATE TABLE IF NOT EXISTS labels (pair_id INTEGER NOT NULL REFERENCES pairs(id), annotator TEXT NOT NULL, "
+    "choice TEXT NOT NULL, submitted REAL NOT NULL, PRIMARY KEY (pair_id, annotator))",
+)
+# version 1 → 2: the new labels table beside the old, every row copied, the old dropped, the new renamed
+MIGRATE_1 = (
+    "ALTER TABLE sessions ADD COLUMN labels_per_pair INTEGER NOT NULL DEFAULT 1",
+    "ALTER TABLE pairs ADD COLUMN oracle TEXT",
+    "CREATE TABLE labels_v2 (pair_id INTEGER NOT NULL REFERENCES pairs(id), annotator TEXT NOT NULL, "
+    "choice TEXT NOT NULL, submitted REAL NOT NULL, PRIMARY KEY (pair_id, annotator))",
+    "INSERT INTO labels_v2 (pair_id, annotator, choice, submitted) SELECT pair_id, annotator, choice, submitted "
+    "FROM labels",
+    "DROP TABLE labels",
+    "ALTER TABLE labels_v2 RENAME TO labels",
+)
 
 
 class Rejected(Exception):
@@ -52,6 +70,21 @@ class Pair:
     clip_2: str
 
 
+class Answer(NamedTuple):
+    annotator: str
+    choice: str
+    submitted: float
+
+
+def schema_version(db: sqlite3.Connection) -> int:
+    """0: an empty file; 1: the first schema (it wrote no version); else what `meta` says."""
+    tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    if "labels" not in tables:
+        return 0
+    row = db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone() if "meta" in tables else None
+    return int(row[0]) if row else 1
+
+
 class LabelDB:
     """One connection per call: the trainer and the service's threads never share one."""
 
@@ -63,7 +96,25 @@ class LabelDB:
             os.close(os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o600))
         with self._connect() as db:
             db.execute("PRAGMA journal_mode=WAL")
-            db.executescript(SCHEMA)
+        self._open_schema()
+
+    def _open_schema(self) -> None:
+        """Create the schema, or bring an older one up to date: all of it or none (a second process opening
+        the store at the same moment waits, then finds it done)."""
+        from drq_pref.foundations.errors import DrqPrefError
+
+        with self._write() as db:
+            version = schema_version(db)
+            if version > SCHEMA_VERSION:
+                raise DrqPrefError(f"{self.path} has label schema {version}, newer than this version's "
+                                   f"{SCHEMA_VERSION}: open it with the drq_pref that wrote it")
+            if version == 1:
+                for statement in MIGRATE_1:
+                    db.execute(statement)
+            if version < SCHEMA_VERSION:
+                for statement in SCHEMA:
+                    db.execute(statement)
+                db.execute("INSERT OR REPLACE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
 
     @contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:
@@ -92,15 +143,21 @@ class LabelDB:
         with self._connect() as db:
             return dict(db.execute("SELECT key, value FROM meta"))
 
-    def publish(self, session: int, frame: int, pairs: list[tuple[int, int, str, str]]) -> list[Pair]:
-        """Open a session with its pairs (start_1, start_2, clip_1, clip_2); a session published before
-        (a resumed run) keeps its own pairs and answers, and those are returned instead."""
+    def publish(self, session: int, frame: int, pairs: list[tuple[int, int, str, str]], labels_per_pair: int = 1,
+                oracle: list[str] | None = None) -> list[Pair]:
+        """Open a session with its pairs (start_1, start_2, clip_1, clip_2), each to be answered by
+        `labels_per_pair` annotators, with the oracle's choices where the task has a true reward; a session
+        published before (a resumed run) keeps its own pairs, k and answers, and those are returned instead."""
+        oracle = oracle if oracle is not None else [None] * len(pairs)
         with self._write() as db:
             if db.execute("SELECT 1 FROM sessions WHERE session = ?", (session,)).fetchone() is None:
-                db.execute("INSERT INTO sessions VALUES (?, ?, ?, NULL)", (session, frame, time.time()))
-                db.executemany("INSERT INTO pairs (session, idx, start_1, start_2, clip_1, clip_2) "
-                               "VALUES (?, ?, ?, ?, ?, ?)",
-                               [(session, i, int(a), int(b), c1, c2) for i, (a, b, c1, c2) in enumerate(pairs)])
+                db.execute("INSERT INTO sessions VALUES (?, ?, ?, NULL, ?)",
+                           (session, frame, time.time(), int(labels_per_pair)))
+                db.executemany("INSERT INTO pairs (session, idx, start_1, start_2, clip_1, clip_2, oracle) "
+                               "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                               [(session, i, int(a), int(b), c1, c2, o)
+                                for i, ((a, b, c1, c2), o) in enumerate(zip(pairs, oracle, strict=True))])
+                db.execute("INSERT OR REPLACE INTO meta VALUES ('labels_per_pair', ?)", (str(int(labels_per_pair)),))
         return self.pairs(session)
 
     def pairs(self, session: int) -> list[Pair]:
@@ -109,11 +166,45 @@ class LabelDB:
                               "WHERE session = ? ORDER BY idx", (session,)).fetchall()
         return [Pair(*row) for row in rows]
 
-    def answers(self, session: int) -> dict[int, str]:
-        """idx -> choice for the pairs of `session` answered so far."""
+    def labels_per_pair(self, session: int) -> int:
+        """k of a published session (1 for one published before k existed)."""
         with self._connect() as db:
-            return dict(db.execute("SELECT p.idx, l.choice FROM labels l JOIN pairs p ON p.id = l.pair_id "
-                                   "WHERE p.session = ?", (session,)))
+            row = db.execute("SELECT labels_per_pair FROM sessions WHERE session = ?", (session,)).fetchone()
+        return int(row[0]) if row else 1
+
+    def set_oracle(self, session: int, choices: dict[int, str]) -> None:
+        """The oracle's choices for a session published without them (by a store of version 1)."""
+        with self._write() as db:
+            db.executemany("UPDATE pairs SET oracle = ? WHERE session = ? AND idx = ? AND oracle IS NULL",
+                           [(c, session, i) for i, c in choices.items()])
+
+    def oracle(self, session: int | None = None) -> dict[int, dict[int, str]]:
+        """session -> pair idx -> the oracle's choice, for the pairs that have one (all sessions, or one)."""
+        out: dict[int, dict[int, str]] = {}
+        with self._connect() as db:
+            rows = db.execute("SELECT session, idx, oracle FROM pairs WHERE oracle IS NOT NULL AND "
+                              "(? IS NULL OR session = ?)", (session, session)).fetchall()
+        for s, i, choice in rows:
+            out.setdefault(s, {})[i] = choice
+        return out
+
+    def labels(self, session: int | None = None) -> dict[int, dict[int, list[Answer]]]:
+        """session -> pair idx -> every answer (annotator, choice, time), oldest first (all sessions, or one)."""
+        out: dict[int, dict[int, list[Answer]]] = {}
+        with self._connect() as db:
+            rows = db.execute("SELECT p.session, p.idx, l.annotator, l.choice, l.submitted FROM labels l "
+                              "JOIN pairs p ON p.id = l.pair_id WHERE ? IS NULL OR p.session = ? "
+                              "ORDER BY p.session, p.idx, l.submitted", (session, session)).fetchall()
+        for s, i, *answer in rows:
+            out.setdefault(s, {}).setdefault(i, []).append(Answer(*answer))
+        return out
+
+    def answers(self, session: int) -> dict[int, str]:
+        """idx -> aggregate choice (agreement.aggregate: `skip` when every answer skipped) of the pairs of
+        `session` that have their k answers so far."""
+        k = self.labels_per_pair(session)
+        return {i: aggregate(a.choice for a in answers)
+                for i, answers in self.labels(session).get(session, {}).items() if len(answers) >= k}
 
     def close_session(self, session: int) -> None:
         with self._write() as db:
@@ -127,35 +218,50 @@ class LabelDB:
             raise Rejected(400, f"choice must be one of {', '.join(CHOICES)}")
         if not isinstance(annotator, str) or not 0 < len(annotator.strip()) <= 64:
             raise Rejected(400, "annotator must be a name of 1 to 64 characters")
+        who = annotator.strip()
         with self._write() as db:
-            row = db.execute("SELECT s.closed FROM pairs p JOIN sessions s ON s.session = p.session WHERE p.id = ?",
-                             (pair_id,)).fetchone()
+            row = db.execute("SELECT s.closed, s.labels_per_pair FROM pairs p JOIN sessions s "
+                             "ON s.session = p.session WHERE p.id = ?", (pair_id,)).fetchone()
             if row is None:
                 raise Rejected(404, f"no pair {pair_id}")
             if row[0] is not None:
                 raise Rejected(409, f"pair {pair_id} belongs to a session that has closed")
-            if db.execute("SELECT 1 FROM labels WHERE pair_id = ?", (pair_id,)).fetchone() is not None:
+            if db.execute("SELECT 1 FROM labels WHERE pair_id = ? AND annotator = ?", (pair_id, who)).fetchone():
+                raise Rejected(409, f"pair {pair_id} is already labelled by {who}")
+            if db.execute("SELECT COUNT(*) FROM labels WHERE pair_id = ?", (pair_id,)).fetchone()[0] >= row[1]:
                 raise Rejected(409, f"pair {pair_id} is already labelled")
-            db.execute("INSERT INTO labels VALUES (?, ?, ?, ?)", (pair_id, choice, annotator.strip(), time.time()))
+            db.execute("INSERT INTO labels (pair_id, annotator, choice, submitted) VALUES (?, ?, ?, ?)",
+                       (pair_id, who, choice, time.time()))
 
-    def open_pairs(self) -> list[Pair]:
-        """Pairs of open sessions that still wait for an answer, oldest session first."""
+    def open_pairs(self, annotator: str | None = None) -> list[tuple[Pair, int]]:
+        """Pairs of open sessions that still wait for answers, oldest session first, each with how many it
+        still needs; with `annotator`, only the pairs that annotator has not answered."""
         with self._connect() as db:
             rows = db.execute(
-                "SELECT p.id, p.session, p.idx, p.start_1, p.start_2, p.clip_1, p.clip_2 FROM pairs p "
-                "JOIN sessions s ON s.session = p.session LEFT JOIN labels l ON l.pair_id = p.id "
-                "WHERE s.closed IS NULL AND l.pair_id IS NULL ORDER BY p.session, p.idx").fetchall()
-        return [Pair(*row) for row in rows]
+                "SELECT p.id, p.session, p.idx, p.start_1, p.start_2, p.clip_1, p.clip_2, "
+                "s.labels_per_pair - COUNT(l.pair_id) FROM pairs p JOIN sessions s ON s.session = p.session "
+                "LEFT JOIN labels l ON l.pair_id = p.id WHERE s.closed IS NULL AND (? IS NULL OR NOT EXISTS "
+                "(SELECT 1 FROM labels m WHERE m.pair_id = p.id AND m.annotator = ?)) GROUP BY p.id "
+                "HAVING COUNT(l.pair_id) < s.labels_per_pair ORDER BY p.session, p.idx",
+                (annotator, annotator)).fetchall()
+        return [(Pair(*row[:-1]), int(row[-1])) for row in rows]
 
     def progress(self) -> dict[str, Any]:
+        """Per session its pairs, those `answered` (k answers), every `labels` given and who gave them."""
         with self._connect() as db:
             sessions = db.execute(
-                "SELECT s.session, s.frame, s.closed IS NOT NULL, COUNT(p.id), COUNT(l.pair_id) FROM sessions s "
-                "LEFT JOIN pairs p ON p.session = s.session LEFT JOIN labels l ON l.pair_id = p.id "
+                "SELECT s.session, s.frame, s.closed IS NOT NULL, s.labels_per_pair, COUNT(p.id), "
+                "COALESCE(SUM(n.answers >= s.labels_per_pair), 0), COALESCE(SUM(n.answers), 0) FROM sessions s "
+                "LEFT JOIN pairs p ON p.session = s.session LEFT JOIN "
+                "(SELECT pair_id, COUNT(*) AS answers FROM labels GROUP BY pair_id) n ON n.pair_id = p.id "
                 "GROUP BY s.session ORDER BY s.session").fetchall()
-        return {"sessions": [{"session": s, "frame": f, "closed": bool(c), "pairs": n, "answered": a}
-                             for s, f, c, n, a in sessions],
-                "answered": sum(row[4] for row in sessions), "published": sum(row[3] for row in sessions)}
+            people = dict(db.execute("SELECT p.session, COUNT(DISTINCT l.annotator) FROM labels l "
+                                     "JOIN pairs p ON p.id = l.pair_id GROUP BY p.session"))
+        return {"sessions": [{"session": s, "frame": f, "closed": bool(c), "labels_per_pair": k, "pairs": n,
+                              "answered": a, "labels": total, "annotators": people.get(s, 0)}
+                             for s, f, c, k, n, a, total in sessions],
+                "answered": sum(row[5] for row in sessions), "published": sum(row[4] for row in sessions),
+                "labels": sum(row[6] for row in sessions)}
 
     def export_csv(self, out: Path) -> int:
         """Every answer with its pair, who gave it and when; returns the number of rows."""
@@ -168,7 +274,7 @@ class LabelDB:
             rows = db.execute(
                 "SELECT p.session, s.frame, p.idx, p.start_1, p.start_2, l.choice, l.annotator, l.submitted "
                 "FROM labels l JOIN pairs p ON p.id = l.pair_id JOIN sessions s ON s.session = p.session "
-                "ORDER BY p.session, p.idx").fetchall()
+                "ORDER BY p.session, p.idx, l.submitted").fetchall()
         buffer = io.StringIO(newline="")
         writer = csv.writer(buffer, lineterminator="\n")
         writer.writerow(["session", "frame", "pair", "start_1", "start_2", "choice", "annotator", "submitted"])
@@ -176,3 +282,18 @@ class LabelDB:
         writer.writerows([["'" + c if isinstance(c, str) and c[:1] in ("=", "+", "-", "@") else c for c in row]
                           for row in rows])
         return buffer.getvalue()
+
+
+def read_store(path: Path) -> tuple[dict[tuple[int, int], list[Answer]], dict[tuple[int, int], str]]:
+    """A label store read, never written (a report's view of a run; either schema, unmigrated): every answer and
+    the oracle's choices, both keyed by (session, pair idx)."""
+    uri = f"{Path(path).resolve().as_uri()}?mode=ro"
+    with closing(sqlite3.connect(uri, uri=True, timeout=30)) as db:
+        labels: dict[tuple[int, int], list[Answer]] = {}
+        for s, i, *answer in db.execute("SELECT p.session, p.idx, l.annotator, l.choice, l.submitted FROM labels l "
+                                        "JOIN pairs p ON p.id = l.pair_id ORDER BY p.session, p.idx, l.submitted"):
+            labels.setdefault((s, i), []).append(Answer(*answer))
+        columns = {row[1] for row in db.execute("PRAGMA table_info(pairs)")}
+        oracle = ({(s, i): c for s, i, c in db.execute("SELECT session, idx, oracle FROM pairs "
+                                                       "WHERE oracle IS NOT NULL")} if "oracle" in columns else {})
+    return labels, oracle

@@ -9,11 +9,16 @@ REQUEST_SECONDS, however slowly it trickles in, so clients cannot exhaust the tr
 answers same-origin requests only (Sec-Fetch-Site / Origin), and a pair is leased by POST, which a page on
 another site cannot send without asking first.
 
+With k labels per pair (`teacher.human.labels_per_pair`) a pair is leased to as many pages at once as it still
+needs answers, never to two pages of one annotator, and never again to one who answered it. Progress carries
+each session's agreement (drq_pref/human/agreement.py); its oracle agreement only once the session has closed,
+so that it cannot steer the answers still to come.
+
     GET  /                    the page
-    POST /api/next?client=&skip=  the next open pair for this page (held for it a while) but the pairs it could
-                              not show, progress, task text
+    POST /api/next?client=&annotator=&skip=  the next open pair for this page (held for it a while) that this
+                              annotator has not answered, but the pairs it could not show; progress, task text
     POST /api/label           {"pair_id": 3, "choice": "left|right|equal|skip", "annotator": "ana"}
-    GET  /api/progress        sessions and counts
+    GET  /api/progress        sessions, counts and agreement
     GET  /api/export.csv      every answer
     GET  /clips/<name>.jpg    a filmstrip
 """
@@ -34,10 +39,11 @@ from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.human.agreement import finite, session_agreement
 from drq_pref.human.label_db import LabelDB, Rejected
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
-LEASE_SECONDS = 120.0  # a pair shown to one annotator is not shown to another for this long
+LEASE_SECONDS = 120.0  # a pair shown on one page is not shown on another (past its k) for this long
 MAX_BODY = 4096
 MAX_CONNECTIONS = 32  # people labelling one run: a handful of pages, each with one request at a time
 REQUEST_SECONDS = 30.0  # the whole request, headers and body, however slowly it arrives
@@ -57,7 +63,7 @@ class LabelService:
         self.db = LabelDB(self.dir / "labels.sqlite")
         self.host = host
         self.token = token or (None if host in LOOPBACK else secrets.token_urlsafe(18))
-        self._leases: dict[int, tuple[str, float]] = {}
+        self._leases: dict[int, dict[str, tuple[str, float]]] = {}  # pair -> page -> (annotator, since)
         self._lock = threading.Lock()
         self._page = files("drq_pref.human").joinpath("page.html").read_bytes()
         try:
@@ -97,28 +103,60 @@ class LabelService:
             self._thread.join(timeout=5)
 
     # ------------------------------------------------------------------ what the routes do
-    def next_pair(self, client: str, skip: frozenset[int] = frozenset()) -> dict[str, Any] | None:
-        """The first open pair nobody else holds; `client` is one browser page (its own random id), `skip` the
-        pairs whose clips would not load on it."""
+    def next_pair(self, client: str, skip: frozenset[int] = frozenset(), annotator: str | None = None
+                  ) -> dict[str, Any] | None:
+        """The first open pair this page may have: one it holds already, or one that this annotator has neither
+        answered nor holds on another page and whose holders are fewer than the answers it still needs.
+        `client` is one browser page (its own random id), `annotator` the name it labels under (the client's
+        own when not given), `skip` the pairs whose clips would not load on it."""
+        annotator = (annotator or client).strip()
         now = time.time()
         with self._lock:
-            for pair in self.db.open_pairs():
+            for pair_id in list(self._leases):  # a page that went away frees its pairs in time
+                held = {c: lease for c, lease in self._leases[pair_id].items() if now - lease[1] <= LEASE_SECONDS}
+                self._leases[pair_id] = held
+                if not held:
+                    del self._leases[pair_id]
+            for pair, needed in self.db.open_pairs(annotator):
                 if pair.id in skip:
                     continue
-                holder, since = self._leases.get(pair.id, (client, 0.0))
-                if holder == client or now - since > LEASE_SECONDS:
-                    self._leases[pair.id] = (client, now)
-                    out = asdict(pair)
-                    out["clip_1"], out["clip_2"] = f"/clips/{pair.clip_1}", f"/clips/{pair.clip_2}"
-                    return out
+                held = self._leases.get(pair.id, {})
+                mine = client in held
+                if not mine and (len(held) >= needed or any(who == annotator for who, _ in held.values())):
+                    continue
+                for other in [i for i, h in self._leases.items() if i != pair.id and client in h]:
+                    del self._leases[other][client]  # a page shows one pair: the one it held before is free
+                    if not self._leases[other]:
+                        del self._leases[other]
+                self._leases[pair.id] = {**held, client: (annotator, now)}
+                out = asdict(pair)
+                out["clip_1"], out["clip_2"] = f"/clips/{pair.clip_1}", f"/clips/{pair.clip_2}"
+                return out
         return None
 
     def submit(self, body: Any) -> None:
         if not isinstance(body, dict) or set(body) - {"pair_id", "choice", "annotator"}:
             raise Rejected(400, "the body must be a JSON object with pair_id, choice and annotator")
         self.db.submit(body.get("pair_id"), body.get("choice"), body.get("annotator"))
-        with self._lock:
-            self._leases.pop(body["pair_id"], None)
+        with self._lock:  # the answering annotator's pages let go; other holders keep theirs
+            held = {c: lease for c, lease in self._leases.pop(body["pair_id"], {}).items()
+                    if lease[0] != body["annotator"].strip()}
+            if held:
+                self._leases[body["pair_id"]] = held
+
+    def progress(self) -> dict[str, Any]:
+        """The store's counts, and each session's agreement (finite numbers or None: this goes out as JSON)."""
+        progress = self.db.progress()
+        labels, oracle = self.db.labels(), self.db.oracle()
+        for session in progress["sessions"]:
+            number = session["session"]
+            stats = session_agreement(labels.get(number, {}), oracle.get(number) if session["closed"] else None,
+                                      session["labels_per_pair"])
+            if not session["closed"]:
+                for person in stats["per_annotator"].values():
+                    person["oracle_agreement"] = None
+            session["agreement"] = finite(stats)
+        return progress
 
     def clip(self, name: str) -> bytes:
         if not CLIP_NAME.fullmatch(name):  # a plain file name: no separators, dots or NULs to resolve
@@ -234,11 +272,12 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
                 return self._send(200, service._page, "text/html; charset=utf-8")
             if method == "POST" and url.path == "/api/next":  # it leases a pair: not a GET an <img> can send
                 client = (query.get("client") or query.get("annotator") or ["anonymous"])[0][:64] or "anonymous"
+                annotator = ((query.get("annotator") or [""])[0][:64]).strip() or None
                 skip = frozenset(int(i) for i in (query.get("skip") or [""])[0].split(",")[:100] if i.isdigit())
-                return self._json(200, {"pair": service.next_pair(client, skip), "meta": service.db.meta(),
-                                        "progress": service.db.progress()})
+                return self._json(200, {"pair": service.next_pair(client, skip, annotator), "meta": service.db.meta(),
+                                        "progress": service.progress()})
             if method == "GET" and url.path == "/api/progress":
-                return self._json(200, service.db.progress())
+                return self._json(200, service.progress())
             if method == "GET" and url.path == "/api/export.csv":
                 return self._send(200, service.db.export_csv_text().encode(), "text/csv")
             if method == "GET" and url.path.startswith("/clips/"):

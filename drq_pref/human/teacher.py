@@ -1,9 +1,11 @@
 """`teacher=human`: a feedback session's pairs go to people in a browser, and training waits for their answers.
 
-The session's clips are rendered, its pairs published to the run's label store, and the trainer polls the store
-until every pair has an answer; skipped pairs are left out, as a skipping teacher's are. A session that was
-published before the run stopped is found again on resume: its answered pairs are reused, only the open ones
-are waited for.
+The session's clips are rendered, its pairs published to the run's label store with k
+(`teacher.human.labels_per_pair`) and the oracle's choices, and the trainer polls the store until every pair has
+its k answers; a pair's target is their aggregate (drq_pref/human/agreement.py: the majority, a tie equal, all
+skips skipped) and skipped pairs are left out, as a skipping teacher's are. A session that was published before
+the run stopped is found again on resume: its answers are reused, only the missing ones are waited for. Each
+session's agreement (κ, with the majority, with the oracle) goes into its row of feedback.csv (`session_stats`).
 """
 from __future__ import annotations
 
@@ -18,10 +20,13 @@ import numpy as np
 from drq_pref.foundations.files import fsync_dir
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.human.clips import readable_clip, render_clip, write_filmstrip
+from drq_pref.human.agreement import NAN, STAT_FIELDS, session_agreement
 from drq_pref.human.label_db import TARGETS, LabelDB
 from drq_pref.human.service import LabelService, label_dir
 from drq_pref.foundations.preemption import LabellingStopped
-from drq_pref.preference.teachers import Labels, Question
+from drq_pref.preference.teachers import Labels, Question, ScriptedTeacher
+
+CHOICE_OF = {target: choice for choice, target in TARGETS.items()}
 
 
 class HumanTeacher:
@@ -37,11 +42,13 @@ class HumanTeacher:
         self.dir = label_dir(run_dir)
         (self.dir / "clips").mkdir(parents=True, exist_ok=True)
         self.db = LabelDB(self.dir / "labels.sqlite")
-        self.db.set_meta(**run, fps=self.human.fps, criteria=json.dumps(list(self.human.criteria)))
+        self.db.set_meta(**run, fps=self.human.fps, criteria=json.dumps(list(self.human.criteria)),
+                         labels_per_pair=self.human.labels_per_pair)
         self.service = (LabelService(run_dir, self.human.host, self.human.port, self.human.token).start()
                         if self.human.serve else None)
         self.should_stop: Callable[[], bool] = lambda: False
         self._env = None  # made at the first session: a second simulator, only for rendering clips
+        self._stats: dict[str, Any] = {name: NAN for name in STAT_FIELDS}
 
     @property
     def url(self) -> str:
@@ -80,6 +87,16 @@ class HumanTeacher:
         if repaired:
             fsync_dir(self.dir / "clips")
 
+    @staticmethod
+    def oracle_choices(question: Question, starts_1: np.ndarray, starts_2: np.ndarray) -> list[str] | None:
+        """What B-Pref's oracle (`ScriptedTeacher.preset("oracle")`) says of each pair: the higher true return,
+        left on a tie. None where the task has no true reward (every step of these segments 0)."""
+        r1 = question.buffer.window(np.asarray(starts_1, np.int64), question.segment, "true_reward")[0]
+        r2 = question.buffer.window(np.asarray(starts_2, np.int64), question.segment, "true_reward")[0]
+        if not (np.any(r1) or np.any(r2)):
+            return None
+        return [CHOICE_OF[float(t)] for t in ScriptedTeacher.preset("oracle").label(r1, r2).targets]
+
     def _store(self, call: Callable[..., Any], *args: Any) -> Any:
         """A call on the label store, retried a few times (a busy or briefly unavailable database), then one
         line: the session's checkpoint was written as it began, so a resume picks it up again."""
@@ -96,30 +113,46 @@ class HumanTeacher:
                 time.sleep(0.2 * (attempt + 1))
 
     def answer(self, question: Question) -> tuple[np.ndarray, np.ndarray, Labels]:
-        pairs = self._store(self.db.pairs, question.session)
+        session = question.session
+        pairs = self._store(self.db.pairs, session)
         if not pairs:  # a new session (a resumed one keeps the pairs it published)
-            pairs = self._store(self.db.publish, question.session, question.frame, self._clips(question))
+            oracle = self.oracle_choices(question, question.starts_1, question.starts_2)
+            pairs = self._store(self.db.publish, session, question.frame, self._clips(question),
+                                self.human.labels_per_pair, oracle)
         else:
             self._repair_clips(question, pairs)
+            if not self._store(self.db.oracle, session):  # published by an older version, without them
+                oracle = self.oracle_choices(question, [p.start_1 for p in pairs], [p.start_2 for p in pairs])
+                if oracle is not None:
+                    self._store(self.db.set_oracle, session, dict(enumerate(oracle)))
+        k = self._store(self.db.labels_per_pair, session)  # the session's own, as it was published
         waiting = -1
         while True:
-            answers = self._store(self.db.answers, question.session)
-            if len(answers) >= len(pairs):
+            given = self._store(self.db.labels, session).get(session, {})
+            missing = sum(max(k - len(given.get(p.idx, ())), 0) for p in pairs)
+            if missing == 0:
                 break
-            if len(pairs) - len(answers) != waiting:
-                waiting = len(pairs) - len(answers)
-                print(f"feedback session {question.session} (frame {question.frame}): waiting for {waiting} "
+            if missing != waiting:
+                waiting = missing
+                print(f"feedback session {session} (frame {question.frame}): waiting for {waiting} "
                       f"labels at {self.url}", file=sys.stderr, flush=True)
             if self.should_stop():
                 raise LabellingStopped
             time.sleep(self.human.poll_seconds)
-        self._store(self.db.close_session, question.session)
+        self._store(self.db.close_session, session)
+        answers = self._store(self.db.answers, session)
+        stats = session_agreement(given, self._store(self.db.oracle, session).get(session), k)
+        self._stats = {name: stats[name] for name in STAT_FIELDS}
         kept = np.array([p.idx for p in pairs if answers[p.idx] != "skip"], np.int64)
         skipped = np.array([p.idx for p in pairs if answers[p.idx] == "skip"], np.int64)
         targets = np.array([TARGETS[answers[i]] for i in kept], np.float32)
         starts_1 = np.array([p.start_1 for p in pairs], np.int64)
         starts_2 = np.array([p.start_2 for p in pairs], np.int64)
         return starts_1, starts_2, Labels(targets, kept, skipped)
+
+    def session_stats(self) -> dict[str, Any]:
+        """The last session's agreement, for its row of feedback.csv (agreement.STAT_FIELDS; NaN: undefined)."""
+        return dict(self._stats)
 
     def state_dict(self) -> dict[str, Any]:
         return {}

@@ -25,9 +25,14 @@ from drq_pref.preference.surf import SemiSupervised
 from drq_pref.preference.teachers import Question, Teacher
 from drq_pref.foundations.timing import PhaseTimer
 
+# what a teacher adds to its session's row through an optional `session_stats() -> dict` (people's agreement:
+# drq_pref/human/agreement.py); NaN for a teacher without one, as the scripted ones; other keys are not logged
+TEACHER_FIELDS = ("annotators", "labels_per_pair", "cohen_kappa", "fleiss_kappa", "majority_agreement",
+                  "oracle_agreement")
 FEEDBACK_FIELDS = ("frame", "session", "labels_total", "labels_session", "skipped", "sampler", "query_loglik",
                    "uniform_loglik", "reward_acc", "reward_epochs", "q_max", "threshold", "reset", "replay_ratio",
-                   "reward_train_s", "relabel_s", "pseudo_label_share", "retrain_acc", "retrain_epochs")
+                   "reward_train_s", "relabel_s", "pseudo_label_share", "retrain_acc", "retrain_epochs",
+                   *TEACHER_FIELDS)
 
 
 class Feedback:
@@ -144,7 +149,13 @@ class Feedback:
                 "reward_train_s": train_s, "relabel_s": relabel_s,
                 "pseudo_label_share": training.pseudo_label_share,
                 "retrain_acc": retraining.accuracy if retraining else float("nan"),
-                "retrain_epochs": retraining.epochs if retraining else 0}
+                "retrain_epochs": retraining.epochs if retraining else 0, **self._teacher_stats()}
+
+    def _teacher_stats(self) -> dict[str, Any]:
+        """The teacher's own columns of this session's row (TEACHER_FIELDS), NaN where it gives none."""
+        stats = getattr(self.teacher, "session_stats", None)
+        given = stats() if callable(stats) else {}
+        return {name: given.get(name, float("nan")) for name in TEACHER_FIELDS}
 
     def _train_and_relabel(self) -> tuple[RewardTraining, float, float]:
         """Train the reward model on the store, relabel the buffer; and the seconds each took."""
