@@ -162,3 +162,43 @@ def test_every_run_with_a_divergence_event_is_listed_beside_its_score(sweep, cap
     assert (f"| walker_walk / policer / seed 2 | {final_score('walker_walk', 'policer', 2):.3g} | 2 | frame 3000: "
             f"mean Q 400 is past the reward bound 150 | train_on |") in text
     assert "| walker_walk / pebble / seed 2 | at frame 5000 of 10000 | 1 | frame 5002: actor_q is nan | stop |" in text
+
+
+def test_people_agreement_per_session_and_per_annotator(sweep, capsys):
+    """A `teacher=human` run's feedback.csv agreement columns become a table per session, its label store one per
+    annotator (pooled over sessions: ana and ben agree on two of three pairs, hand-computed as in
+    test_agreement.py); a scripted run's NaN columns add no row."""
+    from drq_pref.human.label_db import LabelDB
+
+    nan = float("nan")
+    agreement = {"walker_walk/pebble/1": [(1, 2, 2, 0.5, 5 / 11, 5 / 6, 0.75), (2, 2, 3, nan, nan, 1.0, nan)]}
+    run = sweep / "walker_walk" / "pebble" / "seed_1"
+    fields = ["frame", "session", "sampler", "query_loglik", "uniform_loglik", "reset", "annotators",
+              "labels_per_pair", "cohen_kappa", "fleiss_kappa", "majority_agreement", "oracle_agreement"]
+    with open(run / "feedback.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(fields)
+        for session, k, people, cohen, fleiss, majority, oracle in agreement["walker_walk/pebble/1"]:
+            w.writerow([2000 * session, session, "uniform", -1, -1.5, 0, people, k, cohen, fleiss, majority, oracle])
+    scripted = sweep / "walker_walk" / "pebble" / "seed_3" / "feedback.csv"
+    scripted.write_text("frame,session,sampler,query_loglik,uniform_loglik,reset,annotators,labels_per_pair,"
+                        "fleiss_kappa\n2000,1,uniform,-1,-1.5,0,nan,nan,nan\n")
+    (run / "labels").mkdir()
+    db = LabelDB(run / "labels" / "labels.sqlite")
+    db.publish(1, 2000, [(0, 10, "a", "b"), (5, 20, "c", "d"), (6, 21, "e", "f")], 2, ["left", "right", "right"])
+    for pair, (ana, ben) in zip(db.pairs(1), [("left", "left"), ("right", "right"), ("equal", "left")]):
+        db.submit(pair.id, ana, "ana")
+        db.submit(pair.id, ben, "b|en")
+    report_main([str(sweep), "--reps", "50"])
+    text = (sweep / "report" / "report.md").read_text()
+    assert "## People's agreement" in text
+    assert "| walker_walk / pebble / seed 1 | 1 | 2000 | 2 | 2 | 0.5 | 0.455 | 83 % | 75 % |" in text
+    assert "| walker_walk / pebble / seed 1 | 2 | 4000 | 2 | 3 | – | – | 100 % | – |" in text
+    assert "seed 3 | 1 |" not in text  # the scripted run's NaN row
+    assert "| walker_walk / pebble / seed 1 | ana | 3 | 0 | 0.5 | 100 % | 67 % |" in text  # equal ≠ the oracle
+    assert "| walker_walk / pebble / seed 1 | b\\|en | 3 | 0 | 0.5 | 67 % | 67 % |" in text
+    summary = json.loads((sweep / "report" / "report.json").read_text())["agreement"]
+    assert list(summary) == ["walker_walk/pebble/1"]
+    sessions = summary["walker_walk/pebble/1"]["sessions"]
+    assert sessions[0]["fleiss_kappa"] == pytest.approx(5 / 11) and sessions[1]["cohen_kappa"] is None
+    assert summary["walker_walk/pebble/1"]["annotators"]["ana"]["majority_agreement"] == 1.0

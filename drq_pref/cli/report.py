@@ -2,7 +2,8 @@
 
 Learning curves per task (mean ± std over seeds, the last feedback session dashed), critic output and reward
 overestimation, PLS against uniform query likelihood, CER's resets, and the paper's aggregate metrics (IQM,
-median, mean, optimality gap of DrQ-v2-normalised final scores, 95 % stratified bootstrap, through rliable).
+median, mean, optimality gap of DrQ-v2-normalised final scores, 95 % stratified bootstrap, through rliable), and
+people's agreement in `teacher=human` runs (per session and per annotator).
 It works on a sweep still running and says what is missing. Writes SWEEP_DIR/report/ (or --out).
 """
 from __future__ import annotations
@@ -44,6 +45,7 @@ def _fmt(value: float) -> str:
 def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) -> Path:
     from drq_pref.foundations.errors import DrqPrefError
     from drq_pref.report import figures
+    from drq_pref.report.agreement import agreement_section
     from drq_pref.report.aggregates import METRICS, interval_estimates, normalised_scores
     from drq_pref.report.runs import expected_grid, find_runs
 
@@ -98,6 +100,9 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
                          f"{first.get('frame')}: {first.get('reason')} | {actions} |")
         lines.append("")
 
+    agreement_lines, agreement = agreement_section(runs)
+    lines += agreement_lines
+
     scores, agg_tasks, agg_notes = normalised_scores(runs, baseline)
     estimates = interval_estimates(scores, reps=reps) if scores else {}
     lines += ["## Aggregate metrics", "", f"Final scores divided by {baseline}'s mean on each task "
@@ -131,7 +136,7 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
                "unfinished": [[r.task, r.method, r.seed, r.frame] for r in unfinished],
                "final_scores": {f"{t}/{m}": v for (t, m), v in finals.items()},
                "divergences": [[r.task, r.method, r.seed, len(r.divergences)] for r in diverged],
-               "aggregate_tasks": agg_tasks, "aggregates": estimates}
+               "aggregate_tasks": agg_tasks, "aggregates": estimates, "agreement": agreement}
     (out / "report.json").write_text(json.dumps(summary, indent=1) + "\n")
     return out / "report.md"
 
