@@ -67,12 +67,13 @@ class Feedback:
         self.sessions = 0
         self.labels_total = 0
         self.last_session_frame = -math.inf
+        self.frozen = False  # reward.init_mode=frozen: another run's ensemble, never trained here
 
     # ------------------------------------------------------------------ schedule
     @property
     def active(self) -> bool:
-        """Feedback continues while the label budget lasts."""
-        return self.labels_total < self.schedule.max_feedback
+        """Feedback continues while the label budget lasts (never, for a frozen reward model from another run)."""
+        return not self.frozen and self.labels_total < self.schedule.max_feedback
 
     def due(self, frame: int) -> bool:
         """First session right after the seed frames, then every `feedback.every_frames` until the budget is spent."""

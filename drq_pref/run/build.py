@@ -47,12 +47,14 @@ def build_agent(cfg: Any, env: PixelEnv, device: Any) -> DrQV2Agent:
         precision=cfg.precision, channels_last=cfg.channels_last, compile=cfg.compile, seed=cfg.seed)
 
 
-def check_reward_source(cfg: Any, episode_length: int) -> None:
+def check_reward_source(cfg: Any, env: PixelEnv) -> None:
     """What the settings alone cannot tell: checked before the run directory is touched."""
     if cfg.reward.learned:
         from drq_pref.preference.preference_reward import check_segment_fits
+        from drq_pref.run.reward_reuse import check_init
 
-        check_segment_fits(cfg, episode_length)
+        check_segment_fits(cfg, env.episode_length)
+        check_init(cfg, env.observation_spec().shape, env.action_spec().shape[0])
 
 
 def build_teacher(cfg: Any, run_dir: Path | None) -> Any:
@@ -79,8 +81,12 @@ def build_feedback(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer
     reward learner and reset rule from theirs)."""
     from drq_pref.preference.feedback import Feedback
 
-    return Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run_dir), replay, agent,
-                    cfg.seed, cfg.num_seed_frames, timer)
+    from drq_pref.run.reward_reuse import initialise
+
+    feedback = Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run_dir), replay, agent,
+                        cfg.seed, cfg.num_seed_frames, timer)
+    initialise(cfg, feedback)
+    return feedback
 
 
 def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run_dir: Path) -> RewardSource:

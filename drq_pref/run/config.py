@@ -241,7 +241,12 @@ def _parts(cfg: Any) -> None:
         load_part("teacher", cfg.teacher.name, cfg.teacher, cfg.seed)
 
 
-RULES: tuple[Callable[[Any], None], ...] = (_time_crop, _semi_supervised, _disagreement, _parts)
+def _init_mode(cfg: Any) -> None:
+    if cfg.reward.init_mode == "frozen" and not cfg.reward.init_from:
+        raise DrqPrefError("reward.init_mode=frozen keeps another run's reward model: set reward.init_from=RUN_DIR")
+
+
+RULES: tuple[Callable[[Any], None], ...] = (_init_mode, _time_crop, _semi_supervised, _disagreement, _parts)
 
 
 def resolved(cfg: Any, key: str) -> Any:

@@ -41,7 +41,7 @@ class Trainer:
         self.run_state = RunState(self.run_dir, cfg.resume, {"task_name": cfg.task_name, "replay_buffer_size":
                                   cfg.replay_buffer_size, "method": cfg.method.name}, cfg.num_train_frames)
         self.train_env, self.eval_env = build_env(cfg), build_env(cfg)
-        check_reward_source(cfg, self.train_env.episode_length)
+        check_reward_source(cfg, self.train_env)
         self.run_state.prepare(cfg.resume)
         if cfg.num_threads:
             torch.set_num_threads(int(cfg.num_threads))

@@ -1,0 +1,63 @@
+"""A reward model from elsewhere: another run's trained ensemble (`reward.init_from=RUN_DIR`), fine-tuned by this
+run's sessions or frozen (`reward.init_mode`). Checked against this run before its directory is touched: an
+ensemble of another shape is one line, not a stack of size mismatches."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from drq_pref.foundations.errors import DrqPrefError
+
+
+def ensemble_shapes(state: dict[str, Any]) -> dict[str, tuple[int, ...]]:
+    return {name: tuple(value.shape) for name, value in state["members"].items()}
+
+
+def other_members(cfg: Any, fresh: Any) -> dict[str, Any]:
+    """The members' weights of `reward.init_from`'s newest checkpoint, checked to fit `fresh` (this run's ensemble)."""
+    from drq_pref.run.saved_run import SavedRun
+
+    where = f"reward.init_from={cfg.reward.init_from}"
+    if not Path(cfg.reward.init_from).is_dir():
+        raise DrqPrefError(f"{where}: no such run directory")
+    try:
+        saved = SavedRun(cfg.reward.init_from, device="cpu")
+    except DrqPrefError as exc:
+        raise DrqPrefError(f"{where}: {exc}") from None
+    source = saved.state.get("reward_source", saved.state.get("feedback"))
+    if not isinstance(source, dict) or not isinstance(source.get("ensemble"), dict):
+        raise DrqPrefError(f"{where}: that run learned no reward model (method {saved.config.method.name})")
+    state = source["ensemble"]
+    here, there = ensemble_shapes(fresh.state_dict()), ensemble_shapes(state)
+    if here != there:
+        members = lambda shapes: len({k.split(".")[0] for k in shapes})  # noqa: E731
+        differ = next((k for k in here if here[k] != there.get(k)), None)
+        detail = (f"{members(there)} members there, {members(here)} here" if members(here) != members(there) else
+                  f"{differ} is {there.get(differ)} there, {here[differ]} here")
+        raise DrqPrefError(f"{where}: its reward model has another shape ({detail}; frames, frame stack, image "
+                           f"size, actions and reward.hidden_dim / ensemble_size must match)")
+    return state["members"]
+
+
+def check_init(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> None:
+    if cfg.reward.get("init_from"):
+        other_members(cfg, fresh_ensemble(cfg, obs_shape, action_dim))
+
+
+def fresh_ensemble(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> Any:
+    """An ensemble of this run's shape on the CPU: what another's weights must fit."""
+    import torch
+
+    from drq_pref.preference.reward import RewardEnsemble
+
+    rw = cfg.reward
+    return RewardEnsemble(tuple(obs_shape), action_dim, torch.device("cpu"), rw.ensemble_size, rw.lr, rw.hidden_dim)
+
+
+def initialise(cfg: Any, feedback: Any) -> None:
+    """This run's ensemble starts from `reward.init_from`'s weights (fresh Adam moments); frozen, it is never
+    trained and no session asks for labels."""
+    if not cfg.reward.get("init_from"):
+        return
+    feedback.ensemble.members.load_state_dict(other_members(cfg, feedback.ensemble))
+    feedback.frozen = cfg.reward.init_mode == "frozen"

@@ -1,0 +1,76 @@
+"""Reward models reused: a run starts from another run's trained ensemble, fine-tuned or frozen; one of another
+shape, or a run without one, is one line before anything is written."""
+import pytest
+import torch
+from cli_helpers import one_line_error, rows, run
+from hydra import compose, initialize_config_dir
+from test_methods import TINY
+
+from drq_pref.cli.train import CONFIG_DIR
+from drq_pref.run.saved_run import SavedRun
+from drq_pref.run.trainer import Trainer
+
+SHORT = [*TINY, "method=pebble", "num_train_frames=1500", "num_eval_episodes=0"]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, train_cmd):
+    run_dir = tmp_path_factory.mktemp("source") / "pebble"
+    out = run(train_cmd, *SHORT, f"run_dir={run_dir}")
+    assert out.returncode == 0, out.stderr[-3000:]
+    return run_dir, SavedRun(run_dir, device="cpu").reward_ensemble.members.state_dict()
+
+
+def config(*overrides):
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        return compose("config", [*SHORT, *overrides])
+
+
+def same(a, b):
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_run_starts_from_another_runs_ensemble_and_fine_tunes_it(tmp_path, trained):
+    source, weights = trained
+    trainer = Trainer(config(f"run_dir={tmp_path / 'tuned'}", f"reward.init_from={source}"))
+    assert same(trainer.source.feedback.ensemble.members.state_dict(), weights)
+    trainer.train()
+    assert [int(r["labels_total"]) for r in rows(tmp_path / "tuned" / "feedback.csv")] == [3]
+    assert not same(trainer.source.feedback.ensemble.members.state_dict(), weights)  # the session trained it
+
+
+def test_a_frozen_ensemble_is_never_trained_and_asks_for_no_labels(tmp_path, trained):
+    source, weights = trained
+    trainer = Trainer(config(f"run_dir={tmp_path / 'frozen'}", f"reward.init_from={source}",
+                             "reward.init_mode=frozen"))
+    trainer.train()
+    assert rows(tmp_path / "frozen" / "feedback.csv") == []
+    assert same(trainer.source.feedback.ensemble.members.state_dict(), weights)
+    # the finished episodes' steps carry the frozen model's rewards, not the environment's
+    done = trainer.replay.committed
+    assert done >= 125 and not (trainer.replay.rewards[1:done] == trainer.replay.true_rewards[1:done]).any()
+
+
+@pytest.mark.parametrize("extra, pattern", [
+    (["reward.hidden_dim=8"], r"reward.init_from=.*: its reward model has another shape \(.* is \(16, .*\) there, \(8, "),
+    (["reward.ensemble_size=3"], r"its reward model has another shape \(2 members there, 3 here"),
+    (["image_size=48"], r"its reward model has another shape"),
+])
+def test_an_ensemble_of_another_shape_is_one_line(tmp_path, train_cmd, trained, extra, pattern):
+    source, _ = trained
+    out = run(train_cmd, *SHORT, f"reward.init_from={source}", *extra, f"run_dir={tmp_path / 'run'}")
+    one_line_error(out, pattern)
+    assert not (tmp_path / "run").exists()
+
+
+def test_what_holds_no_reward_model_is_one_line(tmp_path, train_cmd, trained):
+    one_line_error(run(train_cmd, *SHORT, f"reward.init_from={tmp_path / 'nowhere'}", f"run_dir={tmp_path / 'a'}"),
+                   r"reward.init_from=.*nowhere: no such run directory")
+    one_line_error(run(train_cmd, *SHORT, "reward.init_mode=frozen", f"run_dir={tmp_path / 'b'}"),
+                   r"reward.init_mode=frozen keeps another run's reward model: set reward.init_from")
+    drqv2 = tmp_path / "drqv2"
+    assert run(train_cmd, *TINY, "method=drqv2", "num_train_frames=1000", "num_eval_episodes=0",
+               f"run_dir={drqv2}").returncode == 0
+    one_line_error(run(train_cmd, *SHORT, f"reward.init_from={drqv2}", f"run_dir={tmp_path / 'c'}"),
+                   r"that run learned no reward model \(method drqv2\)")
+    assert not any((tmp_path / n).exists() for n in "abc")
