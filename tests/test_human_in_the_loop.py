@@ -11,6 +11,8 @@ import time
 import urllib.request
 from pathlib import Path
 
+import numpy as np
+import pytest
 from cli_helpers import rows
 from playwright import sync_api
 from test_methods import TINY
@@ -142,3 +144,73 @@ def test_killing_the_service_or_the_trainer_loses_no_label(tmp_path, train_cmd):
     export = tmp_path / "labels.csv"
     out = subprocess.run([*label_cmd[:2], "--export", str(export)], capture_output=True, text=True)
     assert out.returncode == 0 and len(rows(export)) == 3
+
+
+def test_two_people_label_the_same_pairs_and_their_agreement_shows(tmp_path, train_cmd):
+    """k = 2: two pages (two people, each in a browser context of their own) are shown the same four pairs and
+    answer them with the keyboard; the page, feedback.csv and drq-pref-report give the κ of this table, by hand:
+
+        pair  ana    ben    aggregate
+        0     left   left   left
+        1     right  right  right
+        2     equal  left   equal (a tie)
+        3     skip   right  right (a skip is no vote)
+
+    Cohen over 0–2: p_o = 2/3, p_e = (1·2 + 1·1 + 1·0)/9 = 1/3 → κ = 1/2. Fleiss over 0–2 (pair 3 has one
+    vote): P̄ = (1 + 1 + 0)/3, p = (3, 2, 1)/6 → P_e = 7/18 → κ = 5/11. With the majority: ana 3/3, ben 2/3."""
+    from drq_pref.cli.report import main as report_main
+
+    run_dir = tmp_path / "run"
+    proc = trainer(train_cmd, run_dir, "num_train_frames=1500", "feedback.max_feedback=4",
+                   "feedback.queries_per_session=4", "teacher.human.labels_per_pair=2")
+    keys = {"ana": ["ArrowLeft", "ArrowRight", "ArrowUp", "s"], "ben": ["ArrowLeft", "ArrowRight", "ArrowLeft",
+                                                                        "ArrowRight"]}
+    try:
+        wait_for(lambda: (run_dir / "labels" / "service.json").exists(), proc)
+        url = json.loads((run_dir / "labels" / "service.json").read_text())["url"]
+        with sync_api.sync_playwright() as pw:
+            browser = launch(pw)
+            pages = {}
+            for who in keys:  # a context each: their own storage, as two people's browsers
+                page = browser.new_context(viewport={"width": 1000, "height": 720}).new_page()
+                page.goto(url)
+                page.fill("#annotator", who)
+                page.press("#annotator", "Tab")
+                pages[who] = page
+            for i in range(4):
+                for who, page in pages.items():
+                    page.wait_for_selector(f"#status:has-text('pair {i + 1} of session 1')", timeout=240_000)
+                    page.keyboard.press(keys[who][i])
+                if i == 2:  # three pairs answered by both: the session's κ so far, on each page
+                    wait_for(lambda: len(answers(run_dir)) == 6, proc, 60, "the sixth answer")
+                    for who, mine in (("ana", "100 %"), ("ben", "67 %")):
+                        pages[who].wait_for_selector(
+                            f"#agreement:has-text('k = 2, 2 people: Cohen κ 0.50 · Fleiss κ 0.45 · you: {mine} with "
+                            f"the majority')", timeout=30_000)
+            browser.close()
+        _, err = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err[-3000:]
+    assert sorted((i, who, c) for _, i, c, who in answers(run_dir)) == sorted(
+        (i, who, {"ArrowLeft": "left", "ArrowRight": "right", "ArrowUp": "equal", "s": "skip"}[k])
+        for who, ks in keys.items() for i, k in enumerate(ks))
+    with sqlite3.connect(run_dir / "labels" / "labels.sqlite") as db:
+        oracle = [c for (c,) in db.execute("SELECT oracle FROM pairs ORDER BY idx")]
+    assert set(oracle) <= {"left", "right"} and len(oracle) == 4  # cartpole has a true reward
+    oracle_share = np.mean([a == o for a, o in zip(["left", "right", "equal", "right"], oracle)])
+    (row,) = rows(run_dir / "feedback.csv")
+    assert (int(row["labels_session"]), int(row["skipped"]), int(row["labels_total"])) == (4, 0, 4)
+    assert (float(row["annotators"]), float(row["labels_per_pair"])) == (2, 2)
+    assert float(row["cohen_kappa"]) == pytest.approx(1 / 2) and float(row["fleiss_kappa"]) == pytest.approx(5 / 11)
+    assert float(row["majority_agreement"]) == pytest.approx(5 / 6)
+    assert float(row["oracle_agreement"]) == pytest.approx(oracle_share)
+    report_main([str(tmp_path), "--reps", "10"])
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert re.search(r"\| cartpole_balance / pebble / seed \d+ \| 1 \| 1000 \| 2 \| 2 \| 0\.5 \| 0\.455 \| 83 % \| "
+                     rf"{100 * oracle_share:.0f} % \|", text), text
+    assert re.search(r"\| ana \| 4 \| 1 \| 0\.5 \| 100 % \|", text), text
+    assert re.search(r"\| ben \| 4 \| 0 \| 0\.5 \| 67 % \|", text), text
+    summary = json.loads((tmp_path / "report" / "report.json").read_text())["agreement"]
+    (run,) = summary.values()
+    assert run["sessions"][0]["fleiss_kappa"] == pytest.approx(5 / 11)
