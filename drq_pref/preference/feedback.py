@@ -9,7 +9,7 @@ from their sections (built-ins and your own alike); the teacher comes built (`dr
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -64,6 +64,10 @@ class Feedback:
             self.ssl = SemiSupervised(PreferenceStore(feedback.segment, rw.time_shift), ss.ratio, ss.threshold,
                                       ss.weight, ss.batch_ratio)
         self.rng = np.random.default_rng(seed + 12345)
+        self.seed = seed
+        # reward.pretrain_from: the dataset's loader, set by the run; it trains the ensemble once, before all else
+        self.pretrain_source: Callable[[], Any] | None = None
+        self.pretrained = False
         self.sessions = 0
         self.labels_total = 0
         self.last_session_frame = -math.inf
@@ -91,6 +95,18 @@ class Feedback:
     def forget_q(self) -> None:
         if self.cer is not None:
             self.cer.q_max = -math.inf
+
+    @property
+    def pretrain_pending(self) -> bool:
+        return self.pretrain_source is not None and not self.pretrained
+
+    def pretrain(self, frame: int) -> dict[str, Any]:
+        """reward.pretrain_from's one training (preference/pretraining.py); its row for pretrain.csv."""
+        from drq_pref.preference.pretraining import pretrain
+
+        row = pretrain(self, self.pretrain_source(), self.seed, frame)
+        self.pretrained = True
+        return row
 
     # ------------------------------------------------------------------ the session
     def session(self, frame: int, step: int, mean_return: float, episode_length: int) -> dict[str, Any]:
@@ -195,7 +211,7 @@ class Feedback:
                 "sampler": state_of(self.query_sampler), "learner": state_of(self.learner),
                 "teacher": self.teacher.state_dict(), "rng": self.rng.bit_generator.state,
                 "sessions": self.sessions, "labels_total": self.labels_total,
-                "last_session_frame": self.last_session_frame}
+                "last_session_frame": self.last_session_frame, "pretrained": self.pretrained}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """A checkpoint's state; one written before a key existed leaves that part's own (default) state."""
@@ -211,3 +227,4 @@ class Feedback:
         self.rng.bit_generator.state = state["rng"]
         self.sessions, self.labels_total = state["sessions"], state["labels_total"]
         self.last_session_frame = state["last_session_frame"]
+        self.pretrained = state.get("pretrained", True)  # a checkpoint from before pretraining existed

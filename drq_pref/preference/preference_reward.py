@@ -16,6 +16,7 @@ import torch
 
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.preference.feedback import FEEDBACK_FIELDS, Feedback
+from drq_pref.preference.pretraining import PRETRAIN_FIELDS
 from drq_pref.foundations.files import CSVLog
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.rl.replay_mixing import HybridReplay
@@ -39,6 +40,7 @@ class PreferenceReward(RewardSource):
         replay.auto_commit = False  # a step becomes sampleable once its predicted reward is in
         self.feedback, self.first_session = feedback, first_session
         self.log: CSVLog | None = None
+        self.pretrain_log: CSVLog | None = None
         self._waiting = False  # a due session waits for an episode long enough to hold a segment
 
     @property
@@ -60,6 +62,8 @@ class PreferenceReward(RewardSource):
         """A feedback session when one is due. True when it ran this step's agent updates (the first session's
         burst)."""
         feedback = self.feedback
+        if feedback.pretrain_pending:
+            self.pretrain_log.write(feedback.pretrain(loop.frame))
         if not feedback.due(loop.frame) or not self._segments_held(loop.frame):
             return False
         loop.read_metrics()  # CER's Q_max has seen every update so far
@@ -118,7 +122,10 @@ class PreferenceReward(RewardSource):
 
     def open_logs(self, run_dir: Path) -> list[CSVLog]:
         self.log = CSVLog(run_dir / "feedback.csv", FEEDBACK_FIELDS)
-        return [self.log]
+        if self.feedback.pretrain_source is None:
+            return [self.log]
+        self.pretrain_log = CSVLog(run_dir / "pretrain.csv", PRETRAIN_FIELDS)  # apart from the run's own labels
+        return [self.log, self.pretrain_log]
 
     def truncate_logs(self, frame: int) -> None:
         """Rows a resume will write again: those after the checkpoint's frame, but a session's at that very frame

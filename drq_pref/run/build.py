@@ -55,6 +55,8 @@ def check_reward_source(cfg: Any, env: PixelEnv) -> None:
 
         check_segment_fits(cfg, env.episode_length)
         check_init(cfg, env.observation_spec().shape, env.action_spec().shape[0])
+        if cfg.reward.get("pretrain_from"):
+            pretrain_dataset(cfg, env.action_spec().shape[0])
 
 
 def build_teacher(cfg: Any, run_dir: Path | None) -> Any:
@@ -86,7 +88,17 @@ def build_feedback(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer
     feedback = Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run_dir), replay, agent,
                         cfg.seed, cfg.num_seed_frames, timer)
     initialise(cfg, feedback)
+    if cfg.reward.get("pretrain_from"):
+        feedback.pretrain_source = lambda: pretrain_dataset(cfg, agent.action_dim)
     return feedback
+
+
+def pretrain_dataset(cfg: Any, action_dim: int) -> Any:
+    """reward.pretrain_from's dataset, checked against this run (task, segment, window, frames, actions)."""
+    from drq_pref.preference.pretraining import fitting_dataset
+
+    return fitting_dataset(cfg.reward.pretrain_from, cfg.task_name, cfg.feedback.segment, cfg.reward.time_shift,
+                           cfg.frame_stack, cfg.image_size, action_dim)
 
 
 def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run_dir: Path) -> RewardSource:

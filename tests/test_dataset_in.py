@@ -1,0 +1,111 @@
+"""Preference data in: a dataset pretrains a fresh run's ensemble exactly as the source run's own buffer and store
+would, outside the label budget; `drq-pref-reward` judges an ensemble on held-out pairs; what does not fit is one
+line."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from cli_helpers import one_line_error, rows, run
+from hydra import compose, initialize_config_dir
+from test_methods import TINY
+
+from drq_pref.cli.train import CONFIG_DIR
+from drq_pref.preference.pretraining import SEED_OFFSET
+from drq_pref.run.saved_run import SavedRun
+from drq_pref.run.trainer import Trainer
+
+BIN = Path(sys.executable).parent
+SOURCE = [*TINY, "method=pebble", "num_eval_episodes=0", "feedback.max_feedback=12", "feedback.queries_per_session=6"]
+
+
+def exported(tmp_path_factory, train_cmd, name, *extra):
+    run_dir = tmp_path_factory.mktemp(name) / "run"
+    out = run(train_cmd, *SOURCE, *extra, f"run_dir={run_dir}")
+    assert out.returncode == 0, out.stderr[-3000:]
+    dataset = run_dir.parent / "dataset"
+    out = subprocess.run([str(BIN / "drq-pref-label"), str(run_dir), "--export-dataset", str(dataset)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return run_dir, dataset
+
+
+@pytest.fixture(scope="module")
+def oracle(tmp_path_factory, train_cmd):
+    return exported(tmp_path_factory, train_cmd, "oracle")
+
+
+def config(*overrides):
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        return compose("config", [*SOURCE, "deterministic=true", *overrides])
+
+
+def test_pretraining_on_a_dataset_equals_training_on_the_source_runs_own_pairs(tmp_path, oracle):
+    source, dataset = oracle
+    pretrained = Trainer(config(f"run_dir={tmp_path / 'pre'}", f"reward.pretrain_from={dataset}"))
+    row = pretrained.source.feedback.pretrain(0)
+    assert row["pairs"] == 12 and row["labels"] == 12
+    # the same start (same seed, same config) trained by the same learner straight from the source run
+    fresh = Trainer(config(f"run_dir={tmp_path / 'fresh'}"))
+    saved = SavedRun(source, device="cpu")
+    feedback = fresh.source.feedback
+    feedback.learner.train(feedback.ensemble, saved.preference_store(), saved.replay(),
+                           np.random.default_rng(1 + SEED_OFFSET), None, None)
+    a, b = pretrained.source.feedback.ensemble.members.state_dict(), feedback.ensemble.members.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_pretrained_run_logs_the_dataset_apart_and_keeps_its_label_budget(tmp_path, train_cmd, oracle):
+    _, dataset = oracle
+    run_dir = tmp_path / "run"
+    out = run(train_cmd, *SOURCE, f"reward.pretrain_from={dataset}", "num_train_frames=1500", f"run_dir={run_dir}")
+    assert out.returncode == 0, out.stderr[-3000:]
+    (pre,) = rows(run_dir / "pretrain.csv")
+    assert pre["frame"] == "0" and pre["pairs"] == "12" and Path(pre["dataset"]) == dataset
+    assert [int(r["labels_total"]) for r in rows(run_dir / "feedback.csv")] == [6]  # the dataset's 12 not counted
+
+
+@pytest.mark.parametrize("extra, pattern", [
+    (["feedback.segment=5"], r"does not fit this run: segment 10 \(the run's: 5\)"),
+    (["task=cartpole_swingup"], r"does not fit this run: task 'cartpole_balance' \(the run's: 'cartpole_swingup'\)"),
+    (["image_size=48"], r"does not fit this run: image_size 32 \(the run's: 48\)"),
+])
+def test_a_dataset_that_does_not_fit_the_run_is_one_line(tmp_path, train_cmd, oracle, extra, pattern):
+    _, dataset = oracle
+    out = run(train_cmd, *SOURCE, f"reward.pretrain_from={dataset}", *extra, f"run_dir={tmp_path / 'run'}")
+    one_line_error(out, pattern)
+    assert not (tmp_path / "run").exists()
+
+
+def reward_cmd(*args):
+    return subprocess.run([str(BIN / "drq-pref-reward"), *map(str, args)], capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_the_offline_command_judges_an_ensemble_on_held_out_pairs_of_a_mistaken_teacher(tmp_path_factory, train_cmd):
+    _, dataset = exported(tmp_path_factory, train_cmd, "mistake", "teacher.name=mistake")
+    out = reward_cmd(dataset, "--holdout", "0.25", "--epochs", "3", "--json", "--device", "cpu")
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = json.loads(out.stdout)
+    assert result["held_out_pairs"] == 3 and result["trained_pairs"] == 9 and result["epochs"] <= 3
+    assert 0 <= result["accuracy"] <= 1 and result["pairs"] <= 3
+    assert result["true_reward_pairs"] >= 1 and 0 <= result["true_reward_agreement"] <= 1
+    again = reward_cmd(dataset, "--holdout", "0.25", "--epochs", "3", "--json", "--device", "cpu")
+    assert json.loads(again.stdout) == result  # seeded: the same split, the same ensemble
+    words = reward_cmd(dataset, "--holdout", "0.25", "--epochs", "1")
+    assert words.returncode == 0 and words.stdout.startswith("held-out accuracy ")
+
+
+def test_the_offline_command_refuses_what_is_no_dataset_in_one_line(tmp_path, oracle):
+    _, dataset = oracle
+    one_line_error(reward_cmd(tmp_path / "none"), r"is not a preference dataset")
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for f in dataset.iterdir():
+        (broken / f.name).write_bytes(f.read_bytes())
+    target = next(p for p in broken.iterdir() if p.name.startswith("frames"))
+    target.write_bytes(target.read_bytes()[:-100])  # truncated
+    one_line_error(reward_cmd(broken), r"drq-pref-reward: error: .*")
