@@ -2,12 +2,16 @@
 
 Start it before or after the trainer (with `teacher.human.serve=false`), stop and start it at will: labels live
 in RUN_DIR/labels/labels.sqlite, not in the service. `--export FILE` writes every answer as CSV and exits.
+`--export-dataset DIR` writes the run's labelled pairs as a preference dataset (docs/dataset.md) and exits: any
+learned-reward run, a `teacher=human` one with every label in its label store, a scripted teacher's from its
+preference store.
 """
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -16,7 +20,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="any address but loopback requires a token")
     parser.add_argument("--port", type=int, default=8765, help="0 picks a free port")
     parser.add_argument("--token", default=None, help="default: none on loopback, a random one elsewhere")
-    parser.add_argument("--export", type=Path, metavar="CSV", help="write every label to CSV and exit")
+    exports = parser.add_mutually_exclusive_group()
+    exports.add_argument("--export", type=Path, metavar="CSV", help="write every label to CSV and exit")
+    exports.add_argument("--export-dataset", type=Path, metavar="DIR",
+                         help="write the labelled pairs as a preference dataset (docs/dataset.md) and exit")
     args = parser.parse_args(argv)
     from drq_pref.foundations.errors import DrqPrefError
 
@@ -38,6 +45,10 @@ def run(args: argparse.Namespace) -> None:
 
     if not args.run_dir.is_dir():
         raise DrqPrefError(f"{args.run_dir} is not a run directory")
+    if args.export_dataset:
+        dataset = export_run(args.run_dir, args.export_dataset)
+        print(f"{len(dataset)} pairs, {dataset.meta['counts']['labels']} labels written to {args.export_dataset}")
+        return
     store = label_dir(args.run_dir) / "labels.sqlite"
     if args.export:
         if not store.exists():
@@ -51,6 +62,140 @@ def run(args: argparse.Namespace) -> None:
     service = LabelService(args.run_dir, args.host, args.port, args.token)
     print(f"labelling {args.run_dir} at {service.url}", flush=True)
     service.serve_forever()
+
+
+def export_run(run_dir: Path, out_dir: Path) -> Any:
+    """The pairs of a run's newest checkpoint (its replay buffer and preference store) as a preference dataset in
+    `out_dir`, with every label: a `teacher=human` run's from its label store (each with annotator and time), a
+    scripted teacher's from the store (one a pair, the teacher as annotator). Returns the written Dataset."""
+    import numpy as np
+
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.preference.dataset import refuse_existing, scripted_labels, write_dataset
+    from drq_pref.preference.preferences import PreferenceStore
+    from drq_pref.run import checkpoint
+    from drq_pref.run.run_state import read_config
+
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    cfg = read_config(run_dir)
+    refuse_existing(out_dir)  # before a checkpoint of gigabytes is read
+    path = checkpoint.find(run_dir)
+    if path is None:
+        raise DrqPrefError(f"{run_dir} has no checkpoint (expected {run_dir / checkpoint.NAME}/meta.json)")
+    state, _, meta = checkpoint.load_at(path, arrays=False)
+    feedback = state.get("reward_source", state.get("feedback"))
+    if not isinstance(feedback, dict) or not isinstance(feedback.get("store"), dict):
+        raise DrqPrefError(f"{run_dir} learns no reward from preferences (method {meta.get('method')!r}): it has "
+                           f"no labelled pairs to export")
+    try:
+        store = PreferenceStore(int(cfg["feedback"]["segment"]), int(cfg["reward"]["time_shift"]))
+        store.load_state_dict({k: np.asarray(v) if k.startswith(("starts", "targets")) else v
+                               for k, v in feedback["store"].items()})
+        buffer = saved_replay(path, state, cfg)
+        teacher = str(cfg["teacher"]["name"])
+        meta_out = {"task": cfg["task_name"], "action_repeat": cfg["action_repeat"], "image_size": cfg["image_size"],
+                    "render_quality": cfg["render_quality"], "run_dir": str(run_dir.resolve()),
+                    "checkpoint_frame": meta["frame"], "method": meta.get("method"), "seed": cfg.get("seed"),
+                    "teacher": teacher, "labels_from": "label store" if teacher == "human" else "preference store"}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DrqPrefError(f"{run_dir}'s checkpoint does not fit its run_info.json ({type(exc).__name__}: "
+                           f"{exc})") from None
+    if teacher == "human":
+        labels = human_labels(run_dir, store)
+    else:
+        session, frame = session_of_pairs(run_dir, store, int(feedback.get("sessions", 0)))
+        labels = scripted_labels(store, teacher, session, frame)
+    return write_dataset(out_dir, buffer, store, meta_out, labels)
+
+
+def saved_replay(path: Path, state: dict[str, Any], cfg: dict[str, Any]) -> Any:
+    """The checkpoint's replay buffer; its arrays read through a memory map, so that only the buffer's copy of the
+    frames is held (a run's can be many GB)."""
+    import numpy as np
+
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.rl.replay import ReplayBuffer
+
+    files = {p.stem.removeprefix("replay_"): p for p in path.glob("replay_*.npy")}
+    if not isinstance(state.get("replay"), dict) or not {"frames", "actions"} <= set(files):
+        raise DrqPrefError(f"the checkpoint {path} holds no replay buffer: the pairs' frames are gone")
+    try:
+        arrays = {name: np.load(p, mmap_mode="r", allow_pickle=False) for name, p in files.items()}
+    except (OSError, ValueError) as exc:
+        raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); it may be "
+                           f"corrupted") from None
+    frames, stack = arrays["frames"], int(cfg["frame_stack"])
+    buffer = ReplayBuffer(state["replay"]["capacity"], (frames.shape[1] * stack, *frames.shape[2:]),
+                          arrays["actions"].shape[1:], stack, int(cfg["nstep"]), float(cfg["discount"]))
+    buffer.load_state_dict(state["replay"], arrays)
+    return buffer
+
+
+def session_of_pairs(run_dir: Path, store: Any, sessions: int) -> tuple[Any, Any]:
+    """Each stored pair's feedback session and frame, from feedback.csv: session k kept `labels_session` pairs,
+    stored after those of the sessions before it (only sessions the checkpoint had run count)."""
+    import numpy as np
+
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.foundations.files import read_rows
+
+    try:
+        rows = {int(r["session"]): (int(r["frame"]), int(r["labels_session"]))
+                for r in read_rows(run_dir / "feedback.csv")}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DrqPrefError(f"{run_dir}/feedback.csv is unreadable ({type(exc).__name__}: {exc})") from None
+    kept = [(s, *rows[s]) for s in sorted(rows) if s <= sessions]
+    count = sum(k for _, _, k in kept)
+    if count != len(store):
+        raise DrqPrefError(f"{run_dir}/feedback.csv's sessions 1..{sessions} kept {count} labels, but the "
+                           f"checkpoint's preference store holds {len(store)}: the log is not this checkpoint's")
+    session = np.repeat(np.array([s for s, _, _ in kept], np.int64), [k for _, _, k in kept])
+    frame = np.repeat(np.array([f for _, f, _ in kept], np.int64), [k for _, _, k in kept])
+    return session, frame
+
+
+def human_labels(run_dir: Path, store: Any) -> Any:
+    """A `teacher=human` run's labels of each stored pair, read from its label store: every label row of the
+    pair (read by column name, so that several labels a pair come along), its session and frame. Stored pairs
+    are found in publishing order; a pair whose every label was a skip never reached the store."""
+    import sqlite3
+    from contextlib import closing
+
+    import numpy as np
+
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.human.service import label_dir
+    from drq_pref.preference.dataset import LabelTable
+
+    path = label_dir(run_dir) / "labels.sqlite"
+    if not path.is_file():
+        raise DrqPrefError(f"{run_dir} is a teacher=human run without its label store ({path} does not exist)")
+    with closing(sqlite3.connect(path, timeout=30)) as db:
+        published = db.execute("SELECT p.id, p.session, s.frame, p.start_1, p.start_2 FROM pairs p JOIN sessions s "
+                               "ON s.session = p.session ORDER BY p.session, p.idx").fetchall()
+        cursor = db.execute("SELECT * FROM labels")
+        columns = [d[0] for d in cursor.description]
+        rows = [dict(zip(columns, row)) for row in cursor.fetchall()]
+    lacking = {"pair_id", "choice", "annotator", "submitted"} - set(columns)
+    if lacking:
+        raise DrqPrefError(f"{path}'s labels have no {', '.join(sorted(lacking))}: a label store of another kind")
+    by_pair: dict[int, list[dict[str, Any]]] = {}
+    for row in sorted(rows, key=lambda r: (r["pair_id"], r["submitted"])):
+        by_pair.setdefault(row["pair_id"], []).append(row)
+    table = LabelTable(np.zeros(len(store), np.int64), np.zeros(len(store), np.int64))
+    j = 0
+    for i, (a, b) in enumerate(zip(store.starts_1.tolist(), store.starts_2.tolist())):
+        while j < len(published) and not (published[j][3:] == (a, b) and any(
+                r["choice"] != "skip" for r in by_pair.get(published[j][0], []))):
+            j += 1
+        if j == len(published):
+            raise DrqPrefError(f"pair {i} of the checkpoint's preference store (starts {a}, {b}) is not in {path}: "
+                               f"the label store is not this run's")
+        pair_id, table.session[i], table.frame[i] = published[j][:3]
+        for row in by_pair[pair_id]:
+            table.add(i, row["annotator"], row["choice"], row["submitted"])
+        j += 1
+    return table
 
 
 if __name__ == "__main__":
