@@ -15,14 +15,14 @@ import torch
 from cli_helpers import one_line_error, rows, run
 from test_methods import TINY
 
-from drq_pref.cli.label import export_run, saved_replay
+from drq_pref.cli.label import export_run
+from drq_pref.run.saved_state import SavedState
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.preference.dataset import check_fits, load_dataset, scripted_labels, to_replay, write_dataset
 from drq_pref.preference.preferences import PreferenceStore
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import train_reward
 from drq_pref.run import checkpoint
-from drq_pref.run.run_state import read_config
 
 BIN = Path(sys.executable).parent
 # two sessions (frames 1000 and 2000) of 4 queries; windows of 10 + 2·1 steps, so the time shift is exercised
@@ -52,12 +52,8 @@ def exported(oracle_run, tmp_path_factory):
 
 def original(run_dir):
     """The run's own replay buffer and preference store, as its newest checkpoint holds them."""
-    cfg = read_config(run_dir)
-    path = checkpoint.find(run_dir)
-    state, _, _ = checkpoint.load_at(path, arrays=False)
-    store = PreferenceStore(cfg["feedback"]["segment"], cfg["reward"]["time_shift"])
-    store.load_state_dict(state["reward_source"]["store"])
-    return saved_replay(path, state, cfg), store
+    saved = SavedState(run_dir)
+    return saved.replay(), saved.preference_store()
 
 
 def test_an_oracle_run_exports_a_dataset_that_loads_without_torch(oracle_run, exported):

@@ -68,36 +68,24 @@ def export_run(run_dir: Path, out_dir: Path) -> Any:
     """The pairs of a run's newest checkpoint (its replay buffer and preference store) as a preference dataset in
     `out_dir`, with every label: a `teacher=human` run's from its label store (each with annotator and time), a
     scripted teacher's from the store (one a pair, the teacher as annotator). Returns the written Dataset."""
-    import numpy as np
-
     from drq_pref.foundations.errors import DrqPrefError
     from drq_pref.preference.dataset import refuse_existing, scripted_labels, write_dataset
-    from drq_pref.preference.preferences import PreferenceStore
-    from drq_pref.run import checkpoint
     from drq_pref.run.run_state import read_config
+    from drq_pref.run.saved_state import SavedState
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
-    cfg = read_config(run_dir)
+    read_config(run_dir)  # not a run: said before anything else
     refuse_existing(out_dir)  # before a checkpoint of gigabytes is read
-    path = checkpoint.find(run_dir)
-    if path is None:
-        raise DrqPrefError(f"{run_dir} has no checkpoint (expected {run_dir / checkpoint.NAME}/meta.json)")
-    state, _, meta = checkpoint.load_at(path, arrays=False)
-    feedback = state.get("reward_source", state.get("feedback"))
-    if not isinstance(feedback, dict) or not isinstance(feedback.get("store"), dict):
-        raise DrqPrefError(f"{run_dir} learns no reward from preferences (method {meta.get('method')!r}): it has "
-                           f"no labelled pairs to export")
+    saved = SavedState(run_dir)
+    cfg, feedback = saved.config, saved.feedback_state
     try:
-        store = PreferenceStore(int(cfg["feedback"]["segment"]), int(cfg["reward"]["time_shift"]))
-        store.load_state_dict({k: np.asarray(v) if k.startswith(("starts", "targets")) else v
-                               for k, v in feedback["store"].items()})
-        buffer = saved_replay(path, state, cfg)
-        teacher = str(cfg["teacher"]["name"])
-        meta_out = {"task": cfg["task_name"], "action_repeat": cfg["action_repeat"], "image_size": cfg["image_size"],
-                    "render_quality": cfg["render_quality"], "run_dir": str(run_dir.resolve()),
-                    "checkpoint_frame": meta["frame"], "method": meta.get("method"), "seed": cfg.get("seed"),
+        store, buffer = saved.preference_store(), saved.replay()
+        teacher = str(cfg.teacher.name)
+        meta_out = {"task": cfg.task_name, "action_repeat": cfg.action_repeat, "image_size": cfg.image_size,
+                    "render_quality": cfg.render_quality, "run_dir": str(run_dir.resolve()),
+                    "checkpoint_frame": saved.frame, "method": saved.meta.get("method"), "seed": cfg.get("seed"),
                     "teacher": teacher, "labels_from": "label store" if teacher == "human" else "preference store"}
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise DrqPrefError(f"{run_dir}'s checkpoint does not fit its run_info.json ({type(exc).__name__}: "
                            f"{exc})") from None
     if teacher == "human":
@@ -106,29 +94,6 @@ def export_run(run_dir: Path, out_dir: Path) -> Any:
         session, frame = session_of_pairs(run_dir, store, int(feedback.get("sessions", 0)))
         labels = scripted_labels(store, teacher, session, frame)
     return write_dataset(out_dir, buffer, store, meta_out, labels)
-
-
-def saved_replay(path: Path, state: dict[str, Any], cfg: dict[str, Any]) -> Any:
-    """The checkpoint's replay buffer; its arrays read through a memory map, so that only the buffer's copy of the
-    frames is held (a run's can be many GB)."""
-    import numpy as np
-
-    from drq_pref.foundations.errors import DrqPrefError
-    from drq_pref.rl.replay import ReplayBuffer
-
-    files = {p.stem.removeprefix("replay_"): p for p in path.glob("replay_*.npy")}
-    if not isinstance(state.get("replay"), dict) or not {"frames", "actions"} <= set(files):
-        raise DrqPrefError(f"the checkpoint {path} holds no replay buffer: the pairs' frames are gone")
-    try:
-        arrays = {name: np.load(p, mmap_mode="r", allow_pickle=False) for name, p in files.items()}
-    except (OSError, ValueError) as exc:
-        raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); it may be "
-                           f"corrupted") from None
-    frames, stack = arrays["frames"], int(cfg["frame_stack"])
-    buffer = ReplayBuffer(state["replay"]["capacity"], (frames.shape[1] * stack, *frames.shape[2:]),
-                          arrays["actions"].shape[1:], stack, int(cfg["nstep"]), float(cfg["discount"]))
-    buffer.load_state_dict(state["replay"], arrays)
-    return buffer
 
 
 def session_of_pairs(run_dir: Path, store: Any, sessions: int) -> tuple[Any, Any]:

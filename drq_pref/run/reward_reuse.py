@@ -15,13 +15,13 @@ def ensemble_shapes(state: dict[str, Any]) -> dict[str, tuple[int, ...]]:
 
 def other_members(cfg: Any, fresh: Any) -> dict[str, Any]:
     """The members' weights of `reward.init_from`'s newest checkpoint, checked to fit `fresh` (this run's ensemble)."""
-    from drq_pref.run.saved_run import SavedRun
+    from drq_pref.run.saved_state import SavedState
 
     where = f"reward.init_from={cfg.reward.init_from}"
     if not Path(cfg.reward.init_from).is_dir():
         raise DrqPrefError(f"{where}: no such run directory")
     try:
-        saved = SavedRun(cfg.reward.init_from, device="cpu")
+        saved = SavedState(cfg.reward.init_from)
     except DrqPrefError as exc:
         raise DrqPrefError(f"{where}: {exc}") from None
     source = saved.state.get("reward_source", saved.state.get("feedback"))

@@ -8,26 +8,13 @@ from pathlib import Path
 from typing import Any
 
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.run import checkpoint
 from drq_pref.run.build import build_agent, build_env
-from drq_pref.run.run_state import read_config
+from drq_pref.run.saved_state import SavedState
 
 
-class SavedRun:
+class SavedRun(SavedState):
     def __init__(self, run_dir: str | Path, checkpoint_path: str | Path | None = None, device: str | None = None):
-        from omegaconf import OmegaConf
-
-        self.run_dir = Path(run_dir)
-        self.config = OmegaConf.create(read_config(self.run_dir))
-        path = Path(checkpoint_path) if checkpoint_path is not None else checkpoint.find(self.run_dir)
-        if path is None or not (path / "meta.json").is_file():
-            raise DrqPrefError(f"no checkpoint in {checkpoint_path or self.run_dir} (a checkpoint folder holds "
-                               f"meta.json and state.pt)")
-        self.checkpoint = path
-        self.state, _, self.meta = checkpoint.load_at(path, arrays=False)
-        if self.meta.get("task_name") != self.config.task_name:
-            raise DrqPrefError(f"checkpoint {path} is of task {self.meta.get('task_name')!r}, but {self.run_dir} "
-                               f"trains {self.config.task_name!r}")
+        super().__init__(run_dir, checkpoint_path)
         from drq_pref.rl.agent import resolve_device
 
         self.device = resolve_device(device or self.config.device)
@@ -35,10 +22,6 @@ class SavedRun:
             import torch
 
             torch.set_num_threads(int(self.config.num_threads))
-
-    @property
-    def frame(self) -> int:
-        return int(self.meta["frame"])
 
     def env(self, seed: int | None = None) -> Any:
         """The run's environment (its task, image size, action repeat), seeded as the run was unless `seed`."""
@@ -74,47 +57,6 @@ class SavedRun:
             raise DrqPrefError(f"checkpoint {self.checkpoint} holds no reward ensemble")
         self._load(ensemble, source["ensemble"], "the reward ensemble")
         return ensemble
-
-    def replay(self) -> Any:
-        """The checkpoint's replay buffer, its arrays read through a memory map (a run's frames can be many GB, and
-        only the buffer's own copy of them is held)."""
-        import numpy as np
-
-        from drq_pref.rl.replay import ReplayBuffer
-
-        files = {p.stem.removeprefix("replay_"): p for p in self.checkpoint.glob("replay_*.npy")}
-        if not isinstance(self.state.get("replay"), dict) or not {"frames", "actions"} <= set(files):
-            raise DrqPrefError(f"the checkpoint {self.checkpoint} holds no replay buffer: the pairs' frames are gone")
-        try:
-            arrays = {name: np.load(p, mmap_mode="r", allow_pickle=False) for name, p in files.items()}
-        except (OSError, ValueError) as exc:
-            raise DrqPrefError(f"checkpoint {self.checkpoint} is unreadable ({type(exc).__name__}: {exc}); it may be "
-                               f"corrupted") from None
-        cfg, frames = self.config, arrays["frames"]
-        buffer = ReplayBuffer(self.state["replay"]["capacity"], (frames.shape[1] * cfg.frame_stack, *frames.shape[2:]),
-                              arrays["actions"].shape[1:], cfg.frame_stack, cfg.nstep, cfg.discount)
-        buffer.load_state_dict(self.state["replay"], arrays)
-        return buffer
-
-    @property
-    def feedback_state(self) -> dict[str, Any]:
-        """What the checkpoint holds of preference learning: the store, the ensemble, the sessions so far."""
-        state = self.state.get("reward_source", self.state.get("feedback"))
-        if not isinstance(state, dict) or not isinstance(state.get("store"), dict):
-            raise DrqPrefError(f"{self.run_dir} learns no reward from preferences (method "
-                               f"{self.meta.get('method')!r}): it has no labelled pairs")
-        return state
-
-    def preference_store(self) -> Any:
-        """The labelled pairs as the run's preference store held them at the checkpoint."""
-        import numpy as np
-
-        from drq_pref.preference.preferences import PreferenceStore
-
-        store = PreferenceStore(int(self.config.feedback.segment), int(self.config.reward.time_shift))
-        store.load_state_dict({k: np.asarray(v) if k.startswith(("starts", "targets")) else v
-                               for k, v in self.feedback_state["store"].items()})
-        return store
 
     def _load(self, part: Any, state: Any, what: str) -> None:
         try:
