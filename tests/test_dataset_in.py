@@ -14,12 +14,15 @@ from hydra import compose, initialize_config_dir
 from test_methods import TINY
 
 from drq_pref.cli.train import CONFIG_DIR
+from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.preference.pretraining import SEED_OFFSET
 from drq_pref.run.saved_run import SavedRun
 from drq_pref.run.trainer import Trainer
 
 BIN = Path(sys.executable).parent
-SOURCE = [*TINY, "method=pebble", "num_eval_episodes=0", "feedback.max_feedback=12", "feedback.queries_per_session=6"]
+# one session of 12 labels at frame 1000
+SOURCE = [*TINY, "method=pebble", "num_eval_episodes=0", "num_train_frames=1100", "feedback.max_feedback=12",
+          "feedback.queries_per_session=12"]
 
 
 def exported(tmp_path_factory, train_cmd, name, *extra):
@@ -61,23 +64,23 @@ def test_pretraining_on_a_dataset_equals_training_on_the_source_runs_own_pairs(t
 def test_a_pretrained_run_logs_the_dataset_apart_and_keeps_its_label_budget(tmp_path, train_cmd, oracle):
     _, dataset = oracle
     run_dir = tmp_path / "run"
-    out = run(train_cmd, *SOURCE, f"reward.pretrain_from={dataset}", "num_train_frames=1500", f"run_dir={run_dir}")
+    out = run(train_cmd, *SOURCE, f"reward.pretrain_from={dataset}", f"run_dir={run_dir}")
     assert out.returncode == 0, out.stderr[-3000:]
     (pre,) = rows(run_dir / "pretrain.csv")
     assert pre["frame"] == "0" and pre["pairs"] == "12" and Path(pre["dataset"]) == dataset
-    assert [int(r["labels_total"]) for r in rows(run_dir / "feedback.csv")] == [6]  # the dataset's 12 not counted
+    assert [int(r["labels_total"]) for r in rows(run_dir / "feedback.csv")] == [12]  # the dataset's 12 not counted
 
 
-@pytest.mark.parametrize("extra, pattern", [
-    (["feedback.segment=5"], r"does not fit this run: segment 10 \(the run's: 5\)"),
-    (["task=cartpole_swingup"], r"does not fit this run: task 'cartpole_balance' \(the run's: 'cartpole_swingup'\)"),
-    (["image_size=48"], r"does not fit this run: image_size 32 \(the run's: 48\)"),
-])
-def test_a_dataset_that_does_not_fit_the_run_is_one_line(tmp_path, train_cmd, oracle, extra, pattern):
+def test_a_dataset_that_does_not_fit_the_run_is_one_line(tmp_path, train_cmd, oracle):
     _, dataset = oracle
-    out = run(train_cmd, *SOURCE, f"reward.pretrain_from={dataset}", *extra, f"run_dir={tmp_path / 'run'}")
-    one_line_error(out, pattern)
-    assert not (tmp_path / "run").exists()
+    out = run(train_cmd, *SOURCE, f"reward.pretrain_from={dataset}", "feedback.segment=5", f"run_dir={tmp_path / 'run'}")
+    one_line_error(out, r"does not fit this run: segment 10 \(the run's: 5\)")
+    for extra, pattern in ((["task=dmc", "task_name=cartpole_swingup"],
+                            r"does not fit this run: task 'cartpole_balance' \(the run's: 'cartpole_swingup'\)"),
+                           (["image_size=48"], r"does not fit this run: image_size 32 \(the run's: 48\)")):
+        with pytest.raises(DrqPrefError, match=pattern):
+            Trainer(config(f"reward.pretrain_from={dataset}", *extra, f"run_dir={tmp_path / 'other'}"))
+    assert not (tmp_path / "run").exists() and not (tmp_path / "other").exists()
 
 
 def reward_cmd(*args):

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 from _run_logs import clockless_logs
-from cli_helpers import rows, run
+from cli_helpers import one_line_error, rows
 from test_human_in_the_loop import open_pair, post_label, wait_for
 from test_resume import StopAt
 
@@ -139,19 +139,13 @@ def test_people_label_clips_of_your_own_task(tmp_path, train_cmd, task):
             proc.wait()
 
 
+# every refusal's wording is tested on make_env in test_custom_envs; these take the command line's whole path
 @pytest.mark.parametrize("task, extra, pattern", [
     ("gym:CartPole-v1", [], r"has a Discrete action space"),
-    ("toy_envs:make_unbounded", [], r"has an unbounded action space"),
-    ("toy_envs:make_no_render", [], r"renders with render_mode=None"),
-    ("toy_envs:make_render_none", [], r"render\(\) returned None"),
-    ("toy_envs:make_no_limit", [], r"has no time limit"),
-    ("toy_envs:make_boom", [], r"the factory raised ValueError: no such level: 7"),
     ("toy_envs:make_dot", ["env_kwargs.colour=1"], r"the factory raised TypeError: .*colour"),
     ("no_such_module_xyz:make", [], r"cannot import module 'no_such_module_xyz'.*PYTHONPATH"),
 ])
 def test_drq_pref_train_refuses_what_it_cannot_train_in_one_line(tmp_path, train_cmd, task, extra, pattern):
-    from cli_helpers import one_line_error
-
     out = subprocess.run([*train_cmd, f"task={task}", *extra, f"run_dir={tmp_path / 'run'}"], env=on_path(),
                          capture_output=True, text=True, timeout=120)
     one_line_error(out, pattern)

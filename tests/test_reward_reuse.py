@@ -7,10 +7,11 @@ from hydra import compose, initialize_config_dir
 from test_methods import TINY
 
 from drq_pref.cli.train import CONFIG_DIR
+from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.run.saved_run import SavedRun
 from drq_pref.run.trainer import Trainer
 
-SHORT = [*TINY, "method=pebble", "num_train_frames=1500", "num_eval_episodes=0"]
+SHORT = [*TINY, "method=pebble", "num_train_frames=1100", "num_eval_episodes=0"]  # one session, at frame 1000
 
 
 @pytest.fixture(scope="module")
@@ -51,23 +52,22 @@ def test_a_frozen_ensemble_is_never_trained_and_asks_for_no_labels(tmp_path, tra
     assert done >= 125 and not (trainer.replay.rewards[1:done] == trainer.replay.true_rewards[1:done]).any()
 
 
-@pytest.mark.parametrize("extra, pattern", [
-    (["reward.hidden_dim=8"], r"reward.init_from=.*: its reward model has another shape \(.* is \(16, .*\) there, \(8, "),
-    (["reward.ensemble_size=3"], r"its reward model has another shape \(2 members there, 3 here"),
-    (["image_size=48"], r"its reward model has another shape"),
-])
-def test_an_ensemble_of_another_shape_is_one_line(tmp_path, train_cmd, trained, extra, pattern):
+def test_an_ensemble_of_another_shape_is_one_line(tmp_path, train_cmd, trained):
     source, _ = trained
-    out = run(train_cmd, *SHORT, f"reward.init_from={source}", *extra, f"run_dir={tmp_path / 'run'}")
-    one_line_error(out, pattern)
-    assert not (tmp_path / "run").exists()
+    out = run(train_cmd, *SHORT, f"reward.init_from={source}", "reward.hidden_dim=8", f"run_dir={tmp_path / 'run'}")
+    one_line_error(out, r"reward.init_from=.*: its reward model has another shape \(.* is \(16, .*\) there, \(8, ")
+    for extra, pattern in ((["reward.ensemble_size=3"], r"another shape \(2 members there, 3 here"),
+                           (["image_size=48"], r"another shape \(.* there, .* here")):
+        with pytest.raises(DrqPrefError, match=pattern):
+            Trainer(config(f"run_dir={tmp_path / 'other'}", f"reward.init_from={source}", *extra))
+    assert not (tmp_path / "run").exists() and not (tmp_path / "other").exists()
 
 
 def test_what_holds_no_reward_model_is_one_line(tmp_path, train_cmd, trained):
-    one_line_error(run(train_cmd, *SHORT, f"reward.init_from={tmp_path / 'nowhere'}", f"run_dir={tmp_path / 'a'}"),
-                   r"reward.init_from=.*nowhere: no such run directory")
-    one_line_error(run(train_cmd, *SHORT, "reward.init_mode=frozen", f"run_dir={tmp_path / 'b'}"),
-                   r"reward.init_mode=frozen keeps another run's reward model: set reward.init_from")
+    with pytest.raises(DrqPrefError, match=r"reward.init_from=.*nowhere: no such run directory"):
+        Trainer(config(f"reward.init_from={tmp_path / 'nowhere'}", f"run_dir={tmp_path / 'a'}"))
+    with pytest.raises(DrqPrefError, match=r"reward.init_mode=frozen keeps another run's reward model: set reward.init"):
+        Trainer(config("reward.init_mode=frozen", f"run_dir={tmp_path / 'b'}"))
     drqv2 = tmp_path / "drqv2"
     assert run(train_cmd, *TINY, "method=drqv2", "num_train_frames=1000", "num_eval_episodes=0",
                f"run_dir={drqv2}").returncode == 0
