@@ -112,3 +112,23 @@ def test_the_offline_command_refuses_what_is_no_dataset_in_one_line(tmp_path, or
     target = next(p for p in broken.iterdir() if p.name.startswith("frames"))
     target.write_bytes(target.read_bytes()[:-100])  # truncated
     one_line_error(reward_cmd(broken), r"drq-pref-reward: error: .*")
+
+
+def test_a_pretrained_run_stopped_and_resumed_equals_the_unbroken_one(tmp_path, oracle):
+    from _run_logs import clockless_logs
+    from test_resume import StopAt
+
+    from drq_pref.foundations.preemption import RunStopped
+
+    _, dataset = oracle
+    Trainer(config(f"run_dir={tmp_path / 'unbroken'}", f"reward.pretrain_from={dataset}")).train()
+    stopped = StopAt(config(f"run_dir={tmp_path / 'stopped'}", f"reward.pretrain_from={dataset}"))
+    stopped.stop_frame = 520  # after the pretraining, before the first session
+    with pytest.raises(RunStopped):
+        stopped.train()
+    resumed = Trainer(config(f"run_dir={tmp_path / 'stopped'}", f"reward.pretrain_from={dataset}", "resume=true"))
+    resumed.train()
+    got, expected = clockless_logs(tmp_path / "stopped"), clockless_logs(tmp_path / "unbroken")
+    for name, logs in expected.items():
+        assert got[name] == logs, name
+    assert len(rows(tmp_path / "stopped" / "pretrain.csv")) == 1  # trained once, not again on the resume

@@ -131,6 +131,8 @@ class PreferenceReward(RewardSource):
         """Rows a resume will write again: those after the checkpoint's frame, but a session's at that very frame
         when the checkpoint holds it (written after the session, as a stop during the evaluation that follows)."""
         self.log.truncate_after(max(frame - 1, self.feedback.last_session_frame))
+        if self.pretrain_log is not None:  # the pretraining's row stays when the checkpoint holds its result
+            self.pretrain_log.truncate_after(frame if self.feedback.pretrained else -1)
 
     def close(self) -> None:
         if self.log is not None:
