@@ -122,3 +122,10 @@ class Mute:
 
 
 NOT_A_FACTORY = 3
+
+
+class Boom:
+    """A part whose constructor fails, as a user's first draft may."""
+
+    def __init__(self, settings, seed):
+        raise ValueError("no such mode: 'fast'")

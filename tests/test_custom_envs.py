@@ -193,3 +193,15 @@ def test_action_dim_refuses_as_make_env_does_and_bad_arguments_are_one_line():
         make_env("toy_envs:make_dot", seed=1, reward_bound=-1.0)
     with pytest.raises(DrqPrefError, match="env_kwargs must be a mapping"):
         make_env("toy_envs:make_dot", seed=1, env_kwargs=[1, 2])
+
+
+def test_a_dm_control_domain_of_ones_own_without_a_camera_renders_and_rerenders():
+    env = make_env("toy_envs:make_box_domain", seed=3, image_size=32, action_repeat=2, render_quality="fast")
+    first = env.reset()
+    assert first.observation.shape == (9, 32, 32) and first.observation.std() > 0
+    assert env.rerenders and env.exact_resume and env.episode_length == 500  # 2 s of 2 ms steps, repeat 2
+    step = env.step(np.ones(1, np.float32))
+    again = make_env("toy_envs:make_box_domain", seed=3, image_size=32, action_repeat=2, render_quality="fast")
+    again.reset()
+    frame = again.render_state(step.physics, first.scene, 32)
+    assert np.array_equal(frame.transpose(2, 0, 1), step.observation[-3:])

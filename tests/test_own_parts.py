@@ -83,6 +83,8 @@ def test_own_parts_train_a_run_that_resumes_exactly(tmp_path):
     (["method=pebble", "reward.learner=own_parts:Nobody"],
      r"reward.learner='own_parts:Nobody': cannot import 'Nobody' from module 'own_parts': it has no 'Nobody'"),
     (["method=pebble", "sampler.name=own_parts:NOT_A_FACTORY"], r"'NOT_A_FACTORY' in module 'own_parts' is a \w+, not a callable that builds the part"),
+    (["method=pebble", "sampler.name=own_parts:Boom"],
+     r"sampler.name='own_parts:Boom': building it as own_parts:Boom\(settings, seed\) raised ValueError: no such mode"),
     (["method=pebble", "teacher.name=own_parts:Mute"],
      r"teacher.name='own_parts:Mute' builds a Mute, which is no Teacher: it lacks waits_for_people, answer$"),
     (["method=policer", "cer.rule=own_parts:CountingSampler"],

@@ -68,9 +68,33 @@ def test_what_holds_no_reward_model_is_one_line(tmp_path, train_cmd, trained):
         Trainer(config(f"reward.init_from={tmp_path / 'nowhere'}", f"run_dir={tmp_path / 'a'}"))
     with pytest.raises(DrqPrefError, match=r"reward.init_mode=frozen keeps another run's reward model: set reward.init"):
         Trainer(config("reward.init_mode=frozen", f"run_dir={tmp_path / 'b'}"))
+    with pytest.raises(DrqPrefError, match=r"reward.pretrain_from would train it: drop one of the two"):
+        Trainer(config(f"reward.init_from={trained[0]}", "reward.init_mode=frozen", f"reward.pretrain_from={tmp_path}",
+                       f"run_dir={tmp_path / 'b'}"))
+    with pytest.raises(DrqPrefError, match=r"reward.init_from gives a reward model to a method that learns none "
+                                           r"\(method=drqv2\)"):
+        Trainer(config("method=drqv2", f"reward.init_from={trained[0]}", f"run_dir={tmp_path / 'b'}"))
     drqv2 = tmp_path / "drqv2"
     assert run(train_cmd, *TINY, "method=drqv2", "num_train_frames=1000", "num_eval_episodes=0",
                f"run_dir={drqv2}").returncode == 0
     one_line_error(run(train_cmd, *SHORT, f"reward.init_from={drqv2}", f"run_dir={tmp_path / 'c'}"),
                    r"that run learned no reward model \(method drqv2\)")
     assert not any((tmp_path / n).exists() for n in "abc")
+
+
+def test_a_resume_needs_no_longer_the_run_it_started_from(tmp_path, trained):
+    import shutil
+
+    from test_resume import StopAt
+
+    from drq_pref.foundations.preemption import RunStopped
+
+    source = tmp_path / "source"
+    shutil.copytree(trained[0], source)
+    stopped = StopAt(config(f"run_dir={tmp_path / 'run'}", f"reward.init_from={source}"))
+    stopped.stop_frame = 520
+    with pytest.raises(RunStopped):
+        stopped.train()
+    shutil.rmtree(source)  # moved or deleted since: the checkpoint holds the ensemble
+    Trainer(config(f"run_dir={tmp_path / 'run'}", f"reward.init_from={source}", "resume=true")).train()
+    assert [int(r["labels_total"]) for r in rows(tmp_path / "run" / "feedback.csv")] == [3]

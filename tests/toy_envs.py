@@ -111,3 +111,27 @@ def make_boom(level: int = 7):
 
 def make_not_env():
     return 42
+
+
+BOX_XML = """<mujoco><worldbody><light pos="0 0 2"/><geom type="plane" size="1 1 .1"/>
+<body name="box" pos="0 0 .2"><joint name="slide" type="slide" axis="1 0 0"/><geom type="box" size=".1 .1 .1"
+rgba=".8 .2 .2 1"/></body></worldbody><actuator><motor joint="slide" ctrlrange="-1 1"/></actuator></mujoco>"""
+
+
+def make_box_domain(seed: int):
+    """A dm_control domain of one's own, with no camera in its model (the free camera frames it)."""
+    from dm_control.rl import control
+    from dm_control.suite import base
+    from dm_control import mujoco
+
+    class Push(base.Task):
+        def initialize_episode(self, physics):
+            physics.named.data.qpos["slide"] = self.random.uniform(-0.3, 0.3)
+
+        def get_observation(self, physics):
+            return {"position": physics.data.qpos.copy()}
+
+        def get_reward(self, physics):
+            return float(abs(physics.data.qpos[0]) < 0.05)
+
+    return control.Environment(mujoco.Physics.from_xml_string(BOX_XML), Push(random=seed), time_limit=2.0)

@@ -89,8 +89,11 @@ def main(argv: list[str] | None = None) -> None:
     except DrqPrefError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         sys.exit(2)
-    if args.json:
-        print(json.dumps(result))
+    except OSError as exc:
+        print(f"{PROG}: error: could not read {exc.filename or args.dataset}: {exc.strerror or exc}", file=sys.stderr)
+        sys.exit(2)
+    if args.json:  # an undefined score (no ordered pair) is null: JSON has no NaN
+        print(json.dumps({k: None if isinstance(v, float) and v != v else v for k, v in result.items()}))
         return
     truth = (f"; agreement with the true reward {result['true_reward_agreement']:.3f} on "
              f"{result['true_reward_pairs']} pairs" if result["true_reward_pairs"] else "")

@@ -167,7 +167,23 @@ def make_custom_source(kind: str, name: str, seed: int, image_size: int, render_
     random = getattr(getattr(env, "task", None), "random", None)
     if not seeded and random is not None:
         random.seed(seed)
-    return DMCSource.from_env(env, image_size, render_quality, 1.0 if reward_bound is None else reward_bound)
+    camera = 0 if env.physics.model.ncam > 0 else -1  # a domain without a camera of its own: the free camera
+    source = DMCSource.from_env(env, image_size, render_quality, 1.0 if reward_bound is None else reward_bound, camera)
+    _probe(source, task)
+    return source
+
+
+def _probe(source: Any, task: str) -> None:
+    """One reset and one frame before the run starts, so that an env that cannot do either is one line now, not a
+    traceback after the run directory is written; the generator is put back, so the run's episodes are unchanged."""
+    try:
+        state = source.get_rng_state()
+        source.reset()
+        source.render()
+    except Exception as exc:
+        source.close()
+        raise DrqPrefError(f"task {task!r}: its environment's reset or render raised {one_line(exc)}") from None
+    source.set_rng_state(state)
 
 
 def _close(env: Any) -> None:

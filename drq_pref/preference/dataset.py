@@ -7,7 +7,8 @@ everything reward training reads (the frames behind every stacked observation, a
 to look again (true rewards, simulator states and the episode's scene: clips re-render). `to_replay` turns a
 dataset back into a replay buffer and a preference store that train the reward exactly as the run's own did.
 
-The reading path (`load_dataset`, `check_fits`, `observations`) imports numpy and the standard library only.
+The reading path (`load_dataset`, `check_fits`, `observations`) needs numpy, not torch (importing drq_pref brings
+its settings' omegaconf and hydra along; numpy alone reads the files, docs/dataset.md).
 """
 from __future__ import annotations
 
@@ -359,11 +360,12 @@ def check_shapes(dataset: Dataset) -> None:
 
 def check_fits(dataset: Dataset, task_name: str, segment: int, time_shift: int | None = None,
                frame_stack: int | None = None, image_size: int | None = None,
-               action_dim: int | None = None) -> None:
-    """One line naming everything in which `dataset` differs from the run that would train on it."""
+               action_dim: int | None = None, action_repeat: int | None = None) -> None:
+    """One line naming everything in which `dataset` differs from the run that would train on it (another action
+    repeat makes another agent step: its reward and its frames' spacing differ)."""
     m = dataset.meta
     wanted = {"task": task_name, "segment": segment, "time_shift": time_shift, "frame_stack": frame_stack,
-              "image_size": image_size, "action_dim": action_dim}
+              "image_size": image_size, "action_dim": action_dim, "action_repeat": action_repeat}
     differ = [f"{k} {m.get(k)!r} (the run's: {v!r})" for k, v in wanted.items() if v is not None and m.get(k) != v]
     if differ:
         raise DrqPrefError(f"preference dataset {dataset.path} does not fit this run: {', '.join(differ)}")

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.foundations.imports import import_named
+from drq_pref.foundations.imports import import_named, one_line
 from drq_pref.preference.cer import CER, ResetRule
 from drq_pref.preference.reward_learning import BradleyTerry, RewardLearner
 from drq_pref.preference.samplers import SAMPLERS, Sampler
@@ -80,7 +80,12 @@ def load_part(kind: str, name: Any, settings: Any, seed: int) -> Any:
     """The part `name` builds from the seam's section of the settings and the run's seed, checked against the
     seam's Protocol."""
     seam = SEAMS[kind]
-    part = factory(kind, name)(settings, seed)
+    try:
+        part = factory(kind, name)(settings, seed)
+    except DrqPrefError:
+        raise
+    except Exception as exc:  # a user's constructor: what it raised, in one line
+        raise DrqPrefError(f"{seam.key}={name!r}: building it as {name}(settings, seed) raised {one_line(exc)}") from None
     if not isinstance(part, seam.protocol):
         raise DrqPrefError(f"{seam.key}={name!r} builds a {type(part).__name__}, which is no {seam.protocol.__name__}:"
                            f" it lacks {', '.join(missing_members(seam.protocol, part)) or 'a member'}")

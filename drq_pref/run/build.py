@@ -55,7 +55,7 @@ def check_reward_source(cfg: Any, env: PixelEnv) -> None:
 
         check_segment_fits(cfg, env.episode_length)
         check_init(cfg, env.observation_spec().shape, env.action_spec().shape[0])
-        if cfg.reward.get("pretrain_from"):
+        if cfg.reward.get("pretrain_from") and not cfg.resume:  # a resume's checkpoint says whether it pretrained
             pretrain_dataset(cfg, env.action_spec().shape[0])
 
 
@@ -98,7 +98,7 @@ def pretrain_dataset(cfg: Any, action_dim: int) -> Any:
     from drq_pref.preference.pretraining import fitting_dataset
 
     return fitting_dataset(cfg.reward.pretrain_from, cfg.task_name, cfg.feedback.segment, cfg.reward.time_shift,
-                           cfg.frame_stack, cfg.image_size, action_dim)
+                           cfg.frame_stack, cfg.image_size, action_dim, cfg.action_repeat)
 
 
 def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run_dir: Path) -> RewardSource:

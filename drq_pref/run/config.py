@@ -241,12 +241,20 @@ def _parts(cfg: Any) -> None:
         load_part("teacher", cfg.teacher.name, cfg.teacher, cfg.seed)
 
 
-def _init_mode(cfg: Any) -> None:
-    if cfg.reward.init_mode == "frozen" and not cfg.reward.init_from:
+def _reuse(cfg: Any) -> None:
+    rw = cfg.reward
+    if rw.init_mode == "frozen" and not rw.init_from:
         raise DrqPrefError("reward.init_mode=frozen keeps another run's reward model: set reward.init_from=RUN_DIR")
+    if rw.init_mode == "frozen" and rw.pretrain_from:
+        raise DrqPrefError("reward.init_mode=frozen keeps reward.init_from's model as it is, and reward.pretrain_from "
+                           "would train it: drop one of the two")
+    given = [k for k in ("init_from", "pretrain_from") if rw.get(k)]
+    if given and not rw.learned:
+        raise DrqPrefError(f"reward.{given[0]} gives a reward model to a method that learns none "
+                           f"(method={cfg.method.name}): choose pebble, surf, qpa or policer")
 
 
-RULES: tuple[Callable[[Any], None], ...] = (_init_mode, _time_crop, _semi_supervised, _disagreement, _parts)
+RULES: tuple[Callable[[Any], None], ...] = (_reuse, _time_crop, _semi_supervised, _disagreement, _parts)
 
 
 def resolved(cfg: Any, key: str) -> Any:

@@ -40,7 +40,7 @@ def other_members(cfg: Any, fresh: Any) -> dict[str, Any]:
 
 
 def check_init(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> None:
-    if cfg.reward.get("init_from"):
+    if cfg.reward.get("init_from") and not cfg.resume:  # a resume's checkpoint holds the ensemble already
         other_members(cfg, fresh_ensemble(cfg, obs_shape, action_dim))
 
 
@@ -59,5 +59,6 @@ def initialise(cfg: Any, feedback: Any) -> None:
     trained and no session asks for labels."""
     if not cfg.reward.get("init_from"):
         return
-    feedback.ensemble.members.load_state_dict(other_members(cfg, feedback.ensemble))
     feedback.frozen = cfg.reward.init_mode == "frozen"
+    if not cfg.resume:  # a resume's checkpoint holds the ensemble: the other run may be gone by now
+        feedback.ensemble.members.load_state_dict(other_members(cfg, feedback.ensemble))
