@@ -71,8 +71,8 @@ def train_and_judge(args: argparse.Namespace) -> dict[str, Any]:
     part = PreferenceStore(store.segment, store.time_shift)
     part.add(store.starts_1[train], store.starts_2[train], store.targets[train])
     torch.manual_seed(args.seed)
-    ensemble = RewardEnsemble(buffer.observations(np.array(0)).shape, buffer.actions.shape[1],
-                              resolve_device(args.device), rw.ensemble_size, rw.lr, rw.hidden_dim)
+    ensemble = RewardEnsemble.from_settings(rw, buffer.observations(np.array(0)).shape, buffer.actions.shape[1],
+                                            resolve_device(args.device))
     training = BradleyTerry(rw, args.seed).train(ensemble, part, buffer, rng)
     scores = judge(ensemble, buffer, store.starts_1[held], store.starts_2[held], store.targets[held], store.segment)
     return {"dataset": str(args.dataset), "task": dataset.meta["task"], "trained_pairs": len(train),

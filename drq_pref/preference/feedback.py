@@ -47,8 +47,8 @@ class Feedback:
         self.timer = timer or PhaseTimer()
         obs_shape = (buffer.frame_shape[0] * buffer.frame_stack, *buffer.frame_shape[1:])
         rw = reward
-        self.ensemble = RewardEnsemble(obs_shape, agent.action_dim, agent.device, rw.ensemble_size, rw.lr,
-                                       rw.hidden_dim, agent.precision, agent.channels_last, rw.image_shift)
+        self.ensemble = RewardEnsemble.from_settings(rw, obs_shape, agent.action_dim, agent.device, agent.precision,
+                                                     agent.channels_last)
         self.store = PreferenceStore(feedback.segment, rw.time_shift)
         self.query_sampler = load_part("sampler", sampler.name, sampler, seed)
         # disagreement (PEBBLE's own rule) asks its first queries uniformly: an ensemble that has seen no label

@@ -7,6 +7,7 @@ rewards over each segment; the loss is cross-entropy against P(second preferred)
 from __future__ import annotations
 
 import contextlib
+from typing import Any
 
 import numpy as np
 import torch
@@ -48,6 +49,13 @@ class RewardEnsemble:
             self.members.to(memory_format=torch.channels_last)
         self.lr = lr
         self.opt = torch.optim.Adam(self.members.parameters(), lr=lr)
+
+    @classmethod
+    def from_settings(cls, rw: Any, obs_shape: tuple[int, ...], action_dim: int, device: torch.device,
+                      precision: str = "fp32", channels_last: bool = True) -> "RewardEnsemble":
+        """The ensemble a `reward` section of the settings asks for: a run's, a reused run's, an offline one."""
+        return cls(tuple(obs_shape), int(action_dim), device, rw.ensemble_size, rw.lr, rw.hidden_dim, precision,
+                   channels_last, rw.image_shift)
 
     def __len__(self) -> int:
         return len(self.members)

@@ -24,10 +24,10 @@ def other_members(cfg: Any, fresh: Any) -> dict[str, Any]:
         saved = SavedState(cfg.reward.init_from)
     except DrqPrefError as exc:
         raise DrqPrefError(f"{where}: {exc}") from None
-    source = saved.state.get("reward_source", saved.state.get("feedback"))
-    if not isinstance(source, dict) or not isinstance(source.get("ensemble"), dict):
-        raise DrqPrefError(f"{where}: that run learned no reward model (method {saved.config.method.name})")
-    state = source["ensemble"]
+    try:
+        state = saved.feedback_state["ensemble"]
+    except DrqPrefError:
+        raise DrqPrefError(f"{where}: that run learned no reward model (method {saved.config.method.name})") from None
     here, there = ensemble_shapes(fresh.state_dict()), ensemble_shapes(state)
     if here != there:
         members = lambda shapes: len({k.split(".")[0] for k in shapes})  # noqa: E731
@@ -50,8 +50,7 @@ def fresh_ensemble(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> Any
 
     from drq_pref.preference.reward import RewardEnsemble
 
-    rw = cfg.reward
-    return RewardEnsemble(tuple(obs_shape), action_dim, torch.device("cpu"), rw.ensemble_size, rw.lr, rw.hidden_dim)
+    return RewardEnsemble.from_settings(cfg.reward, obs_shape, action_dim, torch.device("cpu"))
 
 
 def initialise(cfg: Any, feedback: Any) -> None:

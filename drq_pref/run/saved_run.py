@@ -50,12 +50,9 @@ class SavedRun(SavedState):
         from drq_pref.preference.reward import RewardEnsemble
 
         env, rw = self._spec_env, self.config.reward
-        ensemble = RewardEnsemble(env.observation_spec().shape, env.action_spec().shape[0], self.device, rw.ensemble_size, rw.lr,
-                                  rw.hidden_dim, self.config.precision, self.config.channels_last, rw.image_shift)
-        source = self.state.get("reward_source", self.state.get("feedback"))
-        if not isinstance(source, dict) or "ensemble" not in source:
-            raise DrqPrefError(f"checkpoint {self.checkpoint} holds no reward ensemble")
-        self._load(ensemble, source["ensemble"], "the reward ensemble")
+        ensemble = RewardEnsemble.from_settings(rw, env.observation_spec().shape, env.action_spec().shape[0],
+                                                self.device, self.config.precision, self.config.channels_last)
+        self._load(ensemble, self.feedback_state["ensemble"], "the reward ensemble")
         return ensemble
 
     def _load(self, part: Any, state: Any, what: str) -> None:
