@@ -238,7 +238,7 @@ def _parts(cfg: Any) -> None:
     load_part("sampler", cfg.sampler.name, cfg.sampler, cfg.seed)
     load_part("learner", cfg.reward.learner, cfg.reward, cfg.seed)
     if cfg.teacher.name != "human":
-        load_part("teacher", cfg.teacher.name, cfg.teacher, cfg.seed)
+        load_part("teacher", cfg.teacher.name, cfg.teacher, cfg.seed).close()  # built to be checked: let go of it
 
 
 def _reuse(cfg: Any) -> None:
