@@ -21,7 +21,7 @@ reward_bound: null       # largest reward of one simulator step (the guard's Q b
 num_seed_frames: 4000
 eval_every_frames: 10000
 num_eval_episodes: 10
-checkpoint_every_frames: 50000
+checkpoint_every_frames: 50000   # 0: no checkpoint at all, not even at the end or on a stop (benchmarks)
 # replay
 replay_buffer_size: 1000000
 replay_device: auto      # auto: mirror the columns a batch reads on a GPU when they fit in half its free memory | host | device

@@ -5,7 +5,7 @@
 # rewritten, so a kill at any moment leaves what was measured (two files of the device tool's eight).
 #
 #   scripts/fetch_device_wheels.sh                  # here, with network: .whl/ (wheels) and .gl/ (GL packages)
-#   scripts/device_check.sh OUT_DIR                 # there, carrying .whl and .gl: under 8 minutes on one H100
+#   scripts/device_check.sh OUT_DIR                 # there, carrying .whl and .gl: ends by DEADLINE_S (540 s)
 #   PART=learn scripts/device_check.sh OUT_DIR      # a second call: drqv2 and policer on walker_walk side by side,
 #                                                   # LEARN_FRAMES each, oracle labels, the paper's schedule
 #
@@ -24,8 +24,8 @@
 #   bench      scripts/bench_device.py (env step + render, sampling, host-to-device copies, the update in fp32
 #              strict and with TF32 and in bf16, with CUDA events, syncs per update).
 #   resume     an exact resume on this device (scripts/check_resume.py).
-#   learn      (PART=learn, in place of e2e, bench and resume) both methods side by side, no checkpoint but
-#              the one a stop or the run's end writes (checkpoint_every_frames past the budget).
+#   learn      (PART=learn, in place of e2e, bench and resume) both methods side by side, no checkpoint at all
+#              (checkpoint_every_frames=0: not at the end nor on a stop; eval.csv is what it keeps).
 # A step's limit is the smaller of its own and the time left before the deadline less 15 s; one with no time
 # left is recorded as skipped. A TERM to this script stops the step under way too (its `timeout` leads a process
 # group of its own, which a signal to ours would miss) and leaves no process behind.
@@ -335,14 +335,14 @@ step renderer 90 "$py" "$work/renderer.py" "$work/renderer.json" \
 if [ "$part" = learn ]; then
     cat > "$work/learn.sh" <<'SH'
 # both methods side by side (the machine's cores render for both); a TERM reaches both, and this waits for
-# their checkpoints, so none trains on after the step
+# them to write their logs, so none trains on after the step
 work=$1 device=$2 frames=$3 py=$4
 shift 4
 pids=()
 trap 'kill -TERM "${pids[@]}" 2>/dev/null' TERM INT
 for method in drqv2 policer; do
     "$py" -m drq_pref.cli.train task=walker_walk "method=$method" "device=$device" "num_train_frames=$frames" \
-        "run_dir=$work/learn/$method" progress_bar=true checkpoint_every_frames=1000000000 \
+        "run_dir=$work/learn/$method" progress_bar=true checkpoint_every_frames=0 \
         eval_every_frames=10000 num_eval_episodes=5 "$@" > "$work/learn_$method.log" 2>&1 &
     pids+=($!)
 done

@@ -125,3 +125,38 @@ def test_a_divergence_in_the_last_metrics_read_is_handled_like_any_other(root, t
         assert json.loads((tmp_path / policy / "checkpoint" / "meta.json").read_text())["frame"] == 1400
     log = rows(tmp_path / policy / "divergence.csv")
     assert [(r["action"], r["reason"]) for r in log] == [(policy, "critic_loss is nan")]
+
+
+@pytest.mark.parametrize("policy", ["stop", "train_on"])
+def test_no_evaluation_is_played_over_unread_diverged_updates(root, tmp_path, policy):
+    """An evaluation due mid-episode reads the pending metrics first, inside the guard: a NaN just before it stops
+    the run before the evaluation (so a stop during that evaluation finds nothing left to check in its checkpoint).
+    checkpoint_every_frames=0 (device checks, benchmarks) writes no checkpoint at all, not even at the end."""
+    from test_fidelity import compose_cfg
+
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.run.trainer import Trainer
+
+    run_dir = tmp_path / policy
+    cfg = compose_cfg(root, *TINY, "action_repeat=8", "num_train_frames=1600", "eval_every_frames=1400",
+                      "metrics_every_updates=32", f"on_divergence={policy}", f"run_dir={run_dir}",
+                      f"checkpoint_every_frames={1000 if policy == 'stop' else 0}")
+    trainer = Trainer(cfg)
+    update = trainer.agent.update_on_device
+
+    def poisoned(batch, step):  # 1000 < frame < 1400: fewer updates than one metrics read, episode ends at 2000
+        metrics = update(batch, step)
+        if 1300 <= trainer.frame < 1400:
+            metrics["critic_loss"] = metrics["critic_loss"] * float("nan")
+        return metrics
+
+    trainer.agent.update_on_device = poisoned
+    if policy == "stop":
+        with pytest.raises(DrqPrefError, match=r"training diverged at frame 13\d\d: critic_loss is nan; stopped"):
+            trainer.train()
+        assert [int(r["frame"]) for r in rows(run_dir / "eval.csv")] == [0]
+    else:
+        trainer.train()
+        assert [int(r["frame"]) for r in rows(run_dir / "eval.csv")] == [0, 1400, 1600]
+        assert not (run_dir / "checkpoint").exists() and not (run_dir / "checkpoint.old").exists()
+    assert [r["action"] for r in rows(run_dir / "divergence.csv")] == [policy]

@@ -22,10 +22,11 @@ EXIT_STATUS = 128 + signal.SIGTERM  # 143: the shell's status for "terminated", 
 class RunStopped(Exception):
     """Raised by the trainer after it checkpointed on a stop signal."""
 
-    def __init__(self, signum: int, frame: int):
+    def __init__(self, signum: int, frame: int, checkpointed: bool = True):
         self.signum, self.frame = signum, frame
-        super().__init__(f"stopped by {signal.Signals(signum).name} at frame {frame}; checkpoint written, "
-                         f"continue with the same command and resume=true")
+        then = ("checkpoint written, continue with the same command and resume=true" if checkpointed
+                else "no checkpoint written (checkpoint_every_frames=0), so it cannot be resumed")
+        super().__init__(f"stopped by {signal.Signals(signum).name} at frame {frame}; {then}")
 
 
 class StoppedWhileStarting(BaseException):

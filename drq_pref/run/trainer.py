@@ -150,8 +150,15 @@ class Trainer:
         return self.elapsed_before + time.time() - self._start
 
     # ------------------------------------------------------------------ checkpoints
+    @property
+    def checkpoints(self) -> bool:
+        """checkpoint_every_frames=0: none at all (a benchmark, a device check), so a stop loses the run."""
+        return self.cfg.checkpoint_every_frames > 0
+
     def save_checkpoint(self) -> None:
         self.read_metrics()  # a checkpoint holds what every update so far measured
+        if not self.checkpoints:
+            return
         with self.timer.phase("checkpoint"):
             for log in (*self.logs, self.divergences):  # the rows it counts reach the disk first
                 log.sync()
@@ -243,7 +250,7 @@ class Trainer:
         if self.frame < self.cfg.num_train_frames:  # the run's last row comes after its final eval and checkpoint
             self.write_timing()
             self.progress.refine(self.estimate, self.frame, self.updates)
-        if self.frame - self.last_checkpoint_frame >= self.cfg.checkpoint_every_frames:
+        if self.checkpoints and self.frame - self.last_checkpoint_frame >= self.cfg.checkpoint_every_frames:
             self.save_checkpoint()
 
     def train(self) -> dict[str, Any]:
@@ -285,7 +292,7 @@ class Trainer:
             bar.close()
             self.close()
         if stop.signum is not None:
-            raise RunStopped(stop.signum, self.frame)
+            raise RunStopped(stop.signum, self.frame, checkpointed=self.checkpoints)
         return self.last_eval
 
     def _train_step(self, time_step: TimeStep) -> TimeStep:
@@ -294,6 +301,7 @@ class Trainer:
         updated = self.source.before_step(self)
         if self.step % (cfg.eval_every_frames // cfg.action_repeat or 1) == 0 and cfg.num_eval_episodes:
             # not after a first session's burst of updates: a resume could not tell they stood in for this step's
+            self.read_metrics()  # inside the guard: a stopped evaluation's checkpoint finds none left to check
             self.last_eval = self.evaluate(stoppable=not updated)
         with self.timer.phase("act"):
             action = self.agent.act(time_step.observation, self.step, eval_mode=False)
