@@ -12,6 +12,13 @@ published curve.
     python scripts/check_learning.py --methods drqv2 pebble policer
     python scripts/check_learning.py --methods pebble --threads 1 &   # two at once on 2 cores
     python scripts/check_learning.py --plot-only --methods drqv2 pebble policer
+
+bf16 against fp32 (issue 24), the same method and seed at both precisions, on a CPU with native bf16 (AMX):
+its own runs and records (learning_check_precision_*), never the committed bf16 curves above.
+
+    python scripts/check_learning.py --compare-precision --methods pebble --precision bf16 --threads 1 &
+    python scripts/check_learning.py --compare-precision --methods pebble --precision fp32 --threads 1 &
+    python scripts/check_learning.py --compare-precision --methods pebble --plot-only
 """
 from __future__ import annotations
 
@@ -41,9 +48,18 @@ CPU_FEEDBACK = ["feedback.every_frames=10000", "feedback.max_feedback=120", "fee
                 "feedback.segment=25"]
 
 
-def run_dir(method: str) -> Path:
+def run_dir(method: str, precision: str | None = None) -> Path:
+    """`precision` names a precision-comparison run; None, the committed runs (all bf16)."""
+    if precision is not None:
+        return RUNS / f"precision_{method}_{precision}_seed1"
     # drqv2's run kept its first name so that its checkpoints stay valid
     return RUNS / ("cartpole_balance_seed1" if method == "drqv2" else f"cartpole_balance_{method}_seed1")
+
+
+def record_name(method: str, precision: str | None, log: str) -> str:
+    if precision is not None:
+        return f"learning_check_precision_{method}_{precision}_{log}.csv"
+    return f"learning_check_cartpole_balance_{method}_{log}.csv"
 
 
 def finished(path: Path) -> bool:
@@ -51,8 +67,8 @@ def finished(path: Path) -> bool:
     return meta.exists() and json.loads(meta.read_text())["frame"] >= FRAMES
 
 
-def train(method: str, threads: int, precision: str) -> None:
-    path = run_dir(method)
+def train(method: str, threads: int, precision: str, compare: bool = False) -> None:
+    path = run_dir(method, precision if compare else None)
     if finished(path):
         return
     resume = any((path / name / "meta.json").exists() for name in ("checkpoint", "checkpoint.old"))
@@ -67,12 +83,12 @@ def train(method: str, threads: int, precision: str) -> None:
         raise SystemExit(f"the {method} run failed (exit {code}); its output is above")
 
 
-def record(method: str) -> tuple[Path, Path]:
+def record(method: str, precision: str | None = None) -> tuple[Path, Path]:
     """The committed copies of a run's eval.csv and feedback.csv, refreshed from the run where it exists: the
     figure and summary read these, so a machine without runs/ (a fresh clone) still redraws every method."""
-    path, copies = run_dir(method), []
+    path, copies = run_dir(method, precision), []
     for name in ("eval", "feedback"):
-        copy = OUT / f"learning_check_cartpole_balance_{method}_{name}.csv"
+        copy = OUT / record_name(method, precision, name)
         if (path / f"{name}.csv").exists():
             OUT.mkdir(parents=True, exist_ok=True)
             shutil.copy(path / f"{name}.csv", copy)
@@ -85,29 +101,64 @@ def read(path: Path, x: str, y: str) -> list[tuple[float, float]]:
         return [(float(r[x]), float(r[y])) for r in csv.DictReader(f) if r.get(y)]
 
 
-def summary(methods: list[str]) -> dict[str, dict]:
-    """Per method: eval returns by frame and, for a learned reward, each session's query vs uniform
+def entry(method: str, precision: str | None = None) -> dict | None:
+    """One run's eval returns by frame and, for a learned reward, each session's query vs uniform
     log-likelihood under the policy (PLS's queries should be the more likely at every session)."""
-    out = {}
-    for method in methods:
-        evals, feedback = record(method)
-        if not evals.exists():
-            continue
-        meta = run_dir(method) / "checkpoint" / "meta.json"
-        returns = {int(f): r for f, r in read(evals, "frame", "episode_return")}
-        # without the run (a fresh clone), the last evaluation is as far as the record goes
-        entry = {"frames_done": json.loads(meta.read_text())["frame"] if meta.exists() else max(returns, default=0),
-                 "eval_return": returns}
-        if feedback.exists():
-            with open(feedback, newline="") as f:
-                sessions = [{k: r[k] for k in ("frame", "sampler", "query_loglik", "uniform_loglik", "reward_acc",
-                                               "q_max", "threshold", "reset", "replay_ratio")} for r in csv.DictReader(f)]
-            entry["sessions"] = sessions
-            entry["query_above_uniform_every_session"] = all(
-                float(r["query_loglik"]) > float(r["uniform_loglik"]) for r in sessions)
-            entry["resets"] = sum(int(r["reset"]) for r in sessions)
-        out[method] = entry
+    evals, feedback = record(method, precision)
+    if not evals.exists():
+        return None
+    meta = run_dir(method, precision) / "checkpoint" / "meta.json"
+    returns = {int(f): r for f, r in read(evals, "frame", "episode_return")}
+    # without the run (a fresh clone), the last evaluation is as far as the record goes
+    out = {"frames_done": json.loads(meta.read_text())["frame"] if meta.exists() else max(returns, default=0),
+           "eval_return": returns}
+    if feedback.exists():
+        with open(feedback, newline="") as f:
+            sessions = [{k: r[k] for k in ("frame", "sampler", "query_loglik", "uniform_loglik", "reward_acc",
+                                           "q_max", "threshold", "reset", "replay_ratio")} for r in csv.DictReader(f)]
+        out["sessions"] = sessions
+        out["query_above_uniform_every_session"] = all(
+            float(r["query_loglik"]) > float(r["uniform_loglik"]) for r in sessions)
+        out["resets"] = sum(int(r["reset"]) for r in sessions)
     return out
+
+
+def summary(methods: list[str]) -> dict[str, dict]:
+    return {method: found for method in methods if (found := entry(method)) is not None}
+
+
+def compare_precision(methods: list[str]) -> None:
+    """Per method, bf16 beside fp32 (same seed): a table of eval returns and the final gap, as JSON and a figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from drq_pref.foundations.machine import cpu_name
+
+    OUT.mkdir(parents=True, exist_ok=True)
+    for method in methods:
+        runs = {p: found for p in ("fp32", "bf16") if (found := entry(method, p)) is not None}
+        if not runs:
+            print(f"{method}: no precision-comparison run yet")
+            continue
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for precision, run in runs.items():
+            frames = sorted(run["eval_return"])
+            ax.plot(frames, [run["eval_return"][f] for f in frames], "o-", label=f"{method}, {precision}, seed 1")
+            print(f"{method} {precision}: " + "  ".join(f"{f}:{run['eval_return'][f]:.0f}" for f in frames))
+        ax.set(xlabel="frames", ylabel="mean eval return (10 episodes)", xlim=(0, FRAMES + 2000),
+               title=f"pixel cartpole_balance, {method}: bf16 against fp32")
+        ax.legend(loc="lower right", fontsize=8)
+        fig.tight_layout()
+        fig.savefig(OUT / f"learning_check_precision_{method}.png", dpi=120)
+        plt.close(fig)
+        common = sorted(set.intersection(*(set(r["eval_return"]) for r in runs.values())))
+        result = {"command": "python scripts/check_learning.py --compare-precision --methods " + method,
+                  "plotted_on": cpu_name(), "runs": runs,
+                  "bf16_minus_fp32": {f: runs["bf16"]["eval_return"][f] - runs["fp32"]["eval_return"][f]
+                                      for f in common} if len(runs) == 2 else None}
+        (OUT / f"learning_check_precision_{method}.json").write_text(json.dumps(result, indent=1) + "\n")
 
 
 def plot(methods: list[str]) -> None:
@@ -163,11 +214,21 @@ if __name__ == "__main__":
     parser.add_argument("--threads", type=int, default=2,
                         help="torch threads per run; 1 lets two invocations share a 2-core machine without "
                              "OpenMP spin-waits")
-    parser.add_argument("--precision", default="bf16", choices=["bf16", "fp32"],
-                        help="bf16 on CPUs with AMX (the committed runs); fp32 where bf16 is emulated (AVX2 only), "
-                             "about 10x faster there")
+    parser.add_argument("--precision", choices=["bf16", "fp32"],
+                        help="the committed runs: bf16 (their default), for CPUs with AMX; fp32 where bf16 is emulated "
+                             "(AVX2 only), about 10x faster there. With --compare-precision: train only this one "
+                             "(else fp32, then bf16)")
+    parser.add_argument("--compare-precision", action="store_true",
+                        help="the same method and seed in bf16 and in fp32, in runs and records of their own")
     args = parser.parse_args()
-    if not args.plot_only:
-        for method in args.methods:
-            train(method, args.threads, args.precision)
-    plot(args.methods)
+    if args.compare_precision:
+        if not args.plot_only:
+            for method in args.methods:
+                for precision in [args.precision] if args.precision else ["fp32", "bf16"]:
+                    train(method, args.threads, precision, compare=True)
+        compare_precision(args.methods)
+    else:
+        if not args.plot_only:
+            for method in args.methods:
+                train(method, args.threads, args.precision or "bf16")
+        plot(args.methods)
