@@ -138,3 +138,25 @@ def test_reward_training_reads_its_accuracy_once_an_epoch(monkeypatch):
     monkeypatch.setattr(torch.Tensor, "item", item)
     out = train_reward(ensemble(), pairs(buffer, 20, 5, 1, seed=1), buffer, 4, 8, 2, 1, np.random.default_rng(0))
     assert out.epochs == 4 and reads == ["train_reward"] * 4
+
+
+def test_a_phase_is_billed_its_own_queued_device_work(monkeypatch):
+    """On CUDA the trainer's PhaseTimer is given torch.cuda.synchronize: the wait for a phase's queued kernels
+    happens before its clock stops, so it is charged to that phase, not to the next one that reads the device."""
+    from drq_pref.foundations import timing
+
+    clock, billed_when_synced = [100.0], []
+    monkeypatch.setattr(timing, "time", type("Clock", (), {"perf_counter": staticmethod(lambda: clock[0])}))
+
+    def sync():  # the queued kernels take 5 s to finish
+        billed_when_synced.append(dict(timer.last))
+        clock[0] += 5.0
+
+    timer = timing.PhaseTimer(sync=sync)
+    with timer.phase("update"):
+        clock[0] += 1.0  # the host's own time: queueing the kernels
+    with timer.phase("act"):
+        clock[0] += 0.5
+    assert billed_when_synced[0]["update"] == 0.0  # the clock had not stopped when the sync began
+    assert timer.last["update"] == 6.0 and timer.seconds["update"] == 6.0
+    assert timer.last["act"] == 5.5  # its own 0.5 s and its own sync, none of update's

@@ -8,6 +8,9 @@ numbers. Which rows a batch takes (the RNG, validity, stacking across episode st
 The row numbers cross in one page-locked, non-blocking copy (`PinnedStaging.pack`), so gathering a batch does
 not wait for the updates queued on the GPU before it (a blocking copy waits for all of them). Reward learning
 reads its windows here too (`window`): the frames it trains on and relabels from are already on the device.
+New rows (one a step, a few tens of KB) cross from pageable memory without blocking: CUDA stages such a copy at
+once, without waiting for the stream's queued updates; only a relabelled reward column (4 MB at 1M rows, once a
+session) may outgrow the driver's staging and wait. That no step's first batch waits is not yet measured on a GPU.
 """
 from __future__ import annotations
 
