@@ -1,11 +1,13 @@
 """Helpers shared by the tests that drive drq-pref-train as a user would."""
 import csv
 import re
-import subprocess
+
+import forked_cli
 
 
-def run(train_cmd, *args, timeout=600, cwd=None):
-    return subprocess.run([*train_cmd, *args], capture_output=True, text=True, timeout=timeout, cwd=cwd)
+def run(train_cmd, *args, timeout=600, cwd=None, env=None):
+    """The command as its own process, forked from one that has imported torch already (forked_cli.py)."""
+    return forked_cli.run([*train_cmd, *args], timeout=timeout, cwd=cwd, env=env)
 
 
 def rows(path):

@@ -2,11 +2,11 @@
 would, outside the label budget; `drq-pref-reward` judges an ensemble on held-out pairs; what does not fit is one
 line."""
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import forked_cli
 import pytest
 import torch
 from cli_helpers import one_line_error, rows, run
@@ -30,7 +30,7 @@ def exported(tmp_path_factory, train_cmd, name, *extra):
     out = run(train_cmd, *SOURCE, *extra, f"run_dir={run_dir}")
     assert out.returncode == 0, out.stderr[-3000:]
     dataset = run_dir.parent / "dataset"
-    out = subprocess.run([str(BIN / "drq-pref-label"), str(run_dir), "--export-dataset", str(dataset)],
+    out = forked_cli.run([str(BIN / "drq-pref-label"), str(run_dir), "--export-dataset", str(dataset)],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     return run_dir, dataset
@@ -84,7 +84,7 @@ def test_a_dataset_that_does_not_fit_the_run_is_one_line(tmp_path, train_cmd, or
 
 
 def reward_cmd(*args):
-    return subprocess.run([str(BIN / "drq-pref-reward"), *map(str, args)], capture_output=True, text=True,
+    return forked_cli.run([str(BIN / "drq-pref-reward"), *map(str, args)], capture_output=True, text=True,
                           timeout=300)
 
 

@@ -12,6 +12,7 @@ import urllib.request
 from pathlib import Path
 
 import numpy as np
+import forked_cli
 import pytest
 from cli_helpers import rows
 from playwright import sync_api
@@ -142,7 +143,7 @@ def test_killing_the_service_or_the_trainer_loses_no_label(tmp_path, train_cmd):
         assert db.execute("SELECT COUNT(*) FROM pairs").fetchone() == (3,)  # the session was not drawn again
     assert [int(r["labels_session"]) for r in rows(run_dir / "feedback.csv")] == [3]
     export = tmp_path / "labels.csv"
-    out = subprocess.run([*label_cmd[:2], "--export", str(export)], capture_output=True, text=True)
+    out = forked_cli.run([*label_cmd[:2], "--export", str(export)], capture_output=True, text=True)
     assert out.returncode == 0 and len(rows(export)) == 3
 
 

@@ -3,9 +3,9 @@ reset rule defined outside the package (tests/own_parts.py) train a real run tha
 the logs of the same run unbroken and ends with the same state in each part; each way of naming one wrongly is
 one line from drq-pref-train."""
 import os
-import subprocess
 from pathlib import Path
 
+import forked_cli
 import pytest
 from _run_logs import clockless_logs
 from cli_helpers import one_line_error
@@ -98,7 +98,7 @@ def test_own_parts_train_a_run_that_resumes_exactly(tmp_path):
 def test_a_part_named_wrongly_is_one_line(tmp_path, train_cmd, args, pattern):
     # the console script's sys.path does not hold the working directory: your own parts' folder goes on PYTHONPATH
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
-    out = subprocess.run([*train_cmd, "task=cartpole_balance", *args, f"run_dir={tmp_path / 'run'}"],
+    out = forked_cli.run([*train_cmd, "task=cartpole_balance", *args, f"run_dir={tmp_path / 'run'}"],
                          capture_output=True, text=True, timeout=300, env=env)
     one_line_error(out, pattern)
     assert not (tmp_path / "run").exists()  # refused before the run directory is made

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import forked_cli
 import pytest
 from _run_logs import clockless_logs
 from cli_helpers import one_line_error, rows
@@ -88,7 +89,7 @@ def test_a_factory_env_without_simulator_state_trains_and_a_resume_begins_a_new_
     _, err = proc.communicate(timeout=120)
     assert proc.returncode != 0 and "no simulator states: clips from the stored frames" in err.splitlines()[0], err
     stopped_at = checkpoint.read_meta(run_dir / "checkpoint")["frame"]
-    out = subprocess.run([*train_cmd, *TOY, f"run_dir={run_dir}", "resume=true", "progress_bar=false"],
+    out = forked_cli.run([*train_cmd, *TOY, f"run_dir={run_dir}", "resume=true", "progress_bar=false"],
                          env=on_path(), capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     if stopped_at % 30:  # mid-episode (30-step episodes, one frame a step)
@@ -146,7 +147,7 @@ def test_people_label_clips_of_your_own_task(tmp_path, train_cmd, task):
     ("no_such_module_xyz:make", [], r"cannot import module 'no_such_module_xyz'.*PYTHONPATH"),
 ])
 def test_drq_pref_train_refuses_what_it_cannot_train_in_one_line(tmp_path, train_cmd, task, extra, pattern):
-    out = subprocess.run([*train_cmd, f"task={task}", *extra, f"run_dir={tmp_path / 'run'}"], env=on_path(),
+    out = forked_cli.run([*train_cmd, f"task={task}", *extra, f"run_dir={tmp_path / 'run'}"], env=on_path(),
                          capture_output=True, text=True, timeout=120)
     one_line_error(out, pattern)
     assert not (tmp_path / "run").exists()  # refused before anything is written

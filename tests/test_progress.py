@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import imageio.v3 as iio
+import forked_cli
 import pytest
 from cli_helpers import rows, run
 from test_methods import TINY
@@ -86,7 +87,7 @@ def test_in_a_terminal_the_bar_names_the_phase_and_counts_training_time_only():
 def test_drq_pref_eval_plays_the_trainers_final_evaluation_again(watched, tmp_path):
     run_dir, _ = watched
     video = tmp_path / "policy.mp4"
-    out = subprocess.run([sys.executable, "-m", "drq_pref.cli.eval", str(run_dir), "--episodes", "2", "--video",
+    out = forked_cli.run([sys.executable, "-m", "drq_pref.cli.eval", str(run_dir), "--episodes", "2", "--video",
                           str(video), "--size", "64"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     final = rows(run_dir / "eval.csv")[-1]
@@ -97,7 +98,7 @@ def test_drq_pref_eval_plays_the_trainers_final_evaluation_again(watched, tmp_pa
     frames = iio.imread(video)
     assert frames.shape[1:3] == (64, 64) and len(frames) == sum(int(r["length"]) + 1 for r in written)
     # --seed draws other episodes; a second evaluation writes beside the first, never over it
-    again = subprocess.run([sys.executable, "-m", "drq_pref.cli.eval", str(run_dir), "--episodes", "1", "--seed", "7"],
+    again = forked_cli.run([sys.executable, "-m", "drq_pref.cli.eval", str(run_dir), "--episodes", "1", "--seed", "7"],
                            capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and (run_dir / "evaluations" / f"frame_{final['frame']}_2.csv").exists()
     assert rows(run_dir / "evaluations" / f"frame_{final['frame']}.csv") == written
@@ -121,7 +122,7 @@ def test_drq_pref_eval_refuses_what_it_cannot_use_in_one_line(watched, tmp_path,
     else:
         (copy / "run_info.json").unlink()
     before = sorted((copy / "evaluations").glob("*"))
-    out = subprocess.run([sys.executable, "-m", "drq_pref.cli.eval", str(copy), *extra], capture_output=True,
+    out = forked_cli.run([sys.executable, "-m", "drq_pref.cli.eval", str(copy), *extra], capture_output=True,
                          text=True, timeout=300)
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 2 and len(lines) == 1 and lines[0].startswith("drq-pref-eval: error:"), out.stderr
@@ -139,7 +140,7 @@ def test_weights_and_biases_offline_gets_the_scalars_and_the_eval_video(tmp_path
             "num_train_frames=2000"]
     env = {**__import__("os").environ, "WANDB_API_KEY": "", "HOME": str(tmp_path)}  # no key: offline
     env.pop("WANDB_MODE", None)
-    out = subprocess.run([*train_cmd, *args], capture_output=True, text=True, timeout=600, env=env)
+    out = forked_cli.run([*train_cmd, *args], capture_output=True, text=True, timeout=600, env=env)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "W&B ran offline; upload with: wandb sync" in out.stderr and "wandb:" not in out.stderr  # its own chatter
     (offline,) = (run_dir / "wandb").glob("offline-run-*")
@@ -150,7 +151,7 @@ def test_weights_and_biases_offline_gets_the_scalars_and_the_eval_video(tmp_path
     assert list((offline / "files" / "media" / "videos").rglob("*.mp4"))
     run_id = (run_dir / "wandb_id").read_text().strip()
     assert run_id in offline.name
-    more = subprocess.run([*train_cmd, *args, "num_train_frames=2100", "resume=true"], capture_output=True, text=True,
+    more = forked_cli.run([*train_cmd, *args, "num_train_frames=2100", "resume=true"], capture_output=True, text=True,
                           timeout=600, env=env)
     assert more.returncode == 0, more.stderr[-3000:]
     assert all(run_id in p.name for p in (run_dir / "wandb").glob("offline-run-*"))

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from cli_helpers import rows
+import forked_cli
 
 TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2000", "num_seed_frames=500",
         "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=1000", "num_eval_episodes=1",
@@ -60,7 +61,7 @@ def test_local_sweep_runs_each_job_in_its_directory_and_a_preempted_job_resumes(
 
     # the same sweep started again finds its runs finished and leaves them as they are
     before = {p: p.read_bytes() for run in runs for p in run.rglob("*") if p.is_file()}
-    again = subprocess.run([*train_cmd, "-m", "seed=1,2", *TINY, f"hydra.sweep.dir={sweep}"], capture_output=True,
+    again = forked_cli.run([*train_cmd, "-m", "seed=1,2", *TINY, f"hydra.sweep.dir={sweep}"], capture_output=True,
                            text=True, timeout=300)
     assert again.returncode == 0 and again.stderr.count("has already finished") == 2, again.stderr[-2000:]
     assert {p: p.read_bytes() for run in runs for p in run.rglob("*") if p.is_file()} == before
@@ -68,7 +69,7 @@ def test_local_sweep_runs_each_job_in_its_directory_and_a_preempted_job_resumes(
 
 def test_a_failing_run_does_not_end_the_sweep(tmp_path, train_cmd):
     sweep = tmp_path / "sweep"
-    out = subprocess.run([*train_cmd, "-m", "discount=1.5,0.99", *TINY, "num_train_frames=500", "num_eval_episodes=0",
+    out = forked_cli.run([*train_cmd, "-m", "discount=1.5,0.99", *TINY, "num_train_frames=500", "num_eval_episodes=0",
                           "hydra.sweep.subdir=${hydra.job.num}", f"hydra.sweep.dir={sweep}"],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode != 0 and "drq-pref-train: error: discount must lie in (0, 1], got 1.5" in out.stderr

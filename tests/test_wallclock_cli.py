@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 from cli_helpers import one_line_error
+import forked_cli
 
 TINY = ["action_repeat=8", "num_seed_frames=1000", "batch_size=16", "feature_dim=16", "hidden_dim=32",
         "num_eval_episodes=1", "eval_every_frames=1000", "render_quality=fast", "replay_buffer_size=5000",
@@ -16,7 +17,7 @@ CMD = str(Path(sys.executable).with_name("drq-pref-wallclock"))
 
 def test_wallclock_table_for_two_methods(tmp_path):
     records = tmp_path / "records"
-    out = subprocess.run([CMD, "--frames", "2500", "--tasks", "walker_walk", "--methods", "drqv2", "policer",
+    out = forked_cli.run([CMD, "--frames", "2500", "--tasks", "walker_walk", "--methods", "drqv2", "policer",
                           "--out", str(tmp_path), "--records", str(records), "--", *TINY], capture_output=True,
                          text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -38,7 +39,7 @@ def test_wallclock_table_for_two_methods(tmp_path):
     assert "| walker_walk | policer | 2500 |" in md and "CPU " in md
     assert 0 < float(rows["policer"]["reward_epoch_fraction"]) <= 1
     # --table-only trains nothing: the finished runs are tabulated again, the one never run is listed as missing
-    again = subprocess.run([CMD, "--frames", "2500", "--tasks", "walker_walk", "--methods", "drqv2", "policer", "qpa",
+    again = forked_cli.run([CMD, "--frames", "2500", "--tasks", "walker_walk", "--methods", "drqv2", "policer", "qpa",
                             "--out", str(tmp_path), "--table-only", "--", *TINY], capture_output=True, text=True,
                            timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
@@ -46,7 +47,7 @@ def test_wallclock_table_for_two_methods(tmp_path):
     assert "Not measured yet: walker_walk qpa." in (tmp_path / "wallclock.md").read_text()
     # the records (logs and timing, no checkpoint) are enough to draw the same table again
     assert not any(records.rglob("*.pt")) and not any(records.rglob("*.npy"))
-    redrawn = subprocess.run([CMD, "--frames", "2500", "--tasks", "walker_walk", "--methods", "drqv2", "policer",
+    redrawn = forked_cli.run([CMD, "--frames", "2500", "--tasks", "walker_walk", "--methods", "drqv2", "policer",
                               "--out", str(records), "--table-only", "--", *TINY], capture_output=True, text=True,
                              timeout=300)
     assert redrawn.returncode == 0, redrawn.stderr[-3000:]
@@ -56,11 +57,11 @@ def test_wallclock_table_for_two_methods(tmp_path):
 
 
 def test_wallclock_bad_input(tmp_path):
-    one_line_error(subprocess.run([CMD, "--tasks", "hopper_hop", "--out", str(tmp_path)], capture_output=True,
+    one_line_error(forked_cli.run([CMD, "--tasks", "hopper_hop", "--out", str(tmp_path)], capture_output=True,
                                   text=True), r"unknown task 'hopper_hop' for the wall-clock table")
-    one_line_error(subprocess.run([CMD, "--methods", "ppo", "--out", str(tmp_path)], capture_output=True,
+    one_line_error(forked_cli.run([CMD, "--methods", "ppo", "--out", str(tmp_path)], capture_output=True,
                                   text=True), r"unknown method 'ppo'")
-    one_line_error(subprocess.run([CMD, "--reset-rate", "2", "--out", str(tmp_path)], capture_output=True,
+    one_line_error(forked_cli.run([CMD, "--reset-rate", "2", "--out", str(tmp_path)], capture_output=True,
                                   text=True), r"--reset-rate must lie in \[0, 1\], got 2.0")
 
 
@@ -70,7 +71,7 @@ def test_table_only_over_damaged_records_is_one_line(tmp_path):
     run.mkdir(parents=True)
     (run / "run_info.json").write_text("{}")
     (run / "timing.csv").write_text("frame,step,updates,total_time\nfive thousand,1,1,1.0\n")
-    one_line_error(subprocess.run([CMD, "--table-only", "--tasks", "walker_walk", "--methods", "drqv2", "--out",
+    one_line_error(forked_cli.run([CMD, "--table-only", "--tasks", "walker_walk", "--methods", "drqv2", "--out",
                                    str(tmp_path)], capture_output=True, text=True),
                    r"timing.csv: its last row has no frame count \('five thousand'\)")
 
