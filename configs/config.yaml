@@ -30,6 +30,7 @@ discount: 0.99
 lr: 1e-4
 feature_dim: 50
 hidden_dim: 1024
+num_filters: 32          # the conv encoder's channels (DrQ-v2's 32); fewer: not the paper's network, for quick runs
 critic_target_tau: 0.01
 num_expl_steps: 2000
 update_every_steps: 2
@@ -51,6 +52,7 @@ reward:
   lr: 3e-5
   batch_size: 16
   hidden_dim: 256
+  num_filters: 32          # the reward members' conv encoders, as the agent's
   epochs: 20               # most passes over the preference store each session ...
   stop_accuracy: 0.97      # ... ending after an epoch above this accuracy, as the official code does (null: never)
   learner: bradley_terry   # who trains the ensemble on the store: bradley_terry | module.path:Name (your own)

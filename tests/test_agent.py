@@ -31,6 +31,18 @@ def test_parameter_counts_equal_drqv2(action_dim):
     assert agent.param_counts() == drqv2_counts(action_dim)
 
 
+def test_num_filters_narrows_every_conv_and_the_trunk_reads_what_is_left():
+    """num_filters=8 (the tests' quick runs): 8 channels in each of the four convolutions, agent and reward model."""
+    from drq_pref.preference.reward import RewardMember
+
+    agent = DrQV2Agent((9, 32, 32), (2,), "cpu", feature_dim=16, hidden_dim=32, num_filters=8)
+    assert [m.out_channels for m in agent.encoder.convnet if isinstance(m, torch.nn.Conv2d)] == [8] * 4
+    assert agent.encoder.repr_dim == 8 * 9 * 9 and agent.actor.trunk[0].in_features == 8 * 9 * 9
+    assert agent.param_counts()["encoder"] == (9 * 9 * 8 + 8) + 3 * (8 * 9 * 8 + 8)
+    member = RewardMember((9, 32, 32), 2, 16, num_filters=8)
+    assert member.encoder.repr_dim == 8 * 9 * 9 and member.head[0].in_features == 8 * 9 * 9 + 2
+
+
 def batch(n=8, action_dim=2, seed=0):
     rng = np.random.default_rng(seed)
     return {"obs": rng.integers(0, 256, (n, *OBS), dtype=np.uint8),

@@ -19,7 +19,8 @@ TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "nu
         "checkpoint_every_frames=100000", "render_quality=fast", "replay_buffer_size=5000", "progress_bar=false",
         "num_expl_steps=100", "feedback.every_frames=500", "feedback.segment=10", "feedback.max_feedback=4",
         "feedback.queries_per_session=2", "reward.epochs=1", "reward.hidden_dim=16", "precision=fp32",
-        "reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1", "image_size=32"]
+        "reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1", "image_size=32",
+        "num_filters=8", "reward.num_filters=8"]
 
 
 def compose_cfg(root, *overrides):

@@ -15,7 +15,8 @@ TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "nu
         "checkpoint_every_frames=1000", "render_quality=fast", "replay_buffer_size=5000", "progress_bar=false",
         "num_threads=1", "num_expl_steps=100", "feedback.every_frames=1000", "feedback.segment=10",
         "feedback.max_feedback=8", "feedback.queries_per_session=3", "reward.epochs=1", "reward.ensemble_size=2",
-        "reward.hidden_dim=16", "sampler.pool_scale=2", "precision=fp32", "image_size=32"]
+        "reward.hidden_dim=16", "sampler.pool_scale=2", "precision=fp32", "image_size=32",
+        "num_filters=8", "reward.num_filters=8"]
 
 
 @pytest.mark.parametrize("method, extra", [

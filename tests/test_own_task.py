@@ -28,9 +28,9 @@ TESTS = Path(__file__).resolve().parent
 PENDULUM = dict(action_repeat=2, num_train_frames=1200, num_seed_frames=400, batch_size=16, feature_dim=16,
                 hidden_dim=32, eval_every_frames=600, num_eval_episodes=1, checkpoint_every_frames=400,
                 render_quality="fast", replay_buffer_size=5000, progress_bar=False, num_threads=1,
-                num_expl_steps=100, precision="fp32", image_size=32, env_kwargs={"max_episode_steps": 100},
+                num_expl_steps=100, precision="fp32", image_size=32, num_filters=8, env_kwargs={"max_episode_steps": 100},
                 feedback={"every_frames": 400, "segment": 5, "max_feedback": 8, "queries_per_session": 3},
-                reward={"epochs": 1, "ensemble_size": 2, "hidden_dim": 16}, sampler={"pool_scale": 2})
+                reward={"epochs": 1, "ensemble_size": 2, "hidden_dim": 16, "num_filters": 8}, sampler={"pool_scale": 2})
 
 
 def pendulum(run_dir, **extra):
@@ -70,7 +70,7 @@ def test_a_gymnasium_mujoco_env_trains_with_pebble_and_resumes_exactly(tmp_path)
 TOY = ["task=toy_envs:make_dot", "action_repeat=1", "num_train_frames=400", "num_seed_frames=100",
        "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=100000", "num_eval_episodes=1",
        "checkpoint_every_frames=100", "render_quality=fast", "replay_buffer_size=2000", "num_threads=1",
-       "num_expl_steps=50", "precision=fp32", "image_size=32", "method=pebble", "feedback.every_frames=150",
+       "num_expl_steps=50", "precision=fp32", "image_size=32", "num_filters=8", "reward.num_filters=8", "method=pebble", "feedback.every_frames=150",
        "feedback.segment=5", "feedback.max_feedback=6", "feedback.queries_per_session=3", "reward.epochs=1",
        "reward.ensemble_size=2", "reward.hidden_dim=16", "sampler.pool_scale=2", "env_kwargs.max_episode_steps=30"]
 

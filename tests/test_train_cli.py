@@ -6,7 +6,8 @@ from cli_helpers import one_line_error, rows, run
 
 TINY = ["task=cartpole_balance", "action_repeat=4", "num_seed_frames=1000", "batch_size=16", "feature_dim=16", "hidden_dim=32",
         "eval_every_frames=1000", "num_eval_episodes=1", "checkpoint_every_frames=1000", "render_quality=fast",
-        "replay_buffer_size=5000", "progress_bar=false", "num_threads=1", "precision=fp32", "image_size=32"]
+        "replay_buffer_size=5000", "progress_bar=false", "num_threads=1", "precision=fp32", "image_size=32",
+        "num_filters=8", "reward.num_filters=8"]
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +31,8 @@ def test_train_writes_csvs_checkpoint_and_run_info(finished_run):
     meta = json.loads((run_dir / "checkpoint" / "meta.json").read_text())
     assert meta["frame"] == 2000 and meta["task_name"] == "cartpole_balance"
     info = json.loads((run_dir / "run_info.json").read_text())
-    assert info["config"]["batch_size"] == 16 and info["parameters"]["encoder"] == 30368
+    # num_filters=8: four 3×3 convolutions of 8 channels on a stack of three RGB frames
+    assert info["config"]["batch_size"] == 16 and info["parameters"]["encoder"] == (9 * 9 * 8 + 8) + 3 * (8 * 9 * 8 + 8)
     assert info["versions"]["mujoco"] == "3.3.0" and info["device"] == "cpu"
     # what it ran on: the precision as resolved, the CPU's flags, no GPU, and the renderer that drew the frames
     assert info["precision"] == "fp32" and "sse2" in info["cpu_flags"] and info["gpu"] is None

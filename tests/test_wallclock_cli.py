@@ -11,7 +11,8 @@ TINY = ["action_repeat=8", "num_seed_frames=1000", "batch_size=16", "feature_dim
         "num_eval_episodes=1", "eval_every_frames=1000", "render_quality=fast", "replay_buffer_size=5000",
         "num_threads=1", "num_expl_steps=100", "feedback.every_frames=1000", "feedback.segment=10",
         "feedback.max_feedback=6", "feedback.queries_per_session=3", "reward.epochs=1", "reward.ensemble_size=2",
-        "reward.hidden_dim=16", "sampler.pool_scale=2", "precision=fp32", "cer.beta0=-1000", "image_size=32"]
+        "reward.hidden_dim=16", "sampler.pool_scale=2", "precision=fp32", "cer.beta0=-1000", "image_size=32",
+        "num_filters=8", "reward.num_filters=8"]
 CMD = str(Path(sys.executable).with_name("drq-pref-wallclock"))
 
 

@@ -15,13 +15,14 @@ import torch.nn.functional as F
 from torch import nn
 
 from drq_pref.foundations.machine import resolve_precision
-from drq_pref.rl.networks import Encoder, fp32_output, random_shift, weight_init
+from drq_pref.rl.networks import DRQV2_FILTERS, Encoder, fp32_output, random_shift, weight_init
 
 
 class RewardMember(nn.Module):
-    def __init__(self, obs_shape: tuple[int, ...], action_dim: int, hidden_dim: int = 256):
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int, hidden_dim: int = 256,
+                 num_filters: int = DRQV2_FILTERS):
         super().__init__()
-        self.encoder = Encoder(obs_shape)
+        self.encoder = Encoder(obs_shape, num_filters)
         self.head = nn.Sequential(
             nn.Linear(self.encoder.repr_dim + action_dim, hidden_dim), nn.ReLU(inplace=True),
             nn.Linear(hidden_dim, hidden_dim), nn.ReLU(inplace=True),
@@ -38,12 +39,13 @@ class RewardMember(nn.Module):
 class RewardEnsemble:
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int, device: torch.device, ensemble_size: int = 3,
                  lr: float = 3e-5, hidden_dim: int = 256, precision: str = "fp32", channels_last: bool = True,
-                 image_shift: int = 0):
+                 image_shift: int = 0, num_filters: int = DRQV2_FILTERS):
         self.device = device
         self.image_shift = image_shift  # DrQ's random-shift pad for training inputs; 0 = none
         self.precision = resolve_precision(precision, device)
         self.channels_last = channels_last
-        self.members = nn.ModuleList(RewardMember(obs_shape, action_dim, hidden_dim) for _ in range(ensemble_size))
+        self.members = nn.ModuleList(RewardMember(obs_shape, action_dim, hidden_dim, num_filters)
+                                     for _ in range(ensemble_size))
         self.members.to(device)
         if channels_last:
             self.members.to(memory_format=torch.channels_last)
@@ -55,7 +57,7 @@ class RewardEnsemble:
                       precision: str = "fp32", channels_last: bool = True) -> "RewardEnsemble":
         """The ensemble a `reward` section of the settings asks for: a run's, a reused run's, an offline one."""
         return cls(tuple(obs_shape), int(action_dim), device, rw.ensemble_size, rw.lr, rw.hidden_dim, precision,
-                   channels_last, rw.image_shift)
+                   channels_last, rw.image_shift, rw.get("num_filters", DRQV2_FILTERS))  # runs from before the key
 
     def __len__(self) -> int:
         return len(self.members)

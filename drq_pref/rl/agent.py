@@ -17,7 +17,7 @@ from torch import nn
 
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.machine import resolve_precision, warn_once, why_no_cuda
-from drq_pref.rl.networks import Actor, Critic, Encoder, StateEncoder, TruncatedNormal, random_shift, schedule_value
+from drq_pref.rl.networks import DRQV2_FILTERS, Actor, Critic, Encoder, StateEncoder, TruncatedNormal, random_shift, schedule_value
 from drq_pref.rl.staging import PinnedStaging
 
 
@@ -57,6 +57,7 @@ class DrQV2Agent:
         channels_last: bool = True,
         compile: bool = False,
         seed: int = 0,
+        num_filters: int = DRQV2_FILTERS,
     ):
         self.device = device if isinstance(device, torch.device) else resolve_device(device)
         # host-replay batches reach a GPU through page-locked buffers, without blocking (staging.py)
@@ -76,7 +77,7 @@ class DrQV2Agent:
         schedule_value(stddev_schedule, 0)  # a bad schedule fails here, not mid-run
 
         torch.manual_seed(seed)
-        self.encoder = (Encoder if self.pixels else StateEncoder)(obs_shape).to(self.device)
+        self.encoder = (Encoder(obs_shape, num_filters) if self.pixels else StateEncoder(obs_shape)).to(self.device)
         self.actor = Actor(self.encoder.repr_dim, self.action_dim, feature_dim, hidden_dim).to(self.device)
         self.critic = Critic(self.encoder.repr_dim, self.action_dim, feature_dim, hidden_dim).to(self.device)
         self.critic_target = Critic(self.encoder.repr_dim, self.action_dim, feature_dim, hidden_dim).to(self.device)

@@ -24,20 +24,24 @@ def weight_init(module: nn.Module) -> None:
             module.bias.data.fill_(0.0)
 
 
-class Encoder(nn.Module):
-    """4 × conv 3×3 with 32 channels, the first with stride 2: 84×84 → 32×35×35."""
+DRQV2_FILTERS = 32  # the encoder's channels in DrQ-v2 (and in the official reward model); `num_filters`
 
-    def __init__(self, obs_shape: tuple[int, ...]):
+
+class Encoder(nn.Module):
+    """4 × conv 3×3 with 32 channels, the first with stride 2: 84×84 → 32×35×35. `filters` other than 32 is
+    not DrQ-v2's network: a smaller one for quick runs (the tests' tiny budgets)."""
+
+    def __init__(self, obs_shape: tuple[int, ...], filters: int = DRQV2_FILTERS):
         super().__init__()
         channels, height, _ = obs_shape
         self.convnet = nn.Sequential(
-            nn.Conv2d(channels, 32, 3, stride=2), nn.ReLU(inplace=True),
-            nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(inplace=True),
-            nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(inplace=True),
-            nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(inplace=True),
+            nn.Conv2d(channels, filters, 3, stride=2), nn.ReLU(inplace=True),
+            nn.Conv2d(filters, filters, 3, stride=1), nn.ReLU(inplace=True),
+            nn.Conv2d(filters, filters, 3, stride=1), nn.ReLU(inplace=True),
+            nn.Conv2d(filters, filters, 3, stride=1), nn.ReLU(inplace=True),
         )
         side = (height - 3) // 2 + 1 - 6
-        self.repr_dim = 32 * side * side
+        self.repr_dim = filters * side * side
         self.apply(weight_init)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:

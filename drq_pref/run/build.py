@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from drq_pref.rl.agent import DrQV2Agent
+from drq_pref.rl.networks import DRQV2_FILTERS
 from drq_pref.envs import PixelEnv, make_env
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.rl.replay import ReplayBuffer
@@ -44,7 +45,8 @@ def build_agent(cfg: Any, env: PixelEnv, device: Any) -> DrQV2Agent:
         env.observation_spec().shape, env.action_spec().shape, device, lr=cfg.lr, feature_dim=cfg.feature_dim,
         hidden_dim=cfg.hidden_dim, critic_target_tau=cfg.critic_target_tau, num_expl_steps=cfg.num_expl_steps,
         update_every_steps=cfg.update_every_steps, stddev_schedule=cfg.stddev_schedule, stddev_clip=cfg.stddev_clip,
-        precision=cfg.precision, channels_last=cfg.channels_last, compile=cfg.compile, seed=cfg.seed)
+        precision=cfg.precision, channels_last=cfg.channels_last, compile=cfg.compile, seed=cfg.seed,
+        num_filters=cfg.get("num_filters", DRQV2_FILTERS))  # a saved run's settings from before the key
 
 
 def check_reward_source(cfg: Any, env: PixelEnv) -> None:

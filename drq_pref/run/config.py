@@ -168,10 +168,10 @@ def _names() -> dict[str, Check]:
 
 CHECKS: dict[str, Check] = {
     **dict.fromkeys(("num_train_frames", "action_repeat", "frame_stack", "batch_size", "nstep", "replay_buffer_size",
-                     "eval_every_frames", "update_every_steps", "feature_dim", "hidden_dim",
+                     "eval_every_frames", "update_every_steps", "feature_dim", "hidden_dim", "num_filters",
                      "feedback.max_feedback", "feedback.queries_per_session", "feedback.every_frames",
                      "feedback.segment", "reward.ensemble_size", "reward.batch_size", "reward.epochs",
-                     "reward.aug_ratio", "guard.reward_patience"), positive_int),
+                     "reward.num_filters", "reward.aug_ratio", "guard.reward_patience"), positive_int),
     **dict.fromkeys(("num_seed_frames", "num_eval_episodes", "num_expl_steps", "checkpoint_every_frames",
                      "reward.image_shift", "feedback.first_session.updates", "guard.max_rollbacks"), non_negative_int),
     **dict.fromkeys(("allow_software_rendering", "tf32", "channels_last", "compile", "deterministic", "tune_malloc",

@@ -43,6 +43,7 @@ class RewardSettings:
     lr: float = MISSING
     batch_size: int = MISSING
     hidden_dim: int = MISSING
+    num_filters: int = MISSING
     epochs: int = MISSING
     stop_accuracy: Optional[float] = MISSING
     learner: str = MISSING
@@ -152,6 +153,7 @@ class Settings:
     lr: float = MISSING
     feature_dim: int = MISSING
     hidden_dim: int = MISSING
+    num_filters: int = MISSING
     critic_target_tau: float = MISSING
     num_expl_steps: int = MISSING
     update_every_steps: int = MISSING
