@@ -228,5 +228,6 @@ def test_k_answers_per_pair_one_per_annotator_and_read_only_reading(tmp_path):
     assert [p.idx for p, _ in db.open_pairs("ana")] == [1] and [p.idx for p, _ in db.open_pairs()] == [1]
     progress = db.progress()["sessions"][0]
     assert (progress["answered"], progress["labels"], progress["annotators"]) == (1, 2, 2)
-    labels, oracle = label_db.read_store(db.path)
+    labels, oracle, pairs = label_db.read_store(db.path)
     assert [a.annotator for a in labels[1, 0]] == ["ana", "ben"] and oracle == {(1, 0): "left", (1, 1): "right"}
+    assert [(p.session, p.idx) for p in pairs] == [(1, 0), (1, 1)]

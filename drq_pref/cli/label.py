@@ -120,45 +120,39 @@ def session_of_pairs(run_dir: Path, store: Any, sessions: int) -> tuple[Any, Any
 
 
 def human_labels(run_dir: Path, store: Any) -> Any:
-    """A `teacher=human` run's labels of each stored pair, read from its label store: every label row of the
-    pair (read by column name, so that several labels a pair come along), its session and frame. Stored pairs
-    are found in publishing order; a pair whose every label was a skip never reached the store."""
+    """A `teacher=human` run's labels of each stored pair, read from its label store: every answer to the pair
+    (several people's come along), its session and frame. Stored pairs are found in publishing order; a pair
+    whose every answer was a skip never reached the store."""
     import sqlite3
-    from contextlib import closing
 
     import numpy as np
 
     from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.human.label_db import read_store
     from drq_pref.human.service import label_dir
     from drq_pref.preference.dataset import LabelTable
 
     path = label_dir(run_dir) / "labels.sqlite"
     if not path.is_file():
         raise DrqPrefError(f"{run_dir} is a teacher=human run without its label store ({path} does not exist)")
-    with closing(sqlite3.connect(path, timeout=30)) as db:
-        published = db.execute("SELECT p.id, p.session, s.frame, p.start_1, p.start_2 FROM pairs p JOIN sessions s "
-                               "ON s.session = p.session ORDER BY p.session, p.idx").fetchall()
-        cursor = db.execute("SELECT * FROM labels")
-        columns = [d[0] for d in cursor.description]
-        rows = [dict(zip(columns, row)) for row in cursor.fetchall()]
-    lacking = {"pair_id", "choice", "annotator", "submitted"} - set(columns)
-    if lacking:
-        raise DrqPrefError(f"{path}'s labels have no {', '.join(sorted(lacking))}: a label store of another kind")
-    by_pair: dict[int, list[dict[str, Any]]] = {}
-    for row in sorted(rows, key=lambda r: (r["pair_id"], r["submitted"])):
-        by_pair.setdefault(row["pair_id"], []).append(row)
+    try:
+        view = read_store(path)
+    except sqlite3.Error as exc:
+        raise DrqPrefError(f"{path} is not a label store this version reads ({exc})") from None
+    answered = lambda pair: any(a.choice != "skip" for a in view.labels.get(pair[:2], []))  # noqa: E731
     table = LabelTable(np.zeros(len(store), np.int64), np.zeros(len(store), np.int64))
     j = 0
     for i, (a, b) in enumerate(zip(store.starts_1.tolist(), store.starts_2.tolist())):
-        while j < len(published) and not (published[j][3:] == (a, b) and any(
-                r["choice"] != "skip" for r in by_pair.get(published[j][0], []))):
+        while j < len(view.pairs) and not ((view.pairs[j].start_1, view.pairs[j].start_2) == (a, b)
+                                           and answered(view.pairs[j])):
             j += 1
-        if j == len(published):
+        if j == len(view.pairs):
             raise DrqPrefError(f"pair {i} of the checkpoint's preference store (starts {a}, {b}) is not in {path}: "
                                f"the label store is not this run's")
-        pair_id, table.session[i], table.frame[i] = published[j][:3]
-        for row in by_pair[pair_id]:
-            table.add(i, row["annotator"], row["choice"], row["submitted"])
+        pair = view.pairs[j]
+        table.session[i], table.frame[i] = pair.session, pair.frame
+        for answer in view.labels[(pair.session, pair.idx)]:
+            table.add(i, answer.annotator, answer.choice, answer.submitted)
         j += 1
     return table
 

@@ -192,11 +192,9 @@ class LabelDB:
         """session -> pair idx -> every answer (annotator, choice, time), oldest first (all sessions, or one)."""
         out: dict[int, dict[int, list[Answer]]] = {}
         with self._connect() as db:
-            rows = db.execute("SELECT p.session, p.idx, l.annotator, l.choice, l.submitted FROM labels l "
-                              "JOIN pairs p ON p.id = l.pair_id WHERE ? IS NULL OR p.session = ? "
-                              "ORDER BY p.session, p.idx, l.submitted", (session, session)).fetchall()
-        for s, i, *answer in rows:
-            out.setdefault(s, {}).setdefault(i, []).append(Answer(*answer))
+            answers = _answers(db, session)
+        for (s, i), given in answers.items():
+            out.setdefault(s, {})[i] = given
         return out
 
     def answers(self, session: int) -> dict[int, str]:
@@ -284,16 +282,44 @@ class LabelDB:
         return buffer.getvalue()
 
 
-def read_store(path: Path) -> tuple[dict[tuple[int, int], list[Answer]], dict[tuple[int, int], str]]:
-    """A label store read, never written (a report's view of a run; either schema, unmigrated): every answer and
-    the oracle's choices, both keyed by (session, pair idx)."""
+class Published(NamedTuple):
+    """A published pair: its session, its place in it, the session's frame and the two segments' starts."""
+    session: int
+    idx: int
+    frame: int
+    start_1: int
+    start_2: int
+
+
+class StoreView(NamedTuple):
+    """A label store as read, never written: every answer and the oracle's choices, keyed by (session, pair
+    idx), and the published pairs in publishing order."""
+    labels: dict[tuple[int, int], list[Answer]]
+    oracle: dict[tuple[int, int], str]
+    pairs: list[Published]
+
+
+def _answers(db: sqlite3.Connection, session: int | None = None) -> dict[tuple[int, int], list[Answer]]:
+    """(session, pair idx) -> every answer to that pair, oldest first (all sessions, or one): the one query for
+    the live store and a read-only view alike."""
+    out: dict[tuple[int, int], list[Answer]] = {}
+    for s, i, *answer in db.execute("SELECT p.session, p.idx, l.annotator, l.choice, l.submitted FROM labels l "
+                                    "JOIN pairs p ON p.id = l.pair_id WHERE ? IS NULL OR p.session = ? "
+                                    "ORDER BY p.session, p.idx, l.submitted", (session, session)):
+        out.setdefault((s, i), []).append(Answer(*answer))
+    return out
+
+
+def read_store(path: Path) -> StoreView:
+    """A label store read, never written (a report's or an export's view of a run; either schema, unmigrated).
+    A file that is no label store raises sqlite3.Error."""
     uri = f"{Path(path).resolve().as_uri()}?mode=ro"
     with closing(sqlite3.connect(uri, uri=True, timeout=30)) as db:
-        labels: dict[tuple[int, int], list[Answer]] = {}
-        for s, i, *answer in db.execute("SELECT p.session, p.idx, l.annotator, l.choice, l.submitted FROM labels l "
-                                        "JOIN pairs p ON p.id = l.pair_id ORDER BY p.session, p.idx, l.submitted"):
-            labels.setdefault((s, i), []).append(Answer(*answer))
+        labels = _answers(db)
         columns = {row[1] for row in db.execute("PRAGMA table_info(pairs)")}
         oracle = ({(s, i): c for s, i, c in db.execute("SELECT session, idx, oracle FROM pairs "
                                                        "WHERE oracle IS NOT NULL")} if "oracle" in columns else {})
-    return labels, oracle
+        pairs = [Published(*row) for row in db.execute(
+            "SELECT p.session, p.idx, s.frame, p.start_1, p.start_2 FROM pairs p JOIN sessions s "
+            "ON s.session = p.session ORDER BY p.session, p.idx")]
+    return StoreView(labels, oracle, pairs)

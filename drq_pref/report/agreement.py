@@ -37,10 +37,10 @@ def annotators(run: Run) -> dict[str, dict[str, Any]] | None:
     if not path.exists():
         return None
     try:
-        labels, oracle = read_store(path)
+        view = read_store(path)
     except sqlite3.Error:
         return None
-    return session_agreement(labels, oracle)["per_annotator"]
+    return session_agreement(view.labels, view.oracle)["per_annotator"]
 
 
 def agreement_section(runs: list[Run]) -> tuple[list[str], dict[str, Any]]:
