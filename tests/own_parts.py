@@ -28,6 +28,20 @@ class CountingSampler:
         self.sessions = state["sessions"]
 
 
+class HoldingSampler(CountingSampler):
+    """A sampler that holds something from the moment it is built (a file, a connection): each one built is
+    listed in HELD until its close()."""
+
+    HELD: list = []
+
+    def __init__(self, settings, seed):
+        super().__init__(settings, seed)
+        HoldingSampler.HELD.append(self)
+
+    def close(self):
+        HoldingSampler.HELD.remove(self)
+
+
 class TrueRewardTeacher:
     """Prefers the segment with the larger true return (equal returns: 0.5), and looks away from a pair, skipping
     it, with probability `look_away` on a draw of its own generator, whose state it checkpoints."""

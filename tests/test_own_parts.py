@@ -49,6 +49,20 @@ def test_the_built_ins_and_the_human_teacher_satisfy_their_protocols():
     assert isinstance(CER(25, 5.0, 0.9, 4), ResetRule)
 
 
+def test_a_part_that_holds_something_is_closed_when_done_with(tmp_path):
+    """The settings' check builds each part once to hold it against its Protocol and lets go of it again; a run
+    closes its own parts as it closes."""
+    import own_parts
+
+    cfg = config(tmp_path / "run", "sampler.name=own_parts:HoldingSampler")
+    validate(cfg)
+    assert own_parts.HoldingSampler.HELD == []
+    trainer = Trainer(cfg)
+    assert own_parts.HoldingSampler.HELD == [trainer.source.feedback.query_sampler]
+    trainer.close()
+    assert own_parts.HoldingSampler.HELD == []
+
+
 def test_cer_rule_is_read_only_with_cer(tmp_path):
     validate(config(tmp_path, "cer.enabled=false", "cer.rule=always"))
     with pytest.raises(DrqPrefError, match="unknown cer.rule 'always'"):

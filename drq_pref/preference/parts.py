@@ -76,6 +76,14 @@ def missing_members(protocol: type, part: Any) -> list[str]:
     return [n for n in dict.fromkeys(names) if getattr(part, n, None) is None]
 
 
+def release(part: Any) -> None:
+    """A part's `close()`, where it has one: none of the Protocols asks for it, but a part of yours that holds a
+    file or a connection is let go of when the run (or the settings' check that built it) is done with it."""
+    close = getattr(part, "close", None)
+    if callable(close):
+        close()
+
+
 def load_part(kind: str, name: Any, settings: Any, seed: int) -> Any:
     """The part `name` builds from the seam's section of the settings and the run's seed, checked against the
     seam's Protocol."""

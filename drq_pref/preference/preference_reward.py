@@ -16,6 +16,7 @@ import torch
 
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.preference.feedback import FEEDBACK_FIELDS, Feedback
+from drq_pref.preference.parts import release
 from drq_pref.preference.pretraining import PRETRAIN_FIELDS
 from drq_pref.foundations.files import CSVLog
 from drq_pref.rl.replay import ReplayBuffer
@@ -138,6 +139,8 @@ class PreferenceReward(RewardSource):
         if self.log is not None:
             self.log.close()
         self.feedback.teacher.close()
+        for part in (self.feedback.query_sampler, self.feedback.learner, self.feedback.cer):
+            release(part)
 
     def state_dict(self) -> dict[str, Any]:
         return self.feedback.state_dict()

@@ -229,16 +229,19 @@ def _parts(cfg: Any) -> None:
     """The parts a learned-reward run builds at its seams, built here once from their sections and checked
     against their Protocols, so that your own part that does not fit stops the run before anything is written.
     `cer.rule` matters only with `cer.enabled` (a null cer.delta is still null here)."""
-    from drq_pref.preference.parts import load_part
+    from drq_pref.preference.parts import load_part, release
+
+    def checked(seam: str, name: str, settings: Any) -> None:  # built to be checked: let go of what it holds
+        release(load_part(seam, name, settings, cfg.seed))
 
     if cfg.cer.enabled:
-        load_part("rule", cfg.cer.rule, cfg.cer, cfg.seed)
+        checked("rule", cfg.cer.rule, cfg.cer)
     if not cfg.reward.learned:
         return
-    load_part("sampler", cfg.sampler.name, cfg.sampler, cfg.seed)
-    load_part("learner", cfg.reward.learner, cfg.reward, cfg.seed)
+    checked("sampler", cfg.sampler.name, cfg.sampler)
+    checked("learner", cfg.reward.learner, cfg.reward)
     if cfg.teacher.name != "human":
-        load_part("teacher", cfg.teacher.name, cfg.teacher, cfg.seed).close()  # built to be checked: let go of it
+        checked("teacher", cfg.teacher.name, cfg.teacher)
 
 
 def _reuse(cfg: Any) -> None:
