@@ -77,7 +77,9 @@ def test_a_dataset_that_does_not_fit_the_run_is_one_line(tmp_path, train_cmd, or
     one_line_error(out, r"does not fit this run: segment 10 \(the run's: 5\)")
     for extra, pattern in ((["task=dmc", "task_name=cartpole_swingup"],
                             r"does not fit this run: task 'cartpole_balance' \(the run's: 'cartpole_swingup'\)"),
-                           (["image_size=48"], r"does not fit this run: image_size 32 \(the run's: 48\)")):
+                           (["image_size=48"], r"does not fit this run: image_size 32 \(the run's: 48\)"),
+                           (["render_quality=paper"],
+                            r"does not fit this run: render_quality 'fast' \(the run's: 'paper'\)")):
         with pytest.raises(DrqPrefError, match=pattern):
             Trainer(config(f"reward.pretrain_from={dataset}", *extra, f"run_dir={tmp_path / 'other'}"))
     assert not (tmp_path / "run").exists() and not (tmp_path / "other").exists()

@@ -360,12 +360,15 @@ def check_shapes(dataset: Dataset) -> None:
 
 def check_fits(dataset: Dataset, task_name: str, segment: int, time_shift: int | None = None,
                frame_stack: int | None = None, image_size: int | None = None,
-               action_dim: int | None = None, action_repeat: int | None = None) -> None:
+               action_dim: int | None = None, action_repeat: int | None = None,
+               render_quality: str | None = None) -> None:
     """One line naming everything in which `dataset` differs from the run that would train on it (another action
-    repeat makes another agent step: its reward and its frames' spacing differ)."""
+    repeat makes another agent step: its reward and its frames' spacing differ; another render quality draws other
+    frames of the same states, which a reward model fitted to one would meet as new)."""
     m = dataset.meta
     wanted = {"task": task_name, "segment": segment, "time_shift": time_shift, "frame_stack": frame_stack,
-              "image_size": image_size, "action_dim": action_dim, "action_repeat": action_repeat}
+              "image_size": image_size, "action_dim": action_dim, "action_repeat": action_repeat,
+              "render_quality": render_quality}
     differ = [f"{k} {m.get(k)!r} (the run's: {v!r})" for k, v in wanted.items() if v is not None and m.get(k) != v]
     if differ:
         raise DrqPrefError(f"preference dataset {dataset.path} does not fit this run: {', '.join(differ)}")

@@ -18,12 +18,13 @@ SEED_OFFSET = 4242  # the pretraining draws' own stream
 
 
 def fitting_dataset(path: str, task_name: str, segment: int, time_shift: int, frame_stack: int, image_size: int,
-                    action_dim: int, action_repeat: int) -> Any:
+                    action_dim: int, action_repeat: int, render_quality: str | None = None) -> Any:
     """The dataset at `path`, checked whole and against the run (task, segment, window, frames, actions)."""
     from drq_pref.preference.dataset import check_fits, load_dataset
 
     dataset = load_dataset(path)
-    check_fits(dataset, task_name, segment, time_shift, frame_stack, image_size, action_dim, action_repeat)
+    check_fits(dataset, task_name, segment, time_shift, frame_stack, image_size, action_dim, action_repeat,
+               render_quality)
     return dataset
 
 

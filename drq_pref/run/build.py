@@ -100,7 +100,7 @@ def pretrain_dataset(cfg: Any, action_dim: int) -> Any:
     from drq_pref.preference.pretraining import fitting_dataset
 
     return fitting_dataset(cfg.reward.pretrain_from, cfg.task_name, cfg.feedback.segment, cfg.reward.time_shift,
-                           cfg.frame_stack, cfg.image_size, action_dim, cfg.action_repeat)
+                           cfg.frame_stack, cfg.image_size, action_dim, cfg.action_repeat, cfg.render_quality)
 
 
 def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run_dir: Path) -> RewardSource:
