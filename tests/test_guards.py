@@ -96,6 +96,19 @@ def test_train_on_logs_warns_once_and_trains_to_the_end(tmp_path, train_cmd):
     assert [int(r["frame"]) for r in rows(run_dir / "eval.csv")] == [0, 1000, 2000]
 
 
+def poison(trainer, when):
+    """The trainer's updates at the frames `when` picks measure a NaN critic loss."""
+    update = trainer.agent.update_on_device
+
+    def poisoned(batch, step):
+        metrics = update(batch, step)
+        if when(trainer.frame):
+            metrics["critic_loss"] = metrics["critic_loss"] * float("nan")
+        return metrics
+
+    trainer.agent.update_on_device = poisoned
+
+
 @pytest.mark.parametrize("policy", ["stop", "train_on"])
 def test_a_divergence_in_the_last_metrics_read_is_handled_like_any_other(root, tmp_path, policy):
     """Metrics read 32 updates at a time: a run's last updates are first read after the loop. A NaN there is
@@ -108,15 +121,8 @@ def test_a_divergence_in_the_last_metrics_read_is_handled_like_any_other(root, t
     cfg = compose_cfg(root, *TINY, "action_repeat=8", "num_train_frames=1400", "num_eval_episodes=0",
                       "metrics_every_updates=32", f"on_divergence={policy}", f"run_dir={tmp_path / policy}")
     trainer = Trainer(cfg)
-    update = trainer.agent.update_on_device
-
-    def poisoned(batch, step):  # the run's last update measures a NaN loss
-        metrics = update(batch, step)
-        if trainer.frame >= cfg.num_train_frames - cfg.action_repeat * cfg.update_every_steps:
-            metrics["critic_loss"] = metrics["critic_loss"] * float("nan")
-        return metrics
-
-    trainer.agent.update_on_device = poisoned
+    last = cfg.num_train_frames - cfg.action_repeat * cfg.update_every_steps
+    poison(trainer, lambda frame: frame >= last)  # the run's last update measures a NaN loss
     if policy == "stop":
         with pytest.raises(DrqPrefError, match=r"training diverged at frame 13\d\d: critic_loss is nan; stopped"):
             trainer.train()
@@ -142,15 +148,8 @@ def test_no_evaluation_is_played_over_unread_diverged_updates(root, tmp_path, po
                       "metrics_every_updates=32", f"on_divergence={policy}", f"run_dir={run_dir}",
                       f"checkpoint_every_frames={1000 if policy == 'stop' else 0}")
     trainer = Trainer(cfg)
-    update = trainer.agent.update_on_device
-
-    def poisoned(batch, step):  # 1000 < frame < 1400: fewer updates than one metrics read, episode ends at 2000
-        metrics = update(batch, step)
-        if 1300 <= trainer.frame < 1400:
-            metrics["critic_loss"] = metrics["critic_loss"] * float("nan")
-        return metrics
-
-    trainer.agent.update_on_device = poisoned
+    # 1000 < frame < 1400: fewer updates than one metrics read; the episode ends at 2000
+    poison(trainer, lambda frame: 1300 <= frame < 1400)
     if policy == "stop":
         with pytest.raises(DrqPrefError, match=r"training diverged at frame 13\d\d: critic_loss is nan; stopped"):
             trainer.train()
