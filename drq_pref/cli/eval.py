@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -87,7 +86,7 @@ def write_csv(rows: list[dict[str, Any]], out: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError, exit_with_error
 
     args = parse(argv)
     try:
@@ -95,11 +94,9 @@ def main(argv: list[str] | None = None) -> None:
         rows = done["rows"]
         out = write_csv(rows, args.out or args.run_dir / "evaluations" / f"frame_{done['frame']}.csv")
     except DrqPrefError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        exit_with_error(PROG, exc)
     except OSError as exc:
-        print(f"{PROG}: error: could not write {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
-        sys.exit(2)
+        exit_with_error(PROG, f"could not write {exc.filename or ''}: {exc.strerror or exc}")
     import numpy as np
 
     successes = [r["success"] for r in rows if r["success"] is not None]

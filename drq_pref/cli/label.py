@@ -25,15 +25,14 @@ def main(argv: list[str] | None = None) -> None:
     exports.add_argument("--export-dataset", type=Path, metavar="DIR",
                          help="write the labelled pairs as a preference dataset (docs/dataset.md) and exit")
     args = parser.parse_args(argv)
-    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError, exit_with_error
 
     import sqlite3
 
     try:
         run(args)
     except (DrqPrefError, sqlite3.Error, OSError) as exc:
-        print(f"drq-pref-label: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        exit_with_error("drq-pref-label", exc)
     except KeyboardInterrupt:
         sys.exit(130)
 

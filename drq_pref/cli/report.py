@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -25,17 +24,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
     parser.add_argument("--baseline", default="drqv2", help="the method scores are normalised by")
     args = parser.parse_args(argv)
-    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError, exit_with_error
 
     try:
         print(f"report written to {write_report(args.sweep_dir, args.out, args.reps, args.baseline)}")
     except OSError as exc:  # an unwritable --out, a sweep directory gone
         where = f" {exc.filename}" if exc.filename else ""
-        print(f"drq-pref-report: error: could not write or read{where}: {exc.strerror or exc}", file=sys.stderr)
-        sys.exit(2)
+        exit_with_error("drq-pref-report", f"could not write or read{where}: {exc.strerror or exc}")
     except DrqPrefError as exc:
-        print(f"drq-pref-report: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        exit_with_error("drq-pref-report", exc)
 
 
 def _fmt(value: float) -> str:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -81,17 +80,15 @@ def train_and_judge(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError, exit_with_error
 
     args = parse(argv)
     try:
         result = train_and_judge(args)
     except DrqPrefError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        exit_with_error(PROG, exc)
     except OSError as exc:
-        print(f"{PROG}: error: could not read {exc.filename or args.dataset}: {exc.strerror or exc}", file=sys.stderr)
-        sys.exit(2)
+        exit_with_error(PROG, f"could not read {exc.filename or args.dataset}: {exc.strerror or exc}")
     if args.json:  # an undefined score (no ordered pair) is null: JSON has no NaN
         print(json.dumps({k: None if isinstance(v, float) and v != v else v for k, v in result.items()}))
         return

@@ -82,10 +82,12 @@ class JobFailed(Exception):
 
 
 def _fail(exc: Exception) -> None:
-    print(f"drq-pref-train: error: {exc}", file=sys.stderr)
+    from drq_pref.foundations.errors import exit_with_error
+
     if _in_sweep():
+        print(f"drq-pref-train: error: {exc}", file=sys.stderr)
         raise JobFailed(str(exc)) from None  # a SystemExit would end every run still to come
-    sys.exit(2)  # SystemExit passes through Hydra, which would print its own report for an Exception
+    exit_with_error("drq-pref-train", exc)  # SystemExit passes through Hydra, which would report an Exception
 
 
 def _in_sweep() -> bool:

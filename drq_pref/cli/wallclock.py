@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.errors import DrqPrefError, exit_with_error
 from drq_pref.foundations.files import read_rows
 from drq_pref.run.methods import METHODS
 from drq_pref.run.wallclock import PHASES
@@ -168,12 +168,10 @@ def main() -> None:
         if not rows:
             raise ended_by or DrqPrefError(f"no finished run of {args.frames} frames in {args.out} to tabulate")
     except DrqPrefError as exc:
-        print(f"drq-pref-wallclock: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        exit_with_error("drq-pref-wallclock", exc)
     write(args.out, rows, missing)
     if ended_by is not None:  # the table holds what finished before it; the stop or failure is still an error
-        print(f"drq-pref-wallclock: error: {ended_by}", file=sys.stderr)
-        sys.exit(2)
+        exit_with_error("drq-pref-wallclock", ended_by)
 
 
 # The same computation in every method (same networks, batch, precision, renderer): pooled per task, so that a

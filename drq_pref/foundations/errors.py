@@ -1,8 +1,16 @@
 """One exception type for every mistake a user can make, so entry points can print one line and exit."""
+import sys
+from typing import NoReturn
 
 
 class DrqPrefError(Exception):
     """Bad input or an unusable machine: the message is the whole story, no traceback needed."""
+
+
+def exit_with_error(prog: str, message: object) -> NoReturn:
+    """How every command ends on bad input or a refused run: one line, `prog: error: message`, exit status 2."""
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    sys.exit(2)
 
 
 def require_int(name: str, value: object, minimum: int = 1) -> int:
