@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.errors import DrqPrefError, exit_with_error
 
 
 def random_starts(buffer, count: int, segment: int, shift: int, rng: np.random.Generator) -> np.ndarray:
@@ -45,8 +45,7 @@ def main() -> None:
     try:
         report = diagnose(args)
     except DrqPrefError as exc:
-        print(f"reward_diagnosis: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        exit_with_error("reward_diagnosis", exc)
     print(json.dumps(report, indent=1))
     if args.out:
         args.out.write_text(json.dumps(report, indent=1) + "\n")

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,13 +23,12 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="where the dataset goes (default: a temporary folder)")
     parser.add_argument("--keep", action="store_true", help="keep the dataset written")
     args = parser.parse_args()
-    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.foundations.errors import DrqPrefError, exit_with_error
 
     try:
         report = measure(args)
     except DrqPrefError as exc:
-        print(f"measure_dataset: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        exit_with_error("measure_dataset", exc)
     print(json.dumps(report, indent=1))
 
 

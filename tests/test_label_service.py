@@ -38,21 +38,27 @@ def episode():
     return env, buffer
 
 
-@pytest.fixture
-def service(tmp_path, episode):
+def published(tmp_path, episode, criteria, steps, size, **session):
+    """A label store with one session of two pairs (starts 0/10 and 5/20), its clips `steps` frames of `size`
+    pixels, and a label service serving it."""
     env, buffer = episode
     clips = tmp_path / "labels" / "clips"
     clips.mkdir(parents=True)
     db = LabelDB(tmp_path / "labels" / "labels.sqlite")
-    db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=SEGMENT, criteria=json.dumps(["upright"]))
+    db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=SEGMENT, criteria=criteria)
     pairs = []
     for i, (a, b) in enumerate([(0, 10), (5, 20)]):
         names = [f"s0001_{i:03d}_{side}.jpg" for side in (1, 2)]
         for name, start in zip(names, (a, b)):
-            write_filmstrip(render_clip(env, buffer, start, SEGMENT, 48), clips / name)
+            write_filmstrip(render_clip(env, buffer, start, steps, size), clips / name)
         pairs.append((a, b, *names))
-    db.publish(1, 1000, pairs)
-    svc = LabelService(tmp_path, port=0).start()
+    db.publish(1, 1000, pairs, **session)
+    return LabelService(tmp_path, port=0).start(), db
+
+
+@pytest.fixture
+def service(tmp_path, episode):
+    svc, db = published(tmp_path, episode, json.dumps(["upright"]), SEGMENT, 48)
     yield svc, db, tmp_path
     svc.stop()
 
@@ -370,19 +376,7 @@ def test_a_page_on_another_origin_takes_no_lease_in_a_real_browser(service):
 @pytest.fixture
 def service_k2(tmp_path, episode):
     """One session of two pairs, each to be answered by two annotators (k = 2), the oracle's choices beside."""
-    env, buffer = episode
-    clips = tmp_path / "labels" / "clips"
-    clips.mkdir(parents=True)
-    db = LabelDB(tmp_path / "labels" / "labels.sqlite")
-    db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=SEGMENT, criteria="[]")
-    pairs = []
-    for i, (a, b) in enumerate([(0, 10), (5, 20)]):
-        names = [f"s0001_{i:03d}_{side}.jpg" for side in (1, 2)]
-        for name, start in zip(names, (a, b)):
-            write_filmstrip(render_clip(env, buffer, start, 4, 16), clips / name)
-        pairs.append((a, b, *names))
-    db.publish(1, 1000, pairs, labels_per_pair=2, oracle=["left", "left"])
-    svc = LabelService(tmp_path, port=0).start()
+    svc, db = published(tmp_path, episode, "[]", 4, 16, labels_per_pair=2, oracle=["left", "left"])
     yield svc, db
     svc.stop()
 
