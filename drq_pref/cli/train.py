@@ -8,6 +8,7 @@ keys of the user's own (keyword arguments of an environment), which Hydra adds o
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -23,17 +24,17 @@ def _rewrite_task(argv: list[str]) -> list[str]:
         if arg.startswith("env_kwargs"):  # a mapping of the user's own keys: Hydra adds them only with '++'
             out.append(f"++{arg}")
             continue
-        unknown = [m for m in arg[7:].split(",") if not (CONFIG_DIR / "method" / f"{m}.yaml").exists()]
+        unknown = [m for m in arg[7:].split(",") if not _has_file("method", m)]
         if arg.startswith("method=") and unknown:
             names = sorted(p.stem for p in (CONFIG_DIR / "method").glob("*.yaml"))
             raise DrqPrefError(f"unknown method {unknown[0]!r}: choose one of {', '.join(names)}")
         if arg.startswith("task=") and "," in arg:  # a sweep over tasks: each needs a file of its own
-            missing = [t for t in arg[5:].split(",") if not (CONFIG_DIR / "task" / f"{t}.yaml").exists()]
+            missing = [t for t in arg[5:].split(",") if not _has_file("task", t)]
             if missing:
                 raise DrqPrefError(f"a sweep over tasks takes tasks with a file in {CONFIG_DIR / 'task'}; add "
                                    f"one for {', '.join(missing)} (copy dmc.yaml or metaworld.yaml, set task_name)")
             out.append(arg)
-        elif arg.startswith("task=") and not (CONFIG_DIR / "task" / f"{arg[5:]}.yaml").exists():
+        elif arg.startswith("task=") and not _has_file("task", arg[5:]):
             from drq_pref.envs import resolve_task
 
             suite, _ = resolve_task(arg[5:])  # an unknown name stops here with the list of valid ones
@@ -41,6 +42,11 @@ def _rewrite_task(argv: list[str]) -> list[str]:
         else:
             out.append(arg)
     return out
+
+
+def _has_file(group: str, name: str) -> bool:
+    """A file of configs/<group>/ by that name: a plain name, never a path Hydra would follow out of the folder."""
+    return re.fullmatch(r"[A-Za-z0-9_-]+", name) is not None and (CONFIG_DIR / group / f"{name}.yaml").is_file()
 
 
 def _preflight(overrides: list[str]) -> None:
