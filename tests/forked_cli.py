@@ -7,6 +7,10 @@ argv, environment, working directory, stdin, output and exit status, and runs th
 point as `sys.exit(main())` would. Nothing else is preloaded: dm_control opens its EGL display when imported,
 and that display is each command's own. Tests that send signals or read the real console scripts use
 `subprocess` directly.
+
+A forked command's result carries `peak_rss_kb`, the command's own peak resident memory (getrusage of the fork
+as it leaves): what a test of a refused memory bomb compares with the same command refusing something small,
+since a fork starts out holding the forkserver's pages.
 """
 from __future__ import annotations
 
@@ -56,7 +60,7 @@ _path: list[str] | None = None
 
 
 def _command(entry: str, argv: list[str], cwd: str | None, env: dict[str, str], out: str, err: str,
-             path: list[str]) -> None:
+             path: list[str], rss: str) -> None:
     os.environ.clear()
     os.environ.update(env)
     if cwd is not None:
@@ -81,6 +85,9 @@ def _command(entry: str, argv: list[str], cwd: str | None, env: dict[str, str], 
         atexit._run_exitfuncs()
         sys.stdout.flush()
         sys.stderr.flush()
+        import resource
+
+        Path(rss).write_text(str(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss))
 
 
 def run(cmd: list[str], *, timeout: float | None = None, cwd=None, env=None, capture_output: bool = True,
@@ -91,18 +98,20 @@ def run(cmd: list[str], *, timeout: float | None = None, cwd=None, env=None, cap
     if entry is None:
         return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=cwd, env=env)
     with tempfile.TemporaryDirectory() as tmp:
-        out, err = Path(tmp, "stdout"), Path(tmp, "stderr")
+        out, err, rss = Path(tmp, "stdout"), Path(tmp, "stderr"), Path(tmp, "rss")
         out.touch()
         err.touch()
         argv = [cmd[2] if entry.endswith(":__main__") else cmd[0],
                 *cmd[3 if entry.endswith(":__main__") else 1:]]
         child = _forkserver().Process(target=_command, args=(
             entry, argv, None if cwd is None else str(cwd), dict(os.environ if env is None else env), str(out),
-            str(err), _fresh_path()))
+            str(err), _fresh_path(), str(rss)))
         child.start()
         child.join(timeout)
         if child.is_alive():
             child.kill()
             child.join()
             raise subprocess.TimeoutExpired(cmd, timeout, out.read_text(), err.read_text())
-        return subprocess.CompletedProcess(cmd, child.exitcode, out.read_text(), err.read_text())
+        done = subprocess.CompletedProcess(cmd, child.exitcode, out.read_text(), err.read_text())
+        done.peak_rss_kb = int(rss.read_text()) if rss.exists() and rss.read_text() else None
+        return done
