@@ -59,7 +59,7 @@ def diagnose(args: argparse.Namespace) -> dict:
     from drq_pref.rl.replay import ReplayBuffer
     from drq_pref.preference.reward import RewardEnsemble
     from drq_pref.preference.reward_learning import train_reward
-    from drq_pref.run.run_state import read_config
+    from drq_pref.run.run_info import read_config
     from drq_pref.preference.teachers import ScriptedTeacher
 
     cfg = read_config(args.run_dir)

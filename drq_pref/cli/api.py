@@ -87,10 +87,11 @@ def train(task: str = "walker_walk", method: str = "drqv2", **settings: Any) -> 
 class LoadedRun:
     """A run's policy and learned reward, from its newest checkpoint (`SavedRun` underneath, as `.saved`)."""
 
-    def __init__(self, run_dir: str | Path, device: str | None = None):
+    def __init__(self, run_dir: str | Path, device: str | None = None, task: str | None = None,
+                 trust_code: bool = False):
         from drq_pref.run.saved_run import SavedRun
 
-        self.saved = SavedRun(run_dir, device=device)
+        self.saved = SavedRun(run_dir, device=device, task=task, trust_code=trust_code)
         self.config = self.saved.config
         self.agent = self.saved.agent
         self.reward = self.saved.reward_ensemble
@@ -109,5 +110,11 @@ class LoadedRun:
         return None if self.reward is None else self.reward.predict(np.asarray(observations), np.asarray(actions))
 
 
-def load(run_dir: str | Path, device: str | None = None) -> LoadedRun:
-    return LoadedRun(run_dir, device)
+def load(run_dir: str | Path, device: str | None = None, task: str | None = None,
+         trust_code: bool = False) -> LoadedRun:
+    """The run in `run_dir` read back (its settings and newest checkpoint): `.act`, `.predict_reward`, `.env()`.
+
+    A run may be someone else's, so a task its settings name that would import a module (`module.path:callable`,
+    `gym:module:ID`) is refused (DrqPrefError) unless `task` names the same task or `trust_code` is true (which
+    prints what it imports). Raises DrqPrefError for a directory that is not a readable run."""
+    return LoadedRun(run_dir, device, task, trust_code)

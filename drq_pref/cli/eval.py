@@ -7,6 +7,10 @@ The run's own settings build the env and the agent; the checkpoint's weights are
 `--checkpoint PATH`). Episodes are seeded as the trainer seeds its evaluations: by default the episodes are
 those of the trainer's evaluation at the checkpoint's frame (the same initial states; with the same weights,
 machine and thread count, the same returns). `--seed S` plays fresh episodes from seed S instead.
+
+A run directory may be a stranger's: a task it names that would import a module (your own factory,
+`module.path:callable`, or `gym:module:ID`) is built only with `--task` naming the same task, or with
+`--trust-code` (which prints what it imports). Nothing else the run's settings name is imported.
 """
 from __future__ import annotations
 
@@ -28,6 +32,10 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--size", type=int, default=256, help="the video's height and width in pixels")
     parser.add_argument("--out", type=Path, help="CSV of the returns (default: RUN_DIR/evaluations/...)")
     parser.add_argument("--device", default=None, help="cpu, cuda, ... (default: the run's own setting)")
+    parser.add_argument("--task", help="the run's task, named by you: lets a task that imports code (module:callable) "
+                                       "be built")
+    parser.add_argument("--trust-code", action="store_true",
+                        help="build whatever task the run names, importing its code (prints what it imports)")
     args = parser.parse_args(argv)
     if args.episodes < 1 or not 16 <= args.size <= 2048:
         parser.error("--episodes takes 1 or more, --size 16 to 2048")
@@ -49,7 +57,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     from drq_pref.rl.evaluation import play, write_video
     from drq_pref.run.saved_run import SavedRun
 
-    run = SavedRun(args.run_dir, args.checkpoint, args.device)
+    run = SavedRun(args.run_dir, args.checkpoint, args.device, args.task, args.trust_code)
     state, meta, agent = run.state, run.meta, run.agent
     env = run.env(args.seed)
     step, seeding = meta.get("step", 0), f"seed {args.seed}"

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import shutil
 import signal
 import subprocess
@@ -20,6 +19,7 @@ from typing import Any, Iterator
 from drq_pref.foundations.errors import DrqPrefError, exit_with_error
 from drq_pref.foundations.files import read_rows
 from drq_pref.run.methods import METHODS
+from drq_pref.run.run_info import read_info
 from drq_pref.run.wallclock import PHASES
 from drq_pref.foundations.preemption import EXIT_STATUS
 
@@ -221,7 +221,7 @@ def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str], Dr
             projected = project(units, full)
             no_resets = sum(project(units, replace(full, reset_rate=0.0)).values())
             paper = dict(cfg.paper_wallclock_hours).get(method)
-            info = json.loads((run_dir / "run_info.json").read_text())
+            info = read_info(run_dir)
             rows.append({"task": task, "method": method, "frames_run": args.frames,
                          "measured_h": run.total_time / 3600, "full_frames": cfg.num_train_frames,
                          "projected_h": sum(projected.values()) / 3600, "projected_no_reset_h": no_resets / 3600,

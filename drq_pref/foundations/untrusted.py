@@ -8,10 +8,14 @@ array behind it is. The parts decide what to expect; this module only reads with
 """
 from __future__ import annotations
 
+import errno
 import json
 import math
+import os
 import re
+import stat
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -21,6 +25,8 @@ from drq_pref.foundations.errors import DrqPrefError
 
 JSON_BYTES = 1 << 20  # a run's settings, a checkpoint's meta, a dataset's description: a few KB each
 JSON_DEPTH = 32  # the deepest of them nests 6 levels; Python's parser recurses once per level
+READ_BLOCK = 1 << 22  # an array is read in blocks of 4 MiB: a stream never holds more than one in flight
+NPY_HEADER_BYTES = 10_012  # magic, version, length and the 10,000 bytes npy_header reads at most
 _STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
 
 
@@ -109,3 +115,94 @@ def check_npy(f: BinaryIO, what: str, shape: tuple[int, ...], dtype: str) -> Non
 
 def nbytes(shape: tuple[int, ...], dtype: str) -> int:
     return math.prod(shape) * np.dtype(dtype).itemsize
+
+
+def check_npy_file(path: Path, what: str) -> tuple[tuple[int, ...], np.dtype]:
+    """(shape, dtype) of the `.npy` file at `path`, from its header, refused unless its data is exactly what is
+    left of the file: a header claiming terabytes over a few bytes is refused before numpy allocates them."""
+    with open(path, "rb") as f:
+        shape, dtype, _ = npy_header(f, what)
+        offset = f.tell()
+    size = Path(path).stat().st_size
+    if dtype.hasobject or offset + math.prod(shape) * dtype.itemsize != size:
+        raise DrqPrefError(f"{what} declares {dtype} {list(shape)} in a file of {size:,} bytes: refused unread")
+    return shape, dtype
+
+
+def open_regular(path: Path, what: str) -> BinaryIO:
+    """`path` opened for reading if it is a regular file of its own: a symbolic link is refused, not followed
+    (O_NOFOLLOW: a link to /dev/zero or out of the folder reads nothing), and a folder, FIFO or device is refused
+    before a byte is read (opened without blocking, so a FIFO with no writer cannot hang the reader)."""
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        raise DrqPrefError(f"{what} {path} is missing") from None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP or os.path.islink(path):
+            raise DrqPrefError(f"{what} {path} is a symbolic link: refused, not followed") from None
+        raise DrqPrefError(f"{what} {path} is unreadable ({type(exc).__name__}: {exc.strerror or exc})") from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise DrqPrefError(f"{what} {path} is not a regular file (a folder, FIFO or device): refused unread")
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def read_npy(f: BinaryIO, what: str, shape: tuple[int, ...], dtype: str, size: int) -> np.ndarray:
+    """The C-ordered `dtype` array of `shape` that the `.npy` stream `f` holds, `size` bytes in all (the file's,
+    or a zip member's declared size): its header is checked first, then exactly the array's bytes are read, in
+    blocks, into the one array allocated for them. A stream longer or shorter than header + data is refused."""
+    check_npy(f, what, shape, dtype)
+    expected = nbytes(shape, dtype)
+    data = size - f.tell()
+    if data != expected:
+        raise DrqPrefError(f"{what} holds {data:,} bytes after its header; {dtype} {list(shape)} is {expected:,}: "
+                           f"refused unread")
+    array = np.empty(shape, dtype)
+    flat = array.reshape(-1).view(np.uint8)
+    got = 0
+    try:
+        while got < expected:
+            block = f.read(min(expected - got, READ_BLOCK))
+            if not block:
+                raise DrqPrefError(f"{what} ends after {got:,} of its {expected:,} bytes of data: truncated")
+            flat[got:got + len(block)] = np.frombuffer(block, np.uint8)
+            got += len(block)
+        if f.read(1):
+            raise DrqPrefError(f"{what} goes on past the {expected:,} bytes of data its header says: refused")
+    except (OSError, EOFError, zipfile.BadZipFile, zlib.error, ValueError) as exc:  # a bad CRC, a broken stream
+        raise DrqPrefError(f"{what} is unreadable past its header ({type(exc).__name__}: "
+                           f"{' '.join(str(exc).split())[:120]})") from None
+    return array
+
+
+def read_npy_member(f: BinaryIO, path: Path, what: str, member: str, shape: tuple[int, ...],
+                    dtype: str) -> np.ndarray:
+    """The array of `shape` and `dtype` in the zip archive `f` (opened from `path`), which must hold the one
+    `.npy` member named `member`, stored or deflated: its size as the central directory declares it is checked
+    against the array's before the member is opened, its `.npy` header before the array's bytes are inflated, and
+    no more than those bytes are ever inflated (a member whose stream inflates past its declared size is read to
+    that size only, and zipfile's CRC check then refuses it)."""
+    members = zip_members(path, what)
+    if [m.filename for m in members] != [member]:
+        names = ", ".join(repr(m.filename) for m in members[:4]) or "nothing"
+        raise DrqPrefError(f"{what} {path} holds {names}{' ...' if len(members) > 4 else ''}, expected the one "
+                           f"member {member!r}: refused unread")
+    info = members[0]
+    if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED) or info.flag_bits & 0x1:
+        raise DrqPrefError(f"{what} {path}: {member} is encrypted or compressed by method {info.compress_type} "
+                           f"(np.savez writes stored or deflated members only): refused unread")
+    expected = nbytes(shape, dtype)
+    if not expected < info.file_size <= expected + NPY_HEADER_BYTES:
+        raise DrqPrefError(f"{what} {path}: {member} inflates to {info.file_size:,} bytes; {dtype} {list(shape)} "
+                           f"takes {expected:,} and a header: refused uninflated")
+    try:
+        with zipfile.ZipFile(f) as archive, archive.open(info) as stream:
+            return read_npy(stream, f"{what} {path}: {member}", shape, dtype, info.file_size)
+    except (OSError, EOFError, zipfile.BadZipFile, zlib.error, ValueError, NotImplementedError) as exc:
+        raise DrqPrefError(f"{what} {path} is not a readable zip archive ({type(exc).__name__}: "
+                           f"{' '.join(str(exc).split())[:120]})") from None

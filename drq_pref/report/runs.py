@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import csv
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from drq_pref.run import checkpoint
+from drq_pref.run.run_info import read_config
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.files import read_rows
 
@@ -65,8 +65,7 @@ class Run:
 
 
 def load_run(path: Path) -> Run:
-    info = json.loads((path / "run_info.json").read_text())
-    cfg = info["config"]
+    cfg = read_config(path)
     found = checkpoint.find(path)
     frame = checkpoint.read_meta(found)["frame"] if found is not None else 0
     evals = [{k: _number(v) for k, v in row.items()} for row in read_rows(path / "eval.csv")]

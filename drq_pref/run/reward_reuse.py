@@ -1,6 +1,7 @@
 """A reward model from elsewhere: another run's trained ensemble (`reward.init_from=RUN_DIR`), fine-tuned by this
 run's sessions or frozen (`reward.init_mode`). Checked against this run before its directory is touched: an
-ensemble of another shape is one line, not a stack of size mismatches."""
+ensemble of another shape, one that is not a mapping of tensors, or one holding a weight that is not finite is
+one line, not a stack of size mismatches or a run trained on NaN."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -26,8 +27,10 @@ def other_members(cfg: Any, fresh: Any) -> dict[str, Any]:
         raise DrqPrefError(f"{where}: {exc}") from None
     try:
         state = saved.feedback_state["ensemble"]
-    except DrqPrefError:
-        raise DrqPrefError(f"{where}: that run learned no reward model (method {saved.config.method.name})") from None
+    except (DrqPrefError, KeyError):
+        raise DrqPrefError(f"{where}: that run's checkpoint holds no reward model (method "
+                           f"{saved.config.get('method', {}).get('name')})") from None
+    check_members(where, state)
     here, there = ensemble_shapes(fresh.state_dict()), ensemble_shapes(state)
     if here != there:
         members = lambda shapes: len({k.split(".")[0] for k in shapes})  # noqa: E731
@@ -37,6 +40,20 @@ def other_members(cfg: Any, fresh: Any) -> dict[str, Any]:
         raise DrqPrefError(f"{where}: its reward model has another shape ({detail}; frames, frame stack, image "
                            f"size, actions and reward.hidden_dim / ensemble_size must match)")
     return state["members"]
+
+
+def check_members(where: str, state: Any) -> None:
+    """The saved ensemble is a mapping whose `members` map names to finite tensors."""
+    import torch
+
+    members = state.get("members") if isinstance(state, dict) else None
+    if not isinstance(members, dict) or not members or not all(
+            isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in members.items()):
+        raise DrqPrefError(f"{where}: its checkpoint's reward model is not a mapping of named tensors (found "
+                           f"{type(members).__name__}): refused")
+    bad = next((k for k, v in members.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())), None)
+    if bad is not None:
+        raise DrqPrefError(f"{where}: its reward model's {bad} holds NaN or infinite weights: refused")
 
 
 def check_init(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> None:

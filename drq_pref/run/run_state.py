@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from drq_pref.run import checkpoint
+from drq_pref.run.run_info import read_config  # noqa: F401  (where cli/label.py still looks for it)
 from drq_pref.foundations.errors import DrqPrefError
 
 Loaded = tuple[dict[str, Any], dict[str, np.ndarray], dict[str, Any]]
@@ -152,21 +153,6 @@ def versions() -> dict[str, str]:
     return out
 
 
-def read_config(run_dir: Path) -> dict[str, Any]:
-    """The resolved config a run recorded in its run_info.json, checked: a tool reading a run (drq-pref-eval, the
-    diagnosis scripts) refuses in one line what is not one."""
-    path = run_dir / "run_info.json"
-    if not path.is_file():
-        raise DrqPrefError(f"{run_dir} is not a run directory (no run_info.json)")
-    try:
-        config = json.loads(path.read_text())["config"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise DrqPrefError(f"{path} does not hold a run's config ({type(exc).__name__}: {exc})") from None
-    if not isinstance(config, dict):
-        raise DrqPrefError(f"{path} does not hold a run's config (its config is a {type(config).__name__})")
-    return config
-
-
 class RunState:
     """The run directory and its checkpoints. `identity` (task, method, buffer size) must match on resume."""
 
@@ -232,7 +218,7 @@ class RunState:
 
     def newest_frame(self) -> int | None:
         found = checkpoint.find(self.run_dir)
-        return json.loads((found / "meta.json").read_text())["frame"] if found is not None else None
+        return checkpoint.read_meta(found)["frame"] if found is not None else None
 
     def write_info(self, info: dict[str, Any]) -> None:
         """run_info.json: the resolved config, versions and machine; `resumes` counts the restarts."""

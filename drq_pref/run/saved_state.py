@@ -8,7 +8,7 @@ from typing import Any
 
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.run import checkpoint
-from drq_pref.run.run_state import read_config
+from drq_pref.run.run_info import read_config
 
 
 class SavedState:

@@ -8,7 +8,6 @@ a reset at every session after the first (an upper bound).
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -16,6 +15,7 @@ from typing import Any
 
 from drq_pref.foundations.files import read_rows
 from drq_pref.foundations.timing import PHASES as TIMED
+from drq_pref.run.run_info import read_config
 
 
 @dataclass(frozen=True)
@@ -190,8 +190,7 @@ class MeasuredRun:
 
 def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     """Unit costs of a finished run, from its timing.csv, feedback.csv, eval.csv and run_info.json."""
-    info = json.loads((run_dir / "run_info.json").read_text())
-    cfg = dict(info["config"], num_train_frames_full=full_frames)
+    cfg = dict(read_config(run_dir), num_train_frames_full=full_frames)
     timing = read_rows(run_dir / "timing.csv")[-1]
     seconds = {k[:-2]: float(v) for k, v in timing.items() if k.endswith("_s")}
     # checkpoints are left out of the model: how often to write one is the user's choice, not the method's

@@ -1,0 +1,220 @@
+"""A run directory from someone else is data: what its files name is never imported or called unless the user names
+it too, a small file cannot claim a large allocation, and a reward model that is not finite or not a mapping of
+tensors is refused. Each attack is crafted from a real tiny run; each refusal is one line, exit 2, nothing
+written."""
+import collections
+import io
+import json
+import pickle
+import shutil
+import zipfile
+
+import pytest
+import torch
+from cli_helpers import one_line_error, run
+from test_methods import TINY
+
+import drq_pref
+from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.run import checkpoint
+
+SHORT = [*TINY, "method=pebble", "num_train_frames=1100", "num_eval_episodes=0"]  # one session, at frame 1000
+EVAL = ["drq-pref-eval"]
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory, train_cmd):
+    run_dir = tmp_path_factory.mktemp("source") / "pebble"
+    out = run(train_cmd, *SHORT, f"run_dir={run_dir}")
+    assert out.returncode == 0, out.stderr[-3000:]
+    return run_dir
+
+
+@pytest.fixture
+def copy(tmp_path, source):
+    """A fresh copy of the source run to tamper with."""
+    run_dir = tmp_path / "theirs"
+    shutil.copytree(source, run_dir)
+    return run_dir
+
+
+def eval_cmd(root):
+    return [str(root / ".venv" / "bin" / "drq-pref-eval")]
+
+
+def rewrite(path, change):
+    value = json.loads(path.read_text())
+    change(value)
+    path.write_text(json.dumps(value))
+
+
+def name_task(run_dir, task, **env_kwargs):
+    """The run's settings (and its checkpoint's meta) name `task`, with env_kwargs for it."""
+    def config(info):
+        info["config"]["task_name"] = task
+        info["config"]["env_kwargs"] = env_kwargs
+    rewrite(run_dir / "run_info.json", config)
+    rewrite(run_dir / "checkpoint" / "meta.json", lambda meta: meta.update(task_name=task))
+
+
+def nothing_written(run_dir):
+    assert not (run_dir / "evaluations").exists()
+
+
+@pytest.mark.parametrize("task, module", [("os:system", "os"), ("gym:os:X", "os")])
+def test_a_task_that_imports_code_is_refused_unread(root, copy, tmp_path, task, module):
+    marker = tmp_path / "ran"
+    name_task(copy, task, command=f"touch {marker}")
+    one_line_error(run(eval_cmd(root), str(copy), "--episodes", "1"),
+                   rf"names task '{task}', which would import module '{module}' and run its code; nothing was "
+                   rf"imported. If you trust it, name the task yourself .*--trust-code")
+    with pytest.raises(DrqPrefError, match=f"which would import module '{module}'"):
+        drq_pref.load(copy)
+    one_line_error(run(eval_cmd(root), str(copy), "--task", "walker_walk"), r"trains task .*, not 'walker_walk'")
+    assert not marker.exists()
+    nothing_written(copy)
+
+
+def test_a_task_the_user_names_or_trusts_is_built(root, copy, tmp_path, capfd):
+    """Naming the task (or trust_code) is the user's own choice: then the factory runs, as any task they type."""
+    marker = tmp_path / "ran"
+    name_task(copy, "os:system", command=f"touch {marker}")
+    with pytest.raises(DrqPrefError):  # os.system is no environment: it ran, then it is refused as one
+        drq_pref.load(copy, task="os:system").env()
+    assert marker.exists()
+    marker.unlink()
+    with pytest.raises(DrqPrefError):
+        drq_pref.load(copy, trust_code=True).env()
+    assert marker.exists()
+    assert "trust_code: building task 'os:system'" in capfd.readouterr().err
+
+
+def test_an_interpolation_in_the_settings_is_never_evaluated(root, copy, tmp_path):
+    marker = tmp_path / "ran"
+    rewrite(copy / "run_info.json", lambda info: info["config"]["cer"].update(
+        delta="${cer_delta:1,os:system," + json.dumps({"command": f"touch {marker}"}) + "}"))
+    one_line_error(run(eval_cmd(root), str(copy)), r"holds an interpolation at config.cer.delta .*refused")
+    with pytest.raises(DrqPrefError, match="interpolation"):
+        drq_pref.load(copy)
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("file, text, pattern", [
+    ("run_info.json", "[" * 100_000 + "]" * 100_000, r"nests 100000 levels deep"),
+    ("run_info.json", '{"config": {"task_name": "cartpole_balance", "task_name": "walker_walk"}}',
+     r"the key 'task_name' appears twice"),
+    ("run_info.json", " " * (2 << 20), r"larger than the 1,048,576 bytes"),
+    ("checkpoint/meta.json", "[" * 50 + "]" * 50, r"nests 50 levels deep"),
+])
+def test_a_malformed_record_is_one_line(root, copy, file, text, pattern):
+    (copy / file).write_text(text)
+    one_line_error(run(eval_cmd(root), str(copy)), pattern)
+    nothing_written(copy)
+
+
+def deflated(path):
+    """`path` (a torch.save file) rewritten with every record deflated."""
+    tmp = path.with_name("deflating")
+    with zipfile.ZipFile(path) as old, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as new:
+        for info in old.infolist():
+            new.writestr(info.filename, old.read(info.filename))
+    tmp.replace(path)
+
+
+class _Storage:
+    pass
+
+
+class _GiBTensor:
+    def __reduce__(self):
+        return torch._utils._rebuild_tensor_v2, (_Storage(), 0, (1 << 30,), (1,), False, collections.OrderedDict())
+
+
+def gib_bomb(path):
+    """A checkpoint file of about 1 MB holding one 1 GiB tensor of zeros in a deflated record: torch.load reads
+    it (measured: +1 GiB resident) and its weights-only unpickler accepts it."""
+    class Pickler(pickle.Pickler):
+        def persistent_id(self, obj):
+            return ("storage", torch.ByteStorage, "0", "cpu", 1 << 30) if isinstance(obj, _Storage) else None
+
+    data = io.BytesIO()
+    Pickler(data, protocol=2).dump({"agent": _GiBTensor()})
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, text in (("data.pkl", data.getvalue()), ("byteorder", b"little"), ("version", b"3\n")):
+            archive.writestr(f"archive/{name}", text)
+        record = zipfile.ZipInfo("archive/data/0")
+        record.compress_type = zipfile.ZIP_DEFLATED
+        with archive.open(record, "w", force_zip64=True) as f:
+            block = bytes(1 << 24)
+            for _ in range(64):
+                f.write(block)
+
+
+def test_a_deflated_checkpoint_is_refused_before_it_inflates(root, copy, tmp_path):
+    small = tmp_path / "small"
+    shutil.copytree(copy, small)
+    deflated(small / "checkpoint" / "state.pt")
+    one_line_error(baseline := run(eval_cmd(root), str(small)), r"holds compressed records .*refused unread")
+    gib_bomb(copy / "checkpoint" / "state.pt")
+    assert (copy / "checkpoint" / "state.pt").stat().st_size < 2 << 20
+    bomb = run(eval_cmd(root), str(copy))
+    one_line_error(bomb, r"holds compressed records .*refused unread")
+    print(f"peak RSS: refusing the 1 GiB bomb {bomb.peak_rss_kb} kB, a small deflated file {baseline.peak_rss_kb} kB")
+    assert bomb.peak_rss_kb - baseline.peak_rss_kb < 100_000, (bomb.peak_rss_kb, baseline.peak_rss_kb)
+    nothing_written(copy)
+
+
+def test_a_pickle_that_claims_memory_it_does_not_hold_is_refused(tmp_path):
+    class Allocates:
+        def __reduce__(self):
+            return bytes, (1 << 36,)  # 64 GiB of zeros from a few bytes, were it called
+
+    path = tmp_path / "state.pt"
+    torch.save({"agent": Allocates()}, path)
+    with pytest.raises(DrqPrefError, match=r"calls bytes\(n\) .*refused unread"):
+        checkpoint.load_data(path)
+    torch.save({"a": torch.zeros(3)}, path)
+    assert torch.equal(checkpoint.load_data(path)["a"], torch.zeros(3))
+
+
+def test_an_array_header_larger_than_its_file_is_refused(root, copy, tmp_path):
+    """A replay array whose header claims more rows than the file holds: refused by the export, which reads the
+    buffer, and by a resume, before numpy allocates."""
+    path = copy / "checkpoint" / "replay_rewards.npy"
+    data = path.read_bytes()
+    path.write_bytes(data.replace(b"'shape': (", b"'shape': (9999999", 1))
+    with pytest.raises(DrqPrefError, match=r"replay_rewards.npy declares float32 \[9999999.*refused unread"):
+        checkpoint.load_at(copy / "checkpoint")
+    out = run([str(root / ".venv" / "bin" / "drq-pref-label")], str(copy),
+              "--export-dataset", str(tmp_path / "out"))
+    one_line_error(out, r"replay_rewards.npy|unreadable")
+    assert not (tmp_path / "out").exists()
+
+
+def test_settings_that_build_a_larger_network_than_saved_are_refused_unbuilt(root, copy):
+    rewrite(copy / "run_info.json", lambda info: info["config"].update(hidden_dim=1 << 20))
+    out = run(eval_cmd(root), str(copy))
+    one_line_error(out, r"does not fit .*settings: the agent's .* is \[.*\] there, the settings make it \[.*1048576")
+    nothing_written(copy)
+
+
+def saved_ensemble(run_dir, change):
+    """The checkpoint's reward model changed by `change(feedback_state)` and saved back as torch.save writes it."""
+    path = run_dir / "checkpoint" / "state.pt"
+    state = checkpoint.load_data(path)
+    change(state["reward_source"])
+    torch.save(state, path)
+
+
+@pytest.mark.parametrize("change, pattern", [
+    (lambda s: s.pop("ensemble"), r"holds no reward model"),
+    (lambda s: s["ensemble"].update(members=[1, 2]), r"not a mapping of named tensors \(found list\)"),
+    (lambda s: next(iter(s["ensemble"]["members"].values())).fill_(float("nan")), r"holds NaN or infinite weights"),
+])
+def test_a_reward_model_that_is_not_data_to_train_on_is_refused(train_cmd, copy, tmp_path, change, pattern):
+    saved_ensemble(copy, change)
+    for mode in ("fine_tune", "frozen"):
+        out = run(train_cmd, *SHORT, f"reward.init_from={copy}", f"reward.init_mode={mode}",
+                  f"run_dir={tmp_path / mode}")
+        one_line_error(out, rf"reward.init_from=.*: .*{pattern}")
+        assert not (tmp_path / mode).exists()
