@@ -375,17 +375,26 @@ def test_a_page_on_another_origin_takes_no_lease_in_a_real_browser(service):
 
 @pytest.fixture
 def service_k2(tmp_path, episode):
-    """One session of two pairs, each to be answered by two annotators (k = 2), the oracle's choices beside."""
+    """One session of two pairs, each to be answered by two annotators (k = 2), the oracle's choices beside; k > 1
+    needs links, so ana, ben, cy and dan each have one (svc.keys: name -> key)."""
     svc, db = published(tmp_path, episode, "[]", 4, 16, labels_per_pair=2, oracle=["left", "left"])
+    svc.keys = {name: db.add_annotator(name) for name in ("ana", "ben", "cy", "dan")}
     yield svc, db
     svc.stop()
 
 
 def lease(svc, client, annotator=None):
-    query = f"client={client}" + (f"&annotator={annotator}" if annotator else "")
-    status, body = request(svc.url + f"api/next?{query}", body={})
+    """POST /api/next from page `client` with the link of `annotator` (the client's name when not given)."""
+    status, body = request(svc.url + f"api/next?client={client}&key={svc.keys[annotator or client]}", body={})
     assert status == 200
     return json.loads(body)
+
+
+def label(svc, who, pair_id, choice):
+    """POST /api/label with `who`'s link and `who` as the annotator: (status, error or None)."""
+    status, text = request(svc.url + f"api/label?key={svc.keys[who]}",
+                           {"pair_id": pair_id, "choice": choice, "annotator": who})
+    return status, json.loads(text).get("error")
 
 
 def test_with_k_2_two_annotators_share_a_pair_and_nobody_gets_it_twice(service_k2):
@@ -401,15 +410,15 @@ def test_with_k_2_two_annotators_share_a_pair_and_nobody_gets_it_twice(service_k
     assert lease(svc, "cy")["pair"]["id"] == second["id"]  # the first is held twice: cy gets the other
     assert lease(svc, "dan")["pair"] is None  # a third annotator: both pairs held as often as they need answers
     assert "oracle" not in first  # never served
-    assert request(svc.url + "api/label", {"pair_id": first["id"], "choice": "left", "annotator": "ana"})[0] == 200
-    status, text = request(svc.url + "api/label", {"pair_id": first["id"], "choice": "right", "annotator": "ana"})
-    assert status == 409 and "already labelled by ana" in json.loads(text)["error"]
+    assert label(svc, "ana", first["id"], "left")[0] == 200
+    status, error = label(svc, "ana", first["id"], "right")
+    assert status == 409 and "already labelled by ana" in error
     assert db.answers(1) == {}  # one answer of two
     assert lease(svc, "ana")["pair"] is None  # the one she answered never again; her other page holds the other
     assert lease(svc, "page-2", "ana")["pair"]["id"] == second["id"]
-    assert request(svc.url + "api/label", {"pair_id": first["id"], "choice": "right", "annotator": "ben"})[0] == 200
-    status, text = request(svc.url + "api/label", {"pair_id": first["id"], "choice": "left", "annotator": "dan"})
-    assert status == 409 and "already labelled" in json.loads(text)["error"]  # its two answers are in
+    assert label(svc, "ben", first["id"], "right")[0] == 200
+    status, error = label(svc, "dan", first["id"], "left")
+    assert status == 409 and "already labelled" in error  # its two answers are in
     assert db.answers(1) == {0: "equal"}  # left against right: a tie, equal
     body = lease(svc, "dan")
     assert body["pair"] is None and body["meta"]["labels_per_pair"] == "2"
@@ -421,7 +430,7 @@ def test_with_k_2_two_annotators_share_a_pair_and_nobody_gets_it_twice(service_k
     assert agreement["majority_agreement"] == pytest.approx(0.0)  # neither answered equal
     assert agreement["oracle_agreement"] is None  # the session is open: nothing that could steer the rest
     db.close_session(1)
-    closed = json.loads(request(svc.url + "api/progress")[1])["sessions"][0]["agreement"]
+    closed = json.loads(request(svc.url + f"api/progress?key={svc.keys['dan']}")[1])["sessions"][0]["agreement"]
     assert closed["oracle_agreement"] == pytest.approx(0.0)  # equal against the oracle's left
 
 

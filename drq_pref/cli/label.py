@@ -5,11 +5,18 @@ in RUN_DIR/labels/labels.sqlite, not in the service. `--export FILE` writes ever
 `--export-dataset DIR` writes the run's labelled pairs as a preference dataset (docs/dataset.md) and exits: any
 learned-reward run, a `teacher=human` one with every label in its label store, a scripted teacher's from its
 preference store.
+
+`--add-annotator NAME` issues NAME a link of their own and prints it (once: the store keeps only a hash of its
+key); from then on the service takes who answers from the link alone (drq_pref/human/service.py), and
+`teacher.human.labels_per_pair` > 1 needs such links. It works while the service runs. `--rotate` issues a new
+link for a name that has one (the old stops working), `--remove-annotator NAME` takes a link away,
+`--list-annotators` says who holds one.
 """
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +31,10 @@ def main(argv: list[str] | None = None) -> None:
     exports.add_argument("--export", type=Path, metavar="CSV", help="write every label to CSV and exit")
     exports.add_argument("--export-dataset", type=Path, metavar="DIR",
                          help="write the labelled pairs as a preference dataset (docs/dataset.md) and exit")
+    exports.add_argument("--add-annotator", metavar="NAME", help="issue NAME a link of their own, print it, exit")
+    exports.add_argument("--remove-annotator", metavar="NAME", help="take NAME's link away and exit")
+    exports.add_argument("--list-annotators", action="store_true", help="say who holds a link and exit")
+    parser.add_argument("--rotate", action="store_true", help="with --add-annotator: a new link, the old one void")
     args = parser.parse_args(argv)
     from drq_pref.foundations.errors import DrqPrefError, exit_with_error
 
@@ -44,6 +55,10 @@ def run(args: argparse.Namespace) -> None:
 
     if not args.run_dir.is_dir():
         raise DrqPrefError(f"{args.run_dir} is not a run directory")
+    if args.rotate and args.add_annotator is None:
+        raise DrqPrefError("--rotate goes with --add-annotator NAME")
+    if args.add_annotator is not None or args.remove_annotator is not None or args.list_annotators:
+        return annotators(args)
     if args.export_dataset:
         dataset = export_run(args.run_dir, args.export_dataset)
         print(f"{len(dataset)} pairs, {dataset.meta['counts']['labels']} labels written to {args.export_dataset}")
@@ -61,6 +76,50 @@ def run(args: argparse.Namespace) -> None:
     service = LabelService(args.run_dir, args.host, args.port, args.token)
     print(f"labelling {args.run_dir} at {service.url}", flush=True)
     service.serve_forever()
+
+
+def annotators(args: argparse.Namespace) -> None:
+    """Issue, take away or list the run's per-annotator links (the label store is made if it is not there yet:
+    a run may be given its people before its first session)."""
+    from drq_pref.human.label_db import LabelDB
+    from drq_pref.human.service import label_dir
+
+    folder = label_dir(args.run_dir)
+    folder.mkdir(exist_ok=True)
+    db = LabelDB(folder / "labels.sqlite")
+    if args.list_annotators:
+        issued = db.annotators()
+        for name, added in issued:
+            print(f"{name}\tsince {time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(added))}")
+        if not issued:
+            print(f"no links issued for {args.run_dir}: --add-annotator NAME issues one")
+        return
+    if args.remove_annotator is not None:
+        db.remove_annotator(args.remove_annotator)
+        print(f"{args.remove_annotator}'s link no longer works (their labels stay)")
+        return
+    key = db.add_annotator(args.add_annotator, rotate=args.rotate)
+    base, where = link_base(args)
+    print(f"{args.add_annotator}'s link: {base}?key={key}")
+    print(f"(shown once: only a hash of the key is kept; {where}; the key works on whatever address the service "
+          f"runs, no token needed)")
+
+
+def link_base(args: argparse.Namespace) -> tuple[str, str]:
+    """The page's address without its query, and where it came from: the running (or last) service's
+    announcement, else the address `drq-pref-label RUN_DIR` serves with these --host and --port."""
+    import json
+
+    from drq_pref.human.service import label_dir
+
+    announced = label_dir(args.run_dir) / "service.json"
+    try:
+        url = json.loads(announced.read_text())["url"]
+        return url.split("?")[0], f"the address is the one the service last announced in {announced}"
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        shown = f"[{args.host}]" if ":" in args.host else args.host
+        return (f"http://{shown}:{args.port}/", "no service has announced its address yet: this is the one "
+                                                "drq-pref-label serves with these --host and --port")
 
 
 def export_run(run_dir: Path, out_dir: Path) -> Any:

@@ -5,15 +5,23 @@ number of annotators, possibly in another process) adds at most one answer per p
 the trainer reads each pair's aggregate (drq_pref/human/agreement.py) and closes the session. A session published
 before a crash is found again by number on resume, with the answers it already has.
 
-Schema version 2 (`meta.schema_version`): a label is keyed by (pair, annotator); a session keeps its own k; a pair
-keeps the oracle's choice (the label by true return, NULL where the task has none), which no route serves. A
-store of version 1 (one answer per pair: `labels.pair_id` its primary key, no version) is migrated in place as it
-is opened, in one transaction: every row kept, each session's k 1.
+Schema version 3 (`meta.schema_version`): a label is keyed by (pair, annotator); a session keeps its own k; a pair
+keeps the oracle's choice (the label by true return, NULL where the task has none), which no route serves; an
+annotator issued a link of their own (`drq-pref-label RUN --add-annotator NAME`) has a row in `annotators`: the
+name, bound to one key, of which only the SHA-256 is kept (the key is random, so a plain hash is as strong as
+the key). An older store is migrated in place as it is opened, in one transaction (all of it or none): version 1
+(one answer per pair: `labels.pair_id` its primary key, no version) gets the v2 tables, every row kept, each
+session's k 1; version 2 gets the empty `annotators` table. A version newer than this code's is refused, so an
+older drq_pref never serves a store with links while ignoring them.
 """
 from __future__ import annotations
 
 import csv
+import hashlib
+import hmac
 import io
+import re
+import secrets
 import sqlite3
 import time
 from contextlib import closing, contextmanager
@@ -26,7 +34,9 @@ from drq_pref.human.agreement import aggregate
 CHOICES = ("left", "right", "equal", "skip")
 # P(second segment preferred), the target a choice stands for; a skip has none
 TARGETS = {"left": 0.0, "right": 1.0, "equal": 0.5}
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+# a name an annotator's link is issued for: plain enough for a shell, a URL, a CSV cell and a report's table
+ANNOTATOR_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.@-]{0,63}")
 
 SCHEMA = (
     "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)",
@@ -37,6 +47,9 @@ SCHEMA = (
     "clip_2 TEXT NOT NULL, oracle TEXT, UNIQUE (session, idx))",
     "CREATE TABLE IF NOT EXISTS labels (pair_id INTEGER NOT NULL REFERENCES pairs(id), annotator TEXT NOT NULL, "
     "choice TEXT NOT NULL, submitted REAL NOT NULL, PRIMARY KEY (pair_id, annotator))",
+    # version 3: who holds a link (version 2 → 3 is this table, created by the line itself)
+    "CREATE TABLE IF NOT EXISTS annotators (name TEXT PRIMARY KEY, key_sha256 TEXT NOT NULL UNIQUE, "
+    "added REAL NOT NULL)",
 )
 # version 1 → 2: the new labels table beside the old, every row copied, the old dropped, the new renamed
 MIGRATE_1 = (
@@ -209,7 +222,10 @@ class LabelDB:
             db.execute("UPDATE sessions SET closed = ? WHERE session = ? AND closed IS NULL", (time.time(), session))
 
     # ------------------------------------------------------------------ the annotators' side
-    def submit(self, pair_id: Any, choice: Any, annotator: Any) -> None:
+    def submit(self, pair_id: Any, choice: Any, annotator: Any, leased: bool | None = None) -> None:
+        """One answer, or Rejected with why (nothing written). `leased`: whether the annotator's page holds the
+        pair (None: not asked, as with one shared token); checked after the pair's own state, so that a late or
+        duplicate answer is told so rather than that its hold has gone."""
         if not isinstance(pair_id, int) or isinstance(pair_id, bool) or not 0 < pair_id < 2**63:
             raise Rejected(400, "pair_id must be a positive integer")
         if choice not in CHOICES:
@@ -228,6 +244,9 @@ class LabelDB:
                 raise Rejected(409, f"pair {pair_id} is already labelled by {who}")
             if db.execute("SELECT COUNT(*) FROM labels WHERE pair_id = ?", (pair_id,)).fetchone()[0] >= row[1]:
                 raise Rejected(409, f"pair {pair_id} is already labelled")
+            if leased is False:
+                raise Rejected(409, f"pair {pair_id} is not held for {who}: label the pair your page shows (a "
+                                    f"page holds its pair for two minutes; it is shown again while it needs you)")
             db.execute("INSERT INTO labels (pair_id, annotator, choice, submitted) VALUES (?, ?, ?, ?)",
                        (pair_id, who, choice, time.time()))
 
@@ -243,6 +262,60 @@ class LabelDB:
                 "HAVING COUNT(l.pair_id) < s.labels_per_pair ORDER BY p.session, p.idx",
                 (annotator, annotator)).fetchall()
         return [(Pair(*row[:-1]), int(row[-1])) for row in rows]
+
+    # ------------------------------------------------------------------ who holds a link
+    def add_annotator(self, name: str, rotate: bool = False) -> str:
+        """Issue `name` a key of their own and return it (it is never stored, only its hash). A name that has
+        one already is refused unless `rotate`: then the old key stops working at once."""
+        from drq_pref.foundations.errors import DrqPrefError
+
+        if not isinstance(name, str) or not ANNOTATOR_NAME.fullmatch(name):
+            raise DrqPrefError(f"an annotator's name is 1 to 64 letters, digits or _.@- (starting with a letter or "
+                               f"digit), got {name!r}")
+        key = secrets.token_urlsafe(24)
+        with self._write() as db:
+            exists = db.execute("SELECT 1 FROM annotators WHERE name = ?", (name,)).fetchone() is not None
+            if exists and not rotate:
+                raise DrqPrefError(f"{name} has a link already; --rotate issues a new one (the old one stops "
+                                   f"working), --remove-annotator takes it away")
+            if not exists and rotate:
+                raise DrqPrefError(f"{name} has no link to rotate; without --rotate one is issued")
+            db.execute("INSERT OR REPLACE INTO annotators VALUES (?, ?, ?)", (name, _digest(key), time.time()))
+        return key
+
+    def remove_annotator(self, name: str) -> None:
+        """Take `name`'s link away (their labels stay, under their name)."""
+        from drq_pref.foundations.errors import DrqPrefError
+
+        with self._write() as db:
+            if db.execute("DELETE FROM annotators WHERE name = ?", (name,)).rowcount == 0:
+                raise DrqPrefError(f"no annotator {name!r} has a link here")
+
+    def annotators(self) -> list[tuple[str, float]]:
+        """Who holds a link, and since when, by name."""
+        with self._connect() as db:
+            return [(name, added) for name, added in db.execute("SELECT name, added FROM annotators ORDER BY name")]
+
+    def annotator_of(self, key: str) -> str | None:
+        """The name `key` was issued for, None for no one's; read per request, so that links added or removed
+        while the service runs count at once. Every stored hash is compared in constant time."""
+        given = _digest(key)
+        with self._connect() as db:
+            rows = db.execute("SELECT name, key_sha256 FROM annotators").fetchall()
+        found = [name for name, stored in rows if hmac.compare_digest(stored, given)]
+        return found[0] if found else None
+
+    def needs_links(self) -> bool:
+        """Whether an answer needs an annotator's own link: once any is issued, or while the run asks more than
+        one person per pair (a name typed on a page proves nothing, and k votes must be k people)."""
+        with self._connect() as db:
+            if db.execute("SELECT 1 FROM annotators LIMIT 1").fetchone():
+                return True
+            meta = db.execute("SELECT value FROM meta WHERE key = 'labels_per_pair'").fetchone()
+            if meta and meta[0].isdigit() and int(meta[0]) > 1:
+                return True
+            return db.execute("SELECT 1 FROM sessions WHERE closed IS NULL AND labels_per_pair > 1 "
+                              "LIMIT 1").fetchone() is not None
 
     def progress(self) -> dict[str, Any]:
         """Per session its pairs, those `answered` (k answers), every `labels` given and who gave them."""
@@ -280,6 +353,10 @@ class LabelDB:
         writer.writerows([["'" + c if isinstance(c, str) and c[:1] in ("=", "+", "-", "@") else c for c in row]
                           for row in rows])
         return buffer.getvalue()
+
+
+def _digest(key: str) -> str:
+    return hashlib.sha256(key.encode("utf-8", "surrogatepass")).hexdigest()
 
 
 class Published(NamedTuple):

@@ -14,9 +14,21 @@ needs answers, never to two pages of one annotator, and never again to one who a
 each session's agreement (drq_pref/human/agreement.py); its oracle agreement only once the session has closed,
 so that it cannot steer the answers still to come.
 
+Who answers. With one shared token (or none, on loopback) a page's `annotator` is taken on trust: that is how a
+k = 1 run without links works. Once the label store holds an annotator's link (`drq-pref-label RUN
+--add-annotator NAME`: a key, `?key=` or the `X-Label-Key` header), and whenever the run asks k > 1 people per
+pair, the API and the clips answer a valid key only (else 401, with why), and the key alone says who answers
+(an `annotator` that is another name is 403). A label is then accepted only for a pair that one of this
+annotator's pages holds on lease (else 409, nothing written), and one annotator's pages hold at most
+LEASED_PAGES pairs at once: a page id beyond that takes over the oldest of that annotator's own leases, so
+invented page ids cannot take pairs from anyone else. A valid key also stands in for the token. Links are
+read from the store per request: added or removed while the service runs, they count at once (a removed
+link's holds are let go at the next lease anyone asks for).
+
     GET  /                    the page
     POST /api/next?client=&annotator=&skip=  the next open pair for this page (held for it a while) that this
-                              annotator has not answered, but the pairs it could not show; progress, task text
+                              annotator has not answered, but the pairs it could not show; progress, task text,
+                              and `you`: the name of the link the page was opened with (null without one)
     POST /api/label           {"pair_id": 3, "choice": "left|right|equal|skip", "annotator": "ana"}
     GET  /api/progress        sessions, counts and agreement
     GET  /api/export.csv      every answer
@@ -44,6 +56,10 @@ from drq_pref.human.label_db import LabelDB, Rejected
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 LEASE_SECONDS = 120.0  # a pair shown on one page is not shown on another (past its k) for this long
+LEASED_PAGES = 2  # pages of one annotator's link that hold a pair at once: a flood of page ids takes its own over
+MAX_KEY = 100  # characters: an issued key is 32
+NEEDS_LINK = ("each person labelling this run needs a link of their own: ask the person running this for your own "
+              "link (drq-pref-label RUN_DIR --add-annotator NAME prints it)")
 MAX_BODY = 4096
 MAX_CONNECTIONS = 32  # people labelling one run: a handful of pages, each with one request at a time
 REQUEST_SECONDS = 30.0  # the whole request, headers and body, however slowly it arrives
@@ -63,7 +79,8 @@ class LabelService:
         self.db = LabelDB(self.dir / "labels.sqlite")
         self.host = host
         self.token = token or (None if host in LOOPBACK else secrets.token_urlsafe(18))
-        self._leases: dict[int, dict[str, tuple[str, float]]] = {}  # pair -> page -> (annotator, since)
+        # pair -> page -> (annotator, since); a page is (the link's name or None, the page's own id)
+        self._leases: dict[int, dict[tuple[str | None, str], tuple[str, float]]] = {}
         self._lock = threading.Lock()
         self._page = files("drq_pref.human").joinpath("page.html").read_bytes()
         try:
@@ -103,44 +120,84 @@ class LabelService:
             self._thread.join(timeout=5)
 
     # ------------------------------------------------------------------ what the routes do
-    def next_pair(self, client: str, skip: frozenset[int] = frozenset(), annotator: str | None = None
-                  ) -> dict[str, Any] | None:
+    def next_pair(self, client: str, skip: frozenset[int] = frozenset(), annotator: str | None = None,
+                  linked: bool = False) -> dict[str, Any] | None:
         """The first open pair this page may have: one it holds already, or one that this annotator has neither
         answered nor holds on another page and whose holders are fewer than the answers it still needs.
         `client` is one browser page (its own random id), `annotator` the name it labels under (the client's
-        own when not given), `skip` the pairs whose clips would not load on it."""
+        own when not given), `skip` the pairs whose clips would not load on it; `linked`: the name is a link's,
+        so the page is that link's own and the link's pages are bounded (LEASED_PAGES)."""
         annotator = (annotator or client).strip()
+        page = (annotator if linked else None, client)
         now = time.time()
         with self._lock:
-            for pair_id in list(self._leases):  # a page that went away frees its pairs in time
-                held = {c: lease for c, lease in self._leases[pair_id].items() if now - lease[1] <= LEASE_SECONDS}
+            issued = {name for name, _ in self.db.annotators()} if linked else None
+            for pair_id in list(self._leases):  # a page that went away frees its pairs in time, a removed link at once
+                held = {c: lease for c, lease in self._leases[pair_id].items() if now - lease[1] <= LEASE_SECONDS
+                        and (issued is None or c[0] is None or c[0] in issued)}
                 self._leases[pair_id] = held
                 if not held:
                     del self._leases[pair_id]
+            if linked:
+                self._bound_pages(annotator, page)
             for pair, needed in self.db.open_pairs(annotator):
                 if pair.id in skip:
                     continue
                 held = self._leases.get(pair.id, {})
-                mine = client in held
+                mine = page in held
                 if not mine and (len(held) >= needed or any(who == annotator for who, _ in held.values())):
                     continue
-                for other in [i for i, h in self._leases.items() if i != pair.id and client in h]:
-                    del self._leases[other][client]  # a page shows one pair: the one it held before is free
-                    if not self._leases[other]:
-                        del self._leases[other]
-                self._leases[pair.id] = {**held, client: (annotator, now)}
+                self._let_go(page, but=pair.id)  # a page shows one pair: the one it held before is free
+                self._leases[pair.id] = {**held, page: (annotator, now)}
                 out = asdict(pair)
                 out["clip_1"], out["clip_2"] = f"/clips/{pair.clip_1}", f"/clips/{pair.clip_2}"
                 return out
         return None
 
-    def submit(self, body: Any) -> None:
+    def _let_go(self, page: tuple[str | None, str], but: int | None = None) -> None:
+        """Free every pair `page` holds (but one). Called with the lock held."""
+        for other in [i for i, h in self._leases.items() if i != but and page in h]:
+            del self._leases[other][page]
+            if not self._leases[other]:
+                del self._leases[other]
+
+    def _bound_pages(self, name: str, page: tuple[str | None, str]) -> None:
+        """A link's new page, beyond LEASED_PAGES that hold a pair, takes the place of its oldest one: one person
+        holds a bounded number of pairs however many page ids they invent. Called with the lock held."""
+        since: dict[tuple[str | None, str], float] = {}
+        for held in self._leases.values():
+            for holder, (_, t) in held.items():
+                if holder[0] == name:
+                    since[holder] = min(t, since.get(holder, t))
+        if page in since:
+            return
+        for oldest in sorted(since, key=since.get)[:max(len(since) - LEASED_PAGES + 1, 0)]:
+            self._let_go(oldest)
+
+    def _holds(self, name: str, pair_id: Any) -> bool:
+        """Whether a page of `name`'s link holds `pair_id` on a lease that has not run out. Lock held."""
+        now = time.time()
+        return isinstance(pair_id, int) and any(
+            holder[0] == name and now - t <= LEASE_SECONDS for holder, (_, t) in self._leases.get(pair_id, {}).items())
+
+    def submit(self, body: Any, name: str | None = None) -> None:
+        """A label from a page: with `name` (a link's), as that annotator and only on a pair a page of theirs
+        holds; without, as the body's `annotator` (the shared-token way)."""
         if not isinstance(body, dict) or set(body) - {"pair_id", "choice", "annotator"}:
             raise Rejected(400, "the body must be a JSON object with pair_id, choice and annotator")
-        self.db.submit(body.get("pair_id"), body.get("choice"), body.get("annotator"))
+        if name is None:
+            self.db.submit(body.get("pair_id"), body.get("choice"), body.get("annotator"))
+            who = body["annotator"].strip()
+        else:
+            claimed = body.get("annotator")
+            if claimed is not None and (not isinstance(claimed, str) or claimed.strip() != name):
+                raise Rejected(403, f"this link labels as {name} only")
+            who = name
         with self._lock:  # the answering annotator's pages let go; other holders keep theirs
-            held = {c: lease for c, lease in self._leases.pop(body["pair_id"], {}).items()
-                    if lease[0] != body["annotator"].strip()}
+            if name is not None:
+                self.db.submit(body.get("pair_id"), body.get("choice"), name,
+                               leased=self._holds(name, body.get("pair_id")))
+            held = {c: lease for c, lease in self._leases.pop(body["pair_id"], {}).items() if lease[0] != who}
             if held:
                 self._leases[body["pair_id"]] = held
 
@@ -187,6 +244,26 @@ class LabelService:
             return True
         given = header or (query.get("token") or [""])[0]
         return hmac.compare_digest(given.encode(), self.token.encode())
+
+    def identify(self, query: dict[str, list[str]], headers: Any) -> str | None:
+        """The name of the link a request carries (its key stands in for the token), None for a request without
+        one that the token lets in; anything else is 401."""
+        key = headers.get("X-Label-Key") or (query.get("key") or [""])[0]
+        if key:
+            name = self.db.annotator_of(key) if len(key) <= MAX_KEY else None
+            if name is None:
+                raise Rejected(HTTPStatus.UNAUTHORIZED, "this link's key is not valid (any more): ask the person "
+                                                        "running this for your own link")
+            return name
+        if not self.authorised(query, headers.get("X-Label-Token")):
+            raise Rejected(HTTPStatus.UNAUTHORIZED, "a valid token is required")
+        return None
+
+    def require_link(self, name: str | None) -> None:
+        """Without a link, the API and the clips answer only while no link is issued and the run asks one person
+        per pair (the shared-token way)."""
+        if name is None and self.db.needs_links():
+            raise Rejected(HTTPStatus.UNAUTHORIZED, NEEDS_LINK)
 
 
 class _QuietServer(ThreadingHTTPServer):
@@ -264,18 +341,22 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
             query = parse_qs(url.query)
             if not service.host_allowed(self.headers.get("Host")):
                 raise Rejected(403, "the service answers to 127.0.0.1 and localhost only")
-            if not service.authorised(query, self.headers.get("X-Label-Token")):
-                raise Rejected(HTTPStatus.UNAUTHORIZED, "a valid token is required")
+            name = service.identify(query, self.headers)
             if url.path.startswith("/api/") and not service.same_origin(self.headers):
                 raise Rejected(403, "the API answers the labelling page's own origin only")
             if method == "GET" and url.path == "/":
                 return self._send(200, service._page, "text/html; charset=utf-8")
+            if url.path.startswith(("/api/", "/clips/")):
+                service.require_link(name)
             if method == "POST" and url.path == "/api/next":  # it leases a pair: not a GET an <img> can send
                 client = (query.get("client") or query.get("annotator") or ["anonymous"])[0][:64] or "anonymous"
                 annotator = ((query.get("annotator") or [""])[0][:64]).strip() or None
+                if name is not None and annotator not in (None, name):
+                    raise Rejected(403, f"this link labels as {name} only")
                 skip = frozenset(int(i) for i in (query.get("skip") or [""])[0].split(",")[:100] if i.isdigit())
-                return self._json(200, {"pair": service.next_pair(client, skip, annotator), "meta": service.db.meta(),
-                                        "progress": service.progress()})
+                pair = service.next_pair(client, skip, name or annotator, linked=name is not None)
+                return self._json(200, {"pair": pair, "meta": service.db.meta(), "progress": service.progress(),
+                                        "you": name})
             if method == "GET" and url.path == "/api/progress":
                 return self._json(200, service.progress())
             if method == "GET" and url.path == "/api/export.csv":
@@ -295,7 +376,7 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
                     body = json.loads(self.rfile.read(int(length)) or b"null")
                 except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
                     raise Rejected(400, "the body is not JSON") from None
-                service.submit(body)
+                service.submit(body, name)
                 return self._json(200, {"ok": True})
             raise Rejected(404 if method == "GET" else 405, f"no route {method} {url.path}")
 

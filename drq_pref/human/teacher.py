@@ -6,6 +6,8 @@ its k answers; a pair's target is their aggregate (drq_pref/human/agreement.py: 
 skips skipped) and skipped pairs are left out, as a skipping teacher's are. A session that was published before
 the run stopped is found again on resume: its answers are reused, only the missing ones are waited for. Each
 session's agreement (κ, with the majority, with the oracle) goes into its row of feedback.csv (`session_stats`).
+With k > 1 every answer needs an annotator's own link (drq_pref/human/service.py); a session that waits while
+none is issued says, in one line, how to issue one.
 """
 from __future__ import annotations
 
@@ -126,6 +128,10 @@ class HumanTeacher:
                 if oracle is not None:
                     self._store(self.db.set_oracle, session, dict(enumerate(oracle)))
         k = self._store(self.db.labels_per_pair, session)  # the session's own, as it was published
+        if k > 1 and not self._store(self.db.annotators):
+            print(f"teacher.human.labels_per_pair={k} needs a link per annotator, and no label is accepted until "
+                  f"one is issued: drq-pref-label {self.dir.parent} --add-annotator NAME (prints NAME's link; it "
+                  f"works while this runs)", file=sys.stderr, flush=True)
         waiting = -1
         while True:
             given = self._store(self.db.labels, session).get(session, {})
