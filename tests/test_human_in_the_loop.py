@@ -8,6 +8,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -148,8 +149,10 @@ def test_killing_the_service_or_the_trainer_loses_no_label(tmp_path, train_cmd):
 
 
 def test_two_people_label_the_same_pairs_and_their_agreement_shows(tmp_path, train_cmd):
-    """k = 2: two pages (two people, each in a browser context of their own) are shown the same four pairs and
-    answer them with the keyboard; the page, feedback.csv and drq-pref-report give the κ of this table, by hand:
+    """k = 2: the trainer says in one line that each person needs a link of their own; two are issued while it
+    waits (`drq-pref-label RUN --add-annotator`), and a client without one is refused. Two pages (two people, each
+    in a browser context of their own, at their own links) are shown the same four pairs and answer them with the
+    keyboard; the page, feedback.csv and drq-pref-report give the κ of this table, by hand:
 
         pair  ana    ben    aggregate
         0     left   left   left
@@ -159,6 +162,10 @@ def test_two_people_label_the_same_pairs_and_their_agreement_shows(tmp_path, tra
 
     Cohen over 0–2: p_o = 2/3, p_e = (1·2 + 1·1 + 1·0)/9 = 1/3 → κ = 1/2. Fleiss over 0–2 (pair 3 has one
     vote): P̄ = (1 + 1 + 0)/3, p = (3, 2, 1)/6 → P_e = 7/18 → κ = 5/11. With the majority: ana 3/3, ben 2/3."""
+    from contextlib import redirect_stdout
+    from io import StringIO
+
+    from drq_pref.cli.label import main as label_main
     from drq_pref.cli.report import main as report_main
 
     run_dir = tmp_path / "run"
@@ -169,14 +176,23 @@ def test_two_people_label_the_same_pairs_and_their_agreement_shows(tmp_path, tra
     try:
         wait_for(lambda: (run_dir / "labels" / "service.json").exists(), proc)
         url = json.loads((run_dir / "labels" / "service.json").read_text())["url"]
+        wait_for(lambda: "--add-annotator NAME" in (proc.stderr.readline() if proc.poll() is None else ""), proc,
+                 what="the line that says how to issue links")
+        links = {}
+        for who in keys:
+            out = StringIO()
+            with redirect_stdout(out):
+                label_main([str(run_dir), "--add-annotator", who])
+            links[who] = re.search(r"'s link: (http://127\.0\.0\.1:\d+/\?key=\S+)", out.getvalue()).group(1)
+        with pytest.raises(urllib.error.HTTPError) as refused:  # no link: not a pair, not a label, under any name
+            post_label(url, 1, "left", "ana")
+        assert refused.value.code == 401
         with sync_api.sync_playwright() as pw:
             browser = launch(pw)
             pages = {}
             for who in keys:  # a context each: their own storage, as two people's browsers
                 page = browser.new_context(viewport={"width": 1000, "height": 720}).new_page()
-                page.goto(url)
-                page.fill("#annotator", who)
-                page.press("#annotator", "Tab")
+                page.goto(links[who])
                 pages[who] = page
             for i in range(4):
                 for who, page in pages.items():
