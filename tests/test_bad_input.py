@@ -78,6 +78,26 @@ CONFIG_MISTAKES = [
     (["guard.q_margin=0"], r"guard.q_margin must be a positive number, got 0"),
     (["guard.max_rollbacks=-1"], r"guard.max_rollbacks must be an integer >= 0"),
     (["guard.reward_patience=0"], r"guard.reward_patience must be a positive integer"),
+    # numbers that reach an optimiser, a network or a schedule: finite, and in their range
+    (["lr=nan"], r"lr must be a positive number, got nan"),
+    (["method=pebble", "reward.lr=-1"], r"reward.lr must be a positive number, got -1"),
+    (["stddev_clip=inf"], r"stddev_clip must be a positive number, got inf"),
+    (["critic_target_tau=1.5"], r"critic_target_tau must lie in \(0, 1\], got 1.5"),
+    (["stddev_schedule='linear(1.0,0.1,0)'"], r"stddev_schedule must be a positive number or linear\(init,final,"),
+    (["stddev_schedule=nan"], r"stddev_schedule must be a positive number or linear.*got nan"),
+    (["num_threads=0"], r"num_threads must be a positive integer, got 0"),
+    (["reward_bound=nan"], r"reward_bound must be a positive number, got nan"),
+    (["method=pebble", "reward.hidden_dim=0"], r"reward.hidden_dim must be a positive integer, got 0"),
+    (["method=policer", "cer.reset_layers=4"], r"cer.reset_layers must be at most 3: a Q head and a reward head"),
+    (["method=policer", "cer.beta0=nan"], r"cer.beta0 must be a finite number, got nan"),
+    (["method=policer", "cer.delta_numerator=0"], r"cer.delta_numerator must be a positive number, got 0"),
+    (["method=policer", "cer.max_replay_ratio=0"], r"cer.max_replay_ratio must be a positive integer, got 0"),
+    (["method=policer", "sampler.alpha=inf"], r"sampler.alpha must be non-negative, got inf"),
+    (["method=qpa", "replay_mixing.recent_episodes=0"], r"replay_mixing.recent_episodes must be a positive integer"),
+    (["method=surf", "reward.semi_supervised.weight=nan"], r"reward.semi_supervised needs .*weight >= 0; .*weight nan"),
+    (["guard.min_reward_acc=1.5"], r"guard.min_reward_acc must be in \[0, 1\], got 1.5"),
+    (["task=walker_walk", "paper_wallclock_hours.drqv2=-1"],  # a key with no check as typed: the composed config's
+     r"paper_wallclock_hours.drqv2 must be a positive number, got -1"),
     # people in the loop
     (["method=pebble", "teacher.name=human", "teacher.human.port=70000"], r"teacher.human.port must be an integer"),
     (["method=pebble", "teacher.name=human", "teacher.human.clip_size=8"], r"clip_size must be an integer of at"),
@@ -126,6 +146,23 @@ def test_config_mistake_is_one_line_and_writes_nothing(tmp_path, args, pattern):
     lines = stderr.strip().splitlines()
     assert status == 2 and len(lines) == 1, stderr[-2000:]
     assert re.match(r"drq-pref-train: error: ", lines[0]) and re.search(pattern, lines[0]), lines[0]
+    assert not run_dir.exists()
+
+
+@pytest.mark.parametrize("method, settings, pattern", [
+    ("drqv2", {"lr": float("nan")}, r"^lr must be a positive number, got nan$"),
+    ("policer", {"cer": {"reset_layers": 4}}, r"^cer.reset_layers must be at most 3: "),
+    ("drqv2", {"task": "walker_walk", "paper_wallclock_hours": {"drqv2": -1}},  # a dotted key: checked once composed
+     r"^paper_wallclock_hours.drqv2 must be a positive number, got -1.0$"),
+])
+def test_python_api_refuses_a_setting_before_writing_anything(tmp_path, method, settings, pattern):
+    import drq_pref
+    from drq_pref.foundations.errors import DrqPrefError
+
+    run_dir = tmp_path / "run"
+    settings = {"task": "cartpole_balance", **settings}
+    with pytest.raises(DrqPrefError, match=pattern):
+        drq_pref.train(method=method, run_dir=str(run_dir), num_train_frames=1, num_threads=1, **settings)
     assert not run_dir.exists()
 
 

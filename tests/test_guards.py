@@ -2,7 +2,9 @@
 (the default, as the official code trains on), or stops, or rolls back."""
 import json
 import math
+import os
 import re
+import sys
 
 import pytest
 from cli_helpers import one_line_error, rows, run
@@ -159,3 +161,45 @@ def test_no_evaluation_is_played_over_unread_diverged_updates(root, tmp_path, po
         assert [int(r["frame"]) for r in rows(run_dir / "eval.csv")] == [0, 1400, 1600]
         assert not (run_dir / "checkpoint").exists() and not (run_dir / "checkpoint.old").exists()
     assert [r["action"] for r in rows(run_dir / "divergence.csv")] == [policy]
+
+
+POLICY_GOES_NAN = '''"""drq-pref-train, whose policy acts NaN in training from agent step {step} on: MuJoCo flags
+the control and dm_control raises its own PhysicsError, as it does under a diverged policy."""
+import numpy as np
+
+from drq_pref.cli.train import main
+from drq_pref.rl.agent import DrQV2Agent
+
+act = DrQV2Agent.act
+
+
+def diverged_act(self, obs, step, eval_mode):
+    action = act(self, obs, step, eval_mode)
+    return action * np.nan if step >= {step} and not eval_mode else action
+
+
+DrQV2Agent.act = diverged_act
+main()
+'''
+
+
+def test_a_diverged_simulator_ends_in_one_line_and_keeps_the_last_checkpoint(tmp_path, train_cmd):
+    """A real PhysicsError mid-run (a policy gone NaN): one line that says where and why, exit 2, the checkpoint
+    from before it untouched (nothing written from the diverged state), and the run resumes from there."""
+    run_dir = tmp_path / "run"
+    args = [*TINY, f"run_dir={run_dir}", "num_eval_episodes=0"]
+    out = run(train_cmd, *args, "num_train_frames=500")  # mid-episode, within the seed frames: quick
+    assert out.returncode == 0, out.stderr[-2000:]
+    saved = {p.name: p.read_bytes() for p in (run_dir / "checkpoint").iterdir()}
+    (tmp_path / "policy_goes_nan.py").write_text(POLICY_GOES_NAN.format(step=150))  # frame 600
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")]))}
+    out = run([sys.executable, "-m", "policy_goes_nan"], *args, "num_train_frames=1000", "resume=true", env=env)
+    one_line_error(out, r"training diverged at frame 600: the simulator diverged \(.*mjWARN_BADCTRL\) on a "
+                        r"non-finite action \[nan\]: the policy has diverged; stopped: the simulator cannot step on "
+                        r"\(on_divergence=train_on\); the last checkpoint \(frame 500\) is kept: resume=true goes "
+                        r"on from it")
+    assert {p.name: p.read_bytes() for p in (run_dir / "checkpoint").iterdir()} == saved
+    assert [(r["frame"], r["action"]) for r in rows(run_dir / "divergence.csv")] == [("600", "stop")]
+    out = run(train_cmd, *args, "num_train_frames=700", "resume=true")  # from that checkpoint, past the frame
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads((run_dir / "checkpoint" / "meta.json").read_text())["frame"] == 700

@@ -4,7 +4,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from dm_control.rl.control import PhysicsError
 
+from drq_pref.envs.pixel_env import SimulatorDiverged
 from drq_pref.envs.rendering import FAST_OFF_FLAGS, prepare_fast, scene_state, set_scene
 
 
@@ -13,6 +15,18 @@ def dmc_task_names() -> dict[str, tuple[str, str]]:
     from dm_control import suite
 
     return {f"{domain}_{task}": (domain, task) for domain, task in suite.ALL_TASKS}
+
+
+def diverged(error: PhysicsError, action: np.ndarray | None = None) -> SimulatorDiverged:
+    """dm_control's PhysicsError (MuJoCo flagged a NaN, inf or huge value) as one line with its likely cause."""
+    flagged = str(error).rsplit(": ", 1)[-1]  # "Physics state is invalid. Warning(s) raised: mjWARN_BADCTRL"
+    if action is None:
+        cause = "at a reset"
+    elif np.isfinite(action).all():
+        cause = "on a finite action (an unstable model, or a policy driving it to extremes)"
+    else:
+        cause = f"on a non-finite action {np.array2string(action, precision=3)}: the policy has diverged"
+    return SimulatorDiverged(f"the simulator diverged ({flagged}) {cause}")
 
 
 class DMCSource:
@@ -57,12 +71,18 @@ class DMCSource:
         self.max_steps = int(round(self._env._step_limit))  # simulator steps an episode (1000 in the suite)
 
     def reset(self) -> None:
-        self._env.reset()
+        try:
+            self._env.reset()
+        except PhysicsError as error:
+            raise diverged(error) from None
 
     def step(self, action: np.ndarray) -> tuple[float, float, bool, float | None]:
         """One simulator step from an action in [-1, 1]; returns reward, discount, last, success."""
         scaled = self._low + (action.astype(np.float64) + 1.0) * 0.5 * (self._high - self._low)
-        ts = self._env.step(scaled)
+        try:
+            ts = self._env.step(scaled)
+        except PhysicsError as error:
+            raise diverged(error, action) from None
         return float(ts.reward or 0.0), float(ts.discount if ts.discount is not None else 1.0), ts.last(), None
 
     def render(self, size: int | None = None) -> np.ndarray:

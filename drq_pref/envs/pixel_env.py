@@ -17,6 +17,12 @@ from drq_pref.envs.timestep import TimeStep
 from drq_pref.foundations.errors import DrqPrefError
 
 
+class SimulatorDiverged(DrqPrefError):
+    """The simulator's state went invalid (NaN, inf or a blow-up) in a step or a reset, so its episode cannot go
+    on: most often a diverged policy's non-finite actions. A source raises it in place of its simulator's own
+    error; whoever steps the env decides what becomes of the run."""
+
+
 class FrameSource(Protocol):
     action_dim: int
     has_success: bool

@@ -7,6 +7,7 @@ too. Mistakes stop a run before anything is written.
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Callable
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
@@ -30,8 +31,17 @@ def switch(key: str, value: Any) -> None:
 
 
 def positive_number(key: str, value: Any) -> None:
-    if not is_number(value) or value <= 0:
+    """Finite too: a learning rate, bound or rate of NaN or inf passes every comparison with 0 and makes what it
+    touches NaN."""
+    if not is_number(value) or not 0 < value < math.inf:
         raise DrqPrefError(f"{key} must be a positive number, got {value!r}")
+
+
+def finite_number(key: str, value: Any) -> None:
+    """Any sign (a threshold on Q values: cer.beta0=-1000 resets at every session), but a number a comparison
+    can use."""
+    if not is_number(value) or not math.isfinite(value):
+        raise DrqPrefError(f"{key} must be a finite number, got {value!r}")
 
 
 def one_of(*names: str) -> Check:
@@ -66,9 +76,10 @@ def _image_size(key: str, value: Any) -> None:
         raise DrqPrefError(f"image_size must be at least 16 for the conv encoder, got {value}")
 
 
-def _discount(key: str, value: Any) -> None:
+def _up_to_one(key: str, value: Any) -> None:
+    """A discount or a soft-update rate: past 1 the critic's target grows without bound."""
     if not 0 < value <= 1:
-        raise DrqPrefError(f"discount must lie in (0, 1], got {value}")
+        raise DrqPrefError(f"{key} must lie in (0, 1], got {value}")
 
 
 def _seed(key: str, value: Any) -> None:
@@ -86,7 +97,7 @@ def _stop_accuracy(key: str, value: Any) -> None:
 
 
 def _alpha(key: str, value: Any) -> None:
-    if not is_number(value) or value < 0:
+    if not is_number(value) or not 0 <= value < math.inf:
         raise DrqPrefError(f"sampler.alpha must be non-negative, got {value}")
 
 
@@ -102,8 +113,50 @@ def _query_buffer(key: str, value: Any) -> None:
 
 
 def _cer_delta(key: str, value: Any) -> None:
-    if value is not None and not (is_number(value) and value > 0):
+    if value is not None and not (is_number(value) and 0 < value < math.inf):
         raise DrqPrefError(f"cer.delta must be a positive number (or null for delta_numerator / |A|), got {value!r}")
+
+
+def _stddev_schedule(key: str, value: Any) -> None:
+    """The actor's exploration std, where it starts and where it ends: positive and finite (0 gives the policy an
+    entropy of -inf, NaN makes every action NaN), over a duration the schedule can divide by."""
+    from drq_pref.rl.networks import schedule_value
+
+    try:
+        stds = [schedule_value(value, step) for step in (0, 2**62)]  # a bad format raises its own line
+    except (ValueError, ZeroDivisionError):  # linear(a,b,c) with a word for a number, or a duration of 0
+        stds = [math.nan]
+    if not all(0 < std < math.inf for std in stds):
+        raise DrqPrefError(f"stddev_schedule must be a positive number or linear(init,final,duration) with positive "
+                           f"stds and duration, got {value!r}")
+
+
+def _head_layers() -> int:
+    """The Linear layers CER's selective reset can re-initialise: the fewer of a Q head's and a reward head's,
+    counted on the networks themselves (a few tiny layers, built here)."""
+    from torch import nn
+
+    from drq_pref.preference.reward import RewardMember
+    from drq_pref.rl.networks import mlp
+
+    count = lambda module: sum(isinstance(m, nn.Linear) for m in module.modules())  # noqa: E731
+    return min(count(mlp(1, 1, 1)), count(RewardMember((3, 16, 16), 1, 1, 1).head))
+
+
+def _reset_layers(key: str, value: Any) -> None:
+    require_int(key, value)
+    most = _head_layers()
+    if value > most:
+        raise DrqPrefError(f"cer.reset_layers must be at most {most}: a Q head and a reward head have {most} Linear "
+                           f"layers to reset, got {value}")
+
+
+def _hours(key: str, value: Any) -> None:
+    """paper_wallclock_hours: method -> hours, which drq-pref-wallclock divides by."""
+    if not isinstance(value, (dict, DictConfig)):
+        raise DrqPrefError(f"{key} must be a mapping of method to hours, e.g. {{drqv2:3.5}}, got {value!r}")
+    for method, hours in value.items():
+        positive_number(f"{key}.{method}", hours)
 
 
 def part(kind: str) -> Check:
@@ -150,16 +203,15 @@ def _names() -> dict[str, Check]:
     from drq_pref.envs import resolve_task
     from drq_pref.envs.rendering import check_render_quality
     from drq_pref.run.guards import POLICIES
-    from drq_pref.rl.networks import parse_schedule
     from drq_pref.rl.replay_device import STORAGE
     from drq_pref.rl.replay_mixing import UNTIL
     from drq_pref.preference.reward_learning import check_optimizer_step
 
     return {
         "precision": one_of(*PRECISIONS), "device": value_check(resolve_device), "task_name": value_check(resolve_task),
-        "render_quality": value_check(check_render_quality), "stddev_schedule": value_check(parse_schedule),
-        "on_divergence": one_of(*POLICIES), "cer.rho": value_check(check_rho), "cer.scope": one_of(*CER.SCOPES),
-        "cer.order": one_of(*CER.ORDERS), "replay_mixing.until": one_of(*UNTIL),
+        "render_quality": value_check(check_render_quality), "on_divergence": one_of(*POLICIES),
+        "cer.rho": value_check(check_rho), "cer.scope": one_of(*CER.SCOPES), "cer.order": one_of(*CER.ORDERS),
+        "replay_mixing.until": one_of(*UNTIL),
         "reward.optimizer_step": value_check(check_optimizer_step), "sampler.name": part("sampler"),
         "teacher.human.render_quality": value_check(check_render_quality), "replay_device": one_of(*STORAGE),
         "reward.learner": part("learner"),
@@ -171,16 +223,21 @@ CHECKS: dict[str, Check] = {
                      "eval_every_frames", "update_every_steps", "feature_dim", "hidden_dim", "num_filters",
                      "feedback.max_feedback", "feedback.queries_per_session", "feedback.every_frames",
                      "feedback.segment", "reward.ensemble_size", "reward.batch_size", "reward.epochs",
-                     "reward.num_filters", "reward.aug_ratio", "guard.reward_patience"), positive_int),
+                     "reward.num_filters", "reward.aug_ratio", "guard.reward_patience", "reward.hidden_dim",
+                     "cer.max_replay_ratio", "replay_mixing.recent_episodes"), positive_int),
     **dict.fromkeys(("num_seed_frames", "num_eval_episodes", "num_expl_steps", "checkpoint_every_frames",
                      "reward.image_shift", "feedback.first_session.updates", "guard.max_rollbacks"), non_negative_int),
     **dict.fromkeys(("allow_software_rendering", "tf32", "channels_last", "compile", "deterministic", "tune_malloc",
                      "resume", "use_tb", "use_wandb", "save_video", "progress_bar", "reward.learned", "cer.enabled",
                      "reward.semi_supervised.enabled", "teacher.human.serve", "feedback.first_session.reset_critic"),
                     switch),
-    **dict.fromkeys(("lr", "critic_target_tau", "stddev_clip", "guard.q_margin", "teacher.human.fps",
-                     "teacher.human.poll_seconds"), positive_number),
-    "image_size": both(positive_int, _image_size), "discount": both(positive_number, _discount), "seed": _seed,
+    **dict.fromkeys(("lr", "reward.lr", "stddev_clip", "guard.q_margin", "teacher.human.fps",
+                     "teacher.human.poll_seconds", "cer.delta_numerator"), positive_number),
+    **dict.fromkeys(("discount", "critic_target_tau"), both(positive_number, _up_to_one)),
+    **dict.fromkeys(("cer.beta0", "cer.threshold_cap"), finite_number),
+    "image_size": both(positive_int, _image_size), "seed": _seed, "num_threads": or_null(positive_int),
+    "guard.min_reward_acc": _unit_interval, "cer.reset_layers": _reset_layers, "stddev_schedule": _stddev_schedule,
+    "paper_wallclock_hours": _hours,
     "replay_mixing.recent_ratio": _unit_interval, "reward.stop_accuracy": _stop_accuracy, "sampler.alpha": _alpha,
     "sampler.pool_scale": _pool_scale, "sampler.query_buffer_episodes": _query_buffer, "cer.delta": _cer_delta,
     "teacher.name": _teacher, "teacher.human.port": _port, "teacher.human.clip_size": _clip_size,
@@ -189,7 +246,7 @@ CHECKS: dict[str, Check] = {
     "reward.init_mode": one_of("fine_tune", "frozen"), "teacher.human.labels_per_pair": positive_int,
     "env_kwargs": _env_kwargs,
 }
-_LAZY = ("precision", "device", "task_name", "render_quality", "stddev_schedule", "on_divergence", "cer.rho",
+_LAZY = ("precision", "device", "task_name", "render_quality", "on_divergence", "cer.rho",
          "cer.scope", "cer.order", "replay_mixing.until", "reward.optimizer_step", "sampler.name",
          "teacher.human.render_quality", "replay_device", "reward.learner")
 
@@ -213,7 +270,7 @@ def _semi_supervised(cfg: Any) -> None:
     ss = cfg.reward.semi_supervised
     whole = lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1  # noqa: E731
     if ss.enabled and (not whole(ss.ratio) or not whole(ss.batch_ratio) or not 0.5 <= ss.threshold <= 1
-                       or ss.weight < 0):
+                       or not 0 <= ss.weight < math.inf):
         raise DrqPrefError(f"reward.semi_supervised needs ratio >= 1, batch_ratio >= 1, threshold in [0.5, 1], "
                            f"weight >= 0; got ratio {ss.ratio}, batch_ratio {ss.batch_ratio}, threshold "
                            f"{ss.threshold}, weight {ss.weight}")

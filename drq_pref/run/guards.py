@@ -11,6 +11,8 @@ official code does: a reproduction's aggregate over seeds must not lose exactly 
 symptom that lasts is logged once; one that clears and comes back is logged again. `stop` ends the run with one
 line (the last checkpoint stays as it was); `rollback` reloads the last checkpoint and trains on from there,
 with fresh random draws, up to `max_rollbacks` times.
+A fourth, the simulator diverging in a step or a reset (`SimulatorDiverged`, mostly a diverged policy's NaN
+actions), cannot be trained on: it is logged too, and stops the run or rolls it back whatever the policy.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
+from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.files import CSVLog
 
 POLICIES = ("train_on", "stop", "rollback")
@@ -29,6 +32,18 @@ class Diverged(Exception):
     def __init__(self, frame: int, reason: str):
         self.frame, self.reason = frame, reason
         super().__init__(f"training diverged at frame {frame}: {reason}")
+
+
+def stopped(event: Diverged, policy: str, rollbacks: int, newest: int | None) -> DrqPrefError:
+    """The one line a run ends with when it stops on a divergence: what went wrong and where, why it stopped,
+    and what is left to go on from (the last checkpoint, which the diverged state never overwrites)."""
+    why = {"stop": "", "rollback": f" after {rollbacks} rollbacks"}.get(policy, ": the simulator cannot step on")
+    if newest is None:
+        return DrqPrefError(f"{event}; stopped{why} (on_divergence={policy}); no checkpoint had been written")
+    retry = "" if policy == "rollback" else " (with on_divergence=rollback, a divergence retries from it with " \
+                                           "fresh random draws)"
+    return DrqPrefError(f"{event}; stopped{why} (on_divergence={policy}); the last checkpoint (frame {newest}) is "
+                        f"kept: resume=true goes on from it{retry}")
 
 
 class DivergenceGuard:

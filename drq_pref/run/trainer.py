@@ -12,8 +12,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from drq_pref.envs import TimeStep
+from drq_pref.envs.pixel_env import SimulatorDiverged
 from drq_pref.envs.rendering import check_renderer_fits, gl_strings
-from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.files import CSVLog
 from drq_pref.foundations.machine import device_name, set_tf32, use_deterministic_algorithms
 from drq_pref.foundations.preemption import EvaluationStopped, LabellingStopped, RunStopped, StopRequests
@@ -26,7 +26,7 @@ from drq_pref.run.build import build_agent, build_env, build_replay, build_rewar
 from drq_pref.run.config import validate
 from drq_pref.run.cost_estimate import RunEstimate
 from drq_pref.run.episode import EpisodeUnderWay
-from drq_pref.run.guards import DivergenceGuard, DivergenceLog, Diverged
+from drq_pref.run.guards import DivergenceGuard, DivergenceLog, Diverged, stopped
 from drq_pref.run.logs import EVAL_FIELDS, TRAIN_FIELDS, Scalars, TensorBoard, WandB
 from drq_pref.run.machine_info import machine_info
 from drq_pref.run.progress import Progress, announce
@@ -118,10 +118,7 @@ class Trainer:
         self.divergences.write(event, self.step, "rollback" if rollback else "stop")
         if not rollback:
             self.close()
-            kept = (f"the last checkpoint (frame {newest}) is kept" if newest is not None
-                    else "no checkpoint had been written")
-            why = "" if self.cfg.on_divergence == "stop" else f" after {self.rollbacks} rollbacks"
-            raise DrqPrefError(f"{event}; stopped{why} (on_divergence={self.cfg.on_divergence}); {kept}")
+            raise stopped(event, self.cfg.on_divergence, self.rollbacks, newest)
         rollbacks = self.rollbacks + 1  # counted across the checkpoints it goes back to
         elapsed, phases = self.total_time(), self.timer.state_dict()  # time spent stays spent
         self.run_state.rollback()
@@ -273,19 +270,21 @@ class Trainer:
                         time_step = self._train_step(time_step)
                     else:  # the updates not yet read are checked here, inside the guard, not in the last checkpoint
                         self.read_metrics()
+                        if self.frame >= cfg.num_train_frames:
+                            stop.signum = None  # a stop after the last step: the run finishes (final eval, checkpoint)
+                        if stop.signum is None and cfg.num_eval_episodes:
+                            self.last_eval = self.evaluate()  # inside the guard too: its simulator may diverge
                         break
                 except Diverged as event:
                     time_step = self._on_divergence(event)
+                except SimulatorDiverged as error:  # never trained on: nothing written from the diverged state
+                    time_step = self._on_divergence(Diverged(self.frame, str(error)))
                 except LabellingStopped:
                     break  # the checkpoint written as the session began is where a resume picks it up
                 except EvaluationStopped:
                     self.save_checkpoint()  # with what this step did before its evaluation (a feedback session)
                     break
                 bar.advance(self.frame)
-            if self.frame >= cfg.num_train_frames:
-                stop.signum = None  # a stop after the last step: the run finishes (its final eval and checkpoint)
-            if stop.signum is None and cfg.num_eval_episodes:
-                self.last_eval = self.evaluate()
             if self.frame != self.last_checkpoint_frame:
                 self.save_checkpoint()
             self.write_timing()
