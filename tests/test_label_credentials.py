@@ -108,6 +108,8 @@ def test_a_name_cannot_be_squatted_and_its_owner_still_votes(tmp_path, host):
         assert status == 200 and body["pair"]["id"] == pair and body["you"] == "ana"
         assert site.label(pair, "right", key=keys["ana"], annotator="ana") == (200, None)
         assert [a.annotator for a in db.labels(1)[1][0]] == ["ana"]
+        # nor can a link read ana's answer before giving its own: the export is the operator's
+        assert request(site._url("api/export.csv", keys["mallory"]))[0] == 403
     finally:
         svc.stop()
 

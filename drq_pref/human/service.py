@@ -31,7 +31,7 @@ link's holds are let go at the next lease anyone asks for).
                               and `you`: the name of the link the page was opened with (null without one)
     POST /api/label           {"pair_id": 3, "choice": "left|right|equal|skip", "annotator": "ana"}
     GET  /api/progress        sessions, counts and agreement
-    GET  /api/export.csv      every answer
+    GET  /api/export.csv      every answer (not to a link: it would show a pair's other answers first)
     GET  /clips/<name>.jpg    a filmstrip
 """
 from __future__ import annotations
@@ -360,6 +360,9 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
             if method == "GET" and url.path == "/api/progress":
                 return self._json(200, service.progress())
             if method == "GET" and url.path == "/api/export.csv":
+                if name is not None:  # every answer, open pairs' too: a person would see the others' before theirs
+                    raise Rejected(403, "the export is for the person running this (drq-pref-label RUN_DIR --export "
+                                        "FILE), not for a link")
                 return self._send(200, service.db.export_csv_text().encode(), "text/csv")
             if method == "GET" and url.path.startswith("/clips/"):
                 return self._send(200, service.clip(url.path.removeprefix("/clips/")), "image/jpeg")
