@@ -344,8 +344,9 @@ def test_two_people_with_their_own_links_label_while_a_third_client_is_refused(t
     """k = 2 and four pairs. Before any link is issued, the page says to ask for one. Two links are then issued
     while the service runs (the command), and a third to mallory, who attacks over HTTP: no credential (401),
     ana's name (403), a pair her pages do not hold (409), a flood of page ids (she holds LEASED_PAGES pairs, no
-    more), and her link is then taken away (her holds with it). Ana and Ben label every pair in their own browsers, each page showing whose link it is; the store
-    holds their eight answers only, and each pair's aggregate is theirs."""
+    more), and her link is then taken away (her holds with it). Ana and Ben label every pair in their own
+    browsers, each page showing whose link it is; the store holds their eight answers only, and each pair's
+    aggregate is theirs."""
     from playwright import sync_api
 
     from drq_pref.human.agreement import aggregate
