@@ -182,7 +182,7 @@ def test_an_old_store_is_migrated_in_place_losslessly(tmp_path):
     old_store(path)
     before = dump(path, "SELECT pair_id, annotator, choice, submitted FROM labels ORDER BY pair_id")
     db = LabelDB(path)
-    assert db.meta()["schema_version"] == "2" and db.meta()["task"] == "cartpole_balance"
+    assert db.meta()["schema_version"] == str(label_db.SCHEMA_VERSION) and db.meta()["task"] == "cartpole_balance"
     assert dump(path, "SELECT pair_id, annotator, choice, submitted FROM labels ORDER BY pair_id") == before
     assert [r[1] for r in dump(path, "PRAGMA table_info(labels)")] == ["pair_id", "annotator", "choice", "submitted"]
     assert dump(path, "SELECT session, frame, opened, closed, labels_per_pair FROM sessions") == [

@@ -191,6 +191,18 @@ def test_an_array_header_larger_than_its_file_is_refused(root, copy, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("counters", [{"total": 10 ** 15}, {"capacity": 10 ** 12}, {"committed": "all"}])
+def test_replay_counters_that_disagree_with_its_rows_are_refused(root, copy, tmp_path, counters):
+    """A buffer is sized by its capacity and indexed by its total: numbers in a file, held to the rows it holds."""
+    path = copy / "checkpoint" / "state.pt"
+    state = checkpoint.load_data(path)
+    state["replay"].update(counters)
+    torch.save(state, path)
+    out = run([str(root / ".venv" / "bin" / "drq-pref-label")], str(copy), "--export-dataset", str(tmp_path / "out"))
+    one_line_error(out, r"replay buffer says capacity .* they do not agree")
+    assert not (tmp_path / "out").exists()
+
+
 def test_settings_that_build_a_larger_network_than_saved_are_refused_unbuilt(root, copy):
     rewrite(copy / "run_info.json", lambda info: info["config"].update(hidden_dim=1 << 20))
     out = run(eval_cmd(root), str(copy))

@@ -54,6 +54,8 @@ def free_name(path: Path) -> Path:
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.foundations.imports import one_line
     from drq_pref.rl.evaluation import play, write_video
     from drq_pref.run.saved_run import SavedRun
 
@@ -61,13 +63,19 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     state, meta, agent = run.state, run.meta, run.agent
     env = run.env(args.seed)
     step, seeding = meta.get("step", 0), f"seed {args.seed}"
+    if type(step) is not int or step < 0:
+        raise DrqPrefError(f"checkpoint {run.checkpoint}/meta.json has no step count (got {str(step)[:40]!r})")
     if args.seed is None:  # the trainer's evaluation at this frame: the one it played, or the one it would play
-        start = state.get("eval_start")
-        if start is not None and start["frame"] == meta["frame"]:
-            rng, seeding = start["rng"], f"the episodes of the trainer's evaluation at frame {meta['frame']}"
-        else:
-            rng, seeding = state["rng"]["eval_env"], f"the episodes of the trainer's next evaluation after frame {meta['frame']}"
-        env.set_rng_state(rng)
+        try:
+            start = state.get("eval_start")
+            if isinstance(start, dict) and start.get("frame") == meta["frame"]:
+                rng, seeding = start["rng"], f"the episodes of the trainer's evaluation at frame {meta['frame']}"
+            else:
+                rng, seeding = state["rng"]["eval_env"], f"the episodes of the trainer's next evaluation after frame {meta['frame']}"
+            env.set_rng_state(rng)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise DrqPrefError(f"checkpoint {run.checkpoint} holds no evaluation seeds this version reads "
+                               f"({one_line(exc)}); --seed S plays fresh episodes") from None
     video = [] if args.video is not None else None
     rows = []
     for k, episode in enumerate(play(agent, env, args.episodes, step, film=lambda k: True, video=video,

@@ -110,6 +110,7 @@ def storage_sizes(path: Path) -> int:
     import pickle
     import zipfile
 
+    path = Path(path)
     members, size = zip_members(path, "checkpoint file"), path.stat().st_size
     packed = [m.filename for m in members if m.compress_type != zipfile.ZIP_STORED]
     if packed or sum(m.file_size for m in members) > size:

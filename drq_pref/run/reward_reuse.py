@@ -26,10 +26,11 @@ def other_members(cfg: Any, fresh: Any) -> dict[str, Any]:
     except DrqPrefError as exc:
         raise DrqPrefError(f"{where}: {exc}") from None
     try:
-        state = saved.feedback_state["ensemble"]
-    except (DrqPrefError, KeyError):
-        raise DrqPrefError(f"{where}: that run's checkpoint holds no reward model (method "
-                           f"{saved.config.get('method', {}).get('name')})") from None
+        state = saved.feedback_state.get("ensemble")
+    except DrqPrefError:
+        raise DrqPrefError(f"{where}: that run learned no reward model (method {saved.config.method.name})") from None
+    if state is None:
+        raise DrqPrefError(f"{where}: that run's checkpoint holds no reward model: refused")
     check_members(where, state)
     here, there = ensemble_shapes(fresh.state_dict()), ensemble_shapes(state)
     if here != there:

@@ -46,11 +46,28 @@ class SavedState:
         except (OSError, ValueError) as exc:
             raise DrqPrefError(f"checkpoint {self.checkpoint} is unreadable ({type(exc).__name__}: {exc}); it may be "
                                f"corrupted") from None
-        cfg, frames = self.config, arrays["frames"]
-        buffer = ReplayBuffer(self.state["replay"]["capacity"], (frames.shape[1] * cfg.frame_stack, *frames.shape[2:]),
-                              arrays["actions"].shape[1:], cfg.frame_stack, cfg.nstep, cfg.discount)
-        buffer.load_state_dict(self.state["replay"], arrays)
+        cfg, frames, state = self.config, arrays["frames"], self.state["replay"]
+        self._check_rows(state, arrays)
+        try:
+            buffer = ReplayBuffer(state["capacity"], (frames.shape[1] * cfg.frame_stack, *frames.shape[2:]),
+                                  arrays["actions"].shape[1:], cfg.frame_stack, cfg.nstep, cfg.discount)
+            buffer.load_state_dict(state, arrays)
+        except (KeyError, TypeError, ValueError, IndexError, MemoryError) as exc:
+            raise DrqPrefError(f"checkpoint {self.checkpoint}'s replay buffer does not fit its arrays "
+                               f"({type(exc).__name__}: {str(exc)[:120]})") from None
         return buffer
+
+    def _check_rows(self, state: dict[str, Any], arrays: dict[str, Any]) -> None:
+        """The buffer's counters agree with the rows its arrays hold (capacity and total are only numbers in a
+        file: a buffer is sized by them, and every row index is drawn from them)."""
+        capacity, total, committed = (state.get(k) for k in ("capacity", "total", "committed"))
+        counts = [capacity, total, total if committed is None else committed]
+        held = {name: len(a) for name, a in arrays.items() if name != "scenes"}
+        if any(type(c) is not int or c < 0 for c in counts) or committed is not None and committed > total or \
+                capacity != self.config.replay_buffer_size or set(held.values()) != {min(total, capacity)}:
+            raise DrqPrefError(f"checkpoint {self.checkpoint}'s replay buffer says capacity {capacity!r}, total "
+                               f"{total!r}, committed {committed!r}, and its arrays hold {sorted(set(held.values()))} "
+                               f"rows (replay_buffer_size {self.config.replay_buffer_size}): they do not agree")
 
     @property
     def feedback_state(self) -> dict[str, Any]:
