@@ -128,7 +128,7 @@ def export_run(run_dir: Path, out_dir: Path) -> Any:
     scripted teacher's from the store (one a pair, the teacher as annotator). Returns the written Dataset."""
     from drq_pref.foundations.errors import DrqPrefError
     from drq_pref.preference.dataset import refuse_existing, scripted_labels, write_dataset
-    from drq_pref.run.run_state import read_config
+    from drq_pref.run.run_info import read_config
     from drq_pref.run.saved_state import SavedState
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)

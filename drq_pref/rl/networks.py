@@ -4,6 +4,7 @@ Shapes and widths are DrQ-v2's, so parameter counts match it for the same observ
 """
 from __future__ import annotations
 
+import math
 import re
 
 import torch
@@ -167,6 +168,11 @@ def schedule_value(schedule: str | float, step: int) -> float:
     match = _LINEAR.match(str(schedule).strip())
     if not match:
         raise DrqPrefError(f"stddev_schedule must be a number or linear(init,final,duration), got {schedule!r}")
-    init, final, duration = (float(g) for g in match.groups())
+    try:
+        init, final, duration = (float(g) for g in match.groups())
+    except ValueError:
+        raise DrqPrefError(f"stddev_schedule's linear(init,final,duration) takes three numbers, got {schedule!r}") from None
+    if not 0 < duration < math.inf:
+        raise DrqPrefError(f"stddev_schedule's duration must be a positive number of steps, got {schedule!r}")
     mix = min(max(step / duration, 0.0), 1.0)
     return (1.0 - mix) * init + mix * final

@@ -122,10 +122,7 @@ def _stddev_schedule(key: str, value: Any) -> None:
     entropy of -inf, NaN makes every action NaN), over a duration the schedule can divide by."""
     from drq_pref.rl.networks import schedule_value
 
-    try:
-        stds = [schedule_value(value, step) for step in (0, 2**62)]  # a bad format raises its own line
-    except (ValueError, ZeroDivisionError):  # linear(a,b,c) with a word for a number, or a duration of 0
-        stds = [math.nan]
+    stds = [schedule_value(value, step) for step in (0, 2**62)]  # a bad format or duration raises its own line
     if not all(0 < std < math.inf for std in stds):
         raise DrqPrefError(f"stddev_schedule must be a positive number or linear(init,final,duration) with positive "
                            f"stds and duration, got {value!r}")

@@ -18,7 +18,6 @@ import numpy as np
 import torch
 
 from drq_pref.run import checkpoint
-from drq_pref.run.run_info import read_config  # noqa: F401  (where cli/label.py still looks for it)
 from drq_pref.foundations.errors import DrqPrefError
 
 Loaded = tuple[dict[str, Any], dict[str, np.ndarray], dict[str, Any]]
