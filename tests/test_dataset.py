@@ -180,7 +180,7 @@ def test_windows_at_an_episode_start_and_after_the_buffer_wrapped_keep_their_obs
     for t in range(100):  # five 20-step episodes into 60 rows: the first two are evicted
         kind = dm_env.StepType.FIRST if t % 20 == 0 else dm_env.StepType.LAST if t % 20 == 19 else dm_env.StepType.MID
         buffer.add(TimeStep(kind, float(rng.normal()), 1.0, rng.integers(0, 256, (9, 8, 8), np.uint8),
-                            rng.normal(size=2).astype(np.float32)))
+                            rng.uniform(-1, 1, size=2).astype(np.float32)))  # an action spec's bounds
     store = PreferenceStore(5)
     store.add([40, 10, 61, 85], [45, 50, 80, 62], [0.0, 1.0, 0.5, 1.0])  # steps 0 and 1 of an episode; one evicted
     labels = scripted_labels(store, "oracle", np.array([1, 1, 2, 2]), np.array([10, 10, 20, 20]))
@@ -238,7 +238,7 @@ def test_a_damaged_or_foreign_dataset_is_one_line(exported, tmp_path):
         refused(copy, pattern)
     (tmp_path / "garbled").mkdir()
     (tmp_path / "garbled" / "dataset.json").write_text("{not json")
-    refused(tmp_path / "garbled", "dataset.json is unreadable")
+    refused(tmp_path / "garbled", "dataset.json is not JSON")
 
 
 def test_a_dataset_of_another_task_or_segment_does_not_fit(exported):

@@ -2,40 +2,94 @@
 on pairs held out from training.
 
     drq-pref-reward datasets/walker_people --holdout 0.2 --epochs 50
+    drq-pref-reward datasets/own_env --task my_envs:make    # a task that imports code: named by you
 
 The ensemble and its training are the run's (`method=pebble`'s reward settings on the dataset's task, from
 configs/), each overridable below. Prints the held-out accuracy on the labels, and agreement with the true reward
-where the dataset's segments carry it.
+where the dataset's segments carry it. The dataset is read as data from a stranger (docs/dataset.md, "Checks on
+reading"): a task it names that would import a module is built only when `--task` names it too.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
 PROG = "drq-pref-reward"
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a mistake on the command line is one line, `drq-pref-reward: error: ...`, exit 2 (not the
+    usage text first): every refusal of the command reads alike."""
+
+    def error(self, message: str) -> Any:
+        from drq_pref.foundations.errors import exit_with_error
+
+        exit_with_error(self.prog, message)
+
+
+def setting(key: str, kind: type) -> Any:
+    """An argparse type for a reward setting: the value as `kind`, range-checked as `drq-pref-train` checks the
+    same key (run/config.py), before anything is read."""
+    def parse_value(text: str) -> Any:
+        from drq_pref.foundations.errors import DrqPrefError
+        from drq_pref.run.config import check
+
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{key} takes {'an integer' if kind is int else 'a number'}, "
+                                             f"got {text!r}") from None
+        try:
+            check(key, value)
+        except DrqPrefError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return value
+    parse_value.__name__ = key  # what argparse names in its own messages
+    return parse_value
+
+
+def share(text: str) -> float:
+    """--holdout: a share of the pairs strictly between 0 and 1 (NaN is not one)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(f"takes a share in (0, 1), got {text!r}")
+    return value
+
+
+def seed(text: str) -> int:
+    """--seed: an integer >= 0 (numpy's generators take no negative seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"takes an integer >= 0, got {text!r}")
+    return value
+
+
 def parse(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("dataset", type=Path)
-    parser.add_argument("--holdout", type=float, default=0.2, help="share of the pairs held out (default 0.2)")
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--epochs", type=int, help="most passes over the training pairs (default: the task's)")
-    parser.add_argument("--ensemble-size", type=int)
-    parser.add_argument("--hidden-dim", type=int)
-    parser.add_argument("--lr", type=float)
-    parser.add_argument("--stop-accuracy", type=float, help="end after an epoch above this accuracy")
+    parser.add_argument("--task", help="the task the dataset must be of; needed for a task that imports a module "
+                                       "of its own (module:callable, gym:module:ID), whose code then runs")
+    parser.add_argument("--holdout", type=share, default=0.2, help="share of the pairs held out (default 0.2)")
+    parser.add_argument("--seed", type=seed, default=1)
+    parser.add_argument("--epochs", type=setting("reward.epochs", int),
+                        help="most passes over the training pairs (default: the task's)")
+    parser.add_argument("--ensemble-size", type=setting("reward.ensemble_size", int))
+    parser.add_argument("--hidden-dim", type=setting("reward.hidden_dim", int))
+    parser.add_argument("--lr", type=setting("reward.lr", float))
+    parser.add_argument("--stop-accuracy", type=setting("reward.stop_accuracy", float),
+                        help="end after an epoch above this accuracy, in (0, 1]")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
-    args = parser.parse_args(argv)
-    if not 0 < args.holdout < 1:
-        parser.error(f"--holdout takes a share in (0, 1), got {args.holdout}")
-    for name in ("epochs", "ensemble_size", "hidden_dim"):
-        if getattr(args, name) is not None and getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} takes 1 or more")
-    return args
+    return parser.parse_args(argv)
 
 
 def reward_settings(args: argparse.Namespace, task: str) -> Any:
@@ -46,24 +100,41 @@ def reward_settings(args: argparse.Namespace, task: str) -> Any:
     return compose(task, "pebble", reward={k: v for k, v in given.items() if v is not None}).reward
 
 
+def check_task(dataset: Any, given: str | None) -> None:
+    """The dataset's task (already a plain name: load_dataset refuses a path), refused where the command named
+    another, or where it would import a module that the command did not name itself: checked before the task's
+    settings are composed, so that nothing the dataset names is imported or read as a file."""
+    from drq_pref.envs.trust import check_named_task
+    from drq_pref.foundations.errors import DrqPrefError
+
+    task = dataset.meta["task"]
+    if given is not None and task != given:
+        raise DrqPrefError(f"preference dataset {dataset.path} is of task {task!r}, not {given!r} (--task)")
+    check_named_task(task, named_in=f"dataset {dataset.path}",
+                     allow="name the task yourself: drq-pref-reward DIR --task <task>", given=given)
+
+
 def train_and_judge(args: argparse.Namespace) -> dict[str, Any]:
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.preference.dataset import load_dataset
+
+    dataset = load_dataset(args.dataset, check=lambda described: check_task(described, args.task))
+    if len(dataset) < 2:
+        raise DrqPrefError(f"preference dataset {args.dataset} holds {len(dataset)} labelled pair(s): a held-out "
+                           f"score needs at least 2")
+    rw = reward_settings(args, dataset.meta["task"])
+
     import numpy as np
     import torch
 
-    from drq_pref.foundations.errors import DrqPrefError
-    from drq_pref.preference.dataset import load_dataset, to_replay
+    from drq_pref.preference.dataset import to_replay
     from drq_pref.preference.held_out import judge, split
     from drq_pref.preference.preferences import PreferenceStore
     from drq_pref.preference.reward import RewardEnsemble
     from drq_pref.preference.reward_learning import BradleyTerry
     from drq_pref.rl.agent import resolve_device
 
-    dataset = load_dataset(args.dataset)
     buffer, store = to_replay(dataset, seed=args.seed)
-    if len(store) < 2:
-        raise DrqPrefError(f"preference dataset {args.dataset} holds {len(store)} labelled pair(s): a held-out "
-                           f"score needs at least 2")
-    rw = reward_settings(args, dataset.meta["task"])
     rw.time_crop = min(rw.time_crop, store.time_shift)  # crops stay inside the dataset's windows
     rng = np.random.default_rng(args.seed)
     train, held = split(len(store), args.holdout, rng)

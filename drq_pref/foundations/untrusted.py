@@ -189,7 +189,7 @@ def read_npy_member(f: BinaryIO, path: Path, what: str, member: str, shape: tupl
     that size only, and zipfile's CRC check then refuses it)."""
     members = zip_members(path, what)
     if [m.filename for m in members] != [member]:
-        names = ", ".join(repr(m.filename) for m in members[:4]) or "nothing"
+        names = ", ".join(repr(m.filename[:80]) for m in members[:4]) or "nothing"
         raise DrqPrefError(f"{what} {path} holds {names}{' ...' if len(members) > 4 else ''}, expected the one "
                            f"member {member!r}: refused unread")
     info = members[0]

@@ -12,18 +12,23 @@ its settings' omegaconf and hydra along; numpy alone reads the files, docs/datas
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import math
 import os
+import re
 import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, BinaryIO, Callable, Protocol
 
 import numpy as np
 
-from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.envs.trust import check_plain_name
+from drq_pref.foundations.errors import DrqPrefError, is_number
+from drq_pref.foundations.untrusted import nbytes, open_regular, read_json, read_npy, read_npy_member
 
 FORMAT = "drq_pref.preference_dataset"
 VERSION = 1
@@ -37,6 +42,21 @@ ARRAYS = {"frames": ("uint8", True), "actions": ("float32", True), "rewards": ("
           "starts": ("int64", True), "session": ("int64", True), "frame": ("int64", True),
           "target": ("float32", True)}
 LABEL_COLUMNS = ("pair", "annotator", "choice", "time")
+ARRAY_FILES = {name: f"{name}.npz" if name in COMPRESSED else f"{name}.npy" for name in ARRAYS}
+FILE_NAMES = (*ARRAY_FILES.values(), LABELS_FILE)  # a dataset's files: these names in its folder, nothing else
+SETTINGS = {"segment": 1, "time_shift": 0, "action_repeat": 1, "frame_stack": 1, "image_size": 1, "channels": 1,
+            "action_dim": 1}  # dataset.json's integer settings, each with its least value
+# what each array's values may be: actions within the action spec, a target a probability, steps and frames
+# counted from 0; NaN and infinity nowhere (frames are uint8: any byte is a pixel)
+VALUE_RANGES = {"actions": (-1.0, 1.0, "finite, in [-1, 1]"), "target": (0.0, 1.0, "finite, in [0, 1]"),
+                **dict.fromkeys(("rewards", "true_rewards", "physics", "scenes"), (-math.inf, math.inf, "finite")),
+                **dict.fromkeys(("starts", "session", "frame"), (0, math.inf, ">= 0"))}
+ANNOTATOR_CHARS = 200  # a person's name on the label page has at most 64; a scripted teacher's is its name
+LABEL_BYTES = 4096  # one label in labels.json at most: its pair, choice and time, and a name escaped as \uXXXX
+LABELS_SLACK = 1024  # the table's own brackets and keys
+LABELS_JSON_BYTES = 1 << 24  # labels.json's hard cap, 16 MiB: some 300,000 labels of an ordinary size
+LABELS_DEPTH = 2  # an object of lists
+CHECK_BLOCK = 1 << 22  # values checked 4 Mi at a time
 
 
 class StoreLike(Protocol):
@@ -115,6 +135,7 @@ def write_dataset(out_dir: Path, buffer: Any, store: StoreLike, meta: dict[str, 
     missing = [k for k in ("task", "action_repeat", "image_size", "render_quality") if k not in meta]
     if missing:
         raise DrqPrefError(f"a dataset needs {', '.join(missing)} to say what it is of")
+    check_plain_name(meta["task"], "the run to export")  # a reader refuses any other: none is written
     arrays, kept = gather(buffer, store, labels)
     table = {"pair": [], "annotator": [], "choice": [], "time": []}
     new_index = {int(old): new for new, old in enumerate(kept)}
@@ -213,10 +234,16 @@ def file_entry(path: Path) -> dict[str, Any]:
 
 
 def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
     with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 22), b""):
-            digest.update(block)
+        return stream_sha256(f)
+
+
+def stream_sha256(f: BinaryIO) -> str:
+    """The SHA-256 of the whole file `f` is open on, read in blocks from its start."""
+    digest = hashlib.sha256()
+    f.seek(0)
+    for block in iter(lambda: f.read(1 << 22), b""):
+        digest.update(block)
     return digest.hexdigest()
 
 
@@ -248,114 +275,232 @@ def code_version() -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------------------------- reading
-def load_dataset(path: Path, verify: bool = True) -> Dataset:
-    """The dataset in folder `path`, checked: its format and version, every file present, whole and (with
-    `verify`) matching its SHA-256, every array of the shape and dtype dataset.json says. Anything else is one
-    line (DrqPrefError)."""
+def load_dataset(path: Path, verify: bool = True, check: Callable[[Dataset], None] | None = None) -> Dataset:
+    """The dataset in folder `path`, checked before anything trains on it (docs/dataset.md, "Checks on reading"):
+    dataset.json first and whole (its task a name, its settings and counts integers, each file's declared shape
+    the one those imply), then every file present, a regular file of its own, whole and (with `verify`) matching
+    its SHA-256, each array's header against its declared shape before a byte of the array is read, and last the
+    values. `check` sees the described dataset (meta, no arrays) before any other file is opened: what does not
+    fit the caller is refused unread. Anything else is one line (DrqPrefError)."""
     path = Path(path)
-    if not (path / META_FILE).is_file():
+    meta = read_description(path)
+    if check is not None:
+        check(Dataset(meta, {}, {}, path))
+    files = meta["files"]
+    with contextlib.ExitStack() as stack:
+        opened = {name: stack.enter_context(open_regular(path / name, "preference dataset file")) for name in files}
+        for name, f in opened.items():
+            check_size(path / name, f, files[name]["bytes"])
+        for name, f in opened.items() if verify else ():
+            if stream_sha256(f) != files[name]["sha256"]:
+                raise DrqPrefError(f"{path / name} does not match its SHA-256 in dataset.json: the file is damaged "
+                                   f"or was changed")
+        arrays = {Path(name).stem: read_array(path / name, f, files[name])
+                  for name, f in opened.items() if name != LABELS_FILE}
+    labels = read_labels(path / LABELS_FILE, meta["counts"])
+    check_values(path, arrays)
+    return Dataset(meta, arrays, labels, path)
+
+
+def read_description(path: Path) -> dict[str, Any]:
+    """dataset.json, checked whole before any other file of the dataset is opened: a description that does not
+    add up is refused before anything it describes is read."""
+    file = path / META_FILE
+    if not os.path.lexists(file):
         raise DrqPrefError(f"{path} is not a preference dataset (no {META_FILE}; a dataset still being written "
                            f"has none yet)")
-    try:
-        meta = json.loads((path / META_FILE).read_text())
-    except (OSError, ValueError) as exc:
-        raise DrqPrefError(f"{path / META_FILE} is unreadable ({type(exc).__name__}: {exc})") from None
+    open_regular(file, "preference dataset description").close()  # a link, FIFO or device: refused unread
+    meta = read_json(file)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
-        raise DrqPrefError(f"{path} is not a drq_pref preference dataset (format {found!r}, expected {FORMAT!r})")
-    if meta.get("version") != VERSION:
-        raise DrqPrefError(f"{path} is a preference dataset of version {meta.get('version')!r}; this drq_pref "
+        raise DrqPrefError(f"{path} is not a drq_pref preference dataset (format {shown(found)}, expected {FORMAT!r})")
+    if type(meta.get("version")) is not int or meta["version"] != VERSION:
+        raise DrqPrefError(f"{path} is a preference dataset of version {shown(meta.get('version'))}; this drq_pref "
                            f"reads version {VERSION}")
-    check_meta(path, meta)
-    arrays = {}
-    for name, entry in meta["files"].items():
-        file = path / name
-        if not file.is_file():
-            raise DrqPrefError(f"{file} is missing: the dataset is incomplete")
-        size = file.stat().st_size
-        if size != entry["bytes"]:
-            raise DrqPrefError(f"{file} has {size} bytes, dataset.json says {entry['bytes']}: "
-                               f"{'truncated' if size < entry['bytes'] else 'changed'}")
-        if verify and sha256(file) != entry["sha256"]:
-            raise DrqPrefError(f"{file} does not match its SHA-256 in dataset.json: the file is damaged or was "
-                               f"changed")
-        if name != LABELS_FILE:
-            arrays[Path(name).stem] = read_array(file, entry)
-    labels = read_labels(path / LABELS_FILE, int(meta["counts"]["pairs"]))
-    dataset = Dataset(meta, arrays, labels, path)
-    check_shapes(dataset)
-    return dataset
+    check_meta(file, meta)
+    check_files(file, meta)
+    check_declared(path, meta)
+    return meta
 
 
-def check_meta(path: Path, meta: dict[str, Any]) -> None:
-    needed = ("task", "segment", "time_shift", "action_repeat", "frame_stack", "image_size", "channels",
-              "action_dim", "render_quality", "counts", "files")
+def check_meta(file: Path, meta: dict[str, Any]) -> None:
+    """What the dataset is of: its task a name (never a path, docs/dataset.md), its settings and counts integers
+    (not bools or words), its render quality a string."""
+    needed = ("task", *SETTINGS, "render_quality", "counts", "files")
     missing = [k for k in needed if k not in meta]
     if missing:
-        raise DrqPrefError(f"{path / META_FILE} lacks {', '.join(missing)}: not a whole dataset description")
+        raise DrqPrefError(f"{file} lacks {', '.join(missing)}: not a whole dataset description")
+    check_plain_name(meta["task"], f"preference dataset {file.parent}")
+    for key, minimum in SETTINGS.items():
+        integer(file, key, meta[key], minimum)
+    if "window" in meta:
+        integer(file, "window", meta["window"], 1)
+    if not isinstance(meta["render_quality"], str):
+        raise DrqPrefError(f"{file}: render_quality must be a name, got {shown(meta['render_quality'])}")
+    counts = meta["counts"]
+    if not isinstance(counts, dict) or not {"pairs", "labels"} <= set(counts):
+        raise DrqPrefError(f"{file}: counts must hold pairs and labels, got {shown(counts)}")
+    for key in ("pairs", "labels", "pairs_evicted"):
+        if key in counts:
+            integer(file, f"counts.{key}", counts[key], 0)
+    if not isinstance(meta.get("rerenders", False), bool):
+        raise DrqPrefError(f"{file}: rerenders must be true or false, got {shown(meta['rerenders'])}")
+
+
+def integer(file: Path, key: str, value: object, minimum: int) -> None:
+    """A setting or count of `file` an integer of at least `minimum` (not a bool, a float or a word), else one line
+    that shows what it got cut short (a file's word may be a megabyte long)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise DrqPrefError(f"{file}: {key} must be an integer >= {minimum}, got {shown(value)}")
+
+
+def shown(value: object, chars: int = 80) -> str:
+    """`value` as a message shows what a file said: its repr, cut short."""
+    text = repr(value)
+    return text if len(text) <= chars else f"{text[:chars]}..."
+
+
+def check_files(file: Path, meta: dict[str, Any]) -> None:
+    """The files listed: only the format's own names (no paths: nothing is read outside the folder; one file an
+    array), each with its size, SHA-256 and, for an array, a shape of integers and the format's dtype."""
     files = meta["files"]
-    names = {Path(n).stem for n in files if n != LABELS_FILE} if isinstance(files, dict) else set()
-    absent = [n for n, (_, required) in ARRAYS.items() if required and n not in names]
-    if not isinstance(files, dict) or LABELS_FILE not in files or absent:
-        raise DrqPrefError(f"{path / META_FILE} lists no {', '.join(absent) or LABELS_FILE}: not a whole dataset")
-    unknown = sorted(names - set(ARRAYS))
-    if unknown:
-        raise DrqPrefError(f"{path / META_FILE} lists arrays version {VERSION} has not: {', '.join(unknown)}")
+    if not isinstance(files, dict):
+        raise DrqPrefError(f"{file}: files must map each file's name to its description, got {type(files).__name__}")
+    for name in files:
+        if name not in FILE_NAMES:
+            raise DrqPrefError(f"{file} lists {shown(name, 200)}, which is none of a version {VERSION} dataset's files "
+                               f"({', '.join(FILE_NAMES)}, in its own folder): refused")
+    absent = [f for f in (*(ARRAY_FILES[n] for n, (_, required) in ARRAYS.items() if required), LABELS_FILE)
+              if f not in files]
+    if absent:
+        raise DrqPrefError(f"{file} lists no {', '.join(absent)}: not a whole dataset")
+    if (ARRAY_FILES["physics"] in files) != (ARRAY_FILES["scenes"] in files):
+        raise DrqPrefError(f"{file} lists one of physics and scenes without the other (clips re-render from both)")
     for name, entry in files.items():
-        if not isinstance(entry, dict) or not {"bytes", "sha256"} <= set(entry) or (
-                name != LABELS_FILE and not {"shape", "dtype"} <= set(entry)):
-            raise DrqPrefError(f"{path / META_FILE} describes {name} without its bytes, sha256, shape and dtype")
+        keys = ("bytes", "sha256") if name == LABELS_FILE else ("bytes", "sha256", "shape", "dtype")
+        if not isinstance(entry, dict) or not set(keys) <= set(entry):
+            raise DrqPrefError(f"{file} describes {name} without its {', '.join(keys)}")
+        integer(file, f"{name}'s bytes", entry["bytes"], 0)
+        if not isinstance(entry["sha256"], str) or not re.fullmatch("[0-9a-f]{64}", entry["sha256"]):
+            raise DrqPrefError(f"{file}: {name}'s sha256 must be 64 hex digits, got {shown(entry['sha256'])}")
+        if name == LABELS_FILE:
+            continue
+        shape, stem = entry["shape"], Path(name).stem
+        if not isinstance(shape, list) or not 1 <= len(shape) <= 8 or any(
+                isinstance(d, bool) or not isinstance(d, int) or d < 0 for d in shape):
+            raise DrqPrefError(f"{file}: {name}'s shape must be a list of integers >= 0, got {shown(shape)}")
+        if entry["dtype"] != ARRAYS[stem][0]:
+            raise DrqPrefError(f"{file} says {name} holds {shown(entry['dtype'])}; version {VERSION} stores "
+                               f"{stem} as {ARRAYS[stem][0]}")
 
 
-def read_array(file: Path, entry: dict[str, Any]) -> np.ndarray:
-    name = file.stem
+def check_declared(path: Path, meta: dict[str, Any]) -> None:
+    """Every declared shape the one that the counts and settings imply (pairs x 2 sides x window x frame), the
+    arrays' total within this machine's memory, labels.json within what its labels take: all before a byte of
+    those files is read, so that no file's own word decides how much is allocated."""
+    files, counts = meta["files"], meta["counts"]
+    n, length, stack = counts["pairs"], meta["segment"] + 2 * meta["time_shift"], meta["frame_stack"]
+    size, channels, act = meta["image_size"], meta["channels"], meta["action_dim"]
+    declared = {Path(name).stem: tuple(e["shape"]) for name, e in files.items() if name != LABELS_FILE}
+    implied = {"frames": (n, 2, stack + length, channels, size, size), "actions": (n, 2, length, act),
+               "rewards": (n, 2, length), "true_rewards": (n, 2, length), "starts": (n, 2), "session": (n,),
+               "frame": (n,), "target": (n,)}
+    if "physics" in declared:  # the simulator's state and scene sizes are the task's: any, as long as per window
+        implied["physics"] = (n, 2, length, declared["physics"][-1])
+        implied["scenes"] = (n, 2, declared["scenes"][-1])
+    for name, shape in implied.items():
+        if declared[name] != shape:
+            raise DrqPrefError(f"{path}: {name} should be {list(shape)} for {n} pairs of {length}-step windows, "
+                               f"got {list(declared[name])}")
+    if meta.get("window", length) != length:
+        raise DrqPrefError(f"{path / META_FILE}: window {meta['window']} is not segment + 2 x time_shift ({length})")
+    if meta.get("rerenders", "physics" in declared) != ("physics" in declared):
+        raise DrqPrefError(f"{path / META_FILE}: rerenders is {meta['rerenders']}, but physics and scenes are "
+                           f"{'' if 'physics' in declared else 'not '}listed")
+    if "fields" in meta and meta["fields"] != sorted(declared):
+        raise DrqPrefError(f"{path / META_FILE}: fields {shown(meta['fields'])} are not the arrays listed "
+                           f"({', '.join(sorted(declared))})")
+    total, memory = sum(nbytes(s, ARRAYS[name][0]) for name, s in declared.items()), physical_memory()
+    if memory and total > memory:
+        raise DrqPrefError(f"preference dataset {path} declares {total / 2**30:,.1f} GiB of arrays, more than this "
+                           f"machine's {memory / 2**30:,.1f} GiB of memory: refused unread")
+    cap = labels_bytes(counts["labels"])
+    if files[LABELS_FILE]["bytes"] > cap:
+        raise DrqPrefError(f"{path / LABELS_FILE} has {files[LABELS_FILE]['bytes']:,} bytes, more than "
+                           f"{counts['labels']} labels take (at most {cap:,}): refused unread")
+
+
+def labels_bytes(labels: int) -> int:
+    """The most bytes labels.json may have for `labels` labels: a generous bound a label, within a hard cap."""
+    return min(LABELS_SLACK + labels * LABEL_BYTES, LABELS_JSON_BYTES)
+
+
+def physical_memory() -> int | None:
+    """This machine's memory in bytes (None where the system does not say)."""
     try:
-        if file.suffix == ".npz":
-            with np.load(file, allow_pickle=False) as archive:
-                array = archive[name]
-        else:
-            array = np.load(file, allow_pickle=False)
-    except Exception as exc:  # a damaged header or archive, whatever numpy or zipfile make of it
-        raise DrqPrefError(f"{file} is unreadable ({type(exc).__name__}: {str(exc)[:160]})") from None
-    if list(array.shape) != list(entry["shape"]) or str(array.dtype) != entry["dtype"]:
-        raise DrqPrefError(f"{file} holds {array.dtype} {list(array.shape)}, dataset.json says {entry['dtype']} "
-                           f"{entry['shape']}")
-    if str(array.dtype) != ARRAYS[name][0]:
-        raise DrqPrefError(f"{file} holds {array.dtype}; version {VERSION} stores {name} as {ARRAYS[name][0]}")
-    return array
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
 
 
-def read_labels(file: Path, pairs: int) -> dict[str, list[Any]]:
-    try:
-        table = json.loads(file.read_text())
-    except (OSError, ValueError) as exc:
-        raise DrqPrefError(f"{file} is unreadable ({type(exc).__name__}: {exc})") from None
-    if not isinstance(table, dict) or any(not isinstance(table.get(c), list) for c in LABEL_COLUMNS) \
-            or len({len(table[c]) for c in LABEL_COLUMNS}) != 1:
-        raise DrqPrefError(f"{file} is no label table (equal-length lists {', '.join(LABEL_COLUMNS)})")
+def check_size(file: Path, f: BinaryIO, declared: int) -> None:
+    size = os.fstat(f.fileno()).st_size
+    if size != declared:
+        raise DrqPrefError(f"{file} has {size} bytes, dataset.json says {declared}: "
+                           f"{'truncated' if size < declared else 'changed'}")
+
+
+def read_array(file: Path, f: BinaryIO, entry: dict[str, Any]) -> np.ndarray:
+    """One array of the dataset, its header checked against its declared shape and its format's dtype before any
+    of its bytes are read (or, for frames.npz, inflated); never more than those bytes are read."""
+    name, shape = file.stem, tuple(entry["shape"])
+    f.seek(0)
+    if name in COMPRESSED:
+        return read_npy_member(f, file, "preference dataset file", f"{name}.npy", shape, ARRAYS[name][0])
+    return read_npy(f, str(file), shape, ARRAYS[name][0], entry["bytes"])
+
+
+def read_labels(file: Path, counts: dict[str, int]) -> dict[str, list[Any]]:
+    """labels.json, capped in bytes by its declared labels, each column a list of one entry a label."""
+    pairs, labels = counts["pairs"], counts["labels"]
+    table = read_json(file, max_bytes=labels_bytes(labels), max_depth=LABELS_DEPTH)
+    if not isinstance(table, dict) or set(table) != set(LABEL_COLUMNS) \
+            or any(not isinstance(table[c], list) for c in LABEL_COLUMNS):
+        raise DrqPrefError(f"{file} is no label table (lists {', '.join(LABEL_COLUMNS)}, nothing else)")
+    lengths = sorted({len(table[c]) for c in LABEL_COLUMNS})
+    if lengths != [labels]:
+        raise DrqPrefError(f"{file} has columns of {', '.join(map(str, lengths))} labels; dataset.json counts "
+                           f"{labels}")
     if any(type(p) is not int or not 0 <= p < pairs for p in table["pair"]):
         raise DrqPrefError(f"{file} has labels of pairs the dataset does not hold (it holds {pairs})")
+    if any(not isinstance(a, str) or not 0 < len(a) <= ANNOTATOR_CHARS for a in table["annotator"]):
+        raise DrqPrefError(f"{file} has an annotator that is no name of 1 to {ANNOTATOR_CHARS} characters")
     if any(c is not None and c not in CHOICES for c in table["choice"]):
         raise DrqPrefError(f"{file} has a choice that is none of {', '.join(CHOICES)} or null")
+    if any(t is not None and not (is_number(t) and 0 <= t < math.inf) for t in table["time"]):
+        raise DrqPrefError(f"{file} has a time that is neither null nor Unix seconds (a number >= 0)")
     return table
 
 
-def check_shapes(dataset: Dataset) -> None:
-    """The arrays agree with each other and with dataset.json (a hand-edited description fails here)."""
-    m, a = dataset.meta, dataset.arrays
-    n, length, stack = len(dataset), dataset.window, int(m["frame_stack"])
-    size, channels, act = int(m["image_size"]), int(m["channels"]), int(m["action_dim"])
-    expected = {"frames": (n, 2, stack + length, channels, size, size), "actions": (n, 2, length, act),
-                "rewards": (n, 2, length), "true_rewards": (n, 2, length), "starts": (n, 2), "session": (n,),
-                "frame": (n,), "target": (n,)}
-    if "physics" in a:
-        expected["physics"] = (n, 2, length, a["physics"].shape[-1])
-        expected["scenes"] = (n, 2, a["scenes"].shape[-1] if "scenes" in a else 0)
-    for name, shape in expected.items():
-        if name not in a or a[name].shape != shape:
-            got = list(a[name].shape) if name in a else "nothing"
-            raise DrqPrefError(f"{dataset.path}: {name} should be {list(shape)} for {n} pairs of {length}-step "
-                               f"windows, got {got}")
+def check_values(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Every value training, rendering or scoring reads, within what it can mean: NaN or infinity in a target, an
+    action or a reward would train a reward model to NaN (and a NaN state crashes the simulator); a target is a
+    probability, an action within the action spec, a step or a frame never negative."""
+    for name, (low, high, rule) in VALUE_RANGES.items():
+        values = arrays.get(name)
+        if values is None or not values.size:
+            continue
+        rows = values.reshape(len(values), -1)
+        step = max(1, CHECK_BLOCK // rows.shape[1])  # a few pairs at a time: the masks stay small
+        for start in range(0, len(rows), step):
+            block = rows[start:start + step]
+            ok = np.isfinite(block) & (block >= low) & (block <= high)
+            if not ok.all():
+                bad_rows = np.flatnonzero(~ok.all(axis=1))
+                bad = block[bad_rows[0]][~ok[bad_rows[0]]][0]
+                count = int((~(np.isfinite(rows) & (rows >= low) & (rows <= high))).any(axis=1).sum())
+                raise DrqPrefError(f"{path / ARRAY_FILES[name]} holds {bad} in pair {start + bad_rows[0]} ({count} "
+                                   f"pairs in all): {name} must be {rule}; refused")
 
 
 def check_fits(dataset: Dataset, task_name: str, segment: int, time_shift: int | None = None,

@@ -19,13 +19,14 @@ SEED_OFFSET = 4242  # the pretraining draws' own stream
 
 def fitting_dataset(path: str, task_name: str, segment: int, time_shift: int, frame_stack: int, image_size: int,
                     action_dim: int, action_repeat: int, render_quality: str | None = None) -> Any:
-    """The dataset at `path`, checked whole and against the run (task, segment, window, frames, actions)."""
+    """The dataset at `path`, checked against the run (task, segment, window, frames, actions) from its description
+    before any of its arrays is read, then whole. The task must be the run's own, which the user typed: a task the
+    dataset names is never built, so nothing it names is imported."""
     from drq_pref.preference.dataset import check_fits, load_dataset
 
-    dataset = load_dataset(path)
-    check_fits(dataset, task_name, segment, time_shift, frame_stack, image_size, action_dim, action_repeat,
-               render_quality)
-    return dataset
+    return load_dataset(path, check=lambda described: check_fits(
+        described, task_name, segment, time_shift, frame_stack, image_size, action_dim, action_repeat,
+        render_quality))
 
 
 def pretrain(feedback: Any, dataset: Any, seed: int, frame: int) -> dict[str, Any]:
