@@ -13,7 +13,8 @@ import re
 from drq_pref.foundations.errors import DrqPrefError
 
 GYM_PREFIX = "gym:"
-_PLAIN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:-]{0,199}")
+# a Gymnasium ID may carry a namespace (gym:ALE/Pong-v5): that one `/` is part of a name no config file is read for
+_PLAIN = re.compile(r"(gym:[A-Za-z0-9][A-Za-z0-9_.-]*/)?[A-Za-z0-9][A-Za-z0-9_.:-]{0,199}")
 
 
 def imported_by(task_name: str) -> str | None:
@@ -47,8 +48,8 @@ def check_named_task(task_name: object, named_in: str, allow: str, given: str | 
 
 
 def check_plain_name(task_name: object, named_in: str) -> str:
-    """A task's name as a file records it: a name, never a path (no `/`, no `..`, nothing Hydra would read as
-    a file of its own), of letters, digits and `_ . : -` only."""
+    """A task's name as a file records it: a name, never a path (no `/` but a Gymnasium ID's namespace, no `..`,
+    nothing Hydra would read as a file of its own), of letters, digits and `_ . : -` only."""
     if not isinstance(task_name, str) or not _PLAIN.fullmatch(task_name) or ".." in task_name:
         raise DrqPrefError(f"{named_in} names task {str(task_name)[:80]!r}, which is not a task's name (letters, "
                            f"digits and _ . : - only, no path): refused")
