@@ -224,7 +224,7 @@ def test_damaged_checkpoint_is_one_line_and_left_alone(finished, tmp_path, train
     pattern = {"missing meta": r"no checkpoint to resume from",
                "meta without a frame": r"meta.json has no frame count",
                "a counter of the wrong type": r"does not fit this run .*counter step is '125'",
-               "truncated state": r"state.pt is not a readable zip archive",
+               "truncated state": r"state.pt is unreadable, not a zip archive",
                "truncated frames": r"replay_frames.npy declares uint8 .* in a file of 5,000 bytes: refused"}[damage]
     one_line_error(out, pattern)
     assert snapshot(run_dir) == before

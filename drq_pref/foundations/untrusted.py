@@ -80,8 +80,8 @@ def zip_members(path: Path, what: str) -> list[zipfile.ZipInfo]:
         with zipfile.ZipFile(path) as archive:
             members = archive.infolist()
     except (OSError, zipfile.BadZipFile, ValueError, NotImplementedError) as exc:
-        raise DrqPrefError(f"{what} {path} is not a readable zip archive ({type(exc).__name__}: "
-                           f"{' '.join(str(exc).split())[:120]})") from None
+        raise DrqPrefError(f"{what} {path} is unreadable, not a zip archive ({type(exc).__name__}: "
+                           f"{' '.join(str(exc).split())[:120]}); it may be damaged") from None
     names = [m.filename for m in members]
     if len(set(names)) != len(names):
         raise DrqPrefError(f"{what} {path} holds a member twice (which one counts is not said): refused")
