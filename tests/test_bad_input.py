@@ -33,7 +33,10 @@ CONFIG_MISTAKES = [
     (["num_train_frames=0"], r"num_train_frames must be a positive integer, got 0"),
     (["frame_stack=0"], r"frame_stack must be a positive integer"),
     (["action_repeat=-2"], r"action_repeat must be a positive integer"),
-    (["image_size=8"], r"image_size must be at least 16"),
+    (["image_size=8"], r"image_size must be 16 \(for the conv encoder\) to 1024 pixels, got 8"),
+    (["image_size=100000"], r"image_size must be 16 .* to 1024 pixels, got 100000"),
+    (["seed=-1"], r"seed must be an integer >= 0, got -1"),
+    (["seed=4294967296"], r"seed must be at most 2147483647"),
     (["nstep=0"], r"nstep must be a positive integer"),
     (["num_seed_frames=-1"], r"num_seed_frames must be an integer >= 0"),
     (["discount=1.5"], r"discount must lie in \(0, 1\], got 1.5"),
@@ -248,7 +251,8 @@ def test_a_crafted_checkpoint_runs_nothing(finished, tmp_path, train_cmd):
     torch.save({**state, "counters": Payload()}, run_dir / "checkpoint" / "state.pt")
     before = snapshot(run_dir)
     out = run(train_cmd, *TINY, "num_train_frames=2000", f"run_dir={run_dir}", "resume=true")
-    one_line_error(out, r"state.pt holds posix.system, which is not data .*refused unread, nothing in it was run")
+    one_line_error(out, r"state.pt calls posix.system\('touch .*, which a checkpoint of drq_pref never does .*refused "
+                        r"unread, nothing in it was run")
     assert not marker.exists() and snapshot(run_dir) == before
 
 

@@ -5,10 +5,12 @@ written."""
 import collections
 import io
 import json
+import os
 import pickle
 import shutil
 import zipfile
 
+import numpy as np
 import pytest
 import torch
 from cli_helpers import one_line_error, run
@@ -164,17 +166,43 @@ def test_a_deflated_checkpoint_is_refused_before_it_inflates(root, copy, tmp_pat
     nothing_written(copy)
 
 
-def test_a_pickle_that_claims_memory_it_does_not_hold_is_refused(tmp_path):
-    class Allocates:
-        def __reduce__(self):
-            return bytes, (1 << 36,)  # 64 GiB of zeros from a few bytes, were it called
+class _Reduces:
+    """An object that pickles as `function(*args)`: what a crafted checkpoint makes torch's unpickler call."""
 
+    def __init__(self, function, *args):
+        self.function, self.args = function, args
+
+    def __reduce__(self):
+        return self.function, self.args
+
+
+@pytest.mark.parametrize("crafted, called", [
+    (_Reduces(bytes, 1 << 36), r"__builtin__.bytes\(68719476736\)"),  # 64 GiB of zeros from a few bytes
+    (_Reduces(np.ndarray, (3 * 10 ** 8,), np.dtype("O")), r"numpy.dtype\('O8'"),  # 2.4 GB of pointers
+    (_Reduces(np.ndarray, (3 * 10 ** 8,), np.dtype("f8")), r"numpy.ndarray\(\(300000000,\)"),
+    (torch.zeros(1).expand(10 ** 9),  # one float that a copy makes 4 GB
+     r"torch._utils._rebuild_tensor_v2\(storage, 0, \(1000000000,\), \(0,\)"),
+])
+def test_a_pickle_that_claims_memory_it_does_not_hold_is_refused(tmp_path, crafted, called):
+    """Calls the weights-only unpickler allows, with arguments that would allocate what the file does not hold:
+    refused from the pickle looked at, before torch reads it."""
     path = tmp_path / "state.pt"
-    torch.save({"agent": Allocates()}, path)
-    with pytest.raises(DrqPrefError, match=r"calls bytes\(n\) .*refused unread"):
+    torch.save({"agent": {"counters": crafted}}, path)
+    with pytest.raises(DrqPrefError, match=rf"calls {called}.*never does .*refused unread, nothing in it was run"):
         checkpoint.load_data(path)
-    torch.save({"a": torch.zeros(3)}, path)
+    torch.save({"a": torch.zeros(3), "rng": np.random.default_rng(0).bit_generator.state}, path)
     assert torch.equal(checkpoint.load_data(path)["a"], torch.zeros(3))
+
+
+@pytest.mark.parametrize("odd", ["fifo", "link"])
+def test_a_checkpoint_file_that_is_a_fifo_or_a_link_is_refused_unread(root, copy, tmp_path, odd):
+    """A FIFO would hang the reader for good, a link would read what it points at."""
+    target = copy / "checkpoint" / "state.pt"
+    target.unlink()
+    os.mkfifo(target) if odd == "fifo" else target.symlink_to(tmp_path / "elsewhere.pt")
+    out = run(eval_cmd(root), str(copy), timeout=60)
+    one_line_error(out, r"holds state.pt, which is not a regular file \(a link, FIFO, folder or device\)")
+    nothing_written(copy)
 
 
 def test_an_array_header_larger_than_its_file_is_refused(root, copy, tmp_path):
@@ -208,6 +236,60 @@ def test_settings_that_build_a_larger_network_than_saved_are_refused_unbuilt(roo
     out = run(eval_cmd(root), str(copy))
     one_line_error(out, r"does not fit .*settings: the agent's .* is \[.*\] there, the settings make it \[.*1048576")
     nothing_written(copy)
+
+
+@pytest.mark.parametrize("change, pattern", [
+    (lambda c: c.update(lr=-1), r"run_info.json: lr must be a positive number, got -1"),
+    (lambda c: c.update(image_size=100000), r"image_size must be 16 .* to 1024 pixels, got 100000"),
+    (lambda c: c.update(seed=2 ** 70), r"seed must be at most"),
+    (lambda c: c.update(num_threads="x"), r"does not hold settings this version reads \(ValidationError"),
+    (lambda c: c.pop("hidden_dim"), r"lacks the settings hidden_dim"),
+])
+def test_a_runs_settings_are_checked_as_a_runs_own_before_anything_is_built(copy, change, pattern):
+    rewrite(copy / "run_info.json", lambda info: change(info["config"]))
+    with pytest.raises(DrqPrefError, match=pattern):
+        drq_pref.load(copy)
+
+
+def test_env_kwargs_a_run_gives_a_gymnasium_env_count_as_its_code(copy):
+    """They go to the env's constructor: max_episode_steps=10**9 would make an evaluation that never ends."""
+    name_task(copy, "gym:InvertedPendulum-v5", max_episode_steps=10 ** 9)
+    pattern = r"gives task 'gym:InvertedPendulum-v5' the env_kwargs .* go to its environment's constructor"
+    with pytest.raises(DrqPrefError, match=pattern):
+        drq_pref.load(copy)
+
+
+def test_a_number_past_floats_is_refused_and_the_report_reads_on(root, copy, source, tmp_path):
+    """1e999 parses to infinity; one such run is a note in the report, not the end of it."""
+    sweep = tmp_path / "sweep"
+    shutil.copytree(source, sweep / "good")
+    shutil.move(copy, sweep / "bad")
+    (sweep / "bad" / "run_info.json").write_text(
+        (sweep / "bad" / "run_info.json").read_text().replace('"num_train_frames": 1100', '"num_train_frames": 1e999'))
+    with pytest.raises(DrqPrefError, match=r"1e999 is not a finite number"):
+        drq_pref.load(sweep / "bad")
+    out = run([str(root / ".venv" / "bin" / "drq-pref-report"), str(sweep), "--out", str(tmp_path / "report")])
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "1e999 is not a finite number" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_a_log_too_wide_to_read_is_refused_on_its_bytes(copy):
+    from drq_pref.foundations.files import read_rows
+
+    (copy / "eval.csv").write_bytes(b"frame,episode_return\n" + b"," * 300_000 + b"\n")
+    with pytest.raises(DrqPrefError, match=r"a line of 300,001 fields, more than a log's 256"):
+        read_rows(copy / "eval.csv")
+
+
+@pytest.mark.parametrize("part, what", [("agent", "the agent"), ("reward_source", "the reward ensemble")])
+def test_weights_that_are_not_finite_are_refused_when_a_run_is_loaded(copy, part, what):
+    path = copy / "checkpoint" / "state.pt"
+    state = checkpoint.load_data(path)
+    weights = state["agent"]["actor"] if part == "agent" else state["reward_source"]["ensemble"]["members"]
+    next(iter(weights.values())).fill_(float("nan"))
+    torch.save(state, path)
+    with pytest.raises(DrqPrefError, match=rf"{what}'s .* holds NaN or infinite values: refused"):
+        drq_pref.load(copy, device="cpu")
 
 
 def saved_ensemble(run_dir, change):

@@ -111,6 +111,8 @@ def main(argv: list[str] | None = None) -> None:
         out = write_csv(rows, args.out or args.run_dir / "evaluations" / f"frame_{done['frame']}.csv")
     except DrqPrefError as exc:
         exit_with_error(PROG, exc)
+    except MemoryError as exc:
+        exit_with_error(PROG, f"{args.run_dir}'s settings ask for more memory than this machine has ({exc})")
     except OSError as exc:
         exit_with_error(PROG, f"could not write {exc.filename or ''}: {exc.strerror or exc}")
     import numpy as np

@@ -28,15 +28,22 @@ def imported_by(task_name: str) -> str | None:
 
 
 def check_named_task(task_name: object, named_in: str, allow: str, given: str | None = None,
-                     trust_code: bool = False) -> str:
+                     trust_code: bool = False, env_kwargs: object = None) -> str:
     """`task_name` as `named_in` (a file someone handed you) names it, refused in one line if building it would
     import a module that neither `given` (the task this command or call named itself) nor `trust_code` allows.
-    `allow` says how the user would allow it. With `trust_code`, what it imports is printed."""
+    The file's `env_kwargs` for a Gymnasium env go to its constructor (`max_episode_steps=10**9` makes an episode
+    that never ends, a file path makes it read that file): they count as the task's code. `allow` says how the
+    user would allow it. With `trust_code`, what it imports is printed."""
     if not isinstance(task_name, str) or not task_name:
         raise DrqPrefError(f"{named_in} names no task (got {task_name!r})")
     module = imported_by(task_name)
-    if module is None or given == task_name:
+    if given == task_name or module is None and not (env_kwargs and task_name.startswith(GYM_PREFIX)):
         return task_name
+    if module is None:
+        if trust_code:
+            return task_name
+        raise DrqPrefError(f"{named_in} gives task {task_name!r} the env_kwargs {str(env_kwargs)[:80]}, which go to "
+                           f"its environment's constructor; nothing was built. If you trust them, {allow}")
     if trust_code:
         import sys
 

@@ -18,11 +18,31 @@ def fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+CSV_BYTES = 256 << 20  # a run's logs: a row an episode, an evaluation or a session, a few MB over a million frames
+CSV_COLUMNS = 256
+
+
 def read_rows(path: Path) -> list[dict[str, str]]:
-    if not path.exists():
+    """A log's rows (none where it does not exist), read as a stranger's file: a regular file only (a FIFO would
+    hang the reader), at most CSV_BYTES and CSV_COLUMNS (a 20 MB file of 300,000 empty columns held 1 GB)."""
+    import io
+
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.foundations.untrusted import open_regular
+
+    if not os.path.lexists(path):
         return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+    with open_regular(path, "log") as f:
+        data = f.read(CSV_BYTES + 1)
+    if len(data) > CSV_BYTES:
+        raise DrqPrefError(f"log {path} is larger than the {CSV_BYTES:,} bytes a log may have: refused unread")
+    widest = max((line.count(b",") + 1 for line in data.splitlines()), default=0)
+    if widest > CSV_COLUMNS:  # counted on the bytes, before a row of them is made into strings
+        raise DrqPrefError(f"log {path} has a line of {widest:,} fields, more than a log's {CSV_COLUMNS}: refused")
+    try:
+        return list(csv.DictReader(io.StringIO(data.decode("utf-8"), newline="")))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise DrqPrefError(f"log {path} is unreadable ({type(exc).__name__}: {str(exc)[:120]})") from None
 
 
 def _drop_torn_line(path: Path) -> None:

@@ -30,12 +30,13 @@ NPY_HEADER_BYTES = 10_012  # magic, version, length and the 10,000 bytes npy_hea
 _STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
 
 
-def read_json(path: Path, max_bytes: int = JSON_BYTES, max_depth: int = JSON_DEPTH) -> Any:
+def read_json(path: Path, max_bytes: int = JSON_BYTES, max_depth: int = JSON_DEPTH, regular: bool = True) -> Any:
     """The JSON value in `path`, refused in one line if it is larger than `max_bytes`, nests deeper than
-    `max_depth`, repeats a key in one object, holds NaN or infinity, or is not UTF-8 JSON at all."""
+    `max_depth`, repeats a key in one object, holds a number that is not finite (NaN, Infinity, 1e999), or is
+    not UTF-8 JSON at all; with `regular`, also a link, FIFO or device (`open_regular`)."""
     path = Path(path)
     try:
-        with open(path, "rb") as f:
+        with (open_regular(path, "file") if regular else open(path, "rb")) as f:
             data = f.read(max_bytes + 1)
     except OSError as exc:
         raise DrqPrefError(f"{path} is unreadable ({type(exc).__name__}: {exc.strerror or exc})") from None
@@ -45,7 +46,8 @@ def read_json(path: Path, max_bytes: int = JSON_BYTES, max_depth: int = JSON_DEP
     if depth > max_depth:
         raise DrqPrefError(f"{path} nests {depth} levels deep, more than the {max_depth} such a file may: refused")
     try:
-        return json.loads(data.decode("utf-8"), object_pairs_hook=_unique_keys, parse_constant=_no_constant)
+        return json.loads(data.decode("utf-8"), object_pairs_hook=_unique_keys, parse_constant=_no_constant,
+                          parse_float=_finite)
     except DrqPrefError as exc:
         raise DrqPrefError(f"{path}: {exc}") from None
     except (UnicodeDecodeError, ValueError, RecursionError) as exc:
@@ -73,11 +75,18 @@ def _no_constant(name: str) -> Any:
     raise DrqPrefError(f"{name} is not a number JSON allows")
 
 
-def zip_members(path: Path, what: str) -> list[zipfile.ZipInfo]:
-    """The members of the zip archive at `path`, from its central directory alone (nothing inflated): one line
-    if it is not an archive, holds a member twice, or one whose name is a path out of it."""
+def _finite(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise DrqPrefError(f"{text[:40]} is not a finite number")
+    return value
+
+
+def zip_members(path: Path, what: str, f: BinaryIO | None = None) -> list[zipfile.ZipInfo]:
+    """The members of the zip archive at `path` (read from `f` where it is open already), from its central
+    directory alone (nothing inflated): one line if it is not an archive or holds a member twice."""
     try:
-        with zipfile.ZipFile(path) as archive:
+        with zipfile.ZipFile(path if f is None else f) as archive:
             members = archive.infolist()
     except (OSError, zipfile.BadZipFile, ValueError, NotImplementedError) as exc:
         raise DrqPrefError(f"{what} {path} is unreadable, not a zip archive ({type(exc).__name__}: "
@@ -120,10 +129,10 @@ def nbytes(shape: tuple[int, ...], dtype: str) -> int:
 def check_npy_file(path: Path, what: str) -> tuple[tuple[int, ...], np.dtype]:
     """(shape, dtype) of the `.npy` file at `path`, from its header, refused unless its data is exactly what is
     left of the file: a header claiming terabytes over a few bytes is refused before numpy allocates them."""
-    with open(path, "rb") as f:
+    with open_regular(path, what) as f:
         shape, dtype, _ = npy_header(f, what)
         offset = f.tell()
-    size = Path(path).stat().st_size
+        size = os.fstat(f.fileno()).st_size
     if dtype.hasobject or offset + math.prod(shape) * dtype.itemsize != size:
         raise DrqPrefError(f"{what} declares {dtype} {list(shape)} in a file of {size:,} bytes: refused unread")
     return shape, dtype

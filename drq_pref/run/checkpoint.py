@@ -6,9 +6,10 @@ them is a plain read. A write goes to `checkpoint.tmp/` and is swapped in by ren
 A checkpoint is data: run directories travel between people and nodes, and sweeps resume by themselves, so
 loading never unpickles an arbitrary object, nor lets a small file claim a large allocation. `state.pt` is read
 with torch's weights-only unpickler, allowed tensors, plain Python values and numeric numpy arrays and scalars (RNG
-states) and nothing else, after `storage_sizes` has checked the archive (every record stored, as torch.save writes
-them, never deflated) and summed what its tensors declare against the file's size; `.npy` files are read without
-pickle, their headers first checked against their files' sizes.
+states) and nothing else, after `torch_file.check` has looked at it (every record stored, as torch.save writes
+them, never deflated; only the calls a checkpoint makes, with their arguments; its tensors within the file);
+`.npy` files are read without pickle, their headers first checked against their files' sizes. Every file of a
+checkpoint must be a regular file of its own: a symbolic link or a FIFO is refused, never followed or waited on.
 """
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ import numpy as np
 
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.files import fsync_dir
-from drq_pref.foundations.untrusted import check_npy_file, read_json, zip_members
+from drq_pref.foundations.untrusted import check_npy_file, open_regular, read_json
+from drq_pref.run import torch_file
 
 NAME = "checkpoint"
 
@@ -75,79 +77,6 @@ def _numpy_globals() -> list[Any]:
             *(getattr(np.dtypes, f"{kind}DType") for kind in kinds)]
 
 
-STORAGE_BYTES = {"Float": 4, "Double": 8, "Half": 2, "BFloat16": 2, "Long": 8, "Int": 4, "Short": 2, "Char": 1,
-                 "Byte": 1, "Bool": 1, "Untyped": 1, "ComplexFloat": 8, "ComplexDouble": 16}
-
-
-class _Stand:
-    """What a global stands for while a pickle is only looked at: calling it records the call and gives another
-    stand-in, so the pickle's structure (its storages, its calls) is seen and nothing in it runs."""
-
-    def __init__(self, name: str, calls: list[tuple[str, tuple[Any, ...]]]):
-        self.name, self.calls = name, calls
-
-    def __call__(self, *args: Any) -> "_Stand":
-        self.calls.append((self.name, args))
-        return _Stand(f"{self.name}()", self.calls)
-
-    def __setstate__(self, state: Any) -> None:  # BUILD
-        pass
-
-    def __setitem__(self, key: Any, value: Any) -> None:  # SETITEM(S) into an OrderedDict's stand-in
-        pass
-
-    def append(self, value: Any) -> None:
-        pass
-
-    def extend(self, values: Any) -> None:
-        pass
-
-
-def storage_sizes(path: Path) -> int:
-    """The bytes `path`'s tensors declare, from its pickle looked at (not run), refused in one line unless the
-    file is a zip of stored records (a deflated one could inflate to any size) whose declared storages fit in it
-    and whose only calls of `bytes` are to make b"" (bytes(n) would allocate n bytes)."""
-    import pickle
-    import zipfile
-
-    path = Path(path)
-    members, size = zip_members(path, "checkpoint file"), path.stat().st_size
-    packed = [m.filename for m in members if m.compress_type != zipfile.ZIP_STORED]
-    if packed or sum(m.file_size for m in members) > size:
-        raise DrqPrefError(f"{path} holds compressed records ({', '.join(packed[:2]) or 'larger than the file'}), "
-                           f"which torch.save never writes: refused unread")
-    pickles = [m for m in members if m.filename.endswith("/data.pkl")]
-    if len(pickles) != 1:
-        raise DrqPrefError(f"{path} is not a file torch.save wrote (no single data.pkl): refused unread")
-    calls: list[tuple[str, tuple[Any, ...]]] = []
-    storages: dict[str, int] = {}
-
-    class Looker(pickle.Unpickler):
-        def find_class(self, module: str, name: str) -> _Stand:
-            return _Stand(f"{module}.{name}", calls)
-
-        def persistent_load(self, pid: Any) -> _Stand:
-            kind, storage, key, _, numel = pid
-            itemsize = STORAGE_BYTES.get(storage.name.removeprefix("torch.").removesuffix("Storage"))
-            if kind != "storage" or itemsize is None or type(numel) is not int or numel < 0:
-                raise ValueError(f"storage {pid!r}")
-            storages[str(key)] = numel * itemsize
-            return _Stand("storage", calls)
-
-    with zipfile.ZipFile(path) as archive, archive.open(pickles[0]) as f:
-        try:
-            Looker(f).load()
-        except Exception as exc:  # whatever a malformed pickle raises: nothing ran, nothing is trusted
-            raise DrqPrefError(f"{path} is not data this project wrote ({type(exc).__name__}: "
-                               f"{' '.join(str(exc).split())[:120]}): refused unread") from None
-    big = [args for name, args in calls if name in ("builtins.bytes", "__builtin__.bytes") and args]
-    declared = sum(storages.values())
-    if big or declared > size:
-        raise DrqPrefError(f"{path} declares {declared:,} bytes of tensors{' and calls bytes(n)' if big else ''} "
-                           f"in a file of {size:,} bytes: refused unread")
-    return declared
-
-
 def load_data(path: Path) -> Any:
     """torch.load of a file this project wrote, as data only: a file holding any other object, or claiming more
     memory than it holds, is refused in one line, and nothing in it runs."""
@@ -155,10 +84,12 @@ def load_data(path: Path) -> Any:
 
     import torch
 
-    storage_sizes(path)
+    path = Path(path)
     try:
-        with torch.serialization.safe_globals(_numpy_globals()):
-            return torch.load(path, map_location="cpu", weights_only=True)
+        with open_regular(path, "checkpoint file") as f, torch.serialization.safe_globals(_numpy_globals()):
+            torch_file.check(f, path)
+            f.seek(0)
+            return torch.load(f, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         import re
 
@@ -181,6 +112,7 @@ def load_at(path: Path, arrays: bool = True) -> tuple[dict[str, Any], dict[str, 
     """The checkpoint in folder `path`: its state, its arrays (unless `arrays` is false: a replay buffer's
     frames can run to gigabytes that an evaluation does not need) and its meta, each checked."""
     meta = read_meta(path)
+    regular_files(path)
     try:
         state = load_data(path / "state.pt")
         arrays = {p.stem: _read_npy(p) for p in sorted(path.glob("*.npy"))} if arrays else {}
@@ -190,6 +122,17 @@ def load_at(path: Path, arrays: bool = True) -> tuple[dict[str, Any], dict[str, 
         raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {_gist(exc)}); it may be "
                            f"corrupted") from None
     return state, arrays, meta
+
+
+def regular_files(path: Path) -> None:
+    """Every entry of the checkpoint folder a regular file, seen without following links: a FIFO would hang its
+    reader, a link would read what it points at."""
+    import stat
+
+    odd = next((p for p in sorted(path.iterdir()) if not stat.S_ISREG(p.lstat().st_mode)), None)
+    if odd is not None:
+        raise DrqPrefError(f"checkpoint {path} holds {odd.name}, which is not a regular file (a link, FIFO, folder "
+                           f"or device): refused unread")
 
 
 def _read_npy(path: Path) -> np.ndarray:
@@ -207,7 +150,7 @@ def _gist(exc: Exception) -> str:
 def read_meta(path: Path) -> dict[str, Any]:
     """A checkpoint's meta.json (frame, step, what run it is), checked: a damaged one is one line."""
     try:
-        meta = read_json(path / "meta.json")
+        meta = read_json(path / "meta.json", regular=True)
     except DrqPrefError as exc:
         raise DrqPrefError(f"checkpoint {path} is unreadable ({exc}); it may be corrupted") from None
     if not isinstance(meta, dict) or type(meta.get("frame")) is not int or meta["frame"] < 0:

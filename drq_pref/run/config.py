@@ -71,9 +71,12 @@ def value_check(function: Callable[[Any], Any]) -> Check:
     return lambda key, value: function(value)
 
 
+IMAGE_MAX = 1024  # DrQ-v2's frames are 84 px; past this a frame stack of one step is tens of MB
+
+
 def _image_size(key: str, value: Any) -> None:
-    if value < 16:
-        raise DrqPrefError(f"image_size must be at least 16 for the conv encoder, got {value}")
+    if not 16 <= value <= IMAGE_MAX:
+        raise DrqPrefError(f"image_size must be 16 (for the conv encoder) to {IMAGE_MAX} pixels, got {value}")
 
 
 def _up_to_one(key: str, value: Any) -> None:
@@ -82,8 +85,13 @@ def _up_to_one(key: str, value: Any) -> None:
         raise DrqPrefError(f"{key} must lie in (0, 1], got {value}")
 
 
+SEED_MAX = 2**31 - 1  # numpy's RandomState (dm_control's tasks) takes 0 .. 2**32 - 1; offsets are added to a seed
+
+
 def _seed(key: str, value: Any) -> None:
-    require_int("seed", value, minimum=-(2**63))
+    require_int("seed", value, minimum=0)
+    if value > SEED_MAX:
+        raise DrqPrefError(f"seed must be at most {SEED_MAX}, got {value}")
 
 
 def _unit_interval(key: str, value: Any) -> None:
@@ -337,6 +345,35 @@ def validate(cfg: Any) -> None:
         check(key, resolved(cfg, key))
     for rule in RULES:
         rule(cfg)
+
+
+NAMES_CODE = ("task_name", "sampler.name", "reward.learner", "teacher.name", "device")  # import or probe on check
+
+
+def check_saved(settings: dict[str, Any], where: str) -> DictConfig:
+    """A run's recorded settings (`where` names the file) as a config, typed by the schema and range-checked key
+    by key as a run's own are, before anything is built from them: a stranger's run directory is data. The keys
+    whose check would import a module (a task's factory, a part) or probe the machine (a device) are left to
+    the reader that builds them (`envs/trust.py`); the rules between keys are the run's, not a reader's."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    from drq_pref.run.settings import Settings
+
+    try:
+        cfg = OmegaConf.merge(OmegaConf.structured(Settings), settings)
+        missing = sorted(OmegaConf.missing_keys(cfg))
+    except OmegaConfBaseException as exc:
+        raise DrqPrefError(f"{where} does not hold settings this version reads ({type(exc).__name__}: "
+                           f"{str(exc).splitlines()[0][:160]})") from None
+    if missing:
+        raise DrqPrefError(f"{where} lacks the settings {', '.join(missing[:5])}: not a run's whole config")
+    try:
+        for key in (*CHECKS, *_LAZY):
+            if key not in NAMES_CODE:
+                check(key, resolved(cfg, key))
+    except DrqPrefError as exc:
+        raise DrqPrefError(f"{where}: {exc}") from None
+    return cfg
 
 
 def check_overrides(overrides: list[str]) -> None:

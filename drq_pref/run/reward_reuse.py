@@ -32,7 +32,7 @@ def other_members(cfg: Any, fresh: Any) -> dict[str, Any]:
     if state is None:
         raise DrqPrefError(f"{where}: that run's checkpoint holds no reward model: refused")
     check_members(where, state)
-    here, there = ensemble_shapes(fresh.state_dict()), ensemble_shapes(state)
+    here, there = ensemble_shapes(fresh.state_dict()), ensemble_shapes(state)  # shapes first, then each value
     if here != there:
         members = lambda shapes: len({k.split(".")[0] for k in shapes})  # noqa: E731
         differ = next((k for k in here if here[k] != there.get(k)), None)
@@ -40,11 +40,12 @@ def other_members(cfg: Any, fresh: Any) -> dict[str, Any]:
                   f"{differ} is {there.get(differ)} there, {here[differ]} here")
         raise DrqPrefError(f"{where}: its reward model has another shape ({detail}; frames, frame stack, image "
                            f"size, actions and reward.hidden_dim / ensemble_size must match)")
+    check_finite(where, state["members"])
     return state["members"]
 
 
 def check_members(where: str, state: Any) -> None:
-    """The saved ensemble is a mapping whose `members` map names to finite tensors."""
+    """The saved ensemble is a mapping whose `members` map names to tensors."""
     import torch
 
     members = state.get("members") if isinstance(state, dict) else None
@@ -52,6 +53,12 @@ def check_members(where: str, state: Any) -> None:
             isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in members.items()):
         raise DrqPrefError(f"{where}: its checkpoint's reward model is not a mapping of named tensors (found "
                            f"{type(members).__name__}): refused")
+
+
+def check_finite(where: str, members: dict[str, Any]) -> None:
+    """Every weight finite: a NaN would train on, or, frozen, give every step a NaN reward."""
+    import torch
+
     bad = next((k for k, v in members.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())), None)
     if bad is not None:
         raise DrqPrefError(f"{where}: its reward model's {bad} holds NaN or infinite weights: refused")

@@ -28,7 +28,9 @@ class SavedRun(SavedState):
 
         if task is not None and task != self.config.task_name:
             raise DrqPrefError(f"{self.run_dir} trains task {self.config.task_name!r}, not {task!r}")
-        check_named_task(self.config.task_name, f"{self.run_dir / 'run_info.json'}", ALLOW, task, trust_code)
+        check_named_task(self.config.task_name, f"{self.run_dir / 'run_info.json'}", ALLOW, task, trust_code,
+                         self.config.env_kwargs)
+        self.config.compile = False  # playing a policy back needs no compilation, whatever the run chose
         self.device = resolve_device(device or self.config.device)
         if self.config.num_threads:
             import os
@@ -90,6 +92,12 @@ class SavedRun(SavedState):
                                f"settings make it {list(wanted[differ])}")
 
     def _load(self, part: Any, state: Any, what: str) -> None:
+        import torch
+
+        bad = next((k for k, v in flat_tensors(state).items() if v.is_floating_point() and not bool(
+            torch.isfinite(v).all())), None)
+        if bad is not None:
+            raise DrqPrefError(f"checkpoint {self.checkpoint}: {what}'s {bad} holds NaN or infinite values: refused")
         try:
             part.load_state_dict(state)
         except (KeyError, TypeError, RuntimeError, ValueError) as exc:
@@ -97,15 +105,19 @@ class SavedRun(SavedState):
                                f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
 
 
-def tensor_shapes(state: Any, at: str = "") -> dict[str, tuple[int, ...]]:
-    """Every tensor in a nested state dict by its dotted key, as its shape."""
+def flat_tensors(state: Any, at: str = "") -> dict[str, Any]:
+    """Every tensor in a nested state dict by its dotted key."""
     import torch
 
     if isinstance(state, torch.Tensor):
-        return {at: tuple(state.shape)}
+        return {at: state}
     if not isinstance(state, dict):
         return {}
-    out: dict[str, tuple[int, ...]] = {}
+    out: dict[str, Any] = {}
     for key, value in state.items():
-        out.update(tensor_shapes(value, f"{at}.{key}" if at else str(key)))
+        out.update(flat_tensors(value, f"{at}.{key}" if at else str(key)))
     return out
+
+
+def tensor_shapes(state: Any) -> dict[str, tuple[int, ...]]:
+    return {key: tuple(value.shape) for key, value in flat_tensors(state).items()}

@@ -13,10 +13,11 @@ from drq_pref.run.run_info import read_config
 
 class SavedState:
     def __init__(self, run_dir: str | Path, checkpoint_path: str | Path | None = None):
-        from omegaconf import OmegaConf
+
+        from drq_pref.run.config import check_saved
 
         self.run_dir = Path(run_dir)
-        self.config = OmegaConf.create(read_config(self.run_dir))
+        self.config = check_saved(read_config(self.run_dir), str(self.run_dir / "run_info.json"))
         path = Path(checkpoint_path) if checkpoint_path is not None else checkpoint.find(self.run_dir)
         if path is None or not (path / "meta.json").is_file():
             raise DrqPrefError(f"no checkpoint in {checkpoint_path or self.run_dir} (a checkpoint folder holds "
