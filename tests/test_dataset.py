@@ -167,9 +167,9 @@ def test_a_human_runs_labels_keep_annotator_time_session_and_frame(oracle_run, t
     assert not (tmp_path / "ds2").exists()
 
 
-def test_windows_at_an_episode_start_and_after_the_buffer_wrapped_keep_their_observations(tmp_path):
-    """Stacking clamps at an episode's first frame: the dataset bakes that in. A pair FIFO eviction dropped is
-    left out (and counted); a buffer without simulator states gives a dataset without them."""
+def toy_buffer(reward=None):
+    """A replay buffer of five 20-step episodes of 8-pixel frames stacked 3 deep in 60 rows (the first two are
+    evicted), its rewards normal (or `reward` into step 82)."""
     import dm_env
 
     from drq_pref.envs.timestep import TimeStep
@@ -177,10 +177,18 @@ def test_windows_at_an_episode_start_and_after_the_buffer_wrapped_keep_their_obs
 
     rng = np.random.default_rng(0)
     buffer = ReplayBuffer(60, (9, 8, 8), (2,), frame_stack=3)
-    for t in range(100):  # five 20-step episodes into 60 rows: the first two are evicted
+    for t in range(100):
         kind = dm_env.StepType.FIRST if t % 20 == 0 else dm_env.StepType.LAST if t % 20 == 19 else dm_env.StepType.MID
-        buffer.add(TimeStep(kind, float(rng.normal()), 1.0, rng.integers(0, 256, (9, 8, 8), np.uint8),
+        value = reward if reward is not None and t == 82 else float(rng.normal())
+        buffer.add(TimeStep(kind, value, 1.0, rng.integers(0, 256, (9, 8, 8), np.uint8),
                             rng.uniform(-1, 1, size=2).astype(np.float32)))  # an action spec's bounds
+    return buffer
+
+
+def test_windows_at_an_episode_start_and_after_the_buffer_wrapped_keep_their_observations(tmp_path):
+    """Stacking clamps at an episode's first frame: the dataset bakes that in. A pair FIFO eviction dropped is
+    left out (and counted); a buffer without simulator states gives a dataset without them."""
+    buffer = toy_buffer()
     store = PreferenceStore(5)
     store.add([40, 10, 61, 85], [45, 50, 80, 62], [0.0, 1.0, 0.5, 1.0])  # steps 0 and 1 of an episode; one evicted
     labels = scripted_labels(store, "oracle", np.array([1, 1, 2, 2]), np.array([10, 10, 20, 20]))
@@ -199,6 +207,32 @@ def test_windows_at_an_episode_start_and_after_the_buffer_wrapped_keep_their_obs
     assert np.array_equal(loaded.observations(0, 0), buffer.window(40, 5, "obs")[0])
     with pytest.raises(DrqPrefError, match="exists and is not an empty folder"):
         write_dataset(tmp_path / "ds", buffer, store, meta, labels)
+
+
+def test_an_export_of_values_a_reader_would_refuse_writes_nothing(tmp_path):
+    """Poison in a run (a NaN or out-of-range target, a NaN reward, a label's NaN time, a frame too large) is
+    refused by write_dataset in one line before anything is written: no dataset, no partial folder."""
+    meta = {"task": "toy", "action_repeat": 1, "image_size": 8, "render_quality": "fast"}
+
+    def refused(pattern, targets=(0.0, 1.0, 0.5, 1.0), reward=None, time=None, **edit):
+        buffer, store = toy_buffer(reward), PreferenceStore(5)
+        store.add([40, 10, 61, 85], [45, 50, 80, 62], targets)  # the pair at 10 is evicted: the store's pair 1
+        labels = scripted_labels(store, "oracle", np.array([1, 1, 2, 2]), np.array([10, 10, 20, 20]))
+        labels.time[0] = time
+        with pytest.raises(DrqPrefError, match=pattern) as caught:
+            write_dataset(tmp_path / "ds", buffer, store, {**meta, **edit}, labels)
+        assert "\n" not in str(caught.value)
+        assert sorted(tmp_path.iterdir()) == []  # neither the dataset nor the folder it is written in
+
+    refused(r"^pair 0 of the preference store holds nan in its target \(3 pairs in all\): target must be finite, "
+            r"in \[0, 1\]; a reader would refuse the dataset: nothing was written to .*ds$",
+            targets=(np.nan, 1.0, 50.0, -3.0))
+    refused(r"^pair 3 of the preference store holds -3.0 in its target \(1 pairs", targets=(0.0, np.nan, 1.0, -3.0))
+    refused(r"^pair 2 of the preference store holds nan in its rewards \(1 pairs in all\): rewards must be finite",
+            reward=np.nan)  # in the window from 80 only: the store's pair 2, the dataset's pair 1
+    refused(r"^the labels to export have a time that is neither null nor Unix seconds .*nothing was written",
+            time=float("nan"))
+    refused(r"^the run's image_size is 2048; a dataset's is 1 to 1024, a reader would refuse", image_size=2048)
 
 
 def damaged(exported, tmp_path, name):
@@ -266,3 +300,15 @@ def test_a_bad_export_is_one_line_and_writes_nothing(oracle_run, exported, tmp_p
     out = run(label, str(drqv2), "--export-dataset", str(tmp_path / "empty"))
     one_line_error(out, "learns no reward from preferences")
     assert not any((tmp_path / "empty").iterdir()) and not list(tmp_path.glob(".*partial*"))
+    # a checkpoint whose preference store holds NaN and out-of-range targets (it exported them, exit 0, before)
+    poisoned = tmp_path / "poisoned"
+    shutil.copytree(oracle_run, poisoned)
+    state = checkpoint.load_data(poisoned / "checkpoint" / "state.pt")
+    targets = np.asarray(state["reward_source"]["store"]["targets"], np.float32).copy()
+    targets[:3] = [np.nan, 50, -3]
+    state["reward_source"]["store"]["targets"] = targets
+    torch.save(state, poisoned / "checkpoint" / "state.pt")
+    out = run(label, str(poisoned), "--export-dataset", str(tmp_path / "poison"))
+    one_line_error(out, r"pair 0 of the preference store holds nan in its target \(3 pairs in all\): target must "
+                        r"be finite, in \[0, 1\]; a reader would refuse the dataset: nothing was written")
+    assert not (tmp_path / "poison").exists() and not list(tmp_path.glob(".*partial*"))

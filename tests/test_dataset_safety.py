@@ -25,7 +25,7 @@ from test_methods import TINY
 
 from drq_pref.cli.train import CONFIG_DIR
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.preference.dataset import load_dataset, sha256
+from drq_pref.preference.dataset import MAX_DEFLATION, load_dataset, sha256
 
 BIN = Path(sys.executable).parent
 # one session of 8 oracle labels at frame 1000
@@ -108,16 +108,38 @@ def deflated_zeros(head, zeros):
     return first + block * (zeros // BLOCK) + deflater.flush()
 
 
-def zip_of(name, stream, local_size, central_size, crc=0xDEADBEEF):
+def zip_of(name, stream, local_size, central_size, crc=0xDEADBEEF, packed=None):
     """A zip archive of one deflated member, written field by field (APPNOTE.TXT 4.3.7, 4.3.12, 4.3.16) so that its
-    sizes can lie: the local header says `local_size`, the central directory `central_size`."""
-    name = name.encode()
-    local = struct.pack("<4s5H3L2H", b"PK\x03\x04", 20, 0, 8, 0, 33, crc, len(stream), local_size, len(name), 0)
-    central = struct.pack("<4s6H3L5H2L", b"PK\x01\x02", 20, 20, 0, 8, 0, 33, crc, len(stream), central_size,
+    sizes can lie: the local header says `local_size`, the central directory `central_size`, and both the deflated
+    size `packed` (the stream's own length unless given)."""
+    name, packed = name.encode(), len(stream) if packed is None else packed
+    local = struct.pack("<4s5H3L2H", b"PK\x03\x04", 20, 0, 8, 0, 33, crc, packed, local_size, len(name), 0)
+    central = struct.pack("<4s6H3L5H2L", b"PK\x01\x02", 20, 20, 0, 8, 0, 33, crc, packed, central_size,
                           len(name), 0, 0, 0, 0, 0, 0)
     start = len(local) + len(name) + len(stream)
     end = struct.pack("<4s4H2LH", b"PK\x05\x06", 0, 0, 1, 1, len(central) + len(name), start, 0)
     return local + name + stream + central + name + end
+
+
+def zeros_crc(head, zeros):
+    """The CRC-32 of `head` and then `zeros` zero bytes (a multiple of 4 MiB): what a truthful archive records."""
+    crc, block = zlib.crc32(head), bytes(BLOCK)
+    for _ in range(zeros // BLOCK):
+        crc = zlib.crc32(block, crc)
+    return crc
+
+
+def truthful_bomb(ds, size):
+    """`ds` made to describe frames of `size` pixels a side, consistently (image_size, the frames' shape), and its
+    frames.npz a valid archive of that many zero bytes (true sizes, true CRC): deflated some 1000x."""
+    meta = meta_of(ds)
+    meta["image_size"] = size
+    shape = [*meta["files"]["frames.npz"]["shape"][:4], size, size]
+    meta["files"]["frames.npz"]["shape"] = shape
+    head, zeros = npy_header(shape), int(np.prod(shape))
+    (ds / "frames.npz").write_bytes(zip_of("frames.npy", deflated_zeros(head, zeros), len(head) + zeros,
+                                           len(head) + zeros, crc=zeros_crc(head, zeros)))
+    return reseal(ds, meta), len(head) + zeros
 
 
 def frames_entry(ds):
@@ -261,19 +283,59 @@ def test_a_member_that_inflates_past_its_declared_size_is_read_to_that_size_only
                                            len(head) + expected))
     reseal(ds)
     assert_bounded(ds, baseline_rss, r"frames.npz: frames.npy is unreadable past its header \(BadZipFile: Bad CRC-32")
-    # the stream ends before its declared size: one line too
-    (ds / "frames.npz").write_bytes(zip_of("frames.npy", deflated_zeros(head, BLOCK)[:200], len(head) + expected,
+    # the stream ends before its declared size (half of it, of frames that barely deflate): one line too
+    noise = np.random.default_rng(0).integers(0, 256, expected, np.uint8).tobytes()
+    deflater = zlib.compressobj(9, zlib.DEFLATED, -15)
+    stream = deflater.compress(head + noise) + deflater.flush()
+    (ds / "frames.npz").write_bytes(zip_of("frames.npy", stream[:len(stream) // 2], len(head) + expected,
                                            len(head) + expected))
     refused(reseal(ds), r"frames.npy (ends after|is unreadable past its header)")
+
+
+def test_a_truthful_bomb_with_a_nan_target_is_refused_before_its_frames_inflate(source, tmp_path, baseline_rss):
+    """The red team's dataset: every number agrees (image_size, the frames' shape, the archive's sizes, CRC and
+    SHA-256), the frames inflate some 1000x, and one target is NaN. It made drq-pref-reward peak at 2 GB for 11 s
+    before refusing the NaN: every other array and labels.json are now read and checked first. Its own 3000 pixels a
+    side are refused from dataset.json; at the 1024 allowed, 624 MiB of frames are never inflated."""
+    ds = crafted(source, tmp_path, "red_team")
+    target = np.load(ds / "target.npy")
+    target[0] = np.nan
+    save_array(ds, "target", target)
+    meta = meta_of(ds)
+    meta["image_size"] = 3000
+    meta["files"]["frames.npz"]["shape"][4:] = [3000, 3000]
+    refused(reseal(ds, meta), r"dataset.json: image_size must be an integer from 1 to 1024, got 3000$")
+    ds, inflated = truthful_bomb(ds, 1024)
+    assert inflated > 600 << 20 and (ds / "frames.npz").stat().st_size < 1 << 20
+    with zipfile.ZipFile(ds / "frames.npz") as archive:  # a valid archive: its one member's sizes are true
+        assert archive.getinfo("frames.npy").file_size == inflated
+    assert_bounded(ds, baseline_rss, r"target.npy holds nan in pair 0 \(1 pairs in all\): target must be finite")
+
+
+def test_a_truthful_bomb_is_refused_by_its_deflation_ratio_uninflated(source, tmp_path, baseline_rss):
+    """The same dataset with its targets sound: its frames, 624 MiB out of 640 kB, deflate past what rendered frames
+    do (the tests' own export some 30x, below a quarter of the bound), and are refused from the central directory.
+    A directory that overstates the deflated bytes, to feign a ratio, gains nothing: the archive's size bounds them."""
+    with zipfile.ZipFile(source / "frames.npz") as archive:
+        real = archive.getinfo("frames.npy")
+    assert real.file_size / real.compress_size < MAX_DEFLATION / 4, (real.file_size, real.compress_size)
+    ds, inflated = truthful_bomb(crafted(source, tmp_path, "ratio"), 1024)
+    assert_bounded(ds, baseline_rss, rf"frames.npz: 'frames.npy' inflates to {inflated:,} bytes from [\d,]+ "
+                                     rf"\(1,0\d\dx; .*a dataset's may at most {MAX_DEFLATION}x\): refused uninflated")
+    head = npy_header(frames_entry(ds)[0])
+    stream = deflated_zeros(head, inflated - len(head))
+    (ds / "frames.npz").write_bytes(zip_of("frames.npy", stream, inflated, inflated, packed=100 * len(stream)))
+    refused(reseal(ds), rf"inflates to {inflated:,} bytes from {(ds / 'frames.npz').stat().st_size:,} \(1,0\d\dx; ")
 
 
 def test_a_members_npy_header_is_checked_before_its_array_is_inflated(source, tmp_path):
     ds = crafted(source, tmp_path)
     shape, expected = frames_entry(ds)
+    noise = np.random.default_rng(0).integers(0, 256, expected, np.uint8).tobytes()  # deflates as little as frames
     for claim in ((1 << 42,), (shape[0] * 2, *shape[1:-1], shape[-1] // 2)):  # 4 TiB; the same bytes, another shape
         head = npy_header(claim)
         with zipfile.ZipFile(ds / "frames.npz", "w", zipfile.ZIP_DEFLATED) as archive:
-            archive.writestr("frames.npy", head + bytes(expected))
+            archive.writestr("frames.npy", head + noise)
         reseal(ds)
         command_refuses(ds, rf"frames.npy holds uint8 \[{claim[0]}.*\], expected uint8 "
                             rf"{re.escape(str(list(shape)))}: refused unread")
@@ -342,7 +404,9 @@ def test_a_dataset_larger_than_this_machine_is_refused_unread(source, tmp_path):
     (("counts", "pairs"), "x" * 100_000, r"counts.pairs must be an integer >= 0, got 'x{79}\.\.\.$"),
     (("counts", "labels"), True, r"counts.labels must be an integer >= 0, got True"),
     (("segment",), 10.0, r"segment must be an integer >= 1, got 10.0"),
-    (("frame_stack",), -3, r"frame_stack must be an integer >= 1, got -3"),
+    (("frame_stack",), -3, r"frame_stack must be an integer from 1 to 64, got -3"),
+    (("frame_stack",), 65, r"frame_stack must be an integer from 1 to 64, got 65"),
+    (("image_size",), 1025, r"image_size must be an integer from 1 to 1024, got 1025"),
     (("version",), True, r"of version True; this drq_pref reads version 1"),
     (("files", "frames.npz", "shape"), 8, r"frames.npz's shape must be a list of integers >= 0, got 8"),
     (("files", "frames.npz", "shape"), [8, 2, "13", 3, 32, 32], r"shape must be a list of integers >= 0"),

@@ -20,6 +20,7 @@ import os
 import re
 import shutil
 import time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, Callable, Protocol
@@ -28,7 +29,8 @@ import numpy as np
 
 from drq_pref.envs.trust import check_plain_name
 from drq_pref.foundations.errors import DrqPrefError, is_number
-from drq_pref.foundations.untrusted import nbytes, open_regular, read_json, read_npy, read_npy_member
+from drq_pref.foundations.untrusted import (NPY_HEADER_BYTES, nbytes, open_regular, read_json, read_npy,
+                                            read_npy_member, zip_members)
 
 FORMAT = "drq_pref.preference_dataset"
 VERSION = 1
@@ -44,8 +46,21 @@ ARRAYS = {"frames": ("uint8", True), "actions": ("float32", True), "rewards": ("
 LABEL_COLUMNS = ("pair", "annotator", "choice", "time")
 ARRAY_FILES = {name: f"{name}.npz" if name in COMPRESSED else f"{name}.npy" for name in ARRAYS}
 FILE_NAMES = (*ARRAY_FILES.values(), LABELS_FILE)  # a dataset's files: these names in its folder, nothing else
-SETTINGS = {"segment": 1, "time_shift": 0, "action_repeat": 1, "frame_stack": 1, "image_size": 1, "channels": 1,
-            "action_dim": 1}  # dataset.json's integer settings, each with its least value
+# dataset.json's integer settings, each with its least and (None: unbounded) greatest value. The greatest are sanity
+# bounds, far above any run's (84-pixel frames stacked 3 deep): a frame of 3000 pixels a side is 27 MB, and a
+# description that asks for it is a bomb's, not a run's
+MAX_IMAGE_SIZE, MAX_FRAME_STACK = 1024, 64
+SETTINGS = {"segment": (1, None), "time_shift": (0, None), "action_repeat": (1, None),
+            "frame_stack": (1, MAX_FRAME_STACK), "image_size": (1, MAX_IMAGE_SIZE), "channels": (1, None),
+            "action_dim": (1, None)}
+# frames.npy inflates to at most this many times the bytes it is deflated to in frames.npz. Real exports deflate far
+# less (measured with zlib's default level, as np.savez_compressed writes them): walker_walk 84 px paper 4.4x (a
+# 100-pair export, docs/results/dataset_walker.json), cartpole_balance 20-28x (84 px, fast or paper), the tests'
+# 32-px cartpole export 30x, and even one frame repeated for a whole 53-frame window only 50-56x (deflate's matches
+# reach 32 KiB back and 258 bytes long). A stream of zeros deflates 1030x: a bound of 128x leaves real frames more
+# than twice the room of a scene that never moves, and holds the frames a frames.npz of B bytes can make this
+# reader inflate to 128 B (a 2 MB file, 256 MB), where zeros would make them 2 GB
+MAX_DEFLATION = 128
 # what each array's values may be: actions within the action spec, a target a probability, steps and frames
 # counted from 0; NaN and infinity nowhere (frames are uint8: any byte is a pixel)
 VALUE_RANGES = {"actions": (-1.0, 1.0, "finite, in [-1, 1]"), "target": (0.0, 1.0, "finite, in [0, 1]"),
@@ -136,6 +151,12 @@ def write_dataset(out_dir: Path, buffer: Any, store: StoreLike, meta: dict[str, 
     if missing:
         raise DrqPrefError(f"a dataset needs {', '.join(missing)} to say what it is of")
     check_plain_name(meta["task"], "the run to export")  # a reader refuses any other: none is written
+    refused = f"a reader would refuse the dataset: nothing was written to {out_dir}"
+    for key in ("frame_stack", "image_size"):
+        value = int(buffer.frame_stack if key == "frame_stack" else meta[key])
+        if not SETTINGS[key][0] <= value <= SETTINGS[key][1]:
+            raise DrqPrefError(f"the run's {key} is {value}; a dataset's is {SETTINGS[key][0]} to {SETTINGS[key][1]}, "
+                               f"{refused}")
     arrays, kept = gather(buffer, store, labels)
     table = {"pair": [], "annotator": [], "choice": [], "time": []}
     new_index = {int(old): new for new, old in enumerate(kept)}
@@ -146,6 +167,14 @@ def write_dataset(out_dir: Path, buffer: Any, store: StoreLike, meta: dict[str, 
     bad = sorted({c for c in table["choice"] if c is not None and c not in CHOICES})
     if bad:
         raise DrqPrefError(f"label choices must be one of {', '.join(CHOICES)} (or null), got {bad[:3]}")
+    problem = label_problem(table, len(kept))
+    if problem:
+        raise DrqPrefError(f"the labels to export have {problem}; {refused}")
+    found = bad_value(arrays)  # the reader's own value checks, before anything is written
+    if found:
+        name, pair, value, count = found
+        raise DrqPrefError(f"pair {int(kept[pair])} of the preference store holds {value} in its {name} ({count} "
+                           f"pairs in all): {name} must be {VALUE_RANGES[name][2]}; {refused}")
     frames = arrays["frames"]
     info = {
         "format": FORMAT, "version": VERSION,
@@ -279,9 +308,11 @@ def load_dataset(path: Path, verify: bool = True, check: Callable[[Dataset], Non
     """The dataset in folder `path`, checked before anything trains on it (docs/dataset.md, "Checks on reading"):
     dataset.json first and whole (its task a name, its settings and counts integers, each file's declared shape
     the one those imply), then every file present, a regular file of its own, whole and (with `verify`) matching
-    its SHA-256, each array's header against its declared shape before a byte of the array is read, and last the
-    values. `check` sees the described dataset (meta, no arrays) before any other file is opened: what does not
-    fit the caller is refused unread. Anything else is one line (DrqPrefError)."""
+    its SHA-256, each array's header against its declared shape before a byte of the array is read, then every
+    array but the frames, labels.json and the values, and last the frames (their deflation bounded before they
+    inflate): a bad value is refused before the one large read. `check` sees the described dataset (meta, no
+    arrays) before any other file is opened: what does not fit the caller is refused unread. Anything else is one
+    line (DrqPrefError)."""
     path = Path(path)
     meta = read_description(path)
     if check is not None:
@@ -295,10 +326,13 @@ def load_dataset(path: Path, verify: bool = True, check: Callable[[Dataset], Non
             if stream_sha256(f) != files[name]["sha256"]:
                 raise DrqPrefError(f"{path / name} does not match its SHA-256 in dataset.json: the file is damaged "
                                    f"or was changed")
+        frames = ARRAY_FILES["frames"]
         arrays = {Path(name).stem: read_array(path / name, f, files[name])
-                  for name, f in opened.items() if name != LABELS_FILE}
-    labels = read_labels(path / LABELS_FILE, meta["counts"])
-    check_values(path, arrays)
+                  for name, f in opened.items() if name not in (LABELS_FILE, frames)}
+        labels = read_labels(path / LABELS_FILE, meta["counts"])
+        check_values(path, arrays)  # all small: refused before frames.npz inflates
+        check_deflation(path / frames, opened[frames], nbytes(tuple(files[frames]["shape"]), ARRAYS["frames"][0]))
+        arrays = {"frames": read_array(path / frames, opened[frames], files[frames]), **arrays}
     return Dataset(meta, arrays, labels, path)
 
 
@@ -331,8 +365,8 @@ def check_meta(file: Path, meta: dict[str, Any]) -> None:
     if missing:
         raise DrqPrefError(f"{file} lacks {', '.join(missing)}: not a whole dataset description")
     check_plain_name(meta["task"], f"preference dataset {file.parent}")
-    for key, minimum in SETTINGS.items():
-        integer(file, key, meta[key], minimum)
+    for key, (minimum, maximum) in SETTINGS.items():
+        integer(file, key, meta[key], minimum, maximum)
     if "window" in meta:
         integer(file, "window", meta["window"], 1)
     if not isinstance(meta["render_quality"], str):
@@ -347,11 +381,13 @@ def check_meta(file: Path, meta: dict[str, Any]) -> None:
         raise DrqPrefError(f"{file}: rerenders must be true or false, got {shown(meta['rerenders'])}")
 
 
-def integer(file: Path, key: str, value: object, minimum: int) -> None:
-    """A setting or count of `file` an integer of at least `minimum` (not a bool, a float or a word), else one line
-    that shows what it got cut short (a file's word may be a megabyte long)."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise DrqPrefError(f"{file}: {key} must be an integer >= {minimum}, got {shown(value)}")
+def integer(file: Path, key: str, value: object, minimum: int, maximum: int | None = None) -> None:
+    """A setting or count of `file` an integer of at least `minimum` and at most `maximum` (not a bool, a float or a
+    word), else one line that shows what it got cut short (a file's word may be a megabyte long)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum or (
+            maximum is not None and value > maximum):
+        bounds = f">= {minimum}" if maximum is None else f"from {minimum} to {maximum}"
+        raise DrqPrefError(f"{file}: {key} must be an integer {bounds}, got {shown(value)}")
 
 
 def shown(value: object, chars: int = 80) -> str:
@@ -460,6 +496,24 @@ def read_array(file: Path, f: BinaryIO, entry: dict[str, Any]) -> np.ndarray:
     return read_npy(f, str(file), shape, ARRAYS[name][0], entry["bytes"])
 
 
+def check_deflation(file: Path, f: BinaryIO, expected: int) -> None:
+    """frames.npz's member inflating to at most MAX_DEFLATION times its deflated bytes, from the central directory
+    alone (nothing inflated). Its deflated size is taken as at most the archive's: a directory that overstates it
+    gains nothing. An archive of other members than one, a member not deflated (stored, it inflates nothing) or one
+    whose declared size is not the frames' (`expected` bytes and a header) is left to read_npy_member: its line
+    says what is wrong."""
+    members = zip_members(file, "preference dataset file")
+    if len(members) != 1 or members[0].compress_type != zipfile.ZIP_DEFLATED \
+            or not expected < members[0].file_size <= expected + NPY_HEADER_BYTES:
+        return
+    info = members[0]
+    packed = max(1, min(info.compress_size, os.fstat(f.fileno()).st_size))
+    if info.file_size > MAX_DEFLATION * packed:
+        raise DrqPrefError(f"preference dataset file {file}: {info.filename[:80]!r} inflates to {info.file_size:,} "
+                           f"bytes from {packed:,} ({info.file_size / packed:,.0f}x; rendered frames deflate some "
+                           f"4 to 60x, a dataset's may at most {MAX_DEFLATION}x): refused uninflated")
+
+
 def read_labels(file: Path, counts: dict[str, int]) -> dict[str, list[Any]]:
     """labels.json, capped in bytes by its declared labels, each column a list of one entry a label."""
     pairs, labels = counts["pairs"], counts["labels"]
@@ -471,22 +525,41 @@ def read_labels(file: Path, counts: dict[str, int]) -> dict[str, list[Any]]:
     if lengths != [labels]:
         raise DrqPrefError(f"{file} has columns of {', '.join(map(str, lengths))} labels; dataset.json counts "
                            f"{labels}")
-    if any(type(p) is not int or not 0 <= p < pairs for p in table["pair"]):
-        raise DrqPrefError(f"{file} has labels of pairs the dataset does not hold (it holds {pairs})")
-    if any(not isinstance(a, str) or not 0 < len(a) <= ANNOTATOR_CHARS for a in table["annotator"]):
-        raise DrqPrefError(f"{file} has an annotator that is no name of 1 to {ANNOTATOR_CHARS} characters")
-    if any(c is not None and c not in CHOICES for c in table["choice"]):
-        raise DrqPrefError(f"{file} has a choice that is none of {', '.join(CHOICES)} or null")
-    if any(t is not None and not (is_number(t) and 0 <= t < math.inf) for t in table["time"]):
-        raise DrqPrefError(f"{file} has a time that is neither null nor Unix seconds (a number >= 0)")
+    problem = label_problem(table, pairs)
+    if problem:
+        raise DrqPrefError(f"{file} has {problem}")
     return table
+
+
+def label_problem(table: dict[str, list[Any]], pairs: int) -> str | None:
+    """What is wrong with the labels of a table of equal-length columns over `pairs` pairs (None: nothing), as the
+    reader checks them and the writer before it writes them."""
+    if any(type(p) is not int or not 0 <= p < pairs for p in table["pair"]):
+        return f"labels of pairs the dataset does not hold (it holds {pairs})"
+    if any(not isinstance(a, str) or not 0 < len(a) <= ANNOTATOR_CHARS for a in table["annotator"]):
+        return f"an annotator that is no name of 1 to {ANNOTATOR_CHARS} characters"
+    if any(c is not None and c not in CHOICES for c in table["choice"]):
+        return f"a choice that is none of {', '.join(CHOICES)} or null"
+    if any(t is not None and not (is_number(t) and 0 <= t < math.inf) for t in table["time"]):
+        return "a time that is neither null nor Unix seconds (a number >= 0)"
+    return None
 
 
 def check_values(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Every value training, rendering or scoring reads, within what it can mean: NaN or infinity in a target, an
     action or a reward would train a reward model to NaN (and a NaN state crashes the simulator); a target is a
     probability, an action within the action spec, a step or a frame never negative."""
-    for name, (low, high, rule) in VALUE_RANGES.items():
+    found = bad_value(arrays)
+    if found:
+        name, pair, value, count = found
+        raise DrqPrefError(f"{path / ARRAY_FILES[name]} holds {value} in pair {pair} ({count} pairs in all): {name} "
+                           f"must be {VALUE_RANGES[name][2]}; refused")
+
+
+def bad_value(arrays: dict[str, np.ndarray]) -> tuple[str, int, Any, int] | None:
+    """The first value of `arrays` out of its range (VALUE_RANGES), as (array, pair, value, pairs holding one),
+    or None: read a few pairs at a time, so that the masks stay small."""
+    for name, (low, high, _) in VALUE_RANGES.items():
         values = arrays.get(name)
         if values is None or not values.size:
             continue
@@ -499,8 +572,8 @@ def check_values(path: Path, arrays: dict[str, np.ndarray]) -> None:
                 bad_rows = np.flatnonzero(~ok.all(axis=1))
                 bad = block[bad_rows[0]][~ok[bad_rows[0]]][0]
                 count = int((~(np.isfinite(rows) & (rows >= low) & (rows <= high))).any(axis=1).sum())
-                raise DrqPrefError(f"{path / ARRAY_FILES[name]} holds {bad} in pair {start + bad_rows[0]} ({count} "
-                                   f"pairs in all): {name} must be {rule}; refused")
+                return name, int(start + bad_rows[0]), bad, count
+    return None
 
 
 def check_fits(dataset: Dataset, task_name: str, segment: int, time_shift: int | None = None,
