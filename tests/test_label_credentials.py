@@ -334,6 +334,85 @@ def test_an_older_store_gains_the_annotators_table_in_place(tmp_path, monkeypatc
     assert LabelDB(old).meta()["schema_version"] == "3" and LabelDB(old).annotators() == []
 
 
+# a view of 5M rows made drq-pref-report run past 120 s and 2.8 GB, the export 1.8 GB / 32 s; each of these crafted
+# stores is refused before a row of it is read, in one line
+CRAFTED = {
+    "labels-is-a-view": ["DROP TABLE labels",
+                         "CREATE VIEW labels AS WITH RECURSIVE n(i) AS (SELECT 1 UNION ALL SELECT i + 1 FROM n "
+                         "LIMIT 5000000) SELECT 1 AS pair_id, 'x' || i AS annotator, 'left' AS choice, "
+                         "1.0 * i AS submitted FROM n"],
+    "a-trigger": ["CREATE TRIGGER grow AFTER INSERT ON labels BEGIN INSERT INTO meta "
+                  "SELECT hex(randomblob(8)), 'x' FROM pairs; END"],
+    "another-table": ["CREATE TABLE extra (x)"],
+    "another-index": ["CREATE INDEX by_choice ON labels (choice)"],
+    "a-generated-column": ["DROP TABLE labels",
+                           "CREATE TABLE labels (pair_id INTEGER NOT NULL, annotator TEXT NOT NULL, choice TEXT NOT "
+                           "NULL, submitted REAL NOT NULL, pad BLOB AS (zeroblob(100000000)), "
+                           "PRIMARY KEY (pair_id, annotator))"],
+    "a-name-over-lines": ['CREATE VIEW "v\nline two" AS SELECT 1'],
+}
+
+
+def schema_of(path):
+    with sqlite3.connect(path) as con:
+        return con.execute("SELECT type, name, sql FROM sqlite_master ORDER BY name").fetchall()
+
+
+@pytest.mark.parametrize("craft", CRAFTED.values(), ids=CRAFTED.keys())
+def test_a_crafted_store_is_refused_in_one_line_at_once(tmp_path, capsys, craft):
+    """read_store (the report, --export-dataset) and LabelDB (the service, --export, the trainer) refuse a store
+    holding a view, a trigger or a table or index no drq_pref writes: one line, well under a second, the file
+    untouched; the report leaves the run's annotators out, the commands exit 2 with the line."""
+    import time
+    from types import SimpleNamespace
+
+    from drq_pref.cli.label import human_labels
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.report.agreement import annotators
+
+    db = store(tmp_path, k=1)
+    db.submit(db.pairs(1)[0].id, "left", "ana")
+    with sqlite3.connect(db.path) as con:
+        for statement in craft:
+            con.execute(statement)
+    before = schema_of(db.path)
+    for open_ in (label_db.read_store, LabelDB):
+        started = time.monotonic()
+        with pytest.raises(sqlite3.Error) as refused:
+            open_(db.path)
+        assert time.monotonic() - started < 0.5, open_
+        assert isinstance(refused.value, DrqPrefError) and "\n" not in str(refused.value)
+        assert "no drq_pref writes" in str(refused.value) or "not as any drq_pref writes it" in str(refused.value)
+    assert schema_of(db.path) == before
+    started = time.monotonic()
+    assert annotators(SimpleNamespace(path=tmp_path)) is None
+    with pytest.raises(DrqPrefError, match="is not a label store this version reads"):
+        human_labels(tmp_path, None)
+    code, _ = label_cli(tmp_path, "--export", tmp_path / "out.csv")
+    one_line(capsys, code, r"labels\.sqlite is not a label store this version opens: it")
+    assert time.monotonic() - started < 1.0 and not (tmp_path / "out.csv").exists()
+
+
+def test_every_query_over_a_store_has_a_budget(tmp_path, monkeypatch):
+    """Defence in depth behind the shape check: a query that would run for ever on a store's connection, the
+    live store's or the read-only reader's, is interrupted at STORE_SECONDS (an error, then one line), and a
+    value past MAX_VALUE is refused rather than built; the store still opens and works afterwards."""
+    import time
+
+    db = store(tmp_path, k=1)
+    monkeypatch.setattr(label_db, "STORE_SECONDS", 0.3)
+    endless = "WITH RECURSIVE n(i) AS (SELECT 1 UNION ALL SELECT i + 1 FROM n) SELECT count(*) FROM n"
+    for connect in (db._connect, lambda: label_db._reader(db.path)):
+        started = time.monotonic()
+        with connect() as con, pytest.raises(sqlite3.OperationalError, match="interrupted"):
+            con.execute(endless).fetchone()
+        assert time.monotonic() - started < 2.0
+        with connect() as con, pytest.raises(sqlite3.DataError, match="too big"):
+            con.execute("SELECT randomblob(?)", (label_db.MAX_VALUE + 1,)).fetchone()
+    monkeypatch.undo()
+    assert LabelDB(db.path).pairs(1) and label_db.read_store(db.path).pairs
+
+
 # ---------------------------------------------------------------------------------------------- in a browser
 # what each person answers to each pair, by its place in the session
 CHOICES = {"ana": ["left", "right", "left", "equal"], "ben": ["left", "right", "right", "equal"]}

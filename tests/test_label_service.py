@@ -184,6 +184,7 @@ JSON = ("Content-Type", "application/json")
                                                                                   ("Content-Length", "50")], 415),
     ("POST", "/api/label", b"[" * 3000, [LOCAL, JSON, ("Content-Length", "3000")], 400),  # nested past recursion
     ("POST", "/api/label", b"{}", [LOCAL, JSON, ("Content-Length", "\u00b2")], 411),
+    ("POST", "/api/label", b"{}", [LOCAL, JSON, ("Content-Length", "9" * 5000)], 413),  # past int()'s 4300 digits
     ("POST", "/api/label", json.dumps({"pair_id": 2**70, "choice": "left", "annotator": "a"}).encode(),
      [LOCAL, JSON], 400),
     ("GET", "/clips/a%00.jpg", b"", [LOCAL], 404),
@@ -200,9 +201,9 @@ def test_odd_requests_get_an_answer_not_a_crash(service, method, path, body, hea
 
 
 def test_trickling_clients_cannot_tie_the_service_up(tmp_path, episode):
-    """40 clients each sending a request a byte at a time, more than the service takes at once: the extra ones
-    are closed at once, the others cut at the request deadline, descriptors stay bounded, and an annotator who
-    keeps trying labels every pair."""
+    """40 clients each sending a request a byte at a time, more than the service takes at once: each new one takes
+    the place of the oldest without its headers, the others are cut at the headers' deadline, descriptors stay
+    bounded, and an annotator who keeps trying labels every pair."""
     import os
     import socket
     import threading
@@ -249,6 +250,132 @@ def test_trickling_clients_cannot_tie_the_service_up(tmp_path, episode):
     stop.set()
     svc.stop()
     assert labelled and db.progress()["answered"] == 1
+
+
+def linked(tmp_path, pairs=2):
+    """A label store with one open session of `pairs` pairs (k = 1, no clips needed) and a link for ana: its key."""
+    (tmp_path / "labels").mkdir()
+    db = LabelDB(tmp_path / "labels" / "labels.sqlite")
+    db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=SEGMENT, criteria="[]")
+    db.publish(1, 1000, [(i, 10 + i, f"c{i}_1.jpg", f"c{i}_2.jpg") for i in range(pairs)])
+    return db, db.add_annotator("ana")
+
+
+def test_idle_sockets_cannot_keep_an_annotator_with_a_link_out(tmp_path):
+    """The attack: 40 sockets to the service that never send a byte, each reopened as soon as it is cut, took all
+    MAX_CONNECTIONS places before any request was read, and a page with a valid link got an empty reply. Now a
+    new connection takes the place of the oldest that has sent nothing: with the flood going on, ana's page gets
+    each pair and labels it within seconds, at the first try."""
+    import socket
+    import threading
+    import time
+
+    from drq_pref.human.service import MAX_CONNECTIONS
+
+    db, key = linked(tmp_path)
+    svc = LabelService(tmp_path, port=0).start()
+    port = svc.server.server_address[1]
+    stop, cuts = threading.Event(), []
+
+    def idle():
+        while not stop.is_set():
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+                    s.recv(1)  # sends nothing; returns when the service cuts it
+                    cuts.append(1)
+            except OSError:
+                time.sleep(0.01)
+
+    flood = [threading.Thread(target=idle, daemon=True) for _ in range(MAX_CONNECTIONS + 8)]
+    try:
+        for thread in flood:
+            thread.start()
+        deadline = time.time() + 10
+        while len(svc.server._live) < MAX_CONNECTIONS and time.time() < deadline:
+            time.sleep(0.05)
+        assert len(svc.server._live) == MAX_CONNECTIONS  # every place is taken by the flood
+        started = time.time()
+        for _ in range(2):
+            status, body = request(svc.url + f"api/next?client=page&key={key}", body={})
+            assert status == 200 and json.loads(body)["you"] == "ana"
+            pair = json.loads(body)["pair"]
+            status, _ = request(svc.url + f"api/label?key={key}", {"pair_id": pair["id"], "choice": "left"})
+            assert status == 200
+        assert time.time() - started < 5.0
+        assert db.progress()["answered"] == 2 and cuts  # labelled while the flood went on and was displaced
+    finally:
+        stop.set()
+        svc.stop()
+
+
+def test_headers_have_seconds_a_body_the_whole_request_and_answered_requests_keep_their_place(tmp_path):
+    """A socket that sends nothing is cut at the headers' deadline though places are free; one whose headers are
+    in keeps its place while its body trickles, until the whole request's deadline; with every place held by such
+    requests a new connection is closed at once and takes no one's place."""
+    import socket
+    import time
+
+    _, key = linked(tmp_path)
+    svc = LabelService(tmp_path, port=0, connections=2, request_seconds=2.5, header_seconds=0.5).start()
+    port = svc.server.server_address[1]
+
+    def connect():
+        s = socket.create_connection(("127.0.0.1", port), timeout=10)
+        return s, time.monotonic()
+
+    def until_cut(s, since, trickle=False):
+        """Seconds from `since` until the service closes `s` (sending a byte each 0.1 s while `trickle`)."""
+        s.settimeout(0.1)
+        while True:
+            try:
+                if not s.recv(1024):
+                    return time.monotonic() - since
+            except TimeoutError:
+                if trickle:
+                    try:
+                        s.sendall(b" ")
+                    except OSError:
+                        return time.monotonic() - since
+            except OSError:
+                return time.monotonic() - since
+
+    try:
+        s, since = connect()
+        with s:
+            assert 0.4 < until_cut(s, since) < 1.5
+        headers = (f"POST /api/label?key={key} HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                   f"Content-Length: 4000\r\n\r\n").encode()  # ana's link: the service reads the body
+        a, a_since = connect()
+        b, b_since = connect()
+        with a, b:
+            a.sendall(headers)
+            b.sendall(headers)
+            time.sleep(0.8)  # past the headers' deadline: both are answered requests now
+            late, late_since = connect()
+            with late:
+                assert until_cut(late, late_since) < 0.4  # no place: closed at once, no one's place taken
+            assert 1.8 < until_cut(a, a_since, trickle=True) < 4.0  # the whole request's deadline
+            assert until_cut(b, b_since, trickle=True) < 4.0
+        time.sleep(0.2)
+        status, _ = request(svc.url + "api/progress")
+        assert status == 401  # the service answers again (ana's link is needed)
+    finally:
+        svc.stop()
+
+
+def test_a_skip_that_is_no_number_is_ignored(tmp_path):
+    """`skip=²` was a 500 (str.isdigit() takes '²', int() does not), as was an entry of 5000 digits: an entry
+    that is not a number of ASCII digits is ignored, the others still count."""
+    db, key = linked(tmp_path)
+    svc = LabelService(tmp_path, port=0).start()
+    try:
+        first, second = (p.id for p in db.pairs(1))
+        for skip, pair in [("%C2%B2", first), (f"{first},%C2%B2", second), ("9" * 5000, first),
+                           (f"%EF%BC%91,{first}", second)]:  # a fullwidth 1 too
+            status, body = request(svc.url + f"api/next?client=p&key={key}&skip={skip}", body={})
+            assert status == 200 and json.loads(body)["pair"]["id"] == pair, skip
+    finally:
+        svc.stop()
 
 
 def test_the_api_answers_its_own_page_only(service):

@@ -13,10 +13,16 @@ the key). An older store is migrated in place as it is opened, in one transactio
 (one answer per pair: `labels.pair_id` its primary key, no version) gets the v2 tables, every row kept, each
 session's k 1; version 2 gets the empty `annotators` table. A version newer than this code's is refused, so an
 older drq_pref never serves a store with links while ignoring them.
+
+A store is a file a stranger may hand over (a run directory copied for a report): it is opened only if its
+`sqlite_master` holds exactly tables and indexes of a schema some version wrote (no view, no trigger, no other
+table, index or column; `check_shape`), and every connection has a compute budget (STORE_SECONDS), a cap on one
+value's size and an untrusted schema, so that no query over it runs unbounded.
 """
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import hmac
 import io
@@ -29,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, NamedTuple
 
+from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.human.agreement import aggregate
 
 CHOICES = ("left", "right", "equal", "skip")
@@ -51,6 +58,17 @@ SCHEMA = (
     "CREATE TABLE IF NOT EXISTS annotators (name TEXT PRIMARY KEY, key_sha256 TEXT NOT NULL UNIQUE, "
     "added REAL NOT NULL)",
 )
+# version 1 as it wrote its tables (the oldest store this version migrates): recognised by check_shape
+SCHEMA_1 = (
+    "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)",
+    "CREATE TABLE IF NOT EXISTS sessions (session INTEGER PRIMARY KEY, frame INTEGER NOT NULL, opened REAL NOT NULL, "
+    "closed REAL)",
+    "CREATE TABLE IF NOT EXISTS pairs (id INTEGER PRIMARY KEY, session INTEGER NOT NULL REFERENCES sessions(session), "
+    "idx INTEGER NOT NULL, start_1 INTEGER NOT NULL, start_2 INTEGER NOT NULL, clip_1 TEXT NOT NULL, "
+    "clip_2 TEXT NOT NULL, UNIQUE (session, idx))",
+    "CREATE TABLE IF NOT EXISTS labels (pair_id INTEGER PRIMARY KEY REFERENCES pairs(id), choice TEXT NOT NULL, "
+    "annotator TEXT NOT NULL, submitted REAL NOT NULL)",
+)
 # version 1 → 2: the new labels table beside the old, every row copied, the old dropped, the new renamed
 MIGRATE_1 = (
     "ALTER TABLE sessions ADD COLUMN labels_per_pair INTEGER NOT NULL DEFAULT 1",
@@ -62,6 +80,14 @@ MIGRATE_1 = (
     "DROP TABLE labels",
     "ALTER TABLE labels_v2 RENAME TO labels",
 )
+STORE_SECONDS = 60.0  # what one connection may compute: every query of a label store takes milliseconds
+MAX_VALUE = 1 << 24  # bytes in one stored string or blob: a store holds names, clip names and short JSON
+
+
+class StoreRefused(DrqPrefError, sqlite3.DatabaseError):
+    """A file that is not a label store this version opens (see check_shape). Both a DrqPrefError (one line from
+    any command) and a sqlite3.DatabaseError, so that the readers' callers, which turn an unreadable store into one
+    line or a section left out, treat it as the unreadable store it is."""
 
 
 class Rejected(Exception):
@@ -89,13 +115,69 @@ class Answer(NamedTuple):
     submitted: float
 
 
+def _normal(sql: str) -> str:
+    """A table's text as compared: case, identifier quotes and spacing are SQLite's or the writer's choice (a
+    rename rewrites `labels_v2` as `"labels"`), not its meaning."""
+    text = re.sub(r"\s+", " ", sql.replace('"', "").lower())
+    return re.sub(r" ?([(),]) ?", r"\1", text).strip()
+
+
+@functools.cache
+def _known_shapes() -> frozenset[tuple[str, str, str | None]]:
+    """Every (type, name, text) a store of a version this one opens may hold: version 1, 2 and 3 as written, and
+    1 → 3 as migrated, each made in memory by this SQLite, so that its own rewriting of migrated text matches."""
+    versions = (SCHEMA_1, SCHEMA[:4], SCHEMA, (*SCHEMA_1, *MIGRATE_1, *SCHEMA))
+    shapes: set[tuple[str, str, str | None]] = set()
+    for statements in versions:
+        with closing(sqlite3.connect(":memory:")) as db:
+            for statement in statements:
+                db.execute(statement)
+            shapes |= {(kind, name, sql and _normal(sql))
+                       for kind, name, sql in db.execute("SELECT type, name, sql FROM sqlite_master")}
+    return frozenset(shapes)
+
+
+def check_shape(db: sqlite3.Connection) -> None:
+    """Refuse a store whose schema holds anything no drq_pref writes: a view named `labels` makes one SELECT
+    generate millions of rows, a trigger runs on a write, a generated column or CHECK computes what it likes. So a
+    store from elsewhere is read only if every entry of `sqlite_master` is a table or index of ours, as written;
+    an empty file (a new store) passes. Raises StoreRefused naming the first entry that is not."""
+    known = _known_shapes()
+    names = {name for _, name, _ in known}
+    rows = db.execute("SELECT type, name, sql FROM sqlite_master LIMIT ?", (len(known) + 1,)).fetchall()
+    for kind, name, sql in rows:
+        if (kind, name, sql and _normal(sql)) in known:
+            continue
+        shown = repr(str(name)[:40])  # the name is the file's: one short line, whatever it holds
+        if kind in ("table", "index") and name in names:
+            raise StoreRefused(f"its {kind} {shown} is not as any drq_pref writes it")
+        raise StoreRefused(f"it holds the {kind} {shown}, which no drq_pref writes (a label store holds its own "
+                           f"tables only)")
+
+
+def _bound(db: sqlite3.Connection) -> None:
+    """Defence in depth for a store from elsewhere: past STORE_SECONDS of work on this connection any query is
+    interrupted (sqlite3.OperationalError), no single value may exceed MAX_VALUE, and the schema is not trusted
+    to call functions with side effects. The budget counts from here, busy waits included: it is more than the
+    30 s a writer waits for the lock."""
+    until = time.monotonic() + STORE_SECONDS
+    db.set_progress_handler(lambda: time.monotonic() > until, 10_000)
+    if hasattr(db, "setlimit"):  # Python 3.11+
+        db.setlimit(sqlite3.SQLITE_LIMIT_LENGTH, MAX_VALUE)
+    db.execute("PRAGMA trusted_schema=OFF")
+
+
 def schema_version(db: sqlite3.Connection) -> int:
     """0: an empty file; 1: the first schema (it wrote no version); else what `meta` says."""
     tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     if "labels" not in tables:
         return 0
     row = db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone() if "meta" in tables else None
-    return int(row[0]) if row else 1
+    if row is None:
+        return 1
+    if not re.fullmatch(r"[0-9]{1,9}", str(row[0])):
+        raise StoreRefused(f"its schema version {str(row[0])[:20]!r} is not a number")
+    return int(row[0])
 
 
 class LabelDB:
@@ -113,11 +195,14 @@ class LabelDB:
 
     def _open_schema(self) -> None:
         """Create the schema, or bring an older one up to date: all of it or none (a second process opening
-        the store at the same moment waits, then finds it done)."""
-        from drq_pref.foundations.errors import DrqPrefError
-
+        the store at the same moment waits, then finds it done). A file holding anything else is refused first
+        (check_shape), before anything of it is read or written."""
         with self._write() as db:
-            version = schema_version(db)
+            try:
+                check_shape(db)
+                version = schema_version(db)
+            except StoreRefused as refused:
+                raise StoreRefused(f"{self.path} is not a label store this version opens: {refused}") from None
             if version > SCHEMA_VERSION:
                 raise DrqPrefError(f"{self.path} has label schema {version}, newer than this version's "
                                    f"{SCHEMA_VERSION}: open it with the drq_pref that wrote it")
@@ -132,6 +217,7 @@ class LabelDB:
     @contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:
         with closing(sqlite3.connect(self.path, timeout=30, isolation_level=None)) as db:
+            _bound(db)
             db.execute("PRAGMA synchronous=FULL")  # an accepted label survives a power cut, not only a kill
             db.execute("PRAGMA foreign_keys=ON")
             yield db
@@ -143,7 +229,9 @@ class LabelDB:
             try:
                 yield db
             except BaseException:
-                db.execute("ROLLBACK")
+                db.set_progress_handler(None, 0)  # the rollback of an interrupted query must not be interrupted
+                if db.in_transaction:  # an interrupted write may have rolled back already
+                    db.execute("ROLLBACK")
                 raise
             db.execute("COMMIT")
 
@@ -267,8 +355,6 @@ class LabelDB:
     def add_annotator(self, name: str, rotate: bool = False) -> str:
         """Issue `name` a key of their own and return it (it is never stored, only its hash). A name that has
         one already is refused unless `rotate`: then the old key stops working at once."""
-        from drq_pref.foundations.errors import DrqPrefError
-
         if not isinstance(name, str) or not ANNOTATOR_NAME.fullmatch(name):
             raise DrqPrefError(f"an annotator's name is 1 to 64 letters, digits or _.@- (starting with a letter or "
                                f"digit), got {name!r}")
@@ -285,8 +371,6 @@ class LabelDB:
 
     def remove_annotator(self, name: str) -> None:
         """Take `name`'s link away (their labels stay, under their name)."""
-        from drq_pref.foundations.errors import DrqPrefError
-
         with self._write() as db:
             if db.execute("DELETE FROM annotators WHERE name = ?", (name,)).rowcount == 0:
                 raise DrqPrefError(f"no annotator {name!r} has a link here")
@@ -312,7 +396,7 @@ class LabelDB:
             if db.execute("SELECT 1 FROM annotators LIMIT 1").fetchone():
                 return True
             meta = db.execute("SELECT value FROM meta WHERE key = 'labels_per_pair'").fetchone()
-            if meta and meta[0].isdigit() and int(meta[0]) > 1:
+            if meta and re.fullmatch(r"[0-9]{1,9}", str(meta[0])) and int(meta[0]) > 1:
                 return True
             return db.execute("SELECT 1 FROM sessions WHERE closed IS NULL AND labels_per_pair > 1 "
                               "LIMIT 1").fetchone() is not None
@@ -387,11 +471,22 @@ def _answers(db: sqlite3.Connection, session: int | None = None) -> dict[tuple[i
     return out
 
 
-def read_store(path: Path) -> StoreView:
-    """A label store read, never written (a report's or an export's view of a run; either schema, unmigrated).
-    A file that is no label store raises sqlite3.Error."""
+@contextmanager
+def _reader(path: Path) -> Iterator[sqlite3.Connection]:
+    """A read-only connection to a store from anywhere, bounded (_bound), refused unless it is of our shape."""
     uri = f"{Path(path).resolve().as_uri()}?mode=ro"
     with closing(sqlite3.connect(uri, uri=True, timeout=30)) as db:
+        _bound(db)
+        db.execute("PRAGMA query_only=ON")
+        check_shape(db)
+        yield db
+
+
+def read_store(path: Path) -> StoreView:
+    """A label store read, never written (a report's or an export's view of a run; any schema, unmigrated).
+    A file that is no label store raises sqlite3.Error: StoreRefused (its message says why, without the path,
+    which the callers add) for one that holds anything no drq_pref writes."""
+    with _reader(path) as db:
         labels = _answers(db)
         columns = {row[1] for row in db.execute("PRAGMA table_info(pairs)")}
         oracle = ({(s, i): c for s, i, c in db.execute("SELECT session, idx, oracle FROM pairs "

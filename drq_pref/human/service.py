@@ -4,8 +4,12 @@ Loopback only unless told otherwise; on any other address every request must car
 the `X-Label-Token` header). A submission that is malformed, unknown, a duplicate or late gets a 4xx with its
 reason and changes nothing. Clips are served by name from the run's clip folder only.
 
-Abuse is bounded: at most MAX_CONNECTIONS requests at once (more are closed at once) and a whole request has
-REQUEST_SECONDS, however slowly it trickles in, so clients cannot exhaust the trainer's file descriptors; `/api/*`
+Abuse is bounded: at most MAX_CONNECTIONS connections at once, each with HEADER_SECONDS to send its request line
+and headers and REQUEST_SECONDS for the whole request, however slowly it trickles in, so clients cannot exhaust
+the trainer's file descriptors. A place is taken before a request is read, so it needs no credential: when every
+place is taken, a new connection takes the place of the oldest that has not sent its headers yet (one that has
+sent nothing at all first), and is refused only while every place holds a request being answered. Idle or
+trickling sockets therefore only ever displace each other, never a page's request; `/api/*`
 answers same-origin requests only (Sec-Fetch-Site / Origin), and a pair is leased by POST, which a page on
 another site cannot send without asking first.
 
@@ -42,7 +46,7 @@ import re
 import secrets
 import threading
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib.resources import files
@@ -63,7 +67,16 @@ NEEDS_LINK = ("each person labelling this run needs a link of their own: ask the
 MAX_BODY = 4096
 MAX_CONNECTIONS = 32  # people labelling one run: a handful of pages, each with one request at a time
 REQUEST_SECONDS = 30.0  # the whole request, headers and body, however slowly it arrives
+HEADER_SECONDS = 3.0  # the request line and headers: a page sends them at once, with the connection
+BACKLOG = 128  # connections the kernel queues before they are accepted: a flood's reconnects do not crowd a page out
 CLIP_NAME = re.compile(r"[A-Za-z0-9_]+\.jpg")
+NUMBER = re.compile(r"[0-9]{1,18}")  # a count or id from a request: ASCII digits ('²' is a digit to str.isdigit)
+
+
+def number(text: str) -> int | None:
+    """`text` as a non-negative int if it is 1 to 18 ASCII digits, else None: str.isdigit() accepts '²', which
+    int() refuses, and int() refuses more than 4300 digits; either would be a 500 rather than a 4xx."""
+    return int(text) if NUMBER.fullmatch(text) else None
 
 
 def label_dir(run_dir: Path) -> Path:
@@ -72,7 +85,8 @@ def label_dir(run_dir: Path) -> Path:
 
 class LabelService:
     def __init__(self, run_dir: Path, host: str = "127.0.0.1", port: int = 0, token: str | None = None,
-                 connections: int = MAX_CONNECTIONS, request_seconds: float = REQUEST_SECONDS):
+                 connections: int = MAX_CONNECTIONS, request_seconds: float = REQUEST_SECONDS,
+                 header_seconds: float = HEADER_SECONDS):
         self.dir = label_dir(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / "clips").mkdir(exist_ok=True)
@@ -85,7 +99,7 @@ class LabelService:
         self._page = files("drq_pref.human").joinpath("page.html").read_bytes()
         try:
             self.server = _QuietServer((host, port), _handler(self), connections=connections,
-                                       seconds=request_seconds)
+                                       seconds=request_seconds, header_seconds=header_seconds)
         except OSError as exc:
             raise DrqPrefError(f"label service cannot listen on {host}:{port}: {exc.strerror or exc}") from None
         shown = f"[{host}]" if ":" in host else host
@@ -266,36 +280,112 @@ class LabelService:
             raise Rejected(HTTPStatus.UNAUTHORIZED, NEEDS_LINK)
 
 
+WAITING, READING, ANSWERING = "waiting", "reading", "answering"  # a connection's request: none yet, its headers, all
+
+
+@dataclass
+class _Connection:
+    """One accepted connection: when it came, and how far its request has come (what _evict and _watch need)."""
+
+    since: float  # time.monotonic() when it was accepted
+    phase: str = WAITING
+
+
 class _QuietServer(ThreadingHTTPServer):
+    """At most `connections` connections, each cut at `header_seconds` unless its headers are in and at `seconds`
+    in all. A place is taken before anything is read (so without any credential): when all are taken, a new
+    connection takes the place of the oldest that has not sent its headers, one that has sent nothing first, so
+    that a flood of idle sockets displaces only itself; it is refused only while every place is being answered."""
+
     daemon_threads = True
+    request_queue_size = BACKLOG
 
     def __init__(self, *args: Any, connections: int = MAX_CONNECTIONS, seconds: float = REQUEST_SECONDS,
-                 **kwargs: Any):
-        self._slots, self.request_seconds = threading.BoundedSemaphore(connections), seconds
+                 header_seconds: float = HEADER_SECONDS, **kwargs: Any):
+        self.connections, self.request_seconds = connections, seconds
+        self.header_seconds = min(header_seconds, seconds)
+        self._live: dict[Any, _Connection] = {}
+        self._changed = threading.Condition()
+        self._closed = False
         super().__init__(*args, **kwargs)
+        threading.Thread(target=self._watch, name="label-service-deadlines", daemon=True).start()
 
     def process_request(self, request: Any, client_address: Any) -> None:
-        if not self._slots.acquire(blocking=False):  # full: refuse at once rather than queue a thread
+        with self._changed:
+            admitted = len(self._live) < self.connections or self._evict()
+            if admitted:
+                self._live[request] = _Connection(time.monotonic())
+                self._changed.notify()  # the watcher learns the new deadline
+        if not admitted:  # every place is a request being answered: refuse at once rather than queue a thread
             self.shutdown_request(request)
             return
-        try:
-            super().process_request(request, client_address)
-        except BaseException:
-            self._slots.release()
-            raise
+        super().process_request(request, client_address)
 
-    def process_request_thread(self, request: Any, client_address: Any) -> None:
-        deadline = threading.Timer(self.request_seconds, _cut, (request,))  # a trickle cannot hold the slot
-        deadline.daemon = True
-        deadline.start()
-        try:
-            super().process_request_thread(request, client_address)
-        finally:
-            deadline.cancel()
-            self._slots.release()
+    def shutdown_request(self, request: Any) -> None:
+        with self._changed:  # forgotten before it is closed: the watcher and _evict touch registered sockets only
+            self._live.pop(request, None)
+        super().shutdown_request(request)
+
+    def advance(self, request: Any, phase: str) -> None:
+        """The handler's word that `request` has sent its request line (READING) or all its headers (ANSWERING)."""
+        with self._changed:
+            if request in self._live:
+                self._live[request].phase = phase
+
+    def _evict(self) -> bool:
+        """Make room: cut the oldest connection without its headers, preferring one that has sent nothing (its
+        request neither read nor waiting in the socket: a page's is there as soon as it connects). False when
+        every place holds a request being answered. Called with the lock held."""
+        unheaded = sorted((c for c, state in self._live.items() if state.phase != ANSWERING),
+                          key=lambda c: self._live[c].since)
+        if not unheaded:
+            return False
+        idle = next((c for c in unheaded if self._live[c].phase == WAITING and not _pending(c)), None)
+        self._drop(idle if idle is not None else unheaded[0])
+        return True
+
+    def _drop(self, request: Any) -> None:
+        """Cut `request` and free its place now; its thread, woken by the cut, closes it. Lock held."""
+        _cut(request)
+        del self._live[request]
+
+    def _watch(self) -> None:
+        """Cut each connection at its deadline: HEADER_SECONDS while its headers are not in, REQUEST_SECONDS for
+        the whole request, a body however slowly it trickles included. One thread for all, asleep until the next."""
+        with self._changed:
+            while not self._closed:
+                now, due = time.monotonic(), []
+                for request, state in list(self._live.items()):
+                    deadline = state.since + (self.request_seconds if state.phase == ANSWERING else self.header_seconds)
+                    if deadline <= now:
+                        self._drop(request)
+                    else:
+                        due.append(deadline)
+                self._changed.wait(min(due) - now if due else None)
+
+    def server_close(self) -> None:
+        with self._changed:
+            self._closed = True
+            for request in list(self._live):  # nothing outlives the service
+                self._drop(request)
+            self._changed.notify()
+        super().server_close()
 
     def handle_error(self, request: Any, client_address: Any) -> None:
         pass  # a request that broke before routing (a timeout, a reset): nothing for the trainer's terminal
+
+
+def _pending(connection: Any) -> bool:
+    """Whether bytes (or its end) wait in `connection` unread: a poll that never blocks, unlike a peek through a
+    socket with a timeout."""
+    import select
+
+    try:
+        poll = select.poll()
+        poll.register(connection.fileno(), select.POLLIN)
+        return bool(poll.poll(0))
+    except (OSError, ValueError):
+        return True  # closing as we look: not the idle one to cut
 
 
 def _cut(connection: Any) -> None:
@@ -314,6 +404,15 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
 
         def log_message(self, format: str, *args: Any) -> None:  # quiet: the trainer's terminal is shared
             pass
+
+        def parse_request(self) -> bool:
+            """Tell the server how far the request has come: its line is read (READING), then all its headers
+            (ANSWERING: from then on it keeps its place until the whole request's deadline)."""
+            self.server.advance(self.connection, READING)
+            complete = super().parse_request()
+            if complete:
+                self.server.advance(self.connection, ANSWERING)
+            return complete
 
         def _send(self, status: int, body: bytes, kind: str = "application/json") -> None:
             self.send_response(status)
@@ -353,7 +452,8 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
                 annotator = ((query.get("annotator") or [""])[0][:64]).strip() or None
                 if name is not None and annotator not in (None, name):
                     raise Rejected(403, f"this link labels as {name} only")
-                skip = frozenset(int(i) for i in (query.get("skip") or [""])[0].split(",")[:100] if i.isdigit())
+                skip = frozenset(n for i in (query.get("skip") or [""])[0].split(",")[:100]
+                                 if (n := number(i)) is not None)  # an entry not a number: ignored
                 pair = service.next_pair(client, skip, name or annotator, linked=name is not None)
                 return self._json(200, {"pair": pair, "meta": service.db.meta(), "progress": service.progress(),
                                         "you": name})
@@ -370,13 +470,14 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
                 # a JSON content type makes a browser on another site ask first (CORS), and it is never let
                 if (self.headers.get("Content-Type") or "").split(";")[0].strip() != "application/json":
                     raise Rejected(415, "a label is sent as application/json")
-                length = self.headers.get("Content-Length") or ""
-                if not (length.isascii() and length.isdigit()):
+                given = self.headers.get("Content-Length") or ""
+                length = number(given)
+                if length is None and not (given.isascii() and given.isdigit()):
                     raise Rejected(411, "a label needs a Content-Length")
-                if int(length) > MAX_BODY:
+                if length is None or length > MAX_BODY:  # None: more digits than any length number() reads
                     raise Rejected(413, f"a label is at most {MAX_BODY} bytes")
                 try:
-                    body = json.loads(self.rfile.read(int(length)) or b"null")
+                    body = json.loads(self.rfile.read(length) or b"null")
                 except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
                     raise Rejected(400, "the body is not JSON") from None
                 service.submit(body, name)
