@@ -18,6 +18,7 @@ from test_human_in_the_loop import open_pair, post_label, wait_for
 from test_resume import StopAt
 
 import drq_pref
+from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.preemption import RunStopped
 from drq_pref.run import checkpoint
 from drq_pref.run.trainer import Trainer
@@ -58,8 +59,11 @@ def test_a_gymnasium_mujoco_env_trains_with_pebble_and_resumes_exactly(tmp_path)
     for name, logs in expected.items():
         assert got[name] == logs, name
 
-    # the run read back from Python: its policy acts, its reward ensemble predicts
-    loaded = drq_pref.load(run_dir)
+    # the run read back from Python: its policy acts, its reward ensemble predicts (its env_kwargs go to the env's
+    # constructor, so, as for a task that imports code, the caller names the task: docs/sharing.md)
+    with pytest.raises(DrqPrefError, match=r"gives task 'gym:InvertedPendulum-v5' the env_kwargs"):
+        drq_pref.load(run_dir)
+    loaded = drq_pref.load(run_dir, task="gym:InvertedPendulum-v5")
     time_step = loaded.env().reset()
     action = loaded.act(time_step.observation)
     assert action.shape == (1,) and -1 <= action[0] <= 1

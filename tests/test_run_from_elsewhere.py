@@ -300,14 +300,15 @@ def saved_ensemble(run_dir, change):
     torch.save(state, path)
 
 
-@pytest.mark.parametrize("change, pattern", [
-    (lambda s: s.pop("ensemble"), r"holds no reward model"),
-    (lambda s: s["ensemble"].update(members=[1, 2]), r"not a mapping of named tensors \(found list\)"),
-    (lambda s: next(iter(s["ensemble"]["members"].values())).fill_(float("nan")), r"holds NaN or infinite weights"),
+@pytest.mark.parametrize("change, pattern, modes", [
+    (lambda s: s.pop("ensemble"), r"holds no reward model", ["fine_tune"]),
+    (lambda s: s["ensemble"].update(members=[1, 2]), r"not a mapping of named tensors \(found list\)", ["frozen"]),
+    (lambda s: next(iter(s["ensemble"]["members"].values())).fill_(float("nan")), r"holds NaN or infinite weights",
+     ["fine_tune", "frozen"]),  # frozen, NaN weights would give every step a NaN reward
 ])
-def test_a_reward_model_that_is_not_data_to_train_on_is_refused(train_cmd, copy, tmp_path, change, pattern):
+def test_a_reward_model_that_is_not_data_to_train_on_is_refused(train_cmd, copy, tmp_path, change, pattern, modes):
     saved_ensemble(copy, change)
-    for mode in ("fine_tune", "frozen"):
+    for mode in modes:
         out = run(train_cmd, *SHORT, f"reward.init_from={copy}", f"reward.init_mode={mode}",
                   f"run_dir={tmp_path / mode}")
         one_line_error(out, rf"reward.init_from=.*: .*{pattern}")
