@@ -9,6 +9,30 @@ from pathlib import Path
 from typing import Any, Iterable
 
 
+def write_atomic(path: Path, data: bytes) -> None:
+    """`data` as the whole of `path`: written beside it, on disk, then renamed over it, so that a kill or a power
+    cut half-way leaves the old file or the new one, never half of either."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def git_commit() -> str | None:
+    """The git commit of the checkout drq_pref runs from, None where it runs from no checkout (an installed
+    wheel) or git is missing: what run_info.json and a dataset record of the code that made them."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "-C", str(Path(__file__).resolve().parents[1]), "rev-parse", "HEAD"],
+                             capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
 def fsync_dir(path: Path) -> None:
     """A folder's entries (new names, renames) on disk, not only its files."""
     fd = os.open(path, os.O_RDONLY)
@@ -20,6 +44,16 @@ def fsync_dir(path: Path) -> None:
 
 CSV_BYTES = 256 << 20  # a run's logs: a row an episode, an evaluation or a session, a few MB over a million frames
 CSV_COLUMNS = 256
+
+
+def sync_folder(folder: Path, files: bool = True) -> None:
+    """Every file in `folder` (unless not `files`) and the folder's own entries on disk: a checkpoint or a dataset
+    written beside its final name is whole on disk before it is renamed into place."""
+    if files:
+        for path in folder.iterdir():
+            with open(path, "rb") as f:
+                os.fsync(f.fileno())
+    fsync_dir(folder)
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -48,13 +82,8 @@ def read_rows(path: Path) -> list[dict[str, str]]:
 def _drop_torn_line(path: Path) -> None:
     """A row cut short (a full disk, a kill mid-write) is dropped, so the next row starts on a line of its own."""
     data = path.read_bytes()
-    if data.endswith(b"\n"):
-        return
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data[:data.rfind(b"\n") + 1])
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    if not data.endswith(b"\n"):
+        write_atomic(path, data[:data.rfind(b"\n") + 1])
 
 
 class CSVLog:
@@ -93,17 +122,16 @@ class CSVLog:
 
     def truncate_after(self, frame: int) -> None:
         """Rewritten beside and renamed over: a kill half-way leaves the whole old log, never half of it."""
+        import io
+
         self._file.close()
         with open(self.path, newline="") as f:
             rows = [r for r in csv.DictReader(f) if r.get("frame") and int(float(r["frame"])) <= frame]
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        with open(tmp, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
-            writer.writeheader()
-            writer.writerows(rows)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=self.fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+        write_atomic(self.path, text.getvalue().encode())
         self._file = open(self.path, "a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
 

@@ -4,7 +4,6 @@ what people see, enlarged pixel for pixel). A clip is one JPEG filmstrip (frames
 clips in lockstep from one timer and needs no video codec."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import cv2
@@ -12,6 +11,7 @@ import numpy as np
 
 from drq_pref.envs import PixelEnv
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.files import write_atomic
 from drq_pref.rl.replay import ReplayBuffer
 
 
@@ -34,12 +34,7 @@ def write_filmstrip(frames: np.ndarray, path: Path, quality: int = 88) -> None:
     ok, data = cv2.imencode(".jpg", cv2.cvtColor(strip, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise DrqPrefError(f"could not encode clip {path}")
-    tmp = path.with_suffix(".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data.tobytes())
-        f.flush()
-        os.fsync(f.fileno())  # on disk before the session that shows it is published
-    os.replace(tmp, path)
+    write_atomic(path, data.tobytes())  # on disk before the session that shows it is published
 
 
 def readable_clip(path: Path) -> bool:

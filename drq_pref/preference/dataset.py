@@ -29,6 +29,7 @@ import numpy as np
 
 from drq_pref.envs.trust import check_plain_name
 from drq_pref.foundations.errors import DrqPrefError, is_number
+from drq_pref.foundations.files import sync_folder
 from drq_pref.foundations.untrusted import (NPY_HEADER_BYTES, nbytes, open_regular, read_json, read_npy,
                                             read_npy_member, zip_members)
 
@@ -276,31 +277,12 @@ def stream_sha256(f: BinaryIO) -> str:
     return digest.hexdigest()
 
 
-def sync_folder(folder: Path, files: bool = True) -> None:
-    """Every file in `folder` and the folder's own entries on disk (a dataset is made to be kept)."""
-    from drq_pref.foundations.files import fsync_dir
-
-    if files:
-        for path in folder.iterdir():
-            with open(path, "rb") as f:
-                os.fsync(f.fileno())
-    fsync_dir(folder)
-
-
 def code_version() -> dict[str, Any]:
     """drq_pref's version, and the git commit of the checkout it runs from when there is one (None otherwise)."""
-    import subprocess
-
     import drq_pref
+    from drq_pref.foundations.files import git_commit
 
-    commit = None
-    try:
-        out = subprocess.run(["git", "-C", str(Path(drq_pref.__file__).parent), "rev-parse", "HEAD"],
-                             capture_output=True, text=True, timeout=5)
-        commit = out.stdout.strip() if out.returncode == 0 else None
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return {"drq_pref": drq_pref.__version__, "git_commit": commit}
+    return {"drq_pref": drq_pref.__version__, "git_commit": git_commit()}
 
 
 # ---------------------------------------------------------------------------------------------------- reading

@@ -14,7 +14,6 @@ checkpoint must be a regular file of its own: a symbolic link or a FIFO is refus
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.foundations.files import fsync_dir
+from drq_pref.foundations.files import fsync_dir, sync_folder
 from drq_pref.foundations.untrusted import check_npy_file, open_regular, read_json
 from drq_pref.run import torch_file
 
@@ -40,10 +39,7 @@ def save(run_dir: Path, state: dict[str, Any], arrays: dict[str, np.ndarray], me
         for name, array in arrays.items():
             np.save(tmp / f"{name}.npy", np.ascontiguousarray(array))
         (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")  # written last: marks it complete
-        for path in tmp.iterdir():
-            with open(path, "rb") as f:
-                os.fsync(f.fileno())
-        fsync_dir(tmp)
+        sync_folder(tmp)
     except BaseException:  # a full disk, an interrupt: the half-written copy goes, the previous one stays
         shutil.rmtree(tmp, ignore_errors=True)
         raise

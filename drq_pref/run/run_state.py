@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import platform
 import random
-import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Protocol
@@ -19,6 +18,7 @@ import torch
 
 from drq_pref.run import checkpoint
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.files import git_commit, write_atomic
 
 Loaded = tuple[dict[str, Any], dict[str, np.ndarray], dict[str, Any]]
 
@@ -143,12 +143,7 @@ def versions() -> dict[str, str]:
             out[pkg] = version(pkg)
         except PackageNotFoundError:
             out[pkg] = "not installed"
-    try:
-        repo = Path(__file__).resolve().parents[1]
-        out["git_commit"] = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True,
-                                           text=True, timeout=5).stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        out["git_commit"] = "unknown"
+    out["git_commit"] = git_commit() or "unknown"
     return out
 
 
@@ -221,19 +216,12 @@ class RunState:
 
     def write_info(self, info: dict[str, Any]) -> None:
         """run_info.json: the resolved config, versions and machine; `resumes` counts the restarts."""
-        import os
-
         path = self.run_dir / "run_info.json"
         try:
             resumes = json.loads(path.read_text()).get("resumes", 0) + 1 if path.exists() else 0
         except (ValueError, AttributeError):  # emptied by a crash of an older version, which wrote it in place
             resumes = 1
-        tmp = path.with_name(path.name + ".tmp")  # beside and renamed over: never half a file
-        with open(tmp, "w") as f:
-            f.write(json.dumps({**info, "versions": versions(), "resumes": resumes}, indent=2) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        write_atomic(path, (json.dumps({**info, "versions": versions(), "resumes": resumes}, indent=2) + "\n").encode())
 
     def _check_fits(self, meta: dict[str, Any]) -> None:
         for key, value in self.identity.items():
