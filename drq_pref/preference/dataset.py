@@ -30,6 +30,7 @@ import numpy as np
 from drq_pref.envs.trust import check_plain_name
 from drq_pref.foundations.errors import DrqPrefError, is_number
 from drq_pref.foundations.files import sync_folder
+from drq_pref.preference.preferences import window_length
 from drq_pref.foundations.untrusted import (NPY_HEADER_BYTES, nbytes, open_regular, read_json, read_npy,
                                             read_npy_member, zip_members)
 
@@ -128,7 +129,7 @@ class Dataset:
 
     @property
     def window(self) -> int:
-        return int(self.meta["segment"]) + 2 * int(self.meta["time_shift"])
+        return window_length(self.meta["segment"], self.meta["time_shift"])
 
     @property
     def rerenders(self) -> bool:
@@ -180,7 +181,7 @@ def write_dataset(out_dir: Path, buffer: Any, store: StoreLike, meta: dict[str, 
     info = {
         "format": FORMAT, "version": VERSION,
         "task": meta["task"], "segment": int(store.segment), "time_shift": int(store.time_shift),
-        "window": int(store.segment) + 2 * int(store.time_shift), "action_repeat": int(meta["action_repeat"]),
+        "window": window_length(store.segment, store.time_shift), "action_repeat": int(meta["action_repeat"]),
         "frame_stack": int(buffer.frame_stack), "image_size": int(meta["image_size"]),
         "channels": int(frames.shape[3]), "action_dim": int(arrays["actions"].shape[-1]),
         "render_quality": meta["render_quality"], "code": code_version(),
@@ -222,7 +223,7 @@ def refuse_existing(out_dir: Path) -> None:
 def gather(buffer: Any, store: StoreLike, labels: LabelTable) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Every array of the dataset, from the buffer's windows around the held pairs, and which pairs those are."""
     starts = np.stack([np.asarray(store.starts_1, np.int64), np.asarray(store.starts_2, np.int64)], axis=1)
-    shift, length = int(store.time_shift), int(store.segment) + 2 * int(store.time_shift)
+    shift, length = int(store.time_shift), window_length(store.segment, store.time_shift)
     if len(labels.session) != len(starts) or len(labels.frame) != len(starts):
         raise DrqPrefError(f"the label table covers {len(labels.session)} pairs, the store holds {len(starts)}")
     kept = np.flatnonzero(starts.min(axis=1) - shift >= buffer.oldest)
@@ -417,7 +418,7 @@ def check_declared(path: Path, meta: dict[str, Any]) -> None:
     arrays' total within this machine's memory, labels.json within what its labels take: all before a byte of
     those files is read, so that no file's own word decides how much is allocated."""
     files, counts = meta["files"], meta["counts"]
-    n, length, stack = counts["pairs"], meta["segment"] + 2 * meta["time_shift"], meta["frame_stack"]
+    n, length, stack = counts["pairs"], window_length(meta["segment"], meta["time_shift"]), meta["frame_stack"]
     size, channels, act = meta["image_size"], meta["channels"], meta["action_dim"]
     declared = {Path(name).stem: tuple(e["shape"]) for name, e in files.items() if name != LABELS_FILE}
     implied = {"frames": (n, 2, stack + length, channels, size, size), "actions": (n, 2, length, act),

@@ -17,6 +17,7 @@ import torch
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.preference.feedback import FEEDBACK_FIELDS, Feedback
 from drq_pref.preference.parts import release
+from drq_pref.preference.preferences import window_length
 from drq_pref.preference.pretraining import PRETRAIN_FIELDS
 from drq_pref.foundations.files import CSVLog
 from drq_pref.rl.replay import ReplayBuffer
@@ -26,7 +27,7 @@ from drq_pref.rl.reward_source import Loop, RewardSource
 
 def check_segment_fits(cfg: Any, episode_length: int) -> None:
     """A query window (segment and the temporal augmentation's shift on both sides) must fit in an episode."""
-    window = cfg.feedback.segment + 2 * cfg.reward.time_shift
+    window = window_length(cfg.feedback.segment, cfg.reward.time_shift)
     if window > episode_length:
         raise DrqPrefError(f"feedback.segment + 2 * reward.time_shift = {window} steps is longer than an "
                            f"episode of {cfg.task_name} ({episode_length} agent steps)")
@@ -94,7 +95,7 @@ class PreferenceReward(RewardSource):
         Where episodes end early (a Gymnasium env's `terminated`) a due session waits, step by step, until the
         query buffer holds one such episode; the wait is said once."""
         feedback = self.feedback
-        window = feedback.schedule.segment + 2 * feedback.rw.time_shift
+        window = window_length(feedback.schedule.segment, feedback.rw.time_shift)
         held = self.replay.episodes(last=feedback.sampler.query_buffer_episodes)
         if any(n >= window for _, n in held):
             self._waiting = False

@@ -15,7 +15,17 @@ from drq_pref.foundations.errors import require_int
 from drq_pref.rl.replay import ReplayBuffer
 
 
+def window_length(segment: int, time_shift: int) -> int:
+    """The transitions a pair's window spans: the segment and the temporal augmentation's shift on both sides (the
+    one place this sum is written: query sampling, reward training, datasets and the session's wait all use it)."""
+    return int(segment) + 2 * int(time_shift)
+
+
 class PreferenceStore:
+    @property
+    def window(self) -> int:
+        return window_length(self.segment, self.time_shift)
+
     def __init__(self, segment: int, time_shift: int = 0):
         require_int("feedback.segment", segment)
         self.segment = segment

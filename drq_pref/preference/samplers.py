@@ -17,6 +17,7 @@ import torch
 
 from drq_pref.rl.agent import DrQV2Agent
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.preference.preferences import window_length
 from drq_pref.preference.pls import pls_probabilities
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.preference.reward import RewardEnsemble
@@ -64,7 +65,7 @@ def candidate_pool(ctx: SamplerContext, size: int) -> np.ndarray:
     Distinct, so that no query compares a segment with itself; only a query buffer with fewer windows than
     `size` (a tiny test run) repeats some."""
     episodes = ctx.buffer.episodes(last=ctx.query_buffer_episodes)
-    window = ctx.segment + 2 * ctx.time_shift
+    window = window_length(ctx.segment, ctx.time_shift)
     room = [(begin, n - window + 1) for begin, n in episodes if n >= window]
     if not room:
         longest = max((n for _, n in episodes), default=0)

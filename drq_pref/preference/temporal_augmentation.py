@@ -14,11 +14,8 @@ import numpy as np
 import torch
 
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.preference.preferences import window_length
 from drq_pref.rl.replay_device import window as read_window
-
-
-def window_length(segment: int, time_shift: int) -> int:
-    return segment + 2 * time_shift
 
 
 def crop_masks(pairs: int, segment: int, time_shift: int, crop: int, repeats: int, rng: np.random.Generator
@@ -42,7 +39,7 @@ def pair_windows(buffer: Any, store: Any, chosen: np.ndarray) -> tuple[Any, Any]
     (2·pairs, window, ...), the first segments then the second. From the device mirror when the buffer has one
     (the frames are there already), else the host's arrays."""
     starts = np.concatenate([store.starts_1[chosen], store.starts_2[chosen]]) - store.time_shift
-    return read_window(buffer, starts, window_length(store.segment, store.time_shift), "obs", "action")
+    return read_window(buffer, starts, store.window, "obs", "action")
 
 
 def cropped_logits(r1: torch.Tensor, r2: torch.Tensor, mask_1: np.ndarray | torch.Tensor,
