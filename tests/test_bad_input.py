@@ -11,7 +11,7 @@ from contextlib import redirect_stderr, redirect_stdout
 
 import pytest
 from cli_helpers import one_line_error, run
-from test_train_cli import TINY
+from tiny_runs import TINY_CLI as TINY
 
 from drq_pref.cli import train as train_cli
 

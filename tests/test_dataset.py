@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 from cli_helpers import one_line_error, rows, run
-from test_methods import TINY
+from tiny_runs import TINY
 
 from drq_pref.cli.label import export_run
 from drq_pref.run.saved_state import SavedState

@@ -11,7 +11,7 @@ import pytest
 import torch
 from cli_helpers import one_line_error, rows, run
 from hydra import compose, initialize_config_dir
-from test_methods import TINY
+from tiny_runs import TINY
 
 from drq_pref.cli.train import CONFIG_DIR
 from drq_pref.foundations.errors import DrqPrefError
@@ -118,7 +118,7 @@ def test_the_offline_command_refuses_what_is_no_dataset_in_one_line(tmp_path, or
 
 def test_a_pretrained_run_stopped_and_resumed_equals_the_unbroken_one(tmp_path, oracle):
     from _run_logs import clockless_logs
-    from test_resume import StopAt
+    from tiny_runs import StopAt
 
     from drq_pref.foundations.preemption import RunStopped
 

@@ -21,7 +21,7 @@ import forked_cli
 import numpy as np
 import pytest
 from cli_helpers import one_line_error, run
-from test_methods import TINY
+from tiny_runs import TINY
 
 from drq_pref.cli.train import CONFIG_DIR
 from drq_pref.foundations.errors import DrqPrefError

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 from cli_helpers import one_line_error, rows, run
-from test_train_cli import TINY
+from tiny_runs import TINY_CLI as TINY
 
 from drq_pref.run.guards import DivergenceGuard, Diverged
 

@@ -17,7 +17,7 @@ import forked_cli
 import pytest
 from cli_helpers import rows
 from playwright import sync_api
-from test_methods import TINY
+from tiny_runs import TINY
 
 from drq_pref.human.browser import launch
 

@@ -10,8 +10,8 @@ import pytest
 from _run_logs import clockless_logs
 from cli_helpers import one_line_error
 from hydra import compose, initialize_config_dir
-from test_methods import TINY
-from test_resume import StopAt
+from tiny_runs import TINY
+from tiny_runs import StopAt
 
 from drq_pref.cli.train import CONFIG_DIR
 from drq_pref.foundations.errors import DrqPrefError

@@ -15,7 +15,7 @@ import pytest
 from _run_logs import clockless_logs
 from cli_helpers import one_line_error, rows
 from test_human_in_the_loop import open_pair, post_label, wait_for
-from test_resume import StopAt
+from tiny_runs import StopAt
 
 import drq_pref
 from drq_pref.foundations.errors import DrqPrefError

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 from cli_helpers import one_line_error, rows, run
-from test_resume import StopAt, config
-from test_train_cli import TINY
+from tiny_runs import StopAt, config
+from tiny_runs import TINY_CLI as TINY
 
 from drq_pref.foundations.preemption import RunStopped
 

@@ -11,7 +11,7 @@ import imageio.v3 as iio
 import forked_cli
 import pytest
 from cli_helpers import rows, run
-from test_methods import TINY
+from tiny_runs import TINY
 
 from drq_pref.run.progress import Progress
 

@@ -7,35 +7,12 @@ import numpy as np
 import pytest
 import torch
 from _run_logs import clockless_logs
-from hydra import compose, initialize_config_dir
-from test_methods import TINY
+from tiny_runs import RESUME_FRAMES, StopAt, config
 
-from drq_pref.cli.train import CONFIG_DIR
 from drq_pref.foundations.preemption import RunStopped
 from drq_pref.run.trainer import Trainer
 
-FRAMES = 2500
-POLICER = [*TINY, "reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1",
-           "cer.beta0=-1000", "deterministic=true", "num_eval_episodes=1", "eval_every_frames=800",
-           f"num_train_frames={FRAMES}"]
-
-
-def config(run_dir, *extra, method="policer"):
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("config", [*POLICER, f"method={method}", f"run_dir={run_dir}", *extra])
-
-
-class StopAt(Trainer):
-    """Sends itself SIGTERM after the step that reaches `frame`, as a cluster would before pre-emption."""
-
-    stop_frame = -1
-    stop_signal = signal.SIGTERM
-
-    def _train_step(self, time_step):
-        time_step = super()._train_step(time_step)
-        if self.frame == self.stop_frame:
-            os.kill(os.getpid(), self.stop_signal)
-        return time_step
+FRAMES = RESUME_FRAMES
 
 
 def weights(trainer):

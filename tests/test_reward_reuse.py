@@ -4,7 +4,7 @@ import pytest
 import torch
 from cli_helpers import one_line_error, rows, run
 from hydra import compose, initialize_config_dir
-from test_methods import TINY
+from tiny_runs import TINY
 
 from drq_pref.cli.train import CONFIG_DIR
 from drq_pref.foundations.errors import DrqPrefError
@@ -85,7 +85,7 @@ def test_what_holds_no_reward_model_is_one_line(tmp_path, train_cmd, trained):
 def test_a_resume_needs_no_longer_the_run_it_started_from(tmp_path, trained):
     import shutil
 
-    from test_resume import StopAt
+    from tiny_runs import StopAt
 
     from drq_pref.foundations.preemption import RunStopped
 

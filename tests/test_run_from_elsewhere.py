@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 from cli_helpers import one_line_error, run
-from test_methods import TINY
+from tiny_runs import TINY
 
 import drq_pref
 from drq_pref.foundations.errors import DrqPrefError

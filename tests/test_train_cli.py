@@ -4,10 +4,7 @@ import json
 import pytest
 from cli_helpers import one_line_error, rows, run
 
-TINY = ["task=cartpole_balance", "action_repeat=4", "num_seed_frames=1000", "batch_size=16", "feature_dim=16", "hidden_dim=32",
-        "eval_every_frames=1000", "num_eval_episodes=1", "checkpoint_every_frames=1000", "render_quality=fast",
-        "replay_buffer_size=5000", "progress_bar=false", "num_threads=1", "precision=fp32", "image_size=32",
-        "num_filters=8", "reward.num_filters=8"]
+from tiny_runs import TINY_CLI as TINY
 
 
 @pytest.fixture(scope="module")
