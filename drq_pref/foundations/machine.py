@@ -104,6 +104,20 @@ def set_tf32(enabled: bool) -> dict[str, bool]:
             "tf32_cudnn": bool(torch.backends.cudnn.allow_tf32)}
 
 
+def configure_torch(device: Any, num_threads: int | None, deterministic: bool, tf32: bool) -> dict[str, bool]:
+    """torch as a run asks for it: its thread count, determinism, cuDNN's autotuning (it picks the fastest
+    convolution for a batch's shape once, and the pick may differ between runs: off when deterministic) and TF32.
+    Returns the TF32 flags as set (`set_tf32`)."""
+    import torch
+
+    if num_threads:
+        torch.set_num_threads(int(num_threads))
+    if deterministic:
+        use_deterministic_algorithms()
+    torch.backends.cudnn.benchmark = device.type == "cuda" and not deterministic
+    return set_tf32(tf32)
+
+
 def nvidia_gpus() -> list[str]:
     """The NVIDIA GPUs the kernel driver knows of, whatever torch or CUDA_VISIBLE_DEVICES make of them."""
     root = Path("/proc/driver/nvidia/gpus")

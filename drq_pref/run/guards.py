@@ -58,6 +58,14 @@ class DivergenceGuard:
         self.poor_sessions = 0
         self.active: set[str] = set()  # symptoms under way, noticed once (train_on)
 
+    @classmethod
+    def from_settings(cls, cfg: Any, reward_bound: float, train_on: Callable[[Diverged], None]) -> "DivergenceGuard":
+        """The run's guard: Q past `guard.q_margin` × the largest return the reward bound allows, a reward model
+        below `guard.min_reward_acc` for `guard.reward_patience` sessions; `train_on` notices events under
+        on_divergence=train_on, any other policy raises them."""
+        return cls(cfg.guard.q_margin * reward_bound / (1 - cfg.discount), cfg.guard.min_reward_acc,
+                   cfg.guard.reward_patience, train_on if cfg.on_divergence == "train_on" else None)
+
     def _symptom(self, name: str, present: bool, frame: int, reason: Callable[[], str]) -> None:
         if not present:
             self.active.discard(name)

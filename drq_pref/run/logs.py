@@ -94,6 +94,13 @@ class Scalars:
     def __init__(self, *sinks: Any):
         self.sinks = [s for s in sinks if s is not None]
 
+    @classmethod
+    def from_settings(cls, cfg: Any, run_dir: Path, resolved: dict[str, Any]) -> "Scalars":
+        """TensorBoard with `use_tb`, W&B with `use_wandb` (the run named `<task>/<method>/seed_<seed>`)."""
+        return cls(TensorBoard(run_dir / "tb") if cfg.use_tb else None, WandB(
+            run_dir, resolved, cfg.wandb.project, cfg.wandb.entity, cfg.wandb.mode,
+            f"{cfg.task_name}/{cfg.method.name}/seed_{cfg.seed}") if cfg.use_wandb else None)
+
     def write(self, prefix: str, row: dict[str, Any], frame: int) -> None:
         for sink in self.sinks:
             sink.write(prefix, row, frame)

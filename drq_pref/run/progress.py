@@ -50,13 +50,18 @@ def opening_line(cfg: Any, run_dir: Any, device: Any, device_name: str, precisio
     return line + f" · whole run {span} (estimate {basis}; refined as it measures its own)"
 
 
-def announce(progress: "Progress", estimate: Any, cfg: Any, run_dir: Any, device: Any, device_name: str,
-             precision: str, renderer: str, frame: int, env: Any = None) -> str:
-    """The opening line, from the run's estimate (`cost_estimate.RunEstimate`); the bar's time left starts there."""
+def announce(progress: "Progress", estimate: Any, cfg: Any, run_dir: Any, device: Any, precision: str, frame: int,
+             env: Any = None) -> str:
+    """The opening line, from the run's estimate (`cost_estimate.RunEstimate`) and the device and renderer it
+    runs on; the bar's time left starts there."""
+    from drq_pref.envs.rendering import gl_strings
+    from drq_pref.foundations.machine import device_name
+
     found = estimate.opening(frame)
     if found is not None:
         progress.estimate(found[1])
-    return opening_line(cfg, run_dir, device, device_name, precision, renderer, found, frame, env)
+    return opening_line(cfg, run_dir, device, device_name(device), precision, gl_strings().get("renderer", "unknown"),
+                        found, frame, env)
 
 
 class Progress:

@@ -46,6 +46,16 @@ class StatePart:
         self.state_dict, self.load_state_dict = get, put
 
 
+def check_counters(counters: dict[str, Any]) -> None:
+    """A checkpoint's loop counters are counts and seconds (a stranger's could hold anything): ValueError, which
+    the restore reports as a checkpoint that does not fit."""
+    for name in ("step", "episode", "updates", "last_episode_length", "rollbacks"):
+        if name in counters and (type(counters[name]) is not int or counters[name] < 0):
+            raise ValueError(f"counter {name} is {counters[name]!r}, not a count")
+    if not isinstance(counters.get("total_time"), (int, float)):
+        raise ValueError(f"counter total_time is {counters.get('total_time')!r}, not seconds")
+
+
 class RandomState:
     """Every random generator a step draws from: Python's, NumPy's and torch's global ones, the envs', and the
     generator of the one GPU the run trains on (not every visible GPU's: a checkpoint written on a 4-GPU node

@@ -13,9 +13,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from drq_pref.envs import TimeStep
 from drq_pref.envs.pixel_env import SimulatorDiverged
-from drq_pref.envs.rendering import check_renderer_fits, gl_strings
+from drq_pref.envs.rendering import check_renderer_fits
 from drq_pref.foundations.files import CSVLog
-from drq_pref.foundations.machine import device_name, set_tf32, use_deterministic_algorithms
+from drq_pref.foundations.machine import configure_torch
 from drq_pref.foundations.preemption import EvaluationStopped, LabellingStopped, RunStopped, StopRequests
 from drq_pref.foundations.timing import TIMING_FIELDS, PhaseTimer
 from drq_pref.rl.agent import resolve_device
@@ -27,10 +27,10 @@ from drq_pref.run.config import validate
 from drq_pref.run.cost_estimate import RunEstimate
 from drq_pref.run.episode import EpisodeUnderWay
 from drq_pref.run.guards import DivergenceGuard, DivergenceLog, Diverged, stopped
-from drq_pref.run.logs import EVAL_FIELDS, TRAIN_FIELDS, Scalars, TensorBoard, WandB
+from drq_pref.run.logs import EVAL_FIELDS, TRAIN_FIELDS, Scalars
 from drq_pref.run.machine_info import machine_info
 from drq_pref.run.progress import Progress, announce
-from drq_pref.run.run_state import RandomState, RunState, StatePart
+from drq_pref.run.run_state import RandomState, RunState, StatePart, check_counters
 
 
 class Trainer:
@@ -43,16 +43,10 @@ class Trainer:
         self.train_env, self.eval_env = build_env(cfg), build_env(cfg)
         check_reward_source(cfg, self.train_env)
         self.run_state.prepare(cfg.resume)
-        if cfg.num_threads:
-            torch.set_num_threads(int(cfg.num_threads))
-        if cfg.deterministic:
-            use_deterministic_algorithms()
         self.malloc_tuned = keep_freed_memory() if cfg.tune_malloc else False
         self.device = resolve_device(cfg.device)
         check_renderer_fits(self.device, cfg.allow_software_rendering)
-        # cuDNN picks the fastest convolution for the batch's shape once; the pick may differ between runs
-        torch.backends.cudnn.benchmark = self.device.type == "cuda" and not cfg.deterministic
-        self.tf32 = set_tf32(cfg.tf32)
+        self.tf32 = configure_torch(self.device, cfg.num_threads, cfg.deterministic, cfg.tf32)
         RandomState.seed(cfg.seed)
         self.replay = build_replay(cfg, self.train_env, self.device)
         self.agent = build_agent(cfg, self.train_env, self.device)
@@ -60,9 +54,7 @@ class Trainer:
         self.pending = PendingMetrics(cfg.metrics_every_updates or (32 if self.device.type == "cuda" else 1))
         self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.run_dir)
         self.divergences = DivergenceLog(self.run_dir)
-        self.guard = DivergenceGuard(cfg.guard.q_margin * self.source.reward_bound(self.train_env) / (1 - cfg.discount),
-                                     cfg.guard.min_reward_acc, cfg.guard.reward_patience,
-                                     self._train_on if cfg.on_divergence == "train_on" else None)
+        self.guard = DivergenceGuard.from_settings(cfg, self.source.reward_bound(self.train_env), self._train_on)
         self.rollbacks = 0
         self.recent_returns: deque[float] = deque(maxlen=10)  # true returns, for the teacher's margin
         self.last_episode_length = 0
@@ -87,9 +79,7 @@ class Trainer:
         if self.run_state.pending is not None:
             self._truncate_logs()
         resolved = OmegaConf.to_container(cfg, resolve=True)
-        self.scalars = Scalars(TensorBoard(self.run_dir / "tb") if cfg.use_tb else None, WandB(
-            self.run_dir, resolved, cfg.wandb.project, cfg.wandb.entity, cfg.wandb.mode,
-            f"{cfg.task_name}/{cfg.method.name}/seed_{cfg.seed}") if cfg.use_wandb else None)
+        self.scalars = Scalars.from_settings(cfg, self.run_dir, resolved)
         people = self.source.waits_for_people
         self.progress = Progress(cfg.num_train_frames, self.frame, cfg.num_seed_frames,
                                  "people" if people else "teacher", enabled=cfg.progress_bar)
@@ -167,11 +157,7 @@ class Trainer:
                 "rollbacks": self.rollbacks, "phase_seconds": self.timer.state_dict()}
 
     def _load_counters(self, counters: dict[str, Any]) -> None:
-        for name in ("step", "episode", "updates", "last_episode_length", "rollbacks"):
-            if name in counters and (type(counters[name]) is not int or counters[name] < 0):
-                raise ValueError(f"counter {name} is {counters[name]!r}, not a count")
-        if not isinstance(counters.get("total_time"), (int, float)):
-            raise ValueError(f"counter total_time is {counters.get('total_time')!r}, not seconds")
+        check_counters(counters)
         self.step, self.episode = counters["step"], counters["episode"]
         self.updates = counters.get("updates", 0)
         self.elapsed_before = counters["total_time"]
@@ -255,9 +241,8 @@ class Trainer:
         cfg = self.cfg
         self._start = time.time()
         if cfg.progress_bar:
-            print(announce(self.progress, self.estimate, cfg, self.run_dir, self.device, device_name(self.device),
-                           self.agent.precision, gl_strings().get("renderer", "unknown"), self.frame, self.train_env),
-                  file=sys.stderr, flush=True)
+            print(announce(self.progress, self.estimate, cfg, self.run_dir, self.device, self.agent.precision,
+                           self.frame, self.train_env), file=sys.stderr, flush=True)
         bar = self.progress
         self.last_eval: dict[str, Any] = {}
         time_step = self.open_episode.carry_on_or_begin(self.frame)
@@ -317,10 +302,6 @@ class Trainer:
         return time_step
 
     def close(self) -> None:
-        self.divergences.close()
-        self.timing_log.close()
-        self.train_log.close()
-        self.eval_log.close()
-        self.scalars.close()
-        self.source.close()
+        for part in (self.divergences, self.timing_log, self.train_log, self.eval_log, self.scalars, self.source):
+            part.close()
         self.run_state.release()
