@@ -15,30 +15,6 @@ _WHERE = {"train": "drq_pref.cli.api", "load": "drq_pref.cli.api", "compose": "d
 __all__ = [*_WHERE, "__version__"]
 
 
-def _register_config_layer() -> None:
-    """The settings schema Hydra validates against, and `${cer_delta:30,walker_walk}` = 30 / |A|, so that
-    `--cfg job --resolve` shows the δ a run will use."""
-    try:
-        from omegaconf import OmegaConf
-    except ImportError:  # the package without its config layer (e.g. a bare `pip install --no-deps`)
-        return
-
-    def cer_delta(numerator: float, task_name: str, env_kwargs: Any = None) -> float:
-        from drq_pref.envs import action_dim
-
-        kwargs = OmegaConf.to_container(env_kwargs) if env_kwargs is not None and not isinstance(env_kwargs, dict) \
-            else env_kwargs
-        return float(numerator) / (action_dim(str(task_name), kwargs) if kwargs else action_dim(str(task_name)))
-
-    OmegaConf.register_new_resolver("cer_delta", cer_delta, replace=True)
-    from drq_pref.run.settings import register
-
-    register()
-
-
-_register_config_layer()
-
-
 def __getattr__(name: str) -> Any:
     if name in _WHERE:
         return getattr(import_module(_WHERE[name]), name)

@@ -17,11 +17,10 @@ from pathlib import Path
 
 import torch
 from _run_logs import clockless_logs
-from hydra import compose, initialize_config_dir
 
-from drq_pref.cli.train import CONFIG_DIR
 from drq_pref.foundations.machine import cpu_name
 from drq_pref.foundations.preemption import RunStopped
+from drq_pref.run.compose import compose
 from drq_pref.run.trainer import Trainer
 
 RUN = ["task=cartpole_balance", "method=policer", "action_repeat=8", "num_train_frames=2500", "num_seed_frames=1000",
@@ -44,8 +43,7 @@ class StopAt(Trainer):
 
 
 def config(run_dir: Path, *extra: str):
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("config", [*RUN, f"run_dir={run_dir}", *extra])
+    return compose([*RUN, f"run_dir={run_dir}", *extra])
 
 
 def weights(trainer: Trainer) -> dict[str, torch.Tensor]:

@@ -22,7 +22,7 @@ CONFIG_MISTAKES = [
     (["+bogus=1"], r"'\+bogus=1' adds a key the trainer does not read"),
     (["~lr"], r"'~lr' deletes a key the trainer needs"),
     (["lr=["], r"bad override: "),
-    (["reward.semi_supervised.ratio=abc"], r"bad override: .*reward.semi_supervised.ratio=abc"),  # Hydra's type check
+    (["reward.semi_supervised.ratio=abc"], r"reward.semi_supervised.ratio must be a positive integer, got 'abc'"),
     # wrong types
     (["batch_size=abc"], r"batch_size must be a positive integer, got 'abc'"),
     (["batch_size=[1,2]"], r"batch_size must be a positive integer, got \[1, 2\]"),
@@ -33,15 +33,15 @@ CONFIG_MISTAKES = [
     (["num_train_frames=0"], r"num_train_frames must be a positive integer, got 0"),
     (["frame_stack=0"], r"frame_stack must be a positive integer"),
     (["action_repeat=-2"], r"action_repeat must be a positive integer"),
-    (["image_size=8"], r"image_size must be 16 \(for the conv encoder\) to 1024 pixels, got 8"),
-    (["image_size=100000"], r"image_size must be 16 .* to 1024 pixels, got 100000"),
-    (["seed=-1"], r"seed must be an integer >= 0, got -1"),
-    (["seed=4294967296"], r"seed must be at most 2147483647"),
+    (["image_size=8"], r"image_size must be an integer in 16..1024, got 8 \(16 for the conv encoder\)"),
+    (["image_size=100000"], r"image_size must be an integer in 16..1024, got 100000"),
+    (["seed=-1"], r"seed must be an integer in 0..2147483647, got -1"),
+    (["seed=4294967296"], r"seed must be an integer in 0..2147483647, got 4294967296"),
     (["nstep=0"], r"nstep must be a positive integer"),
     (["num_seed_frames=-1"], r"num_seed_frames must be an integer >= 0"),
-    (["discount=1.5"], r"discount must lie in \(0, 1\], got 1.5"),
+    (["discount=1.5"], r"discount must be a number in \(0, 1\], got 1.5"),
     (["lr=-1"], r"lr must be a positive number, got -1"),
-    (["replay_mixing.recent_ratio=1.5"], r"replay_mixing.recent_ratio must be in \[0, 1\]"),
+    (["replay_mixing.recent_ratio=1.5"], r"replay_mixing.recent_ratio must be a number in \[0, 1\]"),
     # unknown names
     (["task=walker_wlak"], r"unknown task 'walker_wlak'.*valid tasks: .*walker_walk"),
     (["method=dpo"], r"unknown method 'dpo': choose one of .*policer"),
@@ -50,7 +50,7 @@ CONFIG_MISTAKES = [
     (["stddev_schedule=linear(1,0.1)"], r"stddev_schedule"),
     (["device=tpu"], r"device"),
     # preference learning
-    (["method=policer", "cer.rho=1.5"], r"cer.rho must lie in \(0, 1\)"),
+    (["method=policer", "cer.rho=1.5"], r"cer.rho must be a number in \(0, 1\)"),
     (["method=policer", "cer.scope=everything"], r"unknown cer.scope 'everything'"),
     (["method=policer", "cer.order=whenever"], r"unknown cer.order 'whenever': choose one of train_reset_retrain"),
     (["method=pebble", "reward.optimizer_step=each"], r"unknown reward.optimizer_step 'each': choose one of per_member"),
@@ -58,18 +58,18 @@ CONFIG_MISTAKES = [
     (["method=qpa", "sampler.name=disagreement"], r"disagreement needs reward.ensemble_size >= 2"),
     (["method=pebble", "feedback.first_session.updates=-1"], r"feedback.first_session.updates must be an integer >= 0"),
     (["method=pebble", "feedback.first_session.reset_critic=sometimes"], r"reset_critic must be true or false"),
-    (["method=surf", "reward.semi_supervised.batch_ratio=0"], r"reward.semi_supervised needs ratio >= 1, batch_ratio"),
-    (["method=policer", "sampler.alpha=-1"], r"sampler.alpha must be non-negative"),
+    (["method=surf", "reward.semi_supervised.batch_ratio=0"], r"reward.semi_supervised.batch_ratio must be a positive integer, got 0"),
+    (["method=policer", "sampler.alpha=-1"], r"sampler.alpha must be a non-negative number"),
     (["method=pebble", "sampler.name=greedy"], r"unknown sampler 'greedy'"),
     (["method=pebble", "teacher.name=perfect"], r"unknown teacher 'perfect'"),
     (["sampler.name=greedy"], r"unknown sampler 'greedy'"),  # drqv2 does not sample, but a typo is still one
     (["teacher.name=perfect"], r"unknown teacher 'perfect'"),
-    (["method=pebble", "reward.stop_accuracy=1.5"], r"reward.stop_accuracy must be a number in \(0, 1\] or null"),
+    (["method=pebble", "reward.stop_accuracy=1.5"], r"reward.stop_accuracy must be a number in \(0, 1\]"),
     (["method=policer", "cer.delta=-5"], r"cer.delta must be a positive number"),
     (["method=policer", "sampler.pool_scale=0"], r"cannot ask for more queries than it has candidates"),
     (["method=pebble", "feedback.queries_per_session=0"], r"feedback.queries_per_session must be a positive"),
     (["method=pebble", "reward.ensemble_size=0"], r"reward.ensemble_size must be a positive integer"),
-    (["method=surf", "reward.semi_supervised.threshold=2"], r"reward.semi_supervised needs"),
+    (["method=surf", "reward.semi_supervised.threshold=2"], r"reward.semi_supervised.threshold must be a number in \[0.5, 1\], got 2"),
     (["method=qpa", "reward.time_crop=60", "reward.time_shift=60"], r"time_crop < segment"),
     (["channels_last=maybe"], r"channels_last must be true or false, got 'maybe'"),
     (["compile=1"], r"compile must be true or false, got 1"),
@@ -85,7 +85,7 @@ CONFIG_MISTAKES = [
     (["lr=nan"], r"lr must be a positive number, got nan"),
     (["method=pebble", "reward.lr=-1"], r"reward.lr must be a positive number, got -1"),
     (["stddev_clip=inf"], r"stddev_clip must be a positive number, got inf"),
-    (["critic_target_tau=1.5"], r"critic_target_tau must lie in \(0, 1\], got 1.5"),
+    (["critic_target_tau=1.5"], r"critic_target_tau must be a number in \(0, 1\], got 1.5"),
     (["stddev_schedule='linear(1.0,0.1,0)'"], r"stddev_schedule's duration must be a positive number of steps"),
     (["stddev_schedule='linear(1.0,0.1,-5)'"], r"stddev_schedule's duration must be a positive number of steps"),
     (["stddev_schedule=nan"], r"stddev_schedule must be a positive number or linear.*got nan"),
@@ -96,15 +96,15 @@ CONFIG_MISTAKES = [
     (["method=policer", "cer.beta0=nan"], r"cer.beta0 must be a finite number, got nan"),
     (["method=policer", "cer.delta_numerator=0"], r"cer.delta_numerator must be a positive number, got 0"),
     (["method=policer", "cer.max_replay_ratio=0"], r"cer.max_replay_ratio must be a positive integer, got 0"),
-    (["method=policer", "sampler.alpha=inf"], r"sampler.alpha must be non-negative, got inf"),
+    (["method=policer", "sampler.alpha=inf"], r"sampler.alpha must be a non-negative number, got inf"),
     (["method=qpa", "replay_mixing.recent_episodes=0"], r"replay_mixing.recent_episodes must be a positive integer"),
-    (["method=surf", "reward.semi_supervised.weight=nan"], r"reward.semi_supervised needs .*weight >= 0; .*weight nan"),
-    (["guard.min_reward_acc=1.5"], r"guard.min_reward_acc must be in \[0, 1\], got 1.5"),
+    (["method=surf", "reward.semi_supervised.weight=nan"], r"reward.semi_supervised.weight must be a non-negative number, got nan"),
+    (["guard.min_reward_acc=1.5"], r"guard.min_reward_acc must be a number in \[0, 1\], got 1.5"),
     (["task=walker_walk", "paper_wallclock_hours.drqv2=-1"],  # a key with no check as typed: the composed config's
      r"paper_wallclock_hours.drqv2 must be a positive number, got -1"),
     # people in the loop
     (["method=pebble", "teacher.name=human", "teacher.human.port=70000"], r"teacher.human.port must be an integer"),
-    (["method=pebble", "teacher.name=human", "teacher.human.clip_size=8"], r"clip_size must be an integer of at"),
+    (["method=pebble", "teacher.name=human", "teacher.human.clip_size=8"], r"clip_size must be an integer >= 32, got 8"),
     (["method=pebble", "teacher.name=human", "teacher.human.fps=0"], r"teacher.human.fps must be a positive"),
     (["method=pebble", "teacher.name=human", "teacher.human.criteria=walk"], r"criteria must be a list"),
 ]
@@ -113,23 +113,13 @@ CONFIG_MISTAKES = [
 def cli(argv):
     """drq-pref-train's own steps in this process (argv rewrite, pre-flight, compose and the wording of its errors,
     the app body), without Hydra's process-wide logging setup: (exit status, stderr)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
-
     from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.run.compose import compose
 
     err = io.StringIO()
     with redirect_stderr(err), redirect_stdout(io.StringIO()):
         try:
-            args = train_cli._rewrite_task(argv)
-            train_cli._preflight(args)
-            try:
-                with initialize_config_dir(str(train_cli.CONFIG_DIR), version_base="1.3"):
-                    cfg = compose("config", args)
-            except (HydraException, OmegaConfBaseException) as exc:  # as main() words what Hydra raises
-                raise train_cli._composition_error(exc) from None
-            train_cli._run(cfg)
+            train_cli._run(compose(argv, check=False))  # the trainer checks the composed config
             status = 0
         except DrqPrefError as exc:
             try:
@@ -318,7 +308,11 @@ def test_hydra_rejects_wrong_types_against_the_settings_schema():
     from hydra import compose, initialize_config_dir
     from hydra.errors import ConfigCompositionException
 
-    with initialize_config_dir(str(train_cli.CONFIG_DIR), version_base="1.3"):
+    from drq_pref.run.compose import CONFIG_DIR
+    from drq_pref.run.settings import register
+
+    register()
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):  # Hydra's own compose: its own refusal
         for bad in ("reward.epochs=many", "cer.beta0=high", "feedback.first_session.updates=1.5"):
             with pytest.raises(ConfigCompositionException):
                 compose("config", ["method=policer", bad])
@@ -328,7 +322,7 @@ def test_hydra_rejects_wrong_types_against_the_settings_schema():
 
 def test_good_overrides_pass_the_checks_as_typed():
     """Interpolations, sweeps and quoted schedules are left to Hydra and the composed config's checks."""
-    from drq_pref.run.config import check_overrides
+    from drq_pref.run.settings import check_overrides
 
     check_overrides(["lr=${oc.env:DRQ_PREF_TEST_LR,0.001}", "seed=1,2", "hydra/launcher=local",
                      "stddev_schedule='linear(1.0,0.1,500000)'", "teacher.human.criteria=[a,b]", "compile=true"])

@@ -10,10 +10,9 @@ import forked_cli
 import pytest
 import torch
 from cli_helpers import one_line_error, rows, run
-from hydra import compose, initialize_config_dir
 from tiny_runs import TINY
 
-from drq_pref.cli.train import CONFIG_DIR
+from drq_pref.run.compose import compose
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.preference.pretraining import SEED_OFFSET
 from drq_pref.run.saved_run import SavedRun
@@ -42,8 +41,7 @@ def oracle(tmp_path_factory, train_cmd):
 
 
 def config(*overrides):
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("config", [*SOURCE, "deterministic=true", *overrides])
+    return compose([*SOURCE, "deterministic=true", *overrides], check=False)
 
 
 def test_pretraining_on_a_dataset_equals_training_on_the_source_runs_own_pairs(tmp_path, oracle):

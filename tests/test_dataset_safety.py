@@ -23,7 +23,7 @@ import pytest
 from cli_helpers import one_line_error, run
 from tiny_runs import TINY
 
-from drq_pref.cli.train import CONFIG_DIR
+from drq_pref.run.compose import CONFIG_DIR
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.preference.dataset import MAX_DEFLATION, load_dataset, sha256
 

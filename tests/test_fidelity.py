@@ -5,9 +5,9 @@ import copy
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 from drq_pref.preference.cer import CER
+from drq_pref.run.compose import compose
 from drq_pref.preference.preferences import PreferenceStore
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import train_reward
@@ -24,8 +24,7 @@ TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "nu
 
 
 def compose_cfg(root, *overrides):
-    with initialize_config_dir(str(root / "configs"), version_base="1.3"):
-        return compose("config", list(overrides))
+    return compose(list(overrides))
 
 
 @pytest.mark.parametrize("task", ["walker_walk", "cheetah_run", "window_open"])

@@ -9,11 +9,9 @@ import forked_cli
 import pytest
 from _run_logs import clockless_logs
 from cli_helpers import one_line_error
-from hydra import compose, initialize_config_dir
 from tiny_runs import TINY
 from tiny_runs import StopAt
 
-from drq_pref.cli.train import CONFIG_DIR
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.preemption import RunStopped
 from drq_pref.human.teacher import HumanTeacher
@@ -22,7 +20,8 @@ from drq_pref.preference.parts import missing_members
 from drq_pref.preference.reward_learning import BradleyTerry, RewardLearner
 from drq_pref.preference.samplers import SAMPLERS, Sampler
 from drq_pref.preference.teachers import ScriptedTeacher, Teacher
-from drq_pref.run.config import validate
+from drq_pref.run.compose import compose
+from drq_pref.run.settings import validate
 from drq_pref.run.trainer import Trainer
 
 OWN = ["method=pebble", "sampler.name=own_parts:CountingSampler", "teacher.name=own_parts:TrueRewardTeacher",
@@ -31,8 +30,7 @@ OWN = ["method=pebble", "sampler.name=own_parts:CountingSampler", "teacher.name=
 
 
 def config(run_dir, *extra):
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("config", [*TINY, *OWN, f"run_dir={run_dir}", *extra])
+    return compose([*TINY, *OWN, f"run_dir={run_dir}", *extra], check=False)
 
 
 def part_states(trainer):

@@ -295,19 +295,14 @@ def test_cer_critic_scope_recreates_the_whole_critic():
     assert not torch.equal(agent.critic.trunk[0].weight, trunk) and agent.critic_opt is not old_opt
     for p, t in zip(agent.critic.parameters(), agent.critic_target.parameters()):
         assert torch.equal(p, t)
-    with pytest.raises(DrqPrefError, match="unknown cer.scope"):
-        CER(beta0=25, delta=30.0, rho=0.9, max_replay_ratio=4, scope="everything")
 
 
 def test_no_true_reward_reaches_a_learned_reward_run(root):
     """Every step a learned-reward run may sample carries the ensemble's reward, never the environment's."""
-    from hydra import compose, initialize_config_dir
-
     from drq_pref.run.build import build_feedback
+    from drq_pref.run.compose import compose
 
-    with initialize_config_dir(str(root / "configs"), version_base="1.3"):
-        cfg = compose("config", ["task=cartpole_balance", "method=pebble", "reward.ensemble_size=2",
-                                 "reward.hidden_dim=16"])
+    cfg = compose(["task=cartpole_balance", "method=pebble", "reward.ensemble_size=2", "reward.hidden_dim=16"])
     env = make_env("cartpole_balance", seed=2, action_repeat=8, render_quality="fast")
     buffer = ReplayBuffer(500, (9, 84, 84), (1,), 3, 1)
     buffer.auto_commit = False

@@ -3,10 +3,9 @@ shape, or a run without one, is one line before anything is written."""
 import pytest
 import torch
 from cli_helpers import one_line_error, rows, run
-from hydra import compose, initialize_config_dir
 from tiny_runs import TINY
 
-from drq_pref.cli.train import CONFIG_DIR
+from drq_pref.run.compose import compose
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.run.saved_run import SavedRun
 from drq_pref.run.trainer import Trainer
@@ -23,8 +22,7 @@ def trained(tmp_path_factory, train_cmd):
 
 
 def config(*overrides):
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("config", [*SHORT, *overrides])
+    return compose([*SHORT, *overrides], check=False)
 
 
 def same(a, b):

@@ -240,8 +240,8 @@ def test_settings_that_build_a_larger_network_than_saved_are_refused_unbuilt(roo
 
 @pytest.mark.parametrize("change, pattern", [
     (lambda c: c.update(lr=-1), r"run_info.json: lr must be a positive number, got -1"),
-    (lambda c: c.update(image_size=100000), r"image_size must be 16 .* to 1024 pixels, got 100000"),
-    (lambda c: c.update(seed=2 ** 70), r"seed must be at most"),
+    (lambda c: c.update(image_size=100000), r"image_size must be an integer in 16..1024, got 100000"),
+    (lambda c: c.update(seed=2 ** 70), r"seed must be an integer in 0..2147483647"),
     (lambda c: c.update(num_threads="x"), r"does not hold settings this version reads \(ValidationError"),
     (lambda c: c.pop("hidden_dim"), r"lacks the settings hidden_dim"),
 ])

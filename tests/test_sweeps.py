@@ -72,5 +72,5 @@ def test_a_failing_run_does_not_end_the_sweep(tmp_path, train_cmd):
     out = forked_cli.run([*train_cmd, "-m", "discount=1.5,0.99", *TINY, "num_train_frames=500", "num_eval_episodes=0",
                           "hydra.sweep.subdir=${hydra.job.num}", f"hydra.sweep.dir={sweep}"],
                          capture_output=True, text=True, timeout=300)
-    assert out.returncode != 0 and "drq-pref-train: error: discount must lie in (0, 1], got 1.5" in out.stderr
+    assert out.returncode != 0 and "drq-pref-train: error: discount must be a number in (0, 1], got 1.5" in out.stderr
     assert json.loads((sweep / "1" / "checkpoint" / "meta.json").read_text())["frame"] >= 500  # the next one ran

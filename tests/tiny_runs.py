@@ -3,9 +3,7 @@ imports another for them)."""
 import os
 import signal
 
-from hydra import compose, initialize_config_dir
-
-from drq_pref.cli.train import CONFIG_DIR
+from drq_pref.run.compose import compose
 from drq_pref.run.trainer import Trainer
 
 # cartpole with action repeat 8: 125-step episodes; sessions at 1000 and 2000 frames
@@ -35,8 +33,7 @@ POLICER = [*TINY, "reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop
 
 def config(run_dir, *extra, method="policer"):
     """The composed config of the exact-resume run (POLICER), of `method`, in `run_dir`."""
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("config", [*POLICER, f"method={method}", f"run_dir={run_dir}", *extra])
+    return compose([*POLICER, f"method={method}", f"run_dir={run_dir}", *extra], check=False)
 
 
 class StopAt(Trainer):

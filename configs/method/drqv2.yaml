@@ -1,4 +1,3 @@
 # @package _global_
 # DrQ-v2 on the environment's true reward: the upper bound every preference method is compared with.
 method: {name: drqv2}
-reward: {learned: false}

@@ -2,5 +2,4 @@
 # PEBBLE (pixel variant, as the PoLiCER authors ran it): uniform queries in every session (the official
 # feed_type 0; `sampler.name=disagreement` is PEBBLE's own paper's rule), relabelling, no temporal augmentation.
 method: {name: pebble}
-reward: {learned: true, aug_ratio: 1, time_shift: 0, time_crop: 0}
-sampler: {name: uniform, query_buffer_episodes: 20}
+reward: {learned: true, time_shift: 0, time_crop: 0}

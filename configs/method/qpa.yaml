@@ -1,7 +1,7 @@
 # @package _global_
-# QPA: near on-policy queries (last 10 episodes), one reward member, hybrid replay (omega = 0.5) while feedback
-# continues, temporal augmentation (tau = 10).
+# QPA: near on-policy queries (last 10 episodes), one reward member, hybrid replay (omega = 0.5 over the last 10
+# episodes) while feedback continues, temporal augmentation (tau = 10).
 method: {name: qpa}
 reward: {learned: true, aug_ratio: 10, ensemble_size: 1}
 sampler: {name: recent, query_buffer_episodes: 10}
-replay_mixing: {recent_ratio: 0.5, recent_episodes: 10, until: feedback_end}
+replay_mixing: {recent_ratio: 0.5}

@@ -3,6 +3,4 @@
 # task sets the pool ratio mu and lambda; 16 unlabelled pairs a minibatch, threshold 0.99), temporal cropping
 # (no repeats: tau = 1), every reward epoch run (no early stop).
 method: {name: surf}
-reward: {learned: true, aug_ratio: 1, stop_accuracy: null,
-         semi_supervised: {enabled: true, batch_ratio: 1, threshold: 0.99}}
-sampler: {name: uniform, query_buffer_episodes: 20}
+reward: {learned: true, stop_accuracy: null, semi_supervised: {enabled: true}}

@@ -1,13 +1,12 @@
 # @package _global_
-# Paper Tables 8-12: DMC cheetah, n-step 3, batch 256, slower exploration decay.
+# Paper Tables 8-12: DMC cheetah, n-step 3, batch 256 and the slower exploration decay (DrQ-v2's own), five times
+# walker's feedback.
+defaults:
+  - dmc
+  - _self_
 task_name: cheetah_run
-num_train_frames: 1000000
-batch_size: 256
-nstep: 3
-stddev_schedule: 'linear(1.0,0.1,500000)'
-feedback: {max_feedback: 1000, queries_per_session: 50, every_frames: 30000, segment: 50}
-reward: {epochs: 20, time_shift: 5, time_crop: 5, semi_supervised: {ratio: 5, weight: 1.0}}
-cer: {max_replay_ratio: 4}
+feedback: {max_feedback: 1000, queries_per_session: 50}
+reward: {time_shift: 5, time_crop: 5, semi_supervised: {weight: 1.0}}
 # Paper Table 15: wall-clock hours for the full budget on an RTX 4090 + i9-13900KF.
 paper_wallclock_hours: {drqv2: 2.53, pebble: 3.21, surf: 4.36, qpa: 3.28, policer: 4.68}
 # What people labelling clips are asked to judge, in priority order.

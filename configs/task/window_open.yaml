@@ -1,13 +1,9 @@
 # @package _global_
 # Paper Tables 8-12: Meta-World window-open-v3, 0.8M frames, seen from corner4.
+defaults:
+  - metaworld
+  - _self_
 task_name: window_open
-num_train_frames: 800000
-batch_size: 512
-nstep: 1
-stddev_schedule: 'linear(1.0,0.1,100000)'
-feedback: {max_feedback: 800, queries_per_session: 20, every_frames: 10000, segment: 25}
-reward: {epochs: 40, time_shift: 2, time_crop: 2, semi_supervised: {ratio: 10, weight: 0.1}}
-cer: {max_replay_ratio: 2}
 # Paper Table 15: wall-clock hours for the full budget on an RTX 4090 + i9-13900KF.
 paper_wallclock_hours: {drqv2: 7.24, pebble: 8.77, surf: 11.45, qpa: 8.22, policer: 9.35}
 # What people labelling clips are asked to judge, in priority order (after the paper's human study, D.6).

@@ -56,23 +56,11 @@ def overrides(task: str | None, method: str | None, settings: dict[str, Any], pr
 
 
 def compose(task: str | None = None, method: str | None = None, **settings: Any) -> Any:
-    """The run's config, as `drq-pref-train task=... method=... key=value ...` composes it (not yet range-checked
-    as a whole: the trainer does that before it writes anything)."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
+    """The run's config, as `drq-pref-train task=... method=... key=value ...` composes it, every key and the
+    rules between them checked (`drq_pref/run/compose.py`)."""
+    from drq_pref.run.compose import compose as compose_overrides
 
-    import drq_pref  # noqa: F401  (registers the settings schema)
-    from drq_pref.cli.train import CONFIG_DIR, _composition_error, _preflight, _rewrite_task
-
-    args = _rewrite_task(overrides(task, method, settings))
-    _preflight(args)
-    try:
-        with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-            return hydra_compose("config", args)
-    except (HydraException, OmegaConfBaseException) as exc:
-        raise _composition_error(exc) from None
+    return compose_overrides(overrides(task, method, settings))
 
 
 def train(task: str = "walker_walk", method: str = "drqv2", **settings: Any) -> TrainResult:

@@ -32,10 +32,10 @@ class OneLineParser(argparse.ArgumentParser):
 
 def setting(key: str, kind: type) -> Any:
     """An argparse type for a reward setting: the value as `kind`, range-checked as `drq-pref-train` checks the
-    same key (run/config.py), before anything is read."""
+    same key (run/settings.py), before anything is read."""
     def parse_value(text: str) -> Any:
         from drq_pref.foundations.errors import DrqPrefError
-        from drq_pref.run.config import check
+        from drq_pref.run.settings import check
 
         try:
             value = kind(text)

@@ -27,12 +27,9 @@ TASKS = ("walker_walk", "cheetah_run", "window_open")
 
 
 def composed(task: str, method: str, overrides: list[str]) -> Any:
-    from hydra import compose, initialize_config_dir
+    from drq_pref.run.compose import compose
 
-    from drq_pref.cli.train import CONFIG_DIR
-
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("config", [f"task={task}", f"method={method}", *overrides])
+    return compose([f"task={task}", f"method={method}", *overrides])
 
 
 # What the cost model reads of a run: a few kB, against the checkpoint's hundreds of MB. A copy of these files

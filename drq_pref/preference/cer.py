@@ -100,16 +100,9 @@ class ResetRule(Protocol):
 class CER:
     """The reset rule and its state: Q_max since the last reset, resets so far, the raised replay ratio."""
 
-    SCOPES = ("heads", "critic")
-    ORDERS = ("train_reset_retrain", "reset_train")  # the official code's | the paper's Algorithm 3
-
     def __init__(self, beta0: float, delta: float, rho: float, max_replay_ratio: int, reset_layers: int = 3,
                  scope: str = "heads", threshold_cap: float = 100.0):
-        check_rho(rho)
-        if scope not in self.SCOPES:
-            raise DrqPrefError(f"unknown cer.scope {scope!r}: choose one of {', '.join(self.SCOPES)}")
-        if max_replay_ratio < 1:
-            raise DrqPrefError(f"cer.max_replay_ratio must be at least 1, got {max_replay_ratio}")
+        """The values as `CERSettings` (preference/settings.py) checks them."""
         self.beta0, self.delta, self.rho, self.cap = beta0, delta, rho, threshold_cap
         self.max_replay_ratio, self.reset_layers, self.scope = max_replay_ratio, reset_layers, scope
         self.q_max = -math.inf

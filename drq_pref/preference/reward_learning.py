@@ -10,7 +10,6 @@ from typing import Any, Callable, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 import torch
 
-from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.preference.preferences import PreferenceStore
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.rl.replay_device import window as read_window
@@ -24,14 +23,6 @@ class RewardTraining(NamedTuple):
     accuracy: float  # of the last epoch, on its own minibatches (with τ crops: over the crops)
     epochs: int  # epochs run: fewer than asked when `stop_accuracy` was passed
     pseudo_label_share: float = float("nan")  # SURF: share of the last epoch's unlabelled pairs pseudo-labelled
-
-
-OPTIMIZER_STEPS = ("per_member", "joint")
-
-
-def check_optimizer_step(name: str) -> None:
-    if name not in OPTIMIZER_STEPS:
-        raise DrqPrefError(f"unknown reward.optimizer_step {name!r}: choose one of {', '.join(OPTIMIZER_STEPS)}")
 
 
 def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: ReplayBuffer, epochs: int,
@@ -57,7 +48,6 @@ def train_reward(ensemble: RewardEnsemble, store: PreferenceStore, buffer: Repla
     are confident once a chunk. Windows come from the device mirror when there is one, and crop masks and targets
     cross in one non-blocking copy, so the host does not wait for the members queued before them.
     """
-    check_optimizer_step(optimizer_step)
     pairs = store.held(buffer)
     if len(pairs) == 0:
         return RewardTraining(float("nan"), 0)

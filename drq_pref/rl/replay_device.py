@@ -22,7 +22,6 @@ import torch
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.rl.staging import PinnedStaging
 
-STORAGE = ("auto", "host", "device")
 
 
 def fits_on_device(nbytes: int, device: torch.device, share: float = 0.5) -> bool:

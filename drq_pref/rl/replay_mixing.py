@@ -10,7 +10,6 @@ import numpy as np
 
 from drq_pref.rl.replay import ReplayBuffer
 
-UNTIL = ("feedback_end", "run_end")  # when a learned-reward run's mixing stops
 
 
 class HybridReplay:

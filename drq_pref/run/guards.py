@@ -24,7 +24,6 @@ from typing import Any, Callable
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.files import CSVLog
 
-POLICIES = ("train_on", "stop", "rollback")
 DIVERGENCE_FIELDS = ("frame", "step", "reason", "action")
 
 

@@ -14,7 +14,7 @@ from drq_pref.run.run_info import read_config
 class SavedState:
     def __init__(self, run_dir: str | Path, checkpoint_path: str | Path | None = None):
 
-        from drq_pref.run.config import check_saved
+        from drq_pref.run.settings import check_saved
 
         self.run_dir = Path(run_dir)
         self.config = check_saved(read_config(self.run_dir), str(self.run_dir / "run_info.json"))

@@ -23,7 +23,7 @@ from drq_pref.rl.evaluation import Evaluations
 from drq_pref.rl.update_metrics import PendingMetrics
 from drq_pref.run.allocator import keep_freed_memory
 from drq_pref.run.build import build_agent, build_env, build_replay, build_reward_source, check_reward_source
-from drq_pref.run.config import validate
+from drq_pref.run.settings import validate
 from drq_pref.run.cost_estimate import RunEstimate
 from drq_pref.run.episode import EpisodeUnderWay
 from drq_pref.run.guards import DivergenceGuard, DivergenceLog, Diverged, stopped
