@@ -23,7 +23,7 @@ def test_drqv2_schedule_by_hand():
 
 
 def test_policer_schedule_by_hand():
-    s = Schedule(**BASE, learned=True, feedback_every=30_000, max_feedback=40, queries=10, epochs=20,
+    s = Schedule(**BASE, learned=True, every_frames=30_000, max_feedback=40, queries_per_session=10, epochs=20,
                  cer=True, max_replay_ratio=4, reset_rate=1.0)
     assert s.session_frames() == [4000, 34_000, 64_000, 94_000]
     assert s.labels_after() == [10, 20, 30, 40]
@@ -44,13 +44,13 @@ def test_policer_schedule_by_hand():
 
 
 def test_budget_that_ends_before_the_feedback_keeps_the_raised_ratio():
-    s = Schedule(**BASE | {"frames": 40_000}, learned=True, feedback_every=30_000, max_feedback=200, queries=10,
+    s = Schedule(**BASE | {"frames": 40_000}, learned=True, every_frames=30_000, max_feedback=200, queries_per_session=10,
                  cer=True, max_replay_ratio=4, reset_rate=1.0)
     assert s.session_frames() == [4000, 34_000] and s.replay_ratios() == [1.0, 2.0]
 
 
 def test_official_order_retrains_and_relabels_at_each_expected_reset_and_the_first_session_bursts():
-    s = Schedule(**BASE, learned=True, feedback_every=30_000, max_feedback=40, queries=10, epochs=20,
+    s = Schedule(**BASE, learned=True, every_frames=30_000, max_feedback=40, queries_per_session=10, epochs=20,
                  cer=True, max_replay_ratio=4, reset_rate=0.5, retrain=True, first_session_updates=100)
     assert s.retrains() == [0.0, 0.5, 0.5, 0.5]  # never a reset at the first session
     assert s.reward_pair_epochs() == (10 + 1.5 * (20 + 30 + 40)) * 20
@@ -66,7 +66,7 @@ def test_official_order_retrains_and_relabels_at_each_expected_reset_and_the_fir
 
 
 def test_surf_minibatches_carry_a_fixed_unlabelled_slice():
-    s = Schedule(**BASE, learned=True, feedback_every=30_000, max_feedback=40, queries=10, epochs=20,
+    s = Schedule(**BASE, learned=True, every_frames=30_000, max_feedback=40, queries_per_session=10, epochs=20,
                  batch_size=16, unlabeled_batch=16)
     assert [s.pairs_per_epoch(n) for n in (10, 16, 17, 40)] == [26, 32, 49, 88]
     assert s.reward_pair_epochs() == (26 + 20 + 16 * 2 + 30 + 16 * 2 + 40 + 16 * 3) * 20

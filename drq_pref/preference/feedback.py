@@ -3,12 +3,15 @@
     sample queries → label them → decide on a reset (CER) → train the reward model → relabel the buffer
 
 A method is a choice of parts: the sampler, the teacher, the reward learner, whether CER (or another reset rule)
-runs, the temporal augmentation. The sampler, learner and reset rule are built here by drq_pref.preference.parts
-from their sections (built-ins and your own alike); the teacher comes built (`drq_pref.run.build`).
+runs, the temporal augmentation. The session is assembled here whole: the sampler, learner and reset rule built
+by drq_pref.preference.parts from their sections (built-ins and your own alike), the ensemble started from the
+members it is handed (another run's, frozen or not), the pretraining dataset kept to train on first; the teacher
+comes built (`drq_pref.run.build`: people need a run directory).
 """
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any, Callable
 
 import numpy as np
@@ -21,6 +24,7 @@ from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import RewardTraining, relabel
 from drq_pref.preference.samplers import SamplerContext, candidate_pool, policy_loglik
+from drq_pref.preference.schedule import next_session_frame, segments_held
 from drq_pref.preference.surf import SemiSupervised
 from drq_pref.preference.teachers import Question, Teacher
 from drq_pref.foundations.timing import PhaseTimer
@@ -39,8 +43,13 @@ class Feedback:
     """Everything preference learning adds to a DrQ-v2 run."""
 
     def __init__(self, feedback: Any, reward: Any, sampler: Any, cer: Any, teacher: Teacher, buffer: ReplayBuffer,
-                 agent: DrQV2Agent, seed: int, num_seed_frames: int, timer: PhaseTimer | None = None):
-        """`feedback`, `reward`, `sampler`, `cer`: those sections of the settings; `teacher`: who answers."""
+                 agent: DrQV2Agent, seed: int, num_seed_frames: int, timer: PhaseTimer | None = None,
+                 members: dict[str, Any] | None = None, frozen: bool = False,
+                 pretraining: Callable[[], Any] | None = None):
+        """`feedback`, `reward`, `sampler`, `cer`: those sections of the settings; `teacher`: who answers.
+        `members`: the ensemble's starting weights (another run's, checked to fit; fresh Adam moments), never
+        trained when `frozen` (no session asks for labels); `pretraining`: the loader of a preference dataset
+        the ensemble trains on once, before all else."""
         self.schedule, self.rw, self.sampler, self.cer_order = feedback, reward, sampler, cer.order
         self.num_seed_frames = num_seed_frames
         self.buffer, self.agent, self.teacher = buffer, agent, teacher
@@ -49,6 +58,8 @@ class Feedback:
         rw = reward
         self.ensemble = RewardEnsemble.from_settings(rw, obs_shape, agent.action_dim, agent.device, agent.precision,
                                                      agent.channels_last)
+        if members is not None:
+            self.ensemble.members.load_state_dict(members)
         self.store = PreferenceStore(feedback.segment, rw.time_shift)
         self.query_sampler = load_part("sampler", sampler.name, sampler, seed)
         # disagreement (PEBBLE's own rule) asks its first queries uniformly: an ensemble that has seen no label
@@ -65,13 +76,13 @@ class Feedback:
                                       ss.weight, ss.batch_ratio)
         self.rng = np.random.default_rng(seed + 12345)
         self.seed = seed
-        # reward.pretrain_from: the dataset's loader, set by the run; it trains the ensemble once, before all else
-        self.pretrain_source: Callable[[], Any] | None = None
+        self.pretraining = pretraining
         self.pretrained = False
         self.sessions = 0
         self.labels_total = 0
         self.last_session_frame = -math.inf
-        self.frozen = False  # reward.init_mode=frozen: another run's ensemble, never trained here
+        self.frozen = frozen
+        self._waiting = False  # a due session waits for an episode long enough to hold a segment
 
     # ------------------------------------------------------------------ schedule
     @property
@@ -79,10 +90,29 @@ class Feedback:
         """Feedback continues while the label budget lasts (never, for a frozen reward model from another run)."""
         return not self.frozen and self.labels_total < self.schedule.max_feedback
 
+    @property
+    def window(self) -> int:
+        """Steps a stored query holds: its segment and the temporal augmentation's shift on both sides."""
+        return self.store.window
+
     def due(self, frame: int) -> bool:
-        """First session right after the seed frames, then every `feedback.every_frames` until the budget is spent."""
-        return (self.active and frame >= self.num_seed_frames
-                and frame - self.last_session_frame >= self.schedule.every_frames)
+        """`preference/schedule.py`'s rule. Where episodes end early (a Gymnasium env's `terminated`) a due
+        session waits, step by step, until the query buffer holds an episode a window long; the wait is said
+        once."""
+        if not self.active or frame < next_session_frame(self.num_seed_frames, self.schedule.every_frames,
+                                                         self.last_session_frame):
+            return False
+        held = self.buffer.episodes(last=self.sampler.query_buffer_episodes)
+        if segments_held(held, self.window):
+            self._waiting = False
+            return True
+        if not self._waiting:
+            longest = max((n for _, n in held), default=0)
+            print(f"drq-pref-train: feedback session {self.sessions + 1} waits from frame {frame}: no episode in "
+                  f"the query buffer lasts {self.window} steps (the longest: {longest}); segments never cross an "
+                  f"episode's end", file=sys.stderr, flush=True)
+        self._waiting = True
+        return False
 
     def replay_ratio(self) -> int:
         """Updates per update step: CER's raised ratio while feedback continues, 1 afterwards (Alg. 3, 13–15)."""
@@ -98,13 +128,13 @@ class Feedback:
 
     @property
     def pretrain_pending(self) -> bool:
-        return self.pretrain_source is not None and not self.pretrained
+        return self.pretraining is not None and not self.pretrained
 
     def pretrain(self, frame: int) -> dict[str, Any]:
         """reward.pretrain_from's one training (preference/pretraining.py); its row for pretrain.csv."""
         from drq_pref.preference.pretraining import pretrain
 
-        row = pretrain(self, self.pretrain_source(), self.seed, frame)
+        row = pretrain(self, self.pretraining(), self.seed, frame)
         self.pretrained = True
         return row
 

@@ -7,7 +7,6 @@ feedback ends; evaluations report how far the learned return lies above the true
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Any, Callable
 
@@ -43,7 +42,6 @@ class PreferenceReward(RewardSource):
         self.feedback, self.first_session = feedback, first_session
         self.log: CSVLog | None = None
         self.pretrain_log: CSVLog | None = None
-        self._waiting = False  # a due session waits for an episode long enough to hold a segment
 
     @property
     def waits_for_people(self) -> bool:
@@ -66,7 +64,7 @@ class PreferenceReward(RewardSource):
         feedback = self.feedback
         if feedback.pretrain_pending:
             self.pretrain_log.write(feedback.pretrain(loop.frame))
-        if not feedback.due(loop.frame) or not self._segments_held(loop.frame):
+        if not feedback.due(loop.frame):
             return False
         loop.read_metrics()  # CER's Q_max has seen every update so far
         if feedback.teacher.waits_for_people and loop.frame != loop.last_checkpoint_frame:
@@ -90,24 +88,6 @@ class PreferenceReward(RewardSource):
         feedback.forget_q()  # Q_max counts from here, as after a reset
         return True
 
-    def _segments_held(self, frame: int) -> bool:
-        """Segments never cross an episode's end, so only episodes at least a query window long give candidates.
-        Where episodes end early (a Gymnasium env's `terminated`) a due session waits, step by step, until the
-        query buffer holds one such episode; the wait is said once."""
-        feedback = self.feedback
-        window = window_length(feedback.schedule.segment, feedback.rw.time_shift)
-        held = self.replay.episodes(last=feedback.sampler.query_buffer_episodes)
-        if any(n >= window for _, n in held):
-            self._waiting = False
-            return True
-        if not self._waiting:
-            longest = max((n for _, n in held), default=0)
-            print(f"drq-pref-train: feedback session {feedback.sessions + 1} waits from frame {frame}: no episode in "
-                  f"the query buffer lasts {window} steps (the longest: {longest}); segments never cross an "
-                  f"episode's end", file=sys.stderr, flush=True)
-        self._waiting = True
-        return False
-
     def after_update(self, metrics: dict[str, float]) -> None:
         self.feedback.observe_q(metrics["actor_q"])
 
@@ -124,7 +104,7 @@ class PreferenceReward(RewardSource):
 
     def open_logs(self, run_dir: Path) -> list[CSVLog]:
         self.log = CSVLog(run_dir / "feedback.csv", FEEDBACK_FIELDS)
-        if self.feedback.pretrain_source is None:
+        if self.feedback.pretraining is None:
             return [self.log]
         self.pretrain_log = CSVLog(run_dir / "pretrain.csv", PRETRAIN_FIELDS)  # apart from the run's own labels
         return [self.log, self.pretrain_log]

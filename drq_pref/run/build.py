@@ -49,16 +49,16 @@ def build_agent(cfg: Any, env: PixelEnv, device: Any) -> DrQV2Agent:
         num_filters=cfg.get("num_filters", DRQV2_FILTERS))  # a saved run's settings from before the key
 
 
-def check_reward_source(cfg: Any, env: PixelEnv) -> None:
-    """What the settings alone cannot tell: checked before the run directory is touched."""
-    if cfg.reward.learned:
-        from drq_pref.preference.preference_reward import check_segment_fits
-        from drq_pref.run.reward_reuse import check_init
+def check_reward_source(cfg: Any, env: PixelEnv) -> Any:
+    """What the settings alone cannot tell, checked before the run directory is touched; and what the run is
+    handed from elsewhere (`reward_reuse.Handed`), read once here."""
+    if not cfg.reward.learned:
+        return None
+    from drq_pref.preference.preference_reward import check_segment_fits
+    from drq_pref.run.reward_reuse import handed
 
-        check_segment_fits(cfg, env.episode_length)
-        check_init(cfg, env.observation_spec().shape, env.action_spec().shape[0])
-        if cfg.reward.get("pretrain_from") and not cfg.resume:  # a resume's checkpoint says whether it pretrained
-            pretrain_dataset(cfg, env.action_spec().shape[0])
+    check_segment_fits(cfg, env.episode_length)
+    return handed(cfg, env.observation_spec().shape, env.action_spec().shape[0])
 
 
 def build_teacher(cfg: Any, run_dir: Path | None) -> Any:
@@ -80,34 +80,24 @@ def build_teacher(cfg: Any, run_dir: Path | None) -> Any:
 
 
 def build_feedback(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer | None = None,
-                   run_dir: Path | None = None) -> Any:
-    """The feedback session's parts, each given its own section of the settings (the session builds its sampler,
-    reward learner and reset rule from theirs)."""
+                   run_dir: Path | None = None, handed: Any = None) -> Any:
+    """The feedback session, assembled by itself from its sections of the settings and what it is handed
+    (`check_reward_source`'s, read here when not given)."""
     from drq_pref.preference.feedback import Feedback
+    from drq_pref.run.reward_reuse import handed as read_handed
 
-    from drq_pref.run.reward_reuse import initialise
-
-    feedback = Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run_dir), replay, agent,
-                        cfg.seed, cfg.num_seed_frames, timer)
-    initialise(cfg, feedback)
-    if cfg.reward.get("pretrain_from"):
-        feedback.pretrain_source = lambda: pretrain_dataset(cfg, agent.action_dim)
-    return feedback
+    obs_shape = (replay.frame_shape[0] * replay.frame_stack, *replay.frame_shape[1:])
+    given = handed if handed is not None else read_handed(cfg, obs_shape, agent.action_dim)
+    return Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run_dir), replay, agent,
+                    cfg.seed, cfg.num_seed_frames, timer, given.members, given.frozen, given.pretraining)
 
 
-def pretrain_dataset(cfg: Any, action_dim: int) -> Any:
-    """reward.pretrain_from's dataset, checked against this run (task, segment, window, frames, actions)."""
-    from drq_pref.preference.pretraining import fitting_dataset
-
-    return fitting_dataset(cfg.reward.pretrain_from, cfg.task_name, cfg.feedback.segment, cfg.reward.time_shift,
-                           cfg.frame_stack, cfg.image_size, action_dim, cfg.action_repeat, cfg.render_quality)
-
-
-def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run_dir: Path) -> RewardSource:
+def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run_dir: Path,
+                        handed: Any = None) -> RewardSource:
     mixing = HybridReplay(cfg.replay_mixing.recent_ratio, cfg.replay_mixing.recent_episodes, cfg.replay_mixing.until)
     if not cfg.reward.learned:
         return RewardSource(replay, mixing)
     from drq_pref.preference.preference_reward import PreferenceReward
 
-    return PreferenceReward(build_feedback(cfg, replay, agent, timer, run_dir), cfg.feedback.first_session, replay,
-                            mixing)
+    return PreferenceReward(build_feedback(cfg, replay, agent, timer, run_dir, handed), cfg.feedback.first_session,
+                            replay, mixing)

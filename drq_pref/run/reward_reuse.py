@@ -1,11 +1,13 @@
-"""A reward model from elsewhere: another run's trained ensemble (`reward.init_from=RUN_DIR`), fine-tuned by this
-run's sessions or frozen (`reward.init_mode`). Checked against this run before its directory is touched: an
+"""What a learned-reward run is handed from elsewhere: another run's trained ensemble (`reward.init_from=RUN_DIR`),
+fine-tuned by this run's sessions or frozen (`reward.init_mode`), and a preference dataset to pretrain on
+(`reward.pretrain_from`). Each is read once and checked against this run before its directory is touched: an
 ensemble of another shape, one that is not a mapping of tensors, or one holding a weight that is not finite is
-one line, not a stack of size mismatches or a run trained on NaN."""
+one line, not a stack of size mismatches or a run trained on NaN; the feedback session is built with them."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from drq_pref.foundations.errors import DrqPrefError
 
@@ -64,9 +66,45 @@ def check_finite(where: str, members: dict[str, Any]) -> None:
         raise DrqPrefError(f"{where}: its reward model's {bad} holds NaN or infinite weights: refused")
 
 
-def check_init(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> None:
-    if cfg.reward.get("init_from") and not cfg.resume:  # a resume's checkpoint holds the ensemble already
-        other_members(cfg, fresh_ensemble(cfg, obs_shape, action_dim))
+@dataclass
+class Handed:
+    members: dict[str, Any] | None = None  # the ensemble's starting weights (None: fresh, or a resume's own)
+    frozen: bool = False  # reward.init_mode=frozen: never trained here
+    pretraining: Callable[[], Any] | None = None  # reward.pretrain_from's dataset, read at the first call only
+
+
+def handed(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> Handed:
+    """Read and check what the settings hand the run. A resume's checkpoint holds the ensemble (the other run
+    may be gone by now) and says whether it pretrained: the dataset is read only when it has not."""
+    rw = cfg.reward
+    members = None
+    if rw.get("init_from") and not cfg.resume:
+        members = other_members(cfg, fresh_ensemble(cfg, obs_shape, action_dim))
+    pretraining = None
+    if rw.get("pretrain_from"):
+        pretraining = once(lambda: pretrain_dataset(cfg, obs_shape, action_dim))
+        if not cfg.resume:
+            pretraining()
+    return Handed(members, bool(rw.get("init_from")) and rw.init_mode == "frozen", pretraining)
+
+
+def once(load: Callable[[], Any]) -> Callable[[], Any]:
+    """`load`, called at the first call only: later calls get what it returned."""
+    kept: list[Any] = []
+
+    def loaded() -> Any:
+        if not kept:
+            kept.append(load())
+        return kept[0]
+    return loaded
+
+
+def pretrain_dataset(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> Any:
+    """reward.pretrain_from's dataset, checked against this run (task, segment, window, frames, actions)."""
+    from drq_pref.preference.pretraining import fitting_dataset
+
+    return fitting_dataset(cfg.reward.pretrain_from, cfg.task_name, cfg.feedback.segment, cfg.reward.time_shift,
+                           cfg.frame_stack, cfg.image_size, action_dim, cfg.action_repeat, cfg.render_quality)
 
 
 def fresh_ensemble(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> Any:
@@ -76,13 +114,3 @@ def fresh_ensemble(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> Any
     from drq_pref.preference.reward import RewardEnsemble
 
     return RewardEnsemble.from_settings(cfg.reward, obs_shape, action_dim, torch.device("cpu"))
-
-
-def initialise(cfg: Any, feedback: Any) -> None:
-    """This run's ensemble starts from `reward.init_from`'s weights (fresh Adam moments); frozen, it is never
-    trained and no session asks for labels."""
-    if not cfg.reward.get("init_from"):
-        return
-    feedback.frozen = cfg.reward.init_mode == "frozen"
-    if not cfg.resume:  # a resume's checkpoint holds the ensemble: the other run may be gone by now
-        feedback.ensemble.members.load_state_dict(other_members(cfg, feedback.ensemble))

@@ -41,7 +41,7 @@ class Trainer:
         self.run_state = RunState(self.run_dir, cfg.resume, {"task_name": cfg.task_name, "replay_buffer_size":
                                   cfg.replay_buffer_size, "method": cfg.method.name}, cfg.num_train_frames)
         self.train_env, self.eval_env = build_env(cfg), build_env(cfg)
-        check_reward_source(cfg, self.train_env)
+        handed = check_reward_source(cfg, self.train_env)  # read once, before the run directory is touched
         self.run_state.prepare(cfg.resume)
         self.malloc_tuned = keep_freed_memory() if cfg.tune_malloc else False
         self.device = resolve_device(cfg.device)
@@ -52,7 +52,7 @@ class Trainer:
         self.agent = build_agent(cfg, self.train_env, self.device)
         self.timer = PhaseTimer(torch.cuda.synchronize if self.device.type == "cuda" else None)
         self.pending = PendingMetrics(cfg.metrics_every_updates or (32 if self.device.type == "cuda" else 1))
-        self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.run_dir)
+        self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.run_dir, handed)
         self.divergences = DivergenceLog(self.run_dir)
         self.guard = DivergenceGuard.from_settings(cfg, self.source.reward_bound(self.train_env), self._train_on)
         self.rollbacks = 0

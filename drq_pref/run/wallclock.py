@@ -15,6 +15,7 @@ from typing import Any
 
 from drq_pref.foundations.files import read_rows
 from drq_pref.foundations.timing import PHASES as TIMED
+from drq_pref.preference.schedule import session_frames
 from drq_pref.run.run_info import read_config
 
 
@@ -29,9 +30,9 @@ class Schedule:
     episode_length: int  # agent steps
     capacity: int
     learned: bool = False
-    feedback_every: int = 1
+    every_frames: int = 1  # the feedback section's names
     max_feedback: int = 0
-    queries: int = 1
+    queries_per_session: int = 1
     epochs: int = 1
     cer: bool = False
     max_replay_ratio: int = 1
@@ -48,15 +49,14 @@ class Schedule:
         return self.frames // self.action_repeat
 
     def session_frames(self) -> list[int]:
-        """Frames of the feedback sessions: right after the seed frames, then every `feedback_every`."""
+        """Frames of the feedback sessions, by the run's own rule (`preference/schedule.py`)."""
         if not self.learned:
             return []
-        count = math.ceil(self.max_feedback / self.queries)
-        frames = [self.seed_frames + k * self.feedback_every for k in range(count)]
-        return [f for f in frames if f < self.frames]
+        return session_frames(self.seed_frames, self.every_frames, self.max_feedback, self.queries_per_session,
+                              self.action_repeat, self.frames, self.episode_length * self.action_repeat)
 
     def labels_after(self) -> list[int]:
-        return [min((k + 1) * self.queries, self.max_feedback) for k in range(len(self.session_frames()))]
+        return [min((k + 1) * self.queries_per_session, self.max_feedback) for k in range(len(self.session_frames()))]
 
     def replay_ratios(self) -> list[float]:
         """Expected replay ratio after each session (1 after the last: feedback has ended)."""
@@ -163,8 +163,8 @@ def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = N
         frames=frames or cfg["num_train_frames"], action_repeat=cfg["action_repeat"],
         seed_frames=cfg["num_seed_frames"], update_every=cfg["update_every_steps"],
         eval_every=cfg["eval_every_frames"], eval_episodes=cfg["num_eval_episodes"], episode_length=episode_length,
-        capacity=cfg["replay_buffer_size"], learned=learned, feedback_every=cfg["feedback"]["every_frames"],
-        max_feedback=cfg["feedback"]["max_feedback"], queries=cfg["feedback"]["queries_per_session"],
+        capacity=cfg["replay_buffer_size"], learned=learned, every_frames=cfg["feedback"]["every_frames"],
+        max_feedback=cfg["feedback"]["max_feedback"], queries_per_session=cfg["feedback"]["queries_per_session"],
         epochs=cfg["reward"]["epochs"], cer=bool(cfg["cer"]["enabled"]),
         max_replay_ratio=cfg["cer"]["max_replay_ratio"], reset_rate=reset_rate, epoch_fraction=epoch_fraction,
         first_session_updates=cfg["feedback"].get("first_session", {}).get("updates", 0) if learned else 0,
