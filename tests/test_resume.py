@@ -127,29 +127,42 @@ def test_replay_on_the_device_trains_the_same_run(tmp_path, unbroken):
     assert_same_run(logs, trainer, unbroken)
 
 
-def test_run_state_loads_parts_by_their_old_names_and_defaults(tmp_path):
-    """A checkpoint written before a part was renamed or added still loads; one missing a required part fails
-    in one line."""
+def test_an_older_checkpoint_is_migrated_on_reading_and_a_newer_one_refused(tmp_path):
+    """A format-1 checkpoint (before meta.json carried its format) is read as this version writes one: a part's
+    old name, a part it lacked, a key its state lacked; one missing a part a run has fails in one line; one of a
+    format newer than this version reads is refused."""
+    import json
+
     from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.run.checkpoint_format import FORMAT
     from drq_pref.run.run_state import RunState, StatePart
 
     old = RunState(tmp_path, False, {"task_name": "t"}, 10)
-    old.register("feedback", StatePart(lambda: {"labels": 4}, None))
+    old.register("feedback", StatePart(lambda: {"labels": 4, "teacher_rng": 7}, None))
     old.register("agent", StatePart(lambda: {"w": 1}, None))
     old.save(3, {"step": 1})
+    meta_file = tmp_path / "checkpoint" / "meta.json"
+    meta = json.loads(meta_file.read_text())
+    assert meta.pop("format") == FORMAT
+    meta_file.write_text(json.dumps(meta))  # as format 1 wrote it
     got = {}
     new = RunState(tmp_path, True, {"task_name": "t"}, 10)
     new.register("agent", StatePart(None, lambda s: got.update(agent=s)))
-    new.register("reward_source", StatePart(None, lambda s: got.update(source=s)), was="feedback")
-    new.register("guard", StatePart(None, lambda s: got.update(guard=s)), default={})
+    new.register("reward_source", StatePart(None, lambda s: got.update(source=s)))
+    new.register("guard", StatePart(None, lambda s: got.update(guard=s)))
     assert new.restore()["frame"] == 3 and new.last_frame == 3
-    assert got == {"agent": {"w": 1}, "source": {"labels": 4}, "guard": {}}
+    assert got == {"agent": {"w": 1}, "guard": {"poor_sessions": 0, "active": []},
+                   "source": {"labels": 4, "teacher": {"rng": 7}, "unlabeled": None, "cer": None, "sampler": None,
+                              "learner": None, "pretrained": True}}
     strict = RunState(tmp_path, True, {"task_name": "t"}, 10)
     strict.register("critic", StatePart(None, lambda s: None))
     with pytest.raises(DrqPrefError, match="does not fit this run"):
         strict.restore()
     with pytest.raises(DrqPrefError, match="checkpoint has task_name='t' but the config says 'u'"):
         RunState(tmp_path, True, {"task_name": "u"}, 10)
+    meta_file.write_text(json.dumps({**meta, "format": FORMAT + 1}))
+    with pytest.raises(DrqPrefError, match=f"is of format {FORMAT + 1}; this version of drq_pref reads formats 1"):
+        RunState(tmp_path, True, {"task_name": "t"}, 10)
 
 
 def test_a_row_with_an_undeclared_column_is_refused(tmp_path):

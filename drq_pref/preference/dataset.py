@@ -586,31 +586,13 @@ def to_replay(dataset: Dataset, nstep: int = 1, discount: float = 0.99, seed: in
     a, n = dataset.arrays, len(dataset)
     if n == 0:
         raise DrqPrefError(f"preference dataset {dataset.path} holds no pairs")
-    stack, length, shift = int(dataset.meta["frame_stack"]), dataset.window, int(dataset.meta["time_shift"])
-    rows = stack + length  # one episode: observation indices w-stack+1 .. w+L of the window from w
-    episodes = 2 * n
-    frames = a["frames"].reshape(episodes * rows, *a["frames"].shape[3:])
-    step = np.tile(np.arange(rows, dtype=np.int32), episodes)
-
-    def after_prefix(values: np.ndarray) -> np.ndarray:  # rows w+1 .. w+L hold the window's transitions
-        out = np.zeros((episodes, rows, *values.shape[3:]), values.dtype)
-        out[:, stack:] = values.reshape(episodes, length, *values.shape[3:])
-        return out.reshape(episodes * rows, *values.shape[3:])
-
-    arrays = {"frames": frames, "actions": after_prefix(a["actions"]), "rewards": after_prefix(a["rewards"]),
-              "true_rewards": after_prefix(a["true_rewards"]), "step_in_episode": step,
-              "discounts": np.ones(len(step), np.float32), "_last": step == rows - 1,
-              "valid": step + nstep <= rows - 1}
-    state: dict[str, Any] = {"total": len(step), "committed": len(step)}
-    if dataset.rerenders:
-        arrays["physics"] = after_prefix(a["physics"])
-        arrays["scenes"] = a["scenes"].reshape(episodes, -1)
-        state["scene_starts"] = [e * rows for e in range(episodes)]
-    capacity = max(len(step), stack + nstep + 1)
-    channels, size = a["frames"].shape[3], a["frames"].shape[4:]
-    buffer = ReplayBuffer(capacity, (stack * channels, *size), a["actions"].shape[3:], stack, nstep, discount, seed)
-    buffer.load_state_dict({**state, "capacity": capacity, "rng": buffer.rng.bit_generator.state}, arrays)
-    starts = (np.arange(episodes, dtype=np.int64) * rows + stack - 1 + shift).reshape(n, 2)
+    shift = int(dataset.meta["time_shift"])
+    per_episode = lambda name: a[name].reshape(2 * n, *a[name].shape[2:])  # noqa: E731  (pair i, side s: 2i + s)
+    buffer, first_rows = ReplayBuffer.from_windows(
+        per_episode("frames"), per_episode("actions"), per_episode("rewards"), per_episode("true_rewards"),
+        int(dataset.meta["frame_stack"]), nstep, discount, seed,
+        per_episode("physics") if dataset.rerenders else None, per_episode("scenes") if dataset.rerenders else None)
+    starts = (first_rows + shift).reshape(n, 2)
     store = PreferenceStore(int(dataset.meta["segment"]), shift)
     store.add(starts[:, 0], starts[:, 1], a["target"])
     return buffer, store

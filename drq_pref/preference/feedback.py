@@ -244,17 +244,17 @@ class Feedback:
                 "last_session_frame": self.last_session_frame, "pretrained": self.pretrained}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """A checkpoint's state; one written before a key existed leaves that part's own (default) state."""
+        """A checkpoint's state (a part's None: it keeps its own state)."""
         self.ensemble.load_state_dict(state["ensemble"])
         self.store.load_state_dict(state["store"])
-        if self.ssl is not None and state.get("unlabeled") is not None:
+        if self.ssl is not None and state["unlabeled"] is not None:
             self.ssl.unlabeled.load_state_dict(state["unlabeled"])
         if self.cer is not None:
-            restore(self.cer, state.get("cer"))
-        restore(self.query_sampler, state.get("sampler"))
-        restore(self.learner, state.get("learner"))
-        self.teacher.load_state_dict(state["teacher"] if "teacher" in state else {"rng": state["teacher_rng"]})
+            restore(self.cer, state["cer"])
+        restore(self.query_sampler, state["sampler"])
+        restore(self.learner, state["learner"])
+        self.teacher.load_state_dict(state["teacher"])
         self.rng.bit_generator.state = state["rng"]
         self.sessions, self.labels_total = state["sessions"], state["labels_total"]
         self.last_session_frame = state["last_session_frame"]
-        self.pretrained = state.get("pretrained", True)  # a checkpoint from before pretraining existed
+        self.pretrained = state["pretrained"]

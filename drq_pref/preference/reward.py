@@ -57,7 +57,7 @@ class RewardEnsemble:
                       precision: str = "fp32", channels_last: bool = True) -> "RewardEnsemble":
         """The ensemble a `reward` section of the settings asks for: a run's, a reused run's, an offline one."""
         return cls(tuple(obs_shape), int(action_dim), device, rw.ensemble_size, rw.lr, rw.hidden_dim, precision,
-                   channels_last, rw.image_shift, rw.get("num_filters", DRQV2_FILTERS))  # runs from before the key
+                   channels_last, rw.image_shift, rw.num_filters)
 
     def __len__(self) -> int:
         return len(self.members)

@@ -277,6 +277,39 @@ class ReplayBuffer:
                  "rng": self.rng.bit_generator.state, "scene_starts": list(self.scenes)}
         return state, arrays
 
+    @classmethod
+    def from_windows(cls, frames: np.ndarray, actions: np.ndarray, rewards: np.ndarray, true_rewards: np.ndarray,
+                     frame_stack: int, nstep: int = 1, discount: float = 0.99, seed: int = 0,
+                     physics: np.ndarray | None = None, scenes: np.ndarray | None = None) -> tuple[ReplayBuffer,
+                                                                                                  np.ndarray]:
+        """A buffer holding each of E stored windows as an episode of its own (a preference dataset's), and the
+        row of each window's first observation. Window e has `frames[e]` (frame_stack - 1 + L + 1 frames: the
+        rows its stacked observations reach back to, then its L + 1 observations) and L transitions
+        (`actions[e]`, `rewards[e]`, `true_rewards[e]`, `physics[e]`); `scenes[e]` its scene, where it rerenders."""
+        episodes, rows = frames.shape[:2]
+        length = actions.shape[1]
+        stack = rows - length
+        step = np.tile(np.arange(rows, dtype=np.int32), episodes)
+
+        def after_prefix(values: np.ndarray) -> np.ndarray:  # a window's transitions are its last L rows
+            out = np.zeros((episodes, rows, *values.shape[2:]), values.dtype)
+            out[:, stack:] = values
+            return out.reshape(episodes * rows, *values.shape[2:])
+
+        arrays = {"frames": frames.reshape(episodes * rows, *frames.shape[2:]), "actions": after_prefix(actions),
+                  "rewards": after_prefix(rewards), "true_rewards": after_prefix(true_rewards),
+                  "step_in_episode": step, "discounts": np.ones(len(step), np.float32), "_last": step == rows - 1,
+                  "valid": step + nstep <= rows - 1}
+        state: dict[str, Any] = {"total": len(step), "committed": len(step), "scene_starts": []}
+        if physics is not None and scenes is not None:
+            arrays["physics"], arrays["scenes"] = after_prefix(physics), scenes.reshape(episodes, -1)
+            state["scene_starts"] = [e * rows for e in range(episodes)]
+        capacity = max(len(step), frame_stack + nstep + 1)
+        buffer = cls(capacity, (frame_stack * frames.shape[2], *frames.shape[3:]), actions.shape[2:], frame_stack,
+                     nstep, discount, seed)
+        buffer.load_state_dict({**state, "capacity": capacity, "rng": buffer.rng.bit_generator.state}, arrays)
+        return buffer, np.arange(episodes, dtype=np.int64) * rows + stack - 1
+
     def load_state_dict(self, state: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
         if state["capacity"] != self.capacity:
             raise DrqPrefError(
@@ -284,18 +317,14 @@ class ReplayBuffer:
             )
         arrays = dict(arrays)
         scenes = arrays.pop("scenes", np.zeros((0, 0)))
-        self.scenes = dict(zip(state.get("scene_starts", []), scenes))
+        self.scenes = dict(zip(state["scene_starts"], scenes))
         if "physics" in arrays and self.physics is None:
             self.physics = np.zeros((self.capacity, arrays["physics"].shape[1]), np.float64)
         for name, value in arrays.items():
             getattr(self, name)[: len(value)] = value
         self.total = int(state["total"])
-        self.committed = int(state.get("committed", self.total))
+        self.committed = int(state["committed"])
         index = np.arange(self.oldest, self.total)
-        if "true_rewards" not in arrays:  # checkpoints written before true rewards had their own column
-            self.true_rewards[:] = self.rewards
-        if "_last" not in arrays:  # ... and before episode ends were recorded: a next first step marks them
-            self._last[index % self.capacity] = np.append(self.step_in_episode[(index[1:]) % self.capacity] == 0, True)
         self.episode_starts = [int(i) for i in index[self.step_in_episode[index % self.capacity] == 0]]
         self.rng.bit_generator.state = state["rng"]
         self.loads += 1

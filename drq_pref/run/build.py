@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Any
 
 from drq_pref.rl.agent import DrQV2Agent
-from drq_pref.rl.networks import DRQV2_FILTERS
 from drq_pref.envs import PixelEnv, make_env
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.rl.replay import ReplayBuffer
@@ -17,13 +16,11 @@ from drq_pref.foundations.timing import PhaseTimer
 
 
 def env_settings(cfg: Any) -> dict[str, Any]:
-    """What `make_env` takes from the settings besides the task and the seed (old runs' configs lack the last two)."""
+    """What `make_env` takes from the settings besides the task and the seed."""
     from omegaconf import OmegaConf
 
-    kwargs = cfg.get("env_kwargs")
     return {"action_repeat": cfg.action_repeat, "frame_stack": cfg.frame_stack, "image_size": cfg.image_size,
-            "env_kwargs": OmegaConf.to_container(kwargs) if kwargs is not None else None,
-            "reward_bound": cfg.get("reward_bound")}
+            "env_kwargs": OmegaConf.to_container(cfg.env_kwargs), "reward_bound": cfg.reward_bound}
 
 
 def build_env(cfg: Any) -> PixelEnv:
@@ -46,7 +43,7 @@ def build_agent(cfg: Any, env: PixelEnv, device: Any) -> DrQV2Agent:
         hidden_dim=cfg.hidden_dim, critic_target_tau=cfg.critic_target_tau, num_expl_steps=cfg.num_expl_steps,
         update_every_steps=cfg.update_every_steps, stddev_schedule=cfg.stddev_schedule, stddev_clip=cfg.stddev_clip,
         precision=cfg.precision, channels_last=cfg.channels_last, compile=cfg.compile, seed=cfg.seed,
-        num_filters=cfg.get("num_filters", DRQV2_FILTERS))  # a saved run's settings from before the key
+        num_filters=cfg.num_filters)
 
 
 def check_reward_source(cfg: Any, env: PixelEnv) -> Any:

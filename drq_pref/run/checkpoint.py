@@ -24,6 +24,7 @@ from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.files import fsync_dir, sync_folder
 from drq_pref.foundations.untrusted import check_npy_file, open_regular, read_json
 from drq_pref.run import torch_file
+from drq_pref.run.checkpoint_format import FORMAT, migrate
 
 NAME = "checkpoint"
 
@@ -38,7 +39,7 @@ def save(run_dir: Path, state: dict[str, Any], arrays: dict[str, np.ndarray], me
         torch.save(state, tmp / "state.pt")
         for name, array in arrays.items():
             np.save(tmp / f"{name}.npy", np.ascontiguousarray(array))
-        (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")  # written last: marks it complete
+        (tmp / "meta.json").write_text(json.dumps({**meta, "format": FORMAT}, indent=2) + "\n")  # last: complete
         sync_folder(tmp)
     except BaseException:  # a full disk, an interrupt: the half-written copy goes, the previous one stays
         shutil.rmtree(tmp, ignore_errors=True)
@@ -106,7 +107,8 @@ def load(run_dir: Path) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str
 
 def load_at(path: Path, arrays: bool = True) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, Any]]:
     """The checkpoint in folder `path`: its state, its arrays (unless `arrays` is false: a replay buffer's
-    frames can run to gigabytes that an evaluation does not need) and its meta, each checked."""
+    frames can run to gigabytes that an evaluation does not need) and its meta, each checked, and migrated to
+    this version's format (`checkpoint_format.py`)."""
     meta = read_meta(path)
     regular_files(path)
     try:
@@ -117,7 +119,9 @@ def load_at(path: Path, arrays: bool = True) -> tuple[dict[str, Any], dict[str, 
     except Exception as exc:
         raise DrqPrefError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {_gist(exc)}); it may be "
                            f"corrupted") from None
-    return state, arrays, meta
+    if not isinstance(state, dict):
+        raise DrqPrefError(f"checkpoint {path} holds a {type(state).__name__}, not a run's state: refused")
+    return migrate(state, arrays if arrays else None, meta, str(path)), arrays, meta
 
 
 def regular_files(path: Path) -> None:

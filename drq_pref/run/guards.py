@@ -95,8 +95,7 @@ class DivergenceGuard:
         return {"poor_sessions": self.poor_sessions, "active": sorted(self.active)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.poor_sessions = state.get("poor_sessions", 0)
-        self.active = set(state.get("active", ()))
+        self.poor_sessions, self.active = state["poor_sessions"], set(state["active"])
 
 
 class DivergenceLog:

@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import platform
 import random
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
@@ -28,17 +27,6 @@ class Part(Protocol):
     def load_state_dict(self, state: Any) -> Any: ...
 
 
-REQUIRED = object()  # a part's state that every checkpoint holds
-
-
-@dataclass
-class Entry:
-    part: Part
-    default: Any
-    arrays: bool
-    was: str | None
-
-
 class StatePart:
     """A part made of two functions, for state that is not one object's (the loop's counters)."""
 
@@ -50,7 +38,7 @@ def check_counters(counters: dict[str, Any]) -> None:
     """A checkpoint's loop counters are counts and seconds (a stranger's could hold anything): ValueError, which
     the restore reports as a checkpoint that does not fit."""
     for name in ("step", "episode", "updates", "last_episode_length", "rollbacks"):
-        if name in counters and (type(counters[name]) is not int or counters[name] < 0):
+        if type(counters[name]) is not int or counters[name] < 0:
             raise ValueError(f"counter {name} is {counters[name]!r}, not a count")
     if not isinstance(counters.get("total_time"), (int, float)):
         raise ValueError(f"counter total_time is {counters.get('total_time')!r}, not seconds")
@@ -74,11 +62,8 @@ class RandomState:
         random.setstate(state["python"])
         np.random.set_state(state["numpy"])
         torch.set_rng_state(state["torch"])
-        device_rng = state.get("device")
-        if device_rng is None and state.get("cuda"):  # written before: every visible GPU's, the run's first
-            device_rng = state["cuda"][0]
-        if device_rng is not None and self.device is not None:
-            torch.cuda.set_rng_state(device_rng, self.device)
+        if state["device"] is not None and self.device is not None:
+            torch.cuda.set_rng_state(state["device"], self.device)
         for name, env in self.envs.items():
             env.set_rng_state(state[name])
 
@@ -162,7 +147,7 @@ class RunState:
 
     def __init__(self, run_dir: Path, resume: bool, identity: dict[str, Any], num_train_frames: int):
         self.run_dir, self.identity = run_dir, identity
-        self.parts: dict[str, Entry] = {}
+        self.parts: dict[str, tuple[Part, bool]] = {}
         self.last_frame = 0  # the frame of the newest checkpoint this process wrote or loaded
         # loaded before anything is created, so that a damaged checkpoint fails cleanly
         self.pending: Loaded | None = checkpoint.load(run_dir) if resume and checkpoint.find(run_dir) else None
@@ -182,21 +167,19 @@ class RunState:
         if lock is not None:
             lock.release()
 
-    def register(self, name: str, part: Part, *, default: Any = REQUIRED, arrays: bool = False,
-                 was: str | None = None) -> None:
-        """`default`: the state to load from a checkpoint written before the part existed; `arrays`: the part's
-        state_dict is (state, large arrays), which go beside the state as .npy files; `was`: the part's name in
-        older checkpoints."""
-        self.parts[name] = Entry(part, default, arrays, was)
+    def register(self, name: str, part: Part, arrays: bool = False) -> None:
+        """`arrays`: the part's state_dict is (state, large arrays), which go beside the state as .npy files. An
+        older checkpoint is migrated to hold every part's state (`checkpoint_format.py`)."""
+        self.parts[name] = (part, arrays)
 
     def save(self, frame: int, meta: dict[str, Any]) -> None:
         state, arrays = {}, {}
-        for name, entry in self.parts.items():
-            if entry.arrays:
-                state[name], part_arrays = entry.part.state_dict()
+        for name, (part, has_arrays) in self.parts.items():
+            if has_arrays:
+                state[name], part_arrays = part.state_dict()
                 arrays.update({f"{name}_{k}": v for k, v in part_arrays.items()})
             else:
-                state[name] = entry.part.state_dict()
+                state[name] = part.state_dict()
         checkpoint.save(self.run_dir, state, arrays, {"frame": frame, **meta, **self.identity})
         self.last_frame = frame
 
@@ -204,14 +187,12 @@ class RunState:
         """Loads every part from `loaded` (default: the checkpoint found at start); returns its meta."""
         state, arrays, meta = loaded if loaded is not None else self.pending
         try:
-            for name, entry in self.parts.items():
-                key = entry.was if name not in state and entry.was in state else name
-                value = state[key] if entry.default is REQUIRED or key in state else entry.default
-                if entry.arrays:
-                    entry.part.load_state_dict(value, {k.removeprefix(f"{name}_"): v for k, v in arrays.items()
+            for name, (part, has_arrays) in self.parts.items():
+                if has_arrays:
+                    part.load_state_dict(state[name], {k.removeprefix(f"{name}_"): v for k, v in arrays.items()
                                                        if k.startswith(f"{name}_")})
                 else:
-                    entry.part.load_state_dict(value)
+                    part.load_state_dict(state[name])
         except (KeyError, RuntimeError, ValueError) as exc:
             raise DrqPrefError(f"checkpoint in {self.run_dir} does not fit this run ({type(exc).__name__}: {exc})") from None
         self.last_frame = meta["frame"]

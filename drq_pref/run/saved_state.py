@@ -73,7 +73,7 @@ class SavedState:
     @property
     def feedback_state(self) -> dict[str, Any]:
         """What the checkpoint holds of preference learning: the store, the ensemble, the sessions so far."""
-        state = self.state.get("reward_source", self.state.get("feedback"))
+        state = self.state.get("reward_source")
         if not isinstance(state, dict) or not isinstance(state.get("store"), dict):
             raise DrqPrefError(f"{self.run_dir} learns no reward from preferences (method "
                                f"{self.meta.get('method')!r}): it has no labelled pairs")

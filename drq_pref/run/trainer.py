@@ -54,22 +54,22 @@ class Trainer:
         self.pending = PendingMetrics(cfg.metrics_every_updates or (32 if self.device.type == "cuda" else 1))
         self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.run_dir, handed)
         self.divergences = DivergenceLog(self.run_dir)
-        self.guard = DivergenceGuard.from_settings(cfg, self.source.reward_bound(self.train_env), self._train_on)
+        self.guard = DivergenceGuard.from_settings(cfg, self.source.reward_bound(self.train_env), lambda event: (
+            self.divergences.write(event, self.step, "train_on")))
         self.rollbacks = 0
+        self.stop_requested = lambda: False  # outside train(): nothing listens for stops
         self.recent_returns: deque[float] = deque(maxlen=10)  # true returns, for the teacher's margin
         self.last_episode_length = 0
         self.step = self.episode = self.updates = 0
         self.elapsed_before = 0.0  # wall time of earlier sessions of this run
         self.open_episode = EpisodeUnderWay(self.train_env, self.replay, self.timer)
         self.evaluations = Evaluations(self.agent, self.eval_env, self.source, cfg.num_eval_episodes)
-        for name, part, options in (
-                ("agent", self.agent, {}), ("replay", self.replay, {"arrays": True}),
-                ("rng", RandomState(self.device, train_env=self.train_env, eval_env=self.eval_env), {}),
-                ("counters", StatePart(self._counters, self._load_counters), {}),
-                ("open_episode", self.open_episode, {"default": None}),
-                ("guard", self.guard, {"default": {}}), ("reward_source", self.source, {"was": "feedback"}),
-                ("eval_start", self.evaluations, {"default": None})):
-            self.run_state.register(name, part, **options)
+        for name, part in (("agent", self.agent), ("replay", self.replay),
+                           ("rng", RandomState(self.device, train_env=self.train_env, eval_env=self.eval_env)),
+                           ("counters", StatePart(self._counters, self._load_counters)),
+                           ("open_episode", self.open_episode), ("guard", self.guard),
+                           ("reward_source", self.source), ("eval_start", self.evaluations)):
+            self.run_state.register(name, part, arrays=name == "replay")
         if self.run_state.pending is not None:
             self.run_state.restore()
         self.train_log = CSVLog(self.run_dir / "train.csv", TRAIN_FIELDS)
@@ -97,9 +97,6 @@ class Trainer:
         self.source.truncate_logs(self.frame)
 
     # ------------------------------------------------------------------ guarded training
-    def _train_on(self, event: Diverged) -> None:
-        self.divergences.write(event, self.step, "train_on")
-
     def _on_divergence(self, event: Diverged) -> TimeStep:
         """Log it; then roll back to the last checkpoint with fresh random draws, or stop."""
         newest = self.run_state.newest_frame()
@@ -159,13 +156,11 @@ class Trainer:
     def _load_counters(self, counters: dict[str, Any]) -> None:
         check_counters(counters)
         self.step, self.episode = counters["step"], counters["episode"]
-        self.updates = counters.get("updates", 0)
-        self.elapsed_before = counters["total_time"]
+        self.updates, self.elapsed_before = counters["updates"], counters["total_time"]
         self.recent_returns.clear()  # a rollback drops the returns of the timeline it abandons
-        self.recent_returns.extend(counters.get("recent_returns", []))
-        self.rollbacks = counters.get("rollbacks", self.rollbacks)
-        self.last_episode_length = counters.get("last_episode_length", 0)
-        self.timer.load_state_dict(counters.get("phase_seconds", {}))
+        self.recent_returns.extend(counters["recent_returns"])
+        self.rollbacks, self.last_episode_length = counters["rollbacks"], counters["last_episode_length"]
+        self.timer.load_state_dict(counters["phase_seconds"])
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, stoppable: bool = False) -> dict[str, Any]:
@@ -182,9 +177,6 @@ class Trainer:
                 self.scalars.video("eval/video", video, self.frame)
             self.progress.evaluated(row["episode_return"])
             return row
-
-    def stop_requested(self) -> bool:
-        return False  # outside train(): nothing listens for stops
 
     # ------------------------------------------------------------------ training
     def updates_due(self) -> int:

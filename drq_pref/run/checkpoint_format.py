@@ -1,0 +1,76 @@
+"""The checkpoint's format version, and the one migration from older ones: every reader of a checkpoint gets the
+state this version writes, so no part keeps a shim for a key an older version did not write.
+
+Format 1 is every checkpoint written before the version was stamped into meta.json (drq_pref 0.1.0 up to commit
+632976e and its ancestors); format 2 holds the same state, stamped. A checkpoint of a newer format than this
+version reads is refused in one line."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from drq_pref.foundations.errors import DrqPrefError
+
+FORMAT = 2
+
+
+def format_of(meta: dict[str, Any], where: str) -> int:
+    found = meta.get("format", 1)
+    if type(found) is not int or not 1 <= found <= FORMAT:
+        raise DrqPrefError(f"checkpoint {where} is of format {found!r}; this version of drq_pref reads formats 1 to "
+                           f"{FORMAT} (a newer version wrote it: update drq_pref to read it)")
+    return found
+
+
+def migrate(state: dict[str, Any], arrays: dict[str, np.ndarray] | None, meta: dict[str, Any],
+            where: str) -> dict[str, Any]:
+    """`state` (and `arrays`, when read: in place) as format FORMAT holds them."""
+    if format_of(meta, where) == 1:
+        state = _from_1(dict(state), arrays)
+    return state
+
+
+def _from_1(state: dict[str, Any], arrays: dict[str, np.ndarray] | None) -> dict[str, Any]:
+    """What format 1 checkpoints written by older versions may lack, as those versions' readers filled it in."""
+    if "feedback" in state and "reward_source" not in state:
+        state["reward_source"] = state.pop("feedback")
+    for name, default in (("open_episode", None), ("guard", {}), ("eval_start", None), ("reward_source", None)):
+        state.setdefault(name, default)
+    if isinstance(state.get("counters"), dict):
+        counters = state["counters"] = dict(state["counters"])
+        for name, default in (("updates", 0), ("recent_returns", []), ("rollbacks", 0), ("last_episode_length", 0),
+                              ("phase_seconds", {})):
+            counters.setdefault(name, default)
+    rng = state.get("rng")
+    if isinstance(rng, dict) and "device" not in rng:  # every visible GPU's then: the run's own is the first
+        state["rng"] = {**rng, "device": rng["cuda"][0] if rng.get("cuda") else None}
+    if isinstance(state["guard"], dict):
+        state["guard"] = {"poor_sessions": 0, "active": [], **state["guard"]}
+    source = state["reward_source"]
+    if isinstance(source, dict):
+        source = state["reward_source"] = {"unlabeled": None, "cer": None, "sampler": None, "learner": None,
+                                           "pretrained": True, **source}  # pretraining came later
+        if "teacher" not in source and "teacher_rng" in source:
+            source["teacher"] = {"rng": source.pop("teacher_rng")}
+    replay = state.get("replay")
+    if isinstance(replay, dict):
+        state["replay"] = replay = {"scene_starts": [], **replay}
+        replay.setdefault("committed", replay.get("total"))
+        if arrays is not None:
+            _replay_arrays(replay, arrays)
+    return state
+
+
+def _replay_arrays(replay: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+    """The replay's columns that came later: true rewards (the rewards it was given), and the episode ends (a
+    step is the last of its episode where the next step held begins one; the newest ends one)."""
+    if "replay_rewards" in arrays and "replay_true_rewards" not in arrays:
+        arrays["replay_true_rewards"] = arrays["replay_rewards"].copy()
+    steps = arrays.get("replay_step_in_episode")
+    if steps is not None and "replay__last" not in arrays and isinstance(replay.get("total"), int):
+        capacity, total = replay["capacity"], replay["total"]
+        index = np.arange(max(total - capacity, 0), total)
+        last = np.zeros(len(steps), bool)
+        last[index % capacity] = np.append(steps[index[1:] % capacity] == 0, True)
+        arrays["replay__last"] = last
