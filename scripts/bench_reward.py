@@ -24,7 +24,7 @@ import drq_pref
 from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
 from drq_pref.run.allocator import keep_freed_memory
 from drq_pref.foundations.machine import cpu_name
-from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.preference_store import PreferenceStore
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import relabel, train_reward
 from drq_pref.preference.surf import SemiSupervised

@@ -1,7 +1,7 @@
 """Is the wall-clock projection honest? A short run predicts a run `--factor`× longer.
 
 For each method: train `--short` frames and `--factor`× as many with the same settings, build the cost model
-from the short run alone (`drq_pref.run.wallclock.measure`), project it onto the long run's schedule, and compare
+from the short run alone (`drq_pref.run.cost_model.measure`), project it onto the long run's schedule, and compare
 with the long run's measured time (checkpoint writes left out of both). Target: within ±15 %.
 Runs are reused when they exist, so an interrupted check resumes.
 
@@ -17,7 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from drq_pref.cli.wallclock import run_one
-from drq_pref.run.wallclock import measure, project
+from drq_pref.run.cost_model import measure, project
 
 
 def measured_seconds(run_dir: Path) -> dict[str, float]:

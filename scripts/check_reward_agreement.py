@@ -39,7 +39,7 @@ from drq_pref import ReplayBuffer, ScriptedTeacher, make_env
 from drq_pref.rl.agent import resolve_device
 from drq_pref.run.allocator import keep_freed_memory
 from drq_pref.run.checkpoint import load_data
-from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.preference_store import PreferenceStore
 from drq_pref.preference.reward import RewardEnsemble, bradley_terry
 from drq_pref.preference.reward_learning import train_reward
 from _random_episodes import fill_with_random_episodes

@@ -55,7 +55,7 @@ def diagnose(args: argparse.Namespace) -> dict:
     import torch
 
     from drq_pref.run import checkpoint
-    from drq_pref.preference.preferences import PreferenceStore
+    from drq_pref.preference.preference_store import PreferenceStore
     from drq_pref.rl.replay import ReplayBuffer
     from drq_pref.preference.reward import RewardEnsemble
     from drq_pref.preference.reward_learning import train_reward

@@ -12,7 +12,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-from drq_pref.run.wallclock import measure
+from drq_pref.run.cost_model import measure
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDS = {"cpu-bf16": ROOT / "docs/results/wallclock_intel_runs", "cpu": ROOT / "docs/results/wallclock_amd_runs"}

@@ -18,8 +18,9 @@ from tiny_runs import TINY
 from drq_pref.cli.label import export_run
 from drq_pref.run.saved_state import SavedState
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.preference.dataset import check_fits, load_dataset, scripted_labels, to_replay, write_dataset
-from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.dataset import check_fits, load_dataset, scripted_labels, to_replay
+from drq_pref.preference.dataset_export import write_dataset
+from drq_pref.preference.preference_store import PreferenceStore
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import train_reward
 from drq_pref.run import checkpoint

@@ -9,7 +9,7 @@ import torch
 
 from drq_pref import DrqPrefError, ReplayBuffer
 from drq_pref.envs.timestep import TimeStep
-from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.preference_store import PreferenceStore
 from drq_pref.rl.replay_device import window
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import relabel, train_reward

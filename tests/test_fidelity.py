@@ -8,7 +8,7 @@ import torch
 
 from drq_pref.preference.cer import CER
 from drq_pref.run.compose import compose
-from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.preference_store import PreferenceStore
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import train_reward
 from drq_pref.preference.surf import SemiSupervised

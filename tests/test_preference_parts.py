@@ -6,8 +6,8 @@ import torch
 from drq_pref import DrqPrefError, DrQV2Agent, ReplayBuffer, make_env
 from drq_pref.preference.cer import CER
 from drq_pref.rl.networks import random_shift
-from drq_pref.preference.preferences import PreferenceStore
-from drq_pref.preference.preferences import window_length
+from drq_pref.preference.preference_store import PreferenceStore
+from drq_pref.preference.preference_store import window_length
 from drq_pref.preference.temporal_augmentation import crop_masks, cropped_logits
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import relabel, train_reward

@@ -163,7 +163,7 @@ def test_the_estimate_takes_each_unit_from_the_run_once_it_has_done_it(root):
     from omegaconf import OmegaConf
 
     from drq_pref.run.cost_estimate import reference_units, units_so_far, whole_and_left
-    from drq_pref.run.wallclock import UnitCosts, measure
+    from drq_pref.run.cost_model import UnitCosts, measure
 
     record = root / "docs" / "results" / "wallclock_intel_runs" / "walker_walk" / "drqv2"
     reference = UnitCosts(**dict.fromkeys(UnitCosts.__dataclass_fields__, 1.0))

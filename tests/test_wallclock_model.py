@@ -3,7 +3,7 @@ from dataclasses import replace
 
 import pytest
 
-from drq_pref.run.wallclock import Schedule, UnitCosts, project
+from drq_pref.run.cost_model import Schedule, UnitCosts, project
 
 BASE = dict(frames=100_000, action_repeat=2, seed_frames=4000, update_every=2, eval_every=10_000, eval_episodes=10,
             episode_length=500, capacity=1_000_000)

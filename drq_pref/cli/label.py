@@ -127,7 +127,8 @@ def export_run(run_dir: Path, out_dir: Path) -> Any:
     `out_dir`, with every label: a `teacher=human` run's from its label store (each with annotator and time), a
     scripted teacher's from the store (one a pair, the teacher as annotator). Returns the written Dataset."""
     from drq_pref.foundations.errors import DrqPrefError
-    from drq_pref.preference.dataset import refuse_existing, scripted_labels, write_dataset
+    from drq_pref.preference.dataset import scripted_labels
+    from drq_pref.preference.dataset_export import refuse_existing, write_dataset
     from drq_pref.run.run_info import read_config
     from drq_pref.run.saved_state import SavedState
 

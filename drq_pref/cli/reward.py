@@ -129,7 +129,7 @@ def train_and_judge(args: argparse.Namespace) -> dict[str, Any]:
 
     from drq_pref.preference.dataset import to_replay
     from drq_pref.preference.held_out import judge, split
-    from drq_pref.preference.preferences import PreferenceStore
+    from drq_pref.preference.preference_store import PreferenceStore
     from drq_pref.preference.reward import RewardEnsemble
     from drq_pref.preference.reward_learning import BradleyTerry
     from drq_pref.rl.agent import resolve_device

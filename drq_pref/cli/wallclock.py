@@ -20,7 +20,7 @@ from drq_pref.foundations.errors import DrqPrefError, exit_with_error
 from drq_pref.foundations.files import read_rows
 from drq_pref.run.methods import METHODS
 from drq_pref.run.run_info import read_info
-from drq_pref.run.wallclock import PHASES
+from drq_pref.run.cost_model import PHASES
 from drq_pref.foundations.preemption import EXIT_STATUS
 
 TASKS = ("walker_walk", "cheetah_run", "window_open")
@@ -183,7 +183,7 @@ def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str], Dr
     import statistics
     from dataclasses import replace
 
-    from drq_pref.run.wallclock import measure, project
+    from drq_pref.run.cost_model import measure, project
 
     rows, missing, ended_by = [], [], None
     for task in args.tasks:

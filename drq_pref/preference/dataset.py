@@ -7,19 +7,17 @@ everything reward training reads (the frames behind every stacked observation, a
 to look again (true rewards, simulator states and the episode's scene: clips re-render). `to_replay` turns a
 dataset back into a replay buffer and a preference store that train the reward exactly as the run's own did.
 
-The reading path (`load_dataset`, `check_fits`, `observations`) needs numpy, not torch (importing drq_pref brings
+This module is the format and its reading (`dataset_export.py` writes one). The reading path (`load_dataset`,
+`check_fits`, `observations`) needs numpy, not torch (importing drq_pref brings
 its settings' omegaconf and hydra along; numpy alone reads the files, docs/dataset.md).
 """
 from __future__ import annotations
 
 import contextlib
 import hashlib
-import json
 import math
 import os
 import re
-import shutil
-import time
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,8 +27,7 @@ import numpy as np
 
 from drq_pref.envs.trust import check_plain_name
 from drq_pref.foundations.errors import DrqPrefError, is_number
-from drq_pref.foundations.files import sync_folder
-from drq_pref.preference.preferences import window_length
+from drq_pref.preference.preference_store import window_length
 from drq_pref.foundations.untrusted import (NPY_HEADER_BYTES, nbytes, open_regular, read_json, read_npy,
                                             read_npy_member, zip_members)
 
@@ -141,129 +138,7 @@ class Dataset:
         return np.stack([frames[j:j + stack].reshape(-1, *frames.shape[2:]) for j in range(self.window)])
 
 
-# ---------------------------------------------------------------------------------------------------- writing
-def write_dataset(out_dir: Path, buffer: Any, store: StoreLike, meta: dict[str, Any], labels: LabelTable) -> Dataset:
-    """Write the pairs of `store` whose windows `buffer` (a ReplayBuffer) still holds, with their labels, as a
-    dataset in `out_dir`, which must not exist or be empty. `meta` gives task, action_repeat, image_size,
-    render_quality and whatever else the source should record (under `source`). Written in a folder beside it
-    and renamed at the end: a reader finds a whole dataset or none."""
-    out_dir = Path(out_dir)
-    refuse_existing(out_dir)
-    missing = [k for k in ("task", "action_repeat", "image_size", "render_quality") if k not in meta]
-    if missing:
-        raise DrqPrefError(f"a dataset needs {', '.join(missing)} to say what it is of")
-    check_plain_name(meta["task"], "the run to export")  # a reader refuses any other: none is written
-    refused = f"a reader would refuse the dataset: nothing was written to {out_dir}"
-    for key in ("frame_stack", "image_size"):
-        value = int(buffer.frame_stack if key == "frame_stack" else meta[key])
-        if not SETTINGS[key][0] <= value <= SETTINGS[key][1]:
-            raise DrqPrefError(f"the run's {key} is {value}; a dataset's is {SETTINGS[key][0]} to {SETTINGS[key][1]}, "
-                               f"{refused}")
-    arrays, kept = gather(buffer, store, labels)
-    table = {"pair": [], "annotator": [], "choice": [], "time": []}
-    new_index = {int(old): new for new, old in enumerate(kept)}
-    for pair, annotator, choice, when in zip(labels.pair, labels.annotator, labels.choice, labels.time):
-        if pair in new_index:
-            for column, value in zip(LABEL_COLUMNS, (new_index[pair], annotator, choice, when)):
-                table[column].append(value)
-    bad = sorted({c for c in table["choice"] if c is not None and c not in CHOICES})
-    if bad:
-        raise DrqPrefError(f"label choices must be one of {', '.join(CHOICES)} (or null), got {bad[:3]}")
-    problem = label_problem(table, len(kept))
-    if problem:
-        raise DrqPrefError(f"the labels to export have {problem}; {refused}")
-    found = bad_value(arrays)  # the reader's own value checks, before anything is written
-    if found:
-        name, pair, value, count = found
-        raise DrqPrefError(f"pair {int(kept[pair])} of the preference store holds {value} in its {name} ({count} "
-                           f"pairs in all): {name} must be {VALUE_RANGES[name][2]}; {refused}")
-    frames = arrays["frames"]
-    info = {
-        "format": FORMAT, "version": VERSION,
-        "task": meta["task"], "segment": int(store.segment), "time_shift": int(store.time_shift),
-        "window": window_length(store.segment, store.time_shift), "action_repeat": int(meta["action_repeat"]),
-        "frame_stack": int(buffer.frame_stack), "image_size": int(meta["image_size"]),
-        "channels": int(frames.shape[3]), "action_dim": int(arrays["actions"].shape[-1]),
-        "render_quality": meta["render_quality"], "code": code_version(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "source": {k: v for k, v in meta.items() if k not in ("task", "action_repeat", "image_size",
-                                                                "render_quality")},
-        "counts": {"pairs": int(len(kept)), "labels": len(table["pair"]),
-                   "pairs_evicted": int(len(store.targets) - len(kept))},
-        "fields": sorted(arrays),
-        "rerenders": "physics" in arrays,
-    }
-    tmp = out_dir.with_name(f".{out_dir.name}.partial-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    try:
-        tmp.mkdir(parents=True)
-        files = {}
-        for name, array in arrays.items():
-            files[f"{name}.npz" if name in COMPRESSED else f"{name}.npy"] = write_array(tmp, name, array)
-        (tmp / LABELS_FILE).write_text(json.dumps(table) + "\n")
-        files[LABELS_FILE] = file_entry(tmp / LABELS_FILE)
-        info["files"] = files
-        (tmp / META_FILE).write_text(json.dumps(info, indent=1) + "\n")  # last: it vouches for the rest
-        sync_folder(tmp)
-        if out_dir.exists():
-            out_dir.rmdir()  # empty, as checked
-        tmp.rename(out_dir)
-        sync_folder(out_dir.parent, files=False)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return Dataset(info, arrays, table, out_dir)
-
-
-def refuse_existing(out_dir: Path) -> None:
-    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
-        raise DrqPrefError(f"{out_dir} exists and is not an empty folder; choose another (nothing was written)")
-
-
-def gather(buffer: Any, store: StoreLike, labels: LabelTable) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """Every array of the dataset, from the buffer's windows around the held pairs, and which pairs those are."""
-    starts = np.stack([np.asarray(store.starts_1, np.int64), np.asarray(store.starts_2, np.int64)], axis=1)
-    shift, length = int(store.time_shift), window_length(store.segment, store.time_shift)
-    if len(labels.session) != len(starts) or len(labels.frame) != len(starts):
-        raise DrqPrefError(f"the label table covers {len(labels.session)} pairs, the store holds {len(starts)}")
-    kept = np.flatnonzero(starts.min(axis=1) - shift >= buffer.oldest)
-    if len(kept) == 0:
-        raise DrqPrefError(f"no labelled pair to export: the store holds {len(starts)}, the replay buffer none of "
-                           f"their windows" if len(starts) else "no labelled pair to export: the store is empty")
-    starts, w = starts[kept], starts[kept] - shift
-    stack = buffer.frame_stack
-    # the frames of observation w (episode-start clamping done by the buffer), then those of w+1 .. w+L
-    first = buffer.observations(w).reshape(*w.shape, stack, *buffer.frame_shape)
-    (after, actions, rewards, true_rewards) = buffer.window(w, length, "frame", "action", "reward", "true_reward")
-    arrays = {"frames": np.concatenate([first, after], axis=2), "actions": actions, "rewards": rewards,
-              "true_rewards": true_rewards, "starts": starts,
-              "session": np.asarray(labels.session, np.int64)[kept],
-              "frame": np.asarray(labels.frame, np.int64)[kept],
-              "target": np.asarray(store.targets, np.float32)[kept]}
-    scenes = [buffer.scenes.get(buffer.episode_start(int(s))) for s in w.ravel()]
-    if buffer.physics is not None and all(s is not None for s in scenes):
-        (arrays["physics"],) = buffer.window(w, length, "physics")
-        arrays["scenes"] = np.stack(scenes).reshape(*w.shape, -1)
-    for name, (dtype, _) in ARRAYS.items():
-        if name in arrays:
-            arrays[name] = np.ascontiguousarray(arrays[name], dtype)
-    return arrays, kept
-
-
-def write_array(folder: Path, name: str, array: np.ndarray) -> dict[str, Any]:
-    if name in COMPRESSED:
-        path = folder / f"{name}.npz"
-        np.savez_compressed(path, **{name: array})
-    else:
-        path = folder / f"{name}.npy"
-        np.save(path, array)
-    return {"shape": list(array.shape), "dtype": str(array.dtype), **file_entry(path)}
-
-
-def file_entry(path: Path) -> dict[str, Any]:
-    return {"bytes": path.stat().st_size, "sha256": sha256(path)}
-
-
+# ---------------------------------------------------------------------------------------------------- checksums
 def sha256(path: Path) -> str:
     with open(path, "rb") as f:
         return stream_sha256(f)
@@ -276,14 +151,6 @@ def stream_sha256(f: BinaryIO) -> str:
     for block in iter(lambda: f.read(1 << 22), b""):
         digest.update(block)
     return digest.hexdigest()
-
-
-def code_version() -> dict[str, Any]:
-    """drq_pref's version, and the git commit of the checkout it runs from when there is one (None otherwise)."""
-    import drq_pref
-    from drq_pref.foundations.files import git_commit
-
-    return {"drq_pref": drq_pref.__version__, "git_commit": git_commit()}
 
 
 # ---------------------------------------------------------------------------------------------------- reading
@@ -580,7 +447,7 @@ def to_replay(dataset: Dataset, nstep: int = 1, discount: float = 0.99, seed: in
     """(ReplayBuffer, PreferenceStore) holding each window of the dataset as an episode of its own, led by the
     frame_stack - 1 rows that stacked observations reach back to, and a store whose starts point into it: pair i,
     side s is episode 2i + s. Reward training reads from them exactly what it read in the run."""
-    from drq_pref.preference.preferences import PreferenceStore
+    from drq_pref.preference.preference_store import PreferenceStore
     from drq_pref.rl.replay import ReplayBuffer
 
     a, n = dataset.arrays, len(dataset)

@@ -19,7 +19,7 @@ import numpy as np
 from drq_pref.rl.agent import DrQV2Agent
 from drq_pref.preference.cer import ResetRule, with_delta
 from drq_pref.preference.parts import load_part, restore, state_of
-from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.preference_store import PreferenceStore
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import RewardTraining, relabel

@@ -16,7 +16,7 @@ import torch
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.preference.feedback import FEEDBACK_FIELDS, Feedback
 from drq_pref.preference.parts import release
-from drq_pref.preference.preferences import window_length
+from drq_pref.preference.preference_store import window_length
 from drq_pref.preference.pretraining import PRETRAIN_FIELDS
 from drq_pref.foundations.files import CSVLog
 from drq_pref.rl.replay import ReplayBuffer

@@ -10,7 +10,7 @@ from typing import Any, Callable, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 import torch
 
-from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.preference_store import PreferenceStore
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.rl.replay_device import window as read_window
 from drq_pref.preference.reward import RewardEnsemble, bradley_terry

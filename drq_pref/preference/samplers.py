@@ -17,7 +17,7 @@ import torch
 
 from drq_pref.rl.agent import DrQV2Agent
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.preference.preferences import window_length
+from drq_pref.preference.preference_store import window_length
 from drq_pref.preference.pls import pls_probabilities
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.preference.reward import RewardEnsemble

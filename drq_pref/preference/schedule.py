@@ -1,5 +1,5 @@
 """When a feedback session runs: the one rule that the run's feedback session follows (`Feedback.due`) and the
-cost model projects (`run/wallclock.Schedule`), so that a projection cannot drift from what a run does.
+cost model projects (`run/cost_model.Schedule`), so that a projection cannot drift from what a run does.
 
 A session is due right after the seed frames, then `feedback.every_frames` after the last one, while the label
 budget lasts; and it waits until the query buffer holds a complete episode at least a query window long

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from drq_pref.preference.preferences import PreferenceStore
+from drq_pref.preference.preference_store import PreferenceStore
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.rl.staging import PinnedStaging

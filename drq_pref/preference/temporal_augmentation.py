@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.preference.preferences import window_length
+from drq_pref.preference.preference_store import window_length
 from drq_pref.rl.replay_device import window as read_window
 
 

@@ -57,20 +57,30 @@ def _from_1(state: dict[str, Any], arrays: dict[str, np.ndarray] | None) -> dict
     if isinstance(replay, dict):
         state["replay"] = replay = {"scene_starts": [], **replay}
         replay.setdefault("committed", replay.get("total"))
-        if arrays is not None:
-            _replay_arrays(replay, arrays)
+        if arrays is not None:  # the run's parts' arrays are named <part>_<column>
+            columns = {k.removeprefix("replay_"): v for k, v in arrays.items() if k.startswith("replay_")}
+            arrays.update({f"replay_{k}": v for k, v in _replay_columns(replay, columns).items()})
     return state
 
 
-def _replay_arrays(replay: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+def replay_arrays(meta: dict[str, Any], replay: dict[str, Any], columns: dict[str, np.ndarray],
+                  where: str) -> dict[str, np.ndarray]:
+    """A checkpoint's replay columns (by their own names, read apart from its state) as this format holds them."""
+    return {**columns, **_replay_columns(replay, columns)} if format_of(meta, where) == 1 else columns
+
+
+def _replay_columns(replay: dict[str, Any], columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The replay's columns that came later: true rewards (the rewards it was given), and the episode ends (a
     step is the last of its episode where the next step held begins one; the newest ends one)."""
-    if "replay_rewards" in arrays and "replay_true_rewards" not in arrays:
-        arrays["replay_true_rewards"] = arrays["replay_rewards"].copy()
-    steps = arrays.get("replay_step_in_episode")
-    if steps is not None and "replay__last" not in arrays and isinstance(replay.get("total"), int):
+    added = {}
+    if "rewards" in columns and "true_rewards" not in columns:
+        added["true_rewards"] = np.array(columns["rewards"])
+    steps = columns.get("step_in_episode")
+    if steps is not None and "_last" not in columns and isinstance(replay.get("total"), int) \
+            and isinstance(replay.get("capacity"), int) and replay["capacity"] > 0:
         capacity, total = replay["capacity"], replay["total"]
         index = np.arange(max(total - capacity, 0), total)
         last = np.zeros(len(steps), bool)
         last[index % capacity] = np.append(steps[index[1:] % capacity] == 0, True)
-        arrays["replay__last"] = last
+        added["_last"] = last
+    return added

@@ -1,4 +1,4 @@
-"""How long this run will take: the wall-clock cost model (`wallclock.py`) applied to the run's own schedule.
+"""How long this run will take: the wall-clock cost model (`cost_model.py`) applied to the run's own schedule.
 
 Before the run has measured anything, the unit costs come from the reference records of the nearest machine
 class (`reference_costs.json`, made by scripts/make_reference_costs.py from docs/results): a bf16 run on a
@@ -14,7 +14,7 @@ from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
-from drq_pref.run.wallclock import Schedule, UnitCosts, measure, project, schedule_of
+from drq_pref.run.cost_model import Schedule, UnitCosts, measure, project, schedule_of
 
 SUITE_REFERENCE = {"dmc": "walker_walk", "metaworld": "window_open"}  # a task without records takes its suite's
 

@@ -8,6 +8,7 @@ from typing import Any
 
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.run import checkpoint
+from drq_pref.run.checkpoint_format import replay_arrays
 from drq_pref.run.run_info import read_config
 
 
@@ -48,6 +49,7 @@ class SavedState:
             raise DrqPrefError(f"checkpoint {self.checkpoint} is unreadable ({type(exc).__name__}: {exc}); it may be "
                                f"corrupted") from None
         cfg, frames, state = self.config, arrays["frames"], self.state["replay"]
+        arrays = replay_arrays(self.meta, state, arrays, str(self.checkpoint))
         self._check_rows(state, arrays)
         try:
             buffer = ReplayBuffer(state["capacity"], (frames.shape[1] * cfg.frame_stack, *frames.shape[2:]),
@@ -83,7 +85,7 @@ class SavedState:
         """The labelled pairs as the run's preference store held them at the checkpoint."""
         import numpy as np
 
-        from drq_pref.preference.preferences import PreferenceStore
+        from drq_pref.preference.preference_store import PreferenceStore
 
         store = PreferenceStore(int(self.config.feedback.segment), int(self.config.reward.time_shift))
         store.load_state_dict({k: np.asarray(v) if k.startswith(("starts", "targets")) else v

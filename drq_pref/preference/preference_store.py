@@ -1,4 +1,4 @@
-"""The preference store and temporal augmentation.
+"""The preference store: the labelled pairs, as segment starts and targets.
 
 The store keeps indices, never pixels: each pair is two segment starts (absolute replay indices) and the
 target P(second preferred). Pixels are read back from the replay buffer when the reward model trains.
