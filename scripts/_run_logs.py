@@ -1,6 +1,6 @@
 """A run's result logs without their wall-time columns, for the checks that a stopped and resumed run writes
 what the same run unbroken writes (deterministic=true, same machine and thread count): `check_kill.py` and
-tests/test_resume.py."""
+tests/run/test_resume.py."""
 from __future__ import annotations
 
 from pathlib import Path

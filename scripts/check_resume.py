@@ -1,7 +1,7 @@
 """Exact resume on the device at hand: a tiny deterministic policer run stopped by SIGTERM mid-episode and resumed
 writes the same logs (wall-time columns aside) and ends with the same weights as the same run unbroken.
 
-tests/test_resume.py checks this on the CPU; `scripts/device_check.sh` runs this on a GPU, where cuBLAS, cuDNN and
+tests/run/test_resume.py checks this on the CPU; `scripts/device_check.sh` runs this on a GPU, where cuBLAS, cuDNN and
 the device's RNG come in.
 
     python scripts/check_resume.py --device cuda --out resume_cuda.json

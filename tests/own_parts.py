@@ -1,4 +1,4 @@
-"""A user's own parts, outside the package, as tests/test_own_parts.py plugs them in by import path
+"""A user's own parts, outside the package, as tests/preference/test_own_parts.py plugs them in by import path
 (`sampler.name=own_parts:CountingSampler`, ...). Each is built as `Name(settings, seed)`."""
 import math
 

@@ -1,4 +1,4 @@
-"""Factories for tests/test_custom_envs.py (`task_name="toy_envs:<name>"`): a tiny numpy Gymnasium env that is
+"""Factories for tests/envs/test_custom_envs.py (`task_name="toy_envs:<name>"`): a tiny numpy Gymnasium env that is
 not MuJoCo, dm_control envs, and factories that make_env must refuse in one line."""
 from __future__ import annotations
 

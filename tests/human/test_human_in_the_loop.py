@@ -7,7 +7,6 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -16,6 +15,7 @@ import numpy as np
 import forked_cli
 import pytest
 from cli_helpers import rows
+from label_helpers import open_pair, post_label, wait_for
 from playwright import sync_api
 from tiny_runs import TINY
 
@@ -25,31 +25,10 @@ HUMAN = [*TINY, "method=pebble", "teacher.name=human", "teacher.human.port=0", "
          "teacher.human.poll_seconds=0.2"]
 
 
-def wait_for(predicate, proc, timeout=240, what="the run"):
-    deadline = time.time() + timeout
-    while not predicate():
-        if proc is not None and proc.poll() is not None:
-            raise AssertionError(f"{what} ended early ({proc.returncode}): {proc.stderr.read()[-3000:]}")
-        assert time.time() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.2)
-
-
 def answers(run_dir):
     with sqlite3.connect(run_dir / "labels" / "labels.sqlite") as db:
         return db.execute("SELECT p.session, p.idx, l.choice, l.annotator FROM labels l JOIN pairs p "
                           "ON p.id = l.pair_id ORDER BY p.session, p.idx").fetchall()
-
-
-def post_label(url, pair_id, choice, who="bot"):
-    req = urllib.request.Request(url + "api/label", headers={"Content-Type": "application/json"},
-                                 data=json.dumps({"pair_id": pair_id, "choice": choice, "annotator": who}).encode())
-    return urllib.request.urlopen(req, timeout=10).status
-
-
-def open_pair(url, who="bot"):
-    leased = urllib.request.Request(url + f"api/next?annotator={who}", data=b"{}", method="POST",
-                                    headers={"Content-Type": "application/json"})
-    return json.load(urllib.request.urlopen(leased, timeout=10))["pair"]
 
 
 def trainer(train_cmd, run_dir, *extra):

@@ -12,7 +12,6 @@ from drq_pref.preference.preference_store import PreferenceStore
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import train_reward
 from drq_pref.preference.surf import SemiSupervised
-from test_preference_parts import filled  # noqa: F401  (the fixture: three real cartpole episodes)
 
 TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "num_seed_frames=1000",
         "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=100000", "num_eval_episodes=0",

@@ -54,7 +54,7 @@ def test_method_runs_two_feedback_sessions(tmp_path, train_cmd, method, extra):
     assert float(final_eval["critic_q"]) == float(final_eval["critic_q"])  # a number, not NaN
     assert abs(float(final_eval["reward_overestimation"])) < 1000
     if method == "pebble":  # the diagnosis script reads the finished run's buffer and refits a tiny ensemble
-        script = Path(__file__).resolve().parents[1] / "scripts" / "check_reward_diagnosis.py"
+        script = Path(__file__).resolve().parents[2] / "scripts" / "check_reward_diagnosis.py"
         out = subprocess.run([sys.executable, str(script), str(run_dir), "--pairs", "40", "--refit", "4:1"],
                              capture_output=True, text=True, timeout=300)
         assert out.returncode == 0, out.stderr[-2000:]

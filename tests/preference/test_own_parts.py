@@ -109,7 +109,7 @@ def test_own_parts_train_a_run_that_resumes_exactly(tmp_path):
 ])
 def test_a_part_named_wrongly_is_one_line(tmp_path, train_cmd, args, pattern):
     # the console script's sys.path does not hold the working directory: your own parts' folder goes on PYTHONPATH
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])}
     out = forked_cli.run([*train_cmd, "task=cartpole_balance", *args, f"run_dir={tmp_path / 'run'}"],
                          capture_output=True, text=True, timeout=300, env=env)
     one_line_error(out, pattern)

@@ -14,7 +14,7 @@ import forked_cli
 import pytest
 from _run_logs import clockless_logs
 from cli_helpers import one_line_error, rows
-from test_human_in_the_loop import open_pair, post_label, wait_for
+from label_helpers import open_pair, post_label, wait_for
 from tiny_runs import StopAt
 
 import drq_pref
@@ -23,7 +23,7 @@ from drq_pref.foundations.preemption import RunStopped
 from drq_pref.run import checkpoint
 from drq_pref.run.trainer import Trainer
 
-TESTS = Path(__file__).resolve().parent
+TESTS = Path(__file__).resolve().parents[1]  # its helpers (toy_envs.py) lie in tests/
 # InvertedPendulum with a 100-step limit (50 agent steps); a random policy lets the pole fall within a few steps,
 # so episodes end early (terminated: discount 0) and sessions may wait for an episode that holds a segment
 PENDULUM = dict(action_repeat=2, num_train_frames=1200, num_seed_frames=400, batch_size=16, feature_dim=16,

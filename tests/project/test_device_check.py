@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "device_check.sh"
 RECORD = ROOT / "docs" / "results" / "wallclock_intel_runs" / "walker_walk" / "drqv2"
 

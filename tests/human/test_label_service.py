@@ -1,59 +1,21 @@
 """The label service's API, against the real service on a real socket, with clips rendered from a real task."""
 import json
 import sqlite3
-import urllib.error
-import urllib.request
 
 import cv2
 import numpy as np
 import pytest
 
-from drq_pref import ReplayBuffer, make_env
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.human.clips import render_clip, write_filmstrip
 from drq_pref.human.label_db import LabelDB
 from drq_pref.human.service import LabelService
+from label_helpers import SEGMENT, published, request
 
-SEGMENT = 5
-
-
-def request(url, body=None, raw=None, headers=None):
-    data = raw if raw is not None else (json.dumps(body).encode() if body is not None else None)
-    req = urllib.request.Request(url, data=data, headers={"Content-Type": "application/json", **(headers or {})})
-    try:
-        with urllib.request.urlopen(req, timeout=10) as res:
-            return res.status, res.read()
-    except urllib.error.HTTPError as err:
-        return err.code, err.read()
-
-
-@pytest.fixture(scope="module")
-def episode():
-    env = make_env("cartpole_balance", seed=1, render_quality="fast", image_size=32, action_repeat=8)
-    buffer = ReplayBuffer(200, env.observation_spec().shape, env.action_spec().shape)
-    rng = np.random.default_rng(0)
-    buffer.add(env.reset())
-    for _ in range(30):
-        buffer.add(env.step(rng.uniform(-1, 1, env.action_spec().shape).astype(np.float32)))
-    return env, buffer
-
-
-def published(tmp_path, episode, criteria, steps, size, **session):
-    """A label store with one session of two pairs (starts 0/10 and 5/20), its clips `steps` frames of `size`
-    pixels, and a label service serving it."""
-    env, buffer = episode
-    clips = tmp_path / "labels" / "clips"
-    clips.mkdir(parents=True)
-    db = LabelDB(tmp_path / "labels" / "labels.sqlite")
-    db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=SEGMENT, criteria=criteria)
-    pairs = []
-    for i, (a, b) in enumerate([(0, 10), (5, 20)]):
-        names = [f"s0001_{i:03d}_{side}.jpg" for side in (1, 2)]
-        for name, start in zip(names, (a, b)):
-            write_filmstrip(render_clip(env, buffer, start, steps, size), clips / name)
-        pairs.append((a, b, *names))
-    db.publish(1, 1000, pairs, **session)
-    return LabelService(tmp_path, port=0).start(), db
+def next_pair(svc, who="ana"):
+    status, body = request(svc.url + f"api/next?annotator={who}", body={})  # a lease is a POST
+    assert status == 200
+    return json.loads(body)
 
 
 @pytest.fixture
@@ -61,12 +23,6 @@ def service(tmp_path, episode):
     svc, db = published(tmp_path, episode, json.dumps(["upright"]), SEGMENT, 48)
     yield svc, db, tmp_path
     svc.stop()
-
-
-def next_pair(svc, who="ana"):
-    status, body = request(svc.url + f"api/next?annotator={who}", body={})  # a lease is a POST
-    assert status == 200
-    return json.loads(body)
 
 
 def test_a_clip_is_a_filmstrip_of_the_segment_at_human_size(service):

@@ -115,13 +115,13 @@ def poison(trainer, when):
 def test_a_divergence_in_the_last_metrics_read_is_handled_like_any_other(root, tmp_path, policy):
     """Metrics read 32 updates at a time: a run's last updates are first read after the loop. A NaN there is
     the policy's event (a line, a divergence.csv row), never a traceback from the final checkpoint."""
-    from test_fidelity import compose_cfg
+    from drq_pref.run.compose import compose
 
     from drq_pref.foundations.errors import DrqPrefError
     from drq_pref.run.trainer import Trainer
 
-    cfg = compose_cfg(root, *TINY, "action_repeat=8", "num_train_frames=1400", "num_eval_episodes=0",
-                      "metrics_every_updates=32", f"on_divergence={policy}", f"run_dir={tmp_path / policy}")
+    cfg = compose([*TINY, "action_repeat=8", "num_train_frames=1400", "num_eval_episodes=0",
+                   "metrics_every_updates=32", f"on_divergence={policy}", f"run_dir={tmp_path / policy}"])
     trainer = Trainer(cfg)
     last = cfg.num_train_frames - cfg.action_repeat * cfg.update_every_steps
     poison(trainer, lambda frame: frame >= last)  # the run's last update measures a NaN loss
@@ -140,15 +140,15 @@ def test_no_evaluation_is_played_over_unread_diverged_updates(root, tmp_path, po
     """An evaluation due mid-episode reads the pending metrics first, inside the guard: a NaN just before it stops
     the run before the evaluation (so a stop during that evaluation finds nothing left to check in its checkpoint).
     checkpoint_every_frames=0 (device checks, benchmarks) writes no checkpoint at all, not even at the end."""
-    from test_fidelity import compose_cfg
+    from drq_pref.run.compose import compose
 
     from drq_pref.foundations.errors import DrqPrefError
     from drq_pref.run.trainer import Trainer
 
     run_dir = tmp_path / policy
-    cfg = compose_cfg(root, *TINY, "action_repeat=8", "num_train_frames=1600", "eval_every_frames=1400",
-                      "metrics_every_updates=32", f"on_divergence={policy}", f"run_dir={run_dir}",
-                      f"checkpoint_every_frames={1000 if policy == 'stop' else 0}")
+    cfg = compose([*TINY, "action_repeat=8", "num_train_frames=1600", "eval_every_frames=1400",
+                   "metrics_every_updates=32", f"on_divergence={policy}", f"run_dir={run_dir}",
+                   f"checkpoint_every_frames={1000 if policy == 'stop' else 0}"])
     trainer = Trainer(cfg)
     # 1000 < frame < 1400: fewer updates than one metrics read; the episode ends at 2000
     poison(trainer, lambda frame: 1300 <= frame < 1400)

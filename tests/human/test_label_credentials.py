@@ -12,7 +12,7 @@ from contextlib import redirect_stdout
 from io import StringIO
 
 import pytest
-from test_label_service import episode, published, request  # noqa: F401 (episode: a fixture)
+from label_helpers import published, request
 
 from drq_pref.cli.label import main as label_main
 from drq_pref.human import label_db
@@ -314,7 +314,7 @@ def tables(path):
 def test_an_older_store_gains_the_annotators_table_in_place(tmp_path, monkeypatch):
     """A version 2 store opens as version 3 with an empty annotators table and every row kept; a migration that
     fails half way leaves it version 2, whole; a version 1 store goes straight to 3."""
-    from test_agreement import old_store
+    from label_helpers import old_store
 
     path = version_2(tmp_path)
     before = tables(path)

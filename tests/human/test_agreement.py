@@ -6,6 +6,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from label_helpers import old_store
 
 from drq_pref.human import label_db
 from drq_pref.human.agreement import (STAT_FIELDS, aggregate, cohen_kappa, finite, fleiss_kappa,
@@ -13,20 +14,6 @@ from drq_pref.human.agreement import (STAT_FIELDS, aggregate, cohen_kappa, finit
 from drq_pref.human.label_db import Answer, LabelDB, Rejected
 
 # the store as the first version wrote it (labels.pair_id its primary key: one answer per pair)
-OLD_SCHEMA = """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS sessions (
-    session INTEGER PRIMARY KEY, frame INTEGER NOT NULL, opened REAL NOT NULL, closed REAL);
-CREATE TABLE IF NOT EXISTS pairs (
-    id INTEGER PRIMARY KEY, session INTEGER NOT NULL REFERENCES sessions(session), idx INTEGER NOT NULL,
-    start_1 INTEGER NOT NULL, start_2 INTEGER NOT NULL, clip_1 TEXT NOT NULL, clip_2 TEXT NOT NULL,
-    UNIQUE (session, idx));
-CREATE TABLE IF NOT EXISTS labels (
-    pair_id INTEGER PRIMARY KEY REFERENCES pairs(id), choice TEXT NOT NULL, annotator TEXT NOT NULL,
-    submitted REAL NOT NULL);
-"""
-
-
 @pytest.mark.parametrize("choices, expected", [
     (["left"], "left"),
     (["left", "left", "right"], "left"),
@@ -157,19 +144,6 @@ def test_a_scripted_teachers_rows_carry_nan_agreement_and_a_humans_its_stats():
     feedback.teacher = SimpleNamespace(session_stats=lambda: {"annotators": 2, "fleiss_kappa": 0.5, "other": 1})
     row = feedback._teacher_stats()
     assert set(row) == set(TEACHER_FIELDS) and row["annotators"] == 2 and row["fleiss_kappa"] == 0.5
-
-
-def old_store(path):
-    """A store written by the first schema: two sessions, three answered pairs (one skipped), one open."""
-    with sqlite3.connect(path) as db:
-        db.executescript(OLD_SCHEMA)
-        db.executemany("INSERT INTO meta VALUES (?, ?)", [("task", "cartpole_balance"), ("segment", "5")])
-        db.executemany("INSERT INTO sessions VALUES (?, ?, ?, ?)", [(1, 1000, 10.0, 20.0), (2, 2000, 30.0, None)])
-        db.executemany("INSERT INTO pairs VALUES (?, ?, ?, ?, ?, ?, ?)",
-                       [(1, 1, 0, 0, 10, "a1", "a2"), (2, 1, 1, 5, 20, "b1", "b2"), (3, 2, 0, 7, 30, "c1", "c2"),
-                        (4, 2, 1, 8, 31, "d1", "d2")])
-        db.executemany("INSERT INTO labels VALUES (?, ?, ?, ?)",
-                       [(1, "left", "ana", 11.5), (2, "skip", "ben", 12.25), (3, "equal", "ana", 31.0)])
 
 
 def dump(path, query):

@@ -130,3 +130,23 @@ def test_only_the_replay_buffer_indexes_its_rows(root):
                     and node.right.attr == "capacity"):
                 offenders.append(f"{path.relative_to(root)}:{node.lineno}")
     assert not offenders
+
+
+def test_the_tests_mirror_the_parts_and_import_no_other_test_module(root):
+    """A folder of tests per part (and one for the project as a whole); what tests share lies in tests/ as helper
+    modules, never in another test module."""
+    tests = root / "tests"
+    test_files = sorted(tests.rglob("test_*.py"))
+    assert test_files and all(p.parent.parent == tests for p in test_files), [str(p) for p in test_files
+                                                                               if p.parent.parent != tests]
+    assert {p.parent.name for p in test_files} <= {*LAYERS, "project"}
+    for path in test_files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([node.module or ""] if isinstance(node, ast.ImportFrom) else
+                     [a.name for a in node.names] if isinstance(node, ast.Import) else [])
+            assert not any(n.split(".")[0].startswith("test_") for n in names), f"{path} imports {names}"
+
+
+def test_the_trainer_is_the_loop(root):
+    """DrQ-v2's loop and what it must hold; what builds a part or reads a file lives with that part."""
+    assert len((root / "drq_pref" / "run" / "trainer.py").read_text().splitlines()) <= 300

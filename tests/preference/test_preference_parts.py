@@ -13,24 +13,6 @@ from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import relabel, train_reward
 from drq_pref.preference.samplers import SamplerContext, candidate_pool, disagreement, pls, policy_loglik, uniform
 
-EPISODE = 60  # agent steps per episode (cartpole: 1000 frames / action repeat 16 ≈ 63; we cut at 60)
-
-
-@pytest.fixture(scope="module")
-def filled():
-    """Three real cartpole episodes of 60 steps (the last one cut short by hand as a time limit)."""
-    env = make_env("cartpole_swingup", seed=1, action_repeat=4, render_quality="fast")
-    buffer = ReplayBuffer(1000, (9, 84, 84), (1,), 3, 1, seed=0)
-    rng = np.random.default_rng(0)
-    for _ in range(3):
-        ts = env.reset()
-        buffer.add(ts)
-        for t in range(EPISODE):
-            ts = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
-            if t == EPISODE - 1:
-                ts = ts._replace(step_type=2)
-            buffer.add(ts)
-    return buffer
 
 
 def small_agent():
