@@ -164,14 +164,14 @@ def check_saved(settings: dict[str, Any], where: str) -> DictConfig:
     the reader that builds them (`envs/trust.py`); the rules between keys are the run's, not a reader's."""
     from omegaconf.errors import OmegaConfBaseException
 
-    try:
-        cfg = OmegaConf.merge(OmegaConf.structured(Settings), settings)
-    except OmegaConfBaseException as exc:
-        raise DrqPrefError(f"{where} does not hold settings this version reads ({type(exc).__name__}: "
-                           f"{str(exc).splitlines()[0][:160]})") from None
     missing = [k for k in all_keys() if not _holds(settings, k)]
     if missing:
         raise DrqPrefError(f"{where} lacks the settings {', '.join(missing[:5])}: not a run's whole config")
+    try:
+        cfg = OmegaConf.merge(plain_schema(), settings)
+    except OmegaConfBaseException as exc:
+        raise DrqPrefError(f"{where} does not hold settings this version reads ({type(exc).__name__}: "
+                           f"{str(exc).splitlines()[0][:160]})") from None
     try:
         for key, found in all_keys().items():
             if not found.imports:
@@ -179,6 +179,18 @@ def check_saved(settings: dict[str, Any], where: str) -> DictConfig:
     except DrqPrefError as exc:
         raise DrqPrefError(f"{where}: {exc}") from None
     return cfg
+
+
+def plain_schema() -> DictConfig:
+    """The schema with no interpolation left in its defaults: merging a file's values onto `${cer_delta:...}`
+    would resolve it, building the task the file names (its own env_kwargs and all) before any check. Every key
+    is the file's own anyway (`check_saved` refuses a record that lacks one)."""
+    schema = OmegaConf.structured(Settings)
+    for key in all_keys().values():
+        if isinstance(key.default, str) and "${" in key.default:
+            OmegaConf.update(schema, key.name, None if type(None) in getattr(key.type, "__args__", ()) else "",
+                             merge=False)
+    return schema
 
 
 def _holds(settings: Any, key: str) -> bool:

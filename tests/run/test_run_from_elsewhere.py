@@ -65,6 +65,9 @@ def nothing_written(run_dir):
 
 @pytest.mark.parametrize("task, module", [("os:system", "os"), ("gym:os:X", "os")])
 def test_a_task_that_imports_code_is_refused_unread(root, copy, tmp_path, task, module):
+    from drq_pref.run.settings import register
+
+    register()  # as in any process that has composed a run: the schema's ${cer_delta:...} resolver is live
     marker = tmp_path / "ran"
     name_task(copy, task, command=f"touch {marker}")
     one_line_error(run(eval_cmd(root), str(copy), "--episodes", "1"),
