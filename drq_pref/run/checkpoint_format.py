@@ -25,9 +25,14 @@ def format_of(meta: dict[str, Any], where: str) -> int:
 
 def migrate(state: dict[str, Any], arrays: dict[str, np.ndarray] | None, meta: dict[str, Any],
             where: str) -> dict[str, Any]:
-    """`state` (and `arrays`, when read: in place) as format FORMAT holds them."""
+    """`state` (and `arrays`, when read: in place) as format FORMAT holds them. A stranger's older checkpoint can
+    hold anything where a value was expected: what does not migrate is one line."""
     if format_of(meta, where) == 1:
-        state = _from_1(dict(state), arrays)
+        try:
+            state = _from_1(dict(state), arrays)
+        except (AttributeError, IndexError, KeyError, TypeError, ValueError) as exc:
+            raise DrqPrefError(f"checkpoint {where} (format 1) does not migrate to format {FORMAT} "
+                               f"({type(exc).__name__}: {str(exc)[:120]}): refused") from None
     return state
 
 

@@ -160,6 +160,9 @@ def test_an_older_checkpoint_is_migrated_on_reading_and_a_newer_one_refused(tmp_
         strict.restore()
     with pytest.raises(DrqPrefError, match="checkpoint has task_name='t' but the config says 'u'"):
         RunState(tmp_path, True, {"task_name": "u"}, 10)
+    torch.save({"agent": {"w": 1}, "rng": {"cuda": 5}}, tmp_path / "checkpoint" / "state.pt")  # not a GPU's list
+    with pytest.raises(DrqPrefError, match="format 1\\) does not migrate to format .*TypeError"):
+        RunState(tmp_path, True, {"task_name": "t"}, 10)
     meta_file.write_text(json.dumps({**meta, "format": FORMAT + 1}))
     with pytest.raises(DrqPrefError, match=f"is of format {FORMAT + 1}; this version of drq_pref reads formats 1"):
         RunState(tmp_path, True, {"task_name": "t"}, 10)
