@@ -15,6 +15,17 @@ from drq_pref.foundations.errors import DrqPrefError
 FORMAT = 2
 
 
+def array_name(part: str, column: str) -> str:
+    """The file (`<name>.npy`) a part's large array is written to: the part's registered name, then the column's."""
+    return f"{part}_{column}"
+
+
+def columns_of(part: str, arrays: dict[str, Any]) -> dict[str, Any]:
+    """A part's arrays out of a checkpoint's, by their own column names."""
+    prefix = array_name(part, "")
+    return {k.removeprefix(prefix): v for k, v in arrays.items() if k.startswith(prefix)}
+
+
 def format_of(meta: dict[str, Any], where: str) -> int:
     found = meta.get("format", 1)
     if type(found) is not int or not 1 <= found <= FORMAT:
@@ -63,8 +74,8 @@ def _from_1(state: dict[str, Any], arrays: dict[str, np.ndarray] | None) -> dict
         state["replay"] = replay = {"scene_starts": [], **replay}
         replay.setdefault("committed", replay.get("total"))
         if arrays is not None:  # the run's parts' arrays are named <part>_<column>
-            columns = {k.removeprefix("replay_"): v for k, v in arrays.items() if k.startswith("replay_")}
-            arrays.update({f"replay_{k}": v for k, v in _replay_columns(replay, columns).items()})
+            added = _replay_columns(replay, columns_of("replay", arrays))
+            arrays.update({array_name("replay", k): v for k, v in added.items()})
     return state
 
 

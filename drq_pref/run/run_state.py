@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from drq_pref.run import checkpoint
+from drq_pref.run.checkpoint_format import array_name, columns_of
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.files import git_commit, write_atomic
 
@@ -177,7 +178,7 @@ class RunState:
         for name, (part, has_arrays) in self.parts.items():
             if has_arrays:
                 state[name], part_arrays = part.state_dict()
-                arrays.update({f"{name}_{k}": v for k, v in part_arrays.items()})
+                arrays.update({array_name(name, k): v for k, v in part_arrays.items()})
             else:
                 state[name] = part.state_dict()
         checkpoint.save(self.run_dir, state, arrays, {"frame": frame, **meta, **self.identity})
@@ -189,8 +190,7 @@ class RunState:
         try:
             for name, (part, has_arrays) in self.parts.items():
                 if has_arrays:
-                    part.load_state_dict(state[name], {k.removeprefix(f"{name}_"): v for k, v in arrays.items()
-                                                       if k.startswith(f"{name}_")})
+                    part.load_state_dict(state[name], columns_of(name, arrays))
                 else:
                     part.load_state_dict(state[name])
         except (KeyError, RuntimeError, ValueError) as exc:

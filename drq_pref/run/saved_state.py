@@ -8,7 +8,7 @@ from typing import Any
 
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.run import checkpoint
-from drq_pref.run.checkpoint_format import replay_arrays
+from drq_pref.run.checkpoint_format import columns_of, replay_arrays
 from drq_pref.run.run_info import read_config
 
 
@@ -40,7 +40,7 @@ class SavedState:
 
         from drq_pref.rl.replay import ReplayBuffer
 
-        files = {p.stem.removeprefix("replay_"): p for p in self.checkpoint.glob("replay_*.npy")}
+        files = columns_of("replay", {p.stem: p for p in self.checkpoint.glob("*.npy")})
         if not isinstance(self.state.get("replay"), dict) or not {"frames", "actions"} <= set(files):
             raise DrqPrefError(f"the checkpoint {self.checkpoint} holds no replay buffer: the pairs' frames are gone")
         try:
