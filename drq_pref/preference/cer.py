@@ -55,7 +55,7 @@ def _forget_optimizer_state(opt: torch.optim.Optimizer, module: nn.Module) -> No
 
 
 def with_delta(settings: Any, action_dim: int) -> Any:
-    """The `cer` section with δ filled in where it is null: delta_numerator / |A| (paper C.2)."""
+    """The `cer` section with δ filled in where it is null: delta_numerator / ``|A|`` (paper C.2)."""
     if settings.delta is not None:
         return settings
     from omegaconf import OmegaConf
@@ -76,7 +76,7 @@ class ResetRule(Protocol):
     (updates per update step) is read every step while feedback lasts (1 afterwards). Its state goes into every
     checkpoint by `state_dict()` (data only: tensors, numeric arrays, numbers, strings, lists and dicts of them)
     and comes back on resume by `load_state_dict(state)`. The session builds it from the `cer` section with a
-    null `cer.delta` filled in (delta_numerator / |A|); the run's check, from the section as composed."""
+    null `cer.delta` filled in (delta_numerator / ``|A|``); the run's check, from the section as composed."""
 
     q_max: float
     replay_ratio: int

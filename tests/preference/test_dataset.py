@@ -313,3 +313,20 @@ def test_a_bad_export_is_one_line_and_writes_nothing(oracle_run, exported, tmp_p
     one_line_error(out, r"pair 0 of the preference store holds nan in its target \(3 pairs in all\): target must "
                         r"be finite, in \[0, 1\]; a reader would refuse the dataset: nothing was written")
     assert not (tmp_path / "poison").exists() and not list(tmp_path.glob(".*partial*"))
+
+
+def test_the_dataset_pages_reader_reads_an_exported_dataset(root, exported, tmp_path):
+    """docs/dataset.md's block (numpy and JSON only) on a dataset a run exported: its observations are the
+    dataset's own."""
+    import subprocess
+    import sys
+
+    from page_blocks import python_blocks
+
+    (block,) = python_blocks(root / "docs" / "dataset.md")
+    script = tmp_path / "read.py"
+    script.write_text(block.replace('Path("DIR")', f'Path({str(exported)!r})')
+                      + "\nprint(obs.shape, obs.dtype)\n")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("uint8")

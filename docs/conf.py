@@ -1,0 +1,28 @@
+"""The documentation site: Sphinx with furo, pages in Markdown (MyST), the API reference from the docstrings
+(autodoc), the settings page from the code's one home for settings (`_ext/settings_table.py`). Built strictly:
+`scripts/build_docs.sh` (warnings are errors, every reference must resolve)."""
+import sys
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parent
+sys.path[:0] = [str(DOCS / "_ext"), str(DOCS.parent)]
+
+project = "drq_pref"
+author = "drq_pref's developers"
+copyright = "2026, drq_pref's developers"
+extensions = ["myst_parser", "sphinx.ext.autodoc", "settings_table"]
+source_suffix = {".md": "markdown"}
+root_doc = "index"
+exclude_patterns = ["_build", "_ext", "results/**"]  # results/README.md is included whole by results.md
+myst_heading_anchors = 3
+html_theme = "furo"
+html_title = "drq_pref"
+html_static_path = []
+nitpicky = True  # an unresolved reference is an error too
+autodoc_typehints = "description"
+autodoc_member_order = "bysource"
+autodoc_mock_imports = []
+# names from other projects the docstrings mention; no inventory of theirs is fetched (the build is offline)
+nitpick_ignore_regex = [("py:class", r"(torch|numpy|np|omegaconf|pathlib|typing|collections|gymnasium|dm_env)\b.*"),
+                        ("py:class", r"(Any|Path|Callable|Mapping|NamedTuple|Protocol|Iterable)"),
+                        ("py:class", r"drq_pref\..*"), ("py:class", r"(int|float|str|bool|dict|list|tuple|None)")]

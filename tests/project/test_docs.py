@@ -1,0 +1,112 @@
+"""The documentation site builds strictly and works in a real browser: every page loads without a console error or
+a missing image, the navigation reaches every page, the search finds a setting; what the pages name stays true
+(every `key=value` setting exists)."""
+import functools
+import http.server
+import re
+import subprocess
+import threading
+import urllib.parse
+from pathlib import Path
+
+import pytest
+from playwright import sync_api
+
+from drq_pref.human.browser import launch
+from drq_pref.run.settings import all_keys
+
+GROUPS = {"task", "method", "hydra/launcher", "hydra.run.dir", "hydra.sweep.dir", "hydra.sweep.subdir",
+          "hydra.job.num"}  # what a command line sets besides the settings
+
+
+@pytest.fixture(scope="module")
+def site(root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("site")
+    done = subprocess.run([str(root / "scripts" / "build_docs.sh"), str(out)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return out
+
+
+@pytest.fixture(scope="module")
+def served(site):
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(site))
+    handler.log_message = lambda *args: None
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    yield f"http://127.0.0.1:{server.server_address[1]}/"
+    server.shutdown()
+
+
+def pages(site: Path) -> set[str]:
+    return {p.relative_to(site).as_posix() for p in site.rglob("*.html")
+            if not p.relative_to(site).as_posix().startswith(("_", "search.html", "genindex.html", "py-modindex"))}
+
+
+def test_a_broken_link_fails_the_strict_build(root, tmp_path):
+    docs = tmp_path / "docs"
+    subprocess.run(["cp", "-r", str(root / "docs"), str(docs)], check=True)
+    (docs / "tasks.md").write_text((docs / "tasks.md").read_text() + "\nSee [the missing page](no-such-page.md).\n")
+    (docs / "conf.py").write_text((docs / "conf.py").read_text().replace("DOCS.parent", f"Path({str(root)!r})"))
+    done = subprocess.run([str(root / ".venv" / "bin" / "python"), "-m", "sphinx", "-W", "--keep-going", "-n", "-q",
+                           "-b", "html", str(docs), str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
+    assert done.returncode != 0 and "no-such-page" in done.stderr
+
+
+def test_every_page_loads_whole_and_the_navigation_reaches_it(site, served):
+    expected = pages(site)
+    assert {"index.html", "settings.html", "methods/policer.html", "api.html", "troubleshooting.html"} <= expected
+    reached, queue, problems = set(), ["index.html"], []
+    with sync_api.sync_playwright() as pw:
+        browser = launch(pw)
+        page = browser.new_page()
+        page.on("console", lambda m: problems.append(f"{page.url}: {m.text}")
+                if m.type == "error" and not m.text.startswith("Failed to load resource") else None)
+        page.on("response", lambda r: problems.append(f"{r.url}: {r.status}")  # a page's missing file, named
+                if r.status >= 400 and not r.url.endswith("favicon.ico") else None)
+        page.on("pageerror", lambda e: problems.append(f"{page.url}: {e}"))
+        while queue:
+            name = queue.pop()
+            if name in reached:
+                continue
+            reached.add(name)
+            page.goto(served + name)
+            page.wait_for_load_state("load")
+            broken = page.evaluate("[...document.images].filter(i => !i.complete || i.naturalWidth === 0)"
+                                   ".map(i => i.src)")
+            assert not broken, f"{name}: images that did not load: {broken}"
+            for href in page.eval_on_selector_all("a[href]", "as => as.map(a => a.href)"):
+                local = urllib.parse.urldefrag(href)[0].removeprefix(served)
+                if local.endswith(".html") and not local.startswith(("http", "_")) and local in expected:
+                    queue.append(local)
+        browser.close()
+    assert not problems, problems
+    assert reached == expected, sorted(expected - reached)
+
+
+def test_the_search_finds_a_setting(served):
+    with sync_api.sync_playwright() as pw:
+        browser = launch(pw)
+        page = browser.new_page()
+        page.goto(served + "search.html?q=cer.scope")
+        page.wait_for_selector("#search-results li a", timeout=30000)
+        hits = page.eval_on_selector_all("#search-results li a", "as => as.map(a => a.href)")
+        browser.close()
+    assert any("settings.html" in hit for hit in hits), hits
+
+
+def test_every_setting_a_page_names_exists(root):
+    """Each `key=value` in a page's inline code or shell blocks: Python's keyword arguments (`trust_code=True`) and
+    the fidelity table's quotes of the official code's own keys are not settings."""
+    keys = set(all_keys())
+    named = set()
+    for path in [root / "README.md", *sorted((root / "docs").rglob("*.md"))]:
+        if "results" in path.parts or path.name == "fidelity.md":
+            continue
+        text = re.sub(r"```python\n.*?```", "", path.read_text(), flags=re.S)
+        for key, value in re.findall(r"`(?:drq-pref-train [^`]*?)?\b([a-z_]+(?:\.[a-z_]+)*)=([^`\s]*)", text):
+            if value and not re.match(r"(True|False|None|\{|\d+\*\*)", value):
+                named.add((path.name, key))
+    unknown = sorted((page, key) for page, key in named
+                     if key not in keys and key not in GROUPS and not key.startswith("env_kwargs"))
+    assert len(named) > 30 and not unknown, unknown
