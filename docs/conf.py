@@ -1,5 +1,6 @@
 """The documentation site: Sphinx with furo, pages in Markdown (MyST), the API reference from the docstrings
-(autodoc), the settings page from the code's one home for settings (`_ext/settings_table.py`). Built strictly:
+(autodoc), the settings page from the code's one home for settings (`_ext/settings_table.py`), the commands page from
+each command's own `--help` (`_ext/command_help.py`). Built strictly:
 `scripts/build_docs.sh` (warnings are errors, every reference must resolve)."""
 import sys
 from pathlib import Path
@@ -10,7 +11,7 @@ sys.path[:0] = [str(DOCS / "_ext"), str(DOCS.parent)]
 project = "drq_pref"
 author = "drq_pref's developers"
 copyright = "2026, drq_pref's developers"
-extensions = ["myst_parser", "sphinx.ext.autodoc", "settings_table"]
+extensions = ["myst_parser", "sphinx.ext.autodoc", "settings_table", "command_help"]
 source_suffix = {".md": "markdown"}
 root_doc = "index"
 exclude_patterns = ["_build", "_ext", "results/**"]  # results/README.md is included whole by results.md

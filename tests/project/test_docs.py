@@ -110,3 +110,16 @@ def test_every_setting_a_page_names_exists(root):
     unknown = sorted((page, key) for page, key in named
                      if key not in keys and key not in GROUPS and not key.startswith("env_kwargs"))
     assert len(named) > 30 and not unknown, unknown
+
+
+@pytest.mark.parametrize("command", ["drq-pref-eval", "drq-pref-label", "drq-pref-reward", "drq-pref-report",
+                                     "drq-pref-wallclock"])
+def test_a_commands_page_shows_its_help_as_the_command_prints_it(root, site, command):
+    import html
+    import os
+
+    done = subprocess.run([str(root / ".venv" / "bin" / command), "--help"], capture_output=True, text=True,
+                          timeout=120, env={**os.environ, "COLUMNS": "100"})
+    assert done.returncode == 0 and done.stdout.startswith(f"usage: {command}"), done.stderr
+    page = html.unescape(re.sub(r"<[^>]+>", "", (site / "commands.html").read_text()))
+    assert done.stdout.strip() in page
