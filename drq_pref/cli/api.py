@@ -57,14 +57,23 @@ def overrides(task: str | None, method: str | None, settings: dict[str, Any], pr
 
 def compose(task: str | None = None, method: str | None = None, **settings: Any) -> Any:
     """The run's config, as `drq-pref-train task=... method=... key=value ...` composes it, every key and the
-    rules between them checked (`drq_pref/run/compose.py`)."""
+    rules between them checked (`drq_pref/run/compose.py`).
+
+    `task`: a task file's name, any DMC or Meta-World v3 name, `gym:ID` or `module.path:factory` (None: the
+    default, walker_walk); `method`: drqv2, pebble, surf, qpa or policer (None: drqv2); `settings`: the command
+    line's keys as keyword arguments, a nested dict standing for dotted keys. Returns the composed OmegaConf
+    config. Raises DrqPrefError (one line) for an unknown key, method or task, or a value outside its range."""
     from drq_pref.run.compose import compose as compose_overrides
 
     return compose_overrides(overrides(task, method, settings))
 
 
 def train(task: str = "walker_walk", method: str = "drqv2", **settings: Any) -> TrainResult:
-    """One run, trained to its budget (or to a stop signal: then `resume=True` carries on)."""
+    """One run, trained to its budget (or to a stop signal: then `resume=True` carries on).
+
+    Arguments as `compose`'s. Returns a `TrainResult`: the run directory and the final evaluation (frame,
+    episode_return, success). Raises DrqPrefError for settings `compose` refuses or a run directory that holds
+    another run (without `resume=True`), and RunStopped when a signal stopped it (its checkpoint written)."""
     from drq_pref.run.trainer import Trainer
 
     cfg = compose(task, method, **settings)

@@ -34,8 +34,13 @@ def make_env(
 ) -> PixelEnv:
     """A pixel environment: observations are uint8 (3 * frame_stack, image_size, image_size).
 
-    `env_kwargs` go to a custom task's env (DMC and Meta-World ignore them); `reward_bound` overrides the
-    task's largest reward of one step (None: the task's own, 1.0 where a custom env does not say)."""
+    ``task_name``: a DMC or Meta-World v3 name, gym:ID or module.path:factory; ``seed`` seeds the simulator (and
+    a factory with a ``seed`` parameter); ``action_repeat``, ``frame_stack`` and ``image_size`` as the settings
+    of those names; ``render_quality``: paper or fast. ``env_kwargs`` go to a custom task's env (DMC and
+    Meta-World ignore them); ``reward_bound`` overrides the task's largest reward of one step (None: the task's
+    own, 1.0 where a custom env does not say). Returns a ``PixelEnv`` (dm_env-style ``reset()`` and
+    ``step(action)``, each returning a ``TimeStep``). Raises DrqPrefError for an unknown task, a bad value, or a
+    custom env without bounded actions or a time limit."""
     for name, value in (("action_repeat", action_repeat), ("frame_stack", frame_stack), ("image_size", image_size)):
         require_int(name, value)
     check_render_quality(render_quality)

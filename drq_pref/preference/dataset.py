@@ -162,7 +162,7 @@ def load_dataset(path: Path, verify: bool = True, check: Callable[[Dataset], Non
     array but the frames, labels.json and the values, and last the frames (their deflation bounded before they
     inflate): a bad value is refused before the one large read. `check` sees the described dataset (meta, no
     arrays) before any other file is opened: what does not fit the caller is refused unread. Anything else is one
-    line (DrqPrefError)."""
+    line (DrqPrefError). Returns the `Dataset` (meta, arrays, labels, path)."""
     path = Path(path)
     meta = read_description(path)
     if check is not None:
@@ -432,7 +432,8 @@ def check_fits(dataset: Dataset, task_name: str, segment: int, time_shift: int |
                render_quality: str | None = None) -> None:
     """One line naming everything in which `dataset` differs from the run that would train on it (another action
     repeat makes another agent step: its reward and its frames' spacing differ; another render quality draws other
-    frames of the same states, which a reward model fitted to one would meet as new)."""
+    frames of the same states, which a reward model fitted to one would meet as new). An argument left None is
+    not compared. Returns None; raises DrqPrefError when anything differs."""
     m = dataset.meta
     wanted = {"task": task_name, "segment": segment, "time_shift": time_shift, "frame_stack": frame_stack,
               "image_size": image_size, "action_dim": action_dim, "action_repeat": action_repeat,
@@ -446,7 +447,8 @@ def check_fits(dataset: Dataset, task_name: str, segment: int, time_shift: int |
 def to_replay(dataset: Dataset, nstep: int = 1, discount: float = 0.99, seed: int = 0) -> tuple[Any, Any]:
     """(ReplayBuffer, PreferenceStore) holding each window of the dataset as an episode of its own, led by the
     frame_stack - 1 rows that stacked observations reach back to, and a store whose starts point into it: pair i,
-    side s is episode 2i + s. Reward training reads from them exactly what it read in the run."""
+    side s is episode 2i + s. Reward training reads from them exactly what it read in the run. `nstep`,
+    `discount` and `seed` as the buffer's own. Raises DrqPrefError for a dataset with no pairs."""
     from drq_pref.preference.preference_store import PreferenceStore
     from drq_pref.rl.replay import ReplayBuffer
 

@@ -24,7 +24,8 @@ def write_dataset(out_dir: Path, buffer: Any, store: StoreLike, meta: dict[str, 
     """Write the pairs of `store` whose windows `buffer` (a ReplayBuffer) still holds, with their labels, as a
     dataset in `out_dir`, which must not exist or be empty. `meta` gives task, action_repeat, image_size,
     render_quality and whatever else the source should record (under `source`). Written in a folder beside it
-    and renamed at the end: a reader finds a whole dataset or none."""
+    and renamed at the end: a reader finds a whole dataset or none. Returns the `Dataset` written; raises
+    DrqPrefError (nothing written) for an existing folder, missing meta, or a value a reader would refuse."""
     out_dir = Path(out_dir)
     refuse_existing(out_dir)
     missing = [k for k in ("task", "action_repeat", "image_size", "render_quality") if k not in meta]

@@ -21,6 +21,12 @@ ALLOW = ("name the task yourself (drq-pref-eval RUN_DIR --task <task>, drq_pref.
 
 
 class SavedRun(SavedState):
+    """A run read back and built: `run_dir` (its run_info.json and newest checkpoint, or `checkpoint_path`), on
+    `device` (None: the run's own setting). `task` names the run's task yourself and `trust_code` trusts what it
+    imports (see the module's docstring). `.env()`, `.agent`, `.reward_ensemble` build as the trainer did.
+    Raises DrqPrefError for a directory that is not a readable run, a task that is not the run's, a task that
+    would import code neither named nor trusted, or a checkpoint that does not fit its settings."""
+
     def __init__(self, run_dir: str | Path, checkpoint_path: str | Path | None = None, device: str | None = None,
                  task: str | None = None, trust_code: bool = False):
         super().__init__(run_dir, checkpoint_path)
