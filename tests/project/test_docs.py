@@ -123,3 +123,36 @@ def test_a_commands_page_shows_its_help_as_the_command_prints_it(root, site, com
     assert done.returncode == 0 and done.stdout.startswith(f"usage: {command}"), done.stderr
     page = html.unescape(re.sub(r"<[^>]+>", "", (site / "commands.html").read_text()))
     assert done.stdout.strip() in page
+
+
+def test_every_code_block_runs_in_the_tests_or_says_why_not(root):
+    """A shell block opens with `# run by ...` or `# not run by the tests: why`; a Python block lies on a page
+    whose blocks the tests run (test_page_examples.py, and the dataset page's in test_dataset.py)."""
+    run_pages = {"own-task.md", "own-part.md", "api.md", "dataset.md"}
+    pages = [root / "README.md", *sorted((root / "docs").rglob("*.md"))]
+    python_pages, unmarked = set(), []
+    for path in pages:
+        if "results" in path.parts:
+            continue
+        for language, first in fenced_blocks(path.read_text()):
+            if language == "python":
+                python_pages.add(path.name)
+            elif language in ("bash", "sh", "shell", "console") and not first.startswith(
+                    ("# run by", "# not run by the tests")):
+                unmarked.append(f"{path.name}: {first}")
+    assert python_pages <= run_pages, python_pages - run_pages
+    assert not unmarked, unmarked
+
+
+def fenced_blocks(text):
+    """(language, first line) of each fenced block; a block without a language is a picture or output."""
+    blocks, lines, i = [], text.splitlines(), 0
+    while i < len(lines):
+        if lines[i].startswith("```"):
+            language = lines[i][3:].strip().strip("{}")
+            blocks.append((language, lines[i + 1] if i + 1 < len(lines) else ""))
+            i += 1
+            while i < len(lines) and not lines[i].startswith("```"):
+                i += 1
+        i += 1
+    return blocks
