@@ -319,8 +319,8 @@ except DrqPrefError as exc:
 info = {"gl": gl_strings(), "egl_vendor_file": os.environ.get("__EGL_VENDOR_LIBRARY_FILENAMES")}
 try:
     info["egl_devices"] = [{k: d[k] for k in ("egl_index", "cuda_device")} for d in egl_devices()]
-except OSError as exc:
-    info["egl_devices"] = f"OSError: {exc}"
+except Exception as exc:  # any loader failure (a libEGL without eglGetProcAddress raises AttributeError)
+    info["egl_devices"] = f"{type(exc).__name__}: {exc}"
 open(sys.argv[1], "w").write(json.dumps(info, indent=1) + "\n")
 print(json.dumps(info["gl"]))
 if os.environ.get("DEVICE", "cuda") != "cpu" and is_software_renderer(info["gl"].get("renderer", "")):

@@ -132,10 +132,11 @@ def check_gl() -> None:
                     f"or set MUJOCO_GL=osmesa"
                 )
         if device is None:  # render on the GPU that device=auto (cuda:0) trains on
-            try:
+            try:  # a libEGL that will not load, or lacks a function (eglGetProcAddress: AttributeError)
                 index = egl_index_of_cuda_device(0, egl_devices())
-            except OSError as exc:
-                raise DrqPrefError(f"could not start egl rendering (OSError: {exc}); {GL_HINTS['egl']}") from None
+            except Exception as exc:
+                raise DrqPrefError(f"could not start egl rendering ({type(exc).__name__}: {exc}); "
+                                   f"{GL_HINTS['egl']}") from None
             if index is not None:
                 os.environ["MUJOCO_EGL_DEVICE_ID"] = str(index)
     try:

@@ -268,3 +268,20 @@ def test_fast_quality_thins_what_is_drawn_and_leaves_the_simulation_alone():
     np.testing.assert_array_equal(paper.source.physics_state(), fast.source.physics_state())
     assert 0 < np.abs(a - b).mean() < 40  # the same scene, drawn more cheaply
     paper.close(), fast.close()
+
+
+def test_an_egl_loader_failure_of_any_kind_is_one_line(monkeypatch):
+    """A libEGL that loads but lacks a function (eglGetProcAddress: AttributeError, as a foreign or stub
+    library), or one that will not load (OSError), stops in one line naming what failed, not a traceback."""
+    from drq_pref.envs import rendering
+
+    for error in (AttributeError("function 'eglGetProcAddress' not found"), OSError("libEGL.so.1: bad ELF")):
+        def broken():
+            raise error
+
+        monkeypatch.setattr(rendering, "_checked", False)
+        monkeypatch.setattr(rendering, "egl_devices", broken)
+        monkeypatch.setenv("MUJOCO_GL", "egl")
+        monkeypatch.delenv("MUJOCO_EGL_DEVICE_ID", raising=False)
+        with pytest.raises(DrqPrefError, match=f"could not start egl rendering \\({type(error).__name__}: "):
+            rendering.check_gl()

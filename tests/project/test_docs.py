@@ -9,6 +9,7 @@ import threading
 import urllib.parse
 from pathlib import Path
 
+import forked_cli
 import pytest
 from playwright import sync_api
 
@@ -44,13 +45,20 @@ def pages(site: Path) -> set[str]:
 
 
 def test_a_broken_link_fails_the_strict_build(root, tmp_path):
+    """The site's own configuration and strict flags, on two pages of which one links to a missing page."""
     docs = tmp_path / "docs"
-    subprocess.run(["cp", "-r", str(root / "docs"), str(docs)], check=True)
-    (docs / "tasks.md").write_text((docs / "tasks.md").read_text() + "\nSee [the missing page](no-such-page.md).\n")
-    (docs / "conf.py").write_text((docs / "conf.py").read_text().replace("DOCS.parent", f"Path({str(root)!r})"))
+    docs.mkdir()
+    (docs / "conf.py").write_text((root / "docs" / "conf.py").read_text().replace("DOCS.parent", f"Path({str(root)!r})")
+                                  .replace('str(DOCS / "_ext")', repr(str(root / "docs" / "_ext"))))
+    (docs / "index.md").write_text("# Home\n\n```{toctree}\ntasks\n```\n")
+    (docs / "tasks.md").write_text("# Tasks\n\nSee [the missing page](no-such-page.md).\n")
     done = subprocess.run([str(root / ".venv" / "bin" / "python"), "-m", "sphinx", "-W", "--keep-going", "-n", "-q",
                            "-b", "html", str(docs), str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
     assert done.returncode != 0 and "no-such-page" in done.stderr
+    (docs / "tasks.md").write_text("# Tasks\n\nSee [home](index.md).\n")  # and the same pages, mended, build
+    done = subprocess.run([str(root / ".venv" / "bin" / "python"), "-m", "sphinx", "-W", "--keep-going", "-n", "-q",
+                           "-b", "html", str(docs), str(tmp_path / "out2")], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
 
 
 def test_every_page_loads_whole_and_the_navigation_reaches_it(site, served):
@@ -118,7 +126,7 @@ def test_a_commands_page_shows_its_help_as_the_command_prints_it(root, site, com
     import html
     import os
 
-    done = subprocess.run([str(root / ".venv" / "bin" / command), "--help"], capture_output=True, text=True,
+    done = forked_cli.run([str(root / ".venv" / "bin" / command), "--help"], capture_output=True, text=True,
                           timeout=120, env={**os.environ, "COLUMNS": "100"})
     assert done.returncode == 0 and done.stdout.startswith(f"usage: {command}"), done.stderr
     page = html.unescape(re.sub(r"<[^>]+>", "", (site / "commands.html").read_text()))
