@@ -9,11 +9,17 @@ from pathlib import Path
 from typing import Any, Iterable
 
 
-def write_atomic(path: Path, data: bytes) -> None:
+def write_atomic(path: Path, data: bytes, mode: int | None = None) -> None:
     """`data` as the whole of `path`: written beside it, on disk, then renamed over it, so that a kill or a power
-    cut half-way leaves the old file or the new one, never half of either."""
+    cut half-way leaves the old file or the new one, never half of either, and a reader never sees it empty.
+    `mode`: the file's permissions from its creation on (0o600 for one holding a secret)."""
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
+    if mode is not None:
+        tmp.unlink(missing_ok=True)  # a leftover of another mode
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666 if mode is None else mode)
+    with os.fdopen(fd, "wb") as f:
+        if mode is not None:
+            os.fchmod(f.fileno(), mode)
         f.write(data)
         f.flush()
         os.fsync(f.fileno())

@@ -118,14 +118,11 @@ class LabelService:
         self.server.serve_forever()
 
     def _announce(self) -> None:
-        """Where people should go, for a trainer started separately to print (it holds the token: owner only)."""
-        import os
+        """Where people should go, for a trainer started separately to print (it holds the token: owner only),
+        renamed into place whole: whoever waits for the file never reads it half-written."""
+        from drq_pref.foundations.files import write_atomic
 
-        path = self.dir / "service.json"
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w") as f:
-            f.write(json.dumps({"url": self.url}) + "\n")
-        os.chmod(path, 0o600)
+        write_atomic(self.dir / "service.json", (json.dumps({"url": self.url}) + "\n").encode(), mode=0o600)
 
     def stop(self) -> None:
         self.server.shutdown()

@@ -526,3 +526,14 @@ def test_a_lease_with_k_2_expires_for_the_next_annotator(service_k2, monkeypatch
     assert lease(svc, "cy")["pair"]["id"] != first["id"]
     monkeypatch.setattr(service_module, "LEASE_SECONDS", -1.0)  # every lease has run out
     assert lease(svc, "dan")["pair"]["id"] == first["id"]
+
+
+def test_the_services_address_appears_whole_and_owner_only(service):
+    """service.json (it holds the token) is renamed into place whole, readable by its owner alone: a trainer or
+    a test waiting for it never reads it empty."""
+    import stat
+
+    svc, _, tmp_path = service
+    path = tmp_path / "labels" / "service.json"
+    assert json.loads(path.read_text())["url"] == svc.url
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600 and not (tmp_path / "labels" / "service.json.tmp").exists()
