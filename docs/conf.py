@@ -2,7 +2,8 @@
 (autodoc). Sphinx because its autodoc is how this field's Python projects document an API (SB3, imitation) and
 its nitpicky mode fails on a reference that does not resolve; furo for a clean, searchable theme; MyST so that
 every page stays Markdown that reads the same on GitHub. Generated, never copied: the settings page from the code's one home for settings (`_ext/settings_table.py`), the commands page from
-each command's own `--help` (`_ext/command_help.py`). Built strictly:
+each command's own `--help` (`_ext/command_help.py`), troubleshooting's list of every one-line error from the
+package's source (`_ext/error_lines.py`). Built strictly:
 `scripts/build_docs.sh` (warnings are errors, every reference must resolve)."""
 import sys
 from pathlib import Path
@@ -13,7 +14,7 @@ sys.path[:0] = [str(DOCS / "_ext"), str(DOCS.parent)]
 project = "drq_pref"
 author = "drq_pref's developers"
 copyright = "2026, drq_pref's developers"
-extensions = ["myst_parser", "sphinx.ext.autodoc", "settings_table", "command_help", "fidelity_rows"]
+extensions = ["myst_parser", "sphinx.ext.autodoc", "settings_table", "command_help", "fidelity_rows", "error_lines"]
 source_suffix = {".md": "markdown"}
 root_doc = "index"
 exclude_patterns = ["_build", "_ext", "results/**"]  # results/README.md is included whole by results.md

@@ -2,6 +2,7 @@
 a missing image, the navigation reaches every page, the search finds a setting; what the pages name stays true
 (every `key=value` setting exists)."""
 import functools
+import html
 import http.server
 import re
 import subprocess
@@ -164,3 +165,25 @@ def fenced_blocks(text):
                 i += 1
         i += 1
     return blocks
+
+
+def test_every_one_line_error_the_code_raises_is_explained_on_the_troubleshooting_page(root, site):
+    """Each module that raises a one-line error is claimed by one section of the page (the build warns otherwise);
+    the lines read from the source are all there is (a textual count agrees) and are all on the built page."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("error_lines", root / "docs" / "_ext" / "error_lines.py")
+    error_lines = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(error_lines)
+    found = error_lines.lines()
+    raised = sum(len(re.findall(r"raise (?:DrqPrefError|Rejected|StoreRefused)\(", p.read_text()))
+                 for p in (root / "drq_pref").rglob("*.py"))
+    assert len(found) >= raised > 200
+    assert not [line for line in found if line.message.startswith("(built at run time")]
+    page = (root / "docs" / "troubleshooting.md").read_text()
+    claims = [m for block in re.findall(r"```\{error-lines\}\n(.*?)```", page, re.S) for m in block.split()]
+    assert len(claims) == len(set(claims)) and set(claims) == {line.module for line in found}
+    built = " ".join(html.unescape(re.sub(r"<[^>]+>", " ", (site / "troubleshooting.html").read_text())).split())
+    missing = [line for line in found
+               if " ".join(max(line.message.split("…"), key=len).split()) not in built]
+    assert not missing
+    assert "already holds a run: pass resume=true to continue it" in built
