@@ -17,13 +17,14 @@ from dataclasses import replace
 from pathlib import Path
 
 from drq_pref.cli.wallclock import run_one
+from drq_pref.foundations.timing import DEVICE_FIELDS
 from drq_pref.run.cost_model import measure, project
 
 
 def measured_seconds(run_dir: Path) -> dict[str, float]:
     with open(run_dir / "timing.csv", newline="") as f:
         last = list(csv.DictReader(f))[-1]
-    phases = {k[:-2]: float(v) for k, v in last.items() if k.endswith("_s")}
+    phases = {k[:-2]: float(v) for k, v in last.items() if k.endswith("_s") and k not in DEVICE_FIELDS}
     total = float(last["total_time"])
     return {"total": total - phases["checkpoint"], "other": total - sum(phases.values()), **phases}
 

@@ -115,7 +115,7 @@ def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]
     resume = meta.exists()
     cmd = [sys.executable, "-m", "drq_pref.cli.train", f"task={task}", f"method={method}",
            f"num_train_frames={frames}", f"run_dir={run_dir}", "checkpoint_every_frames=1000000000",
-           "progress_bar=false", f"resume={str(resume).lower()}", *overrides]
+           "progress_bar=false", f"resume={str(resume).lower()}", "warm_up=true", *overrides]
     print(f"[wallclock] {task} {method}: {frames} frames", flush=True)
     done = run_forwarding_stops(cmd)
     if done.returncode == EXIT_STATUS:  # a stop signal: the run checkpointed, and the next invocation resumes it
@@ -129,6 +129,8 @@ def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]
 def machine(info: dict[str, Any]) -> str:
     cfg = info["config"]
     precision = info.get("precision", cfg["precision"])  # as resolved; records from before `auto` lack it
+    if str(info["device"]).startswith("cuda"):  # as the trainer set them, from the run's own record
+        precision += f" (TF32 matmul {info.get('tf32_matmul', '?')}, cuDNN {info.get('tf32_cudnn', '?')})"
     renderer = info.get("gl", {}).get("renderer")
     return (f"device {info['device']} ({info['device_name']}), CPU {info['cpu']}, "
             f"{info['torch_threads']} torch threads, precision {precision}, "
@@ -223,6 +225,9 @@ def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str], Dr
                          "measured_h": run.total_time / 3600, "full_frames": cfg.num_train_frames,
                          "projected_h": sum(projected.values()) / 3600, "projected_no_reset_h": no_resets / 3600,
                          "paper_h": paper, "reset_rate": full.reset_rate if full.cer else None,
+                         "reset_rate_assumed": run.reset_rate_assumed and args.reset_rate is None,
+                         "steady_from_frame": run.window[0], "steady_to_frame": run.window[1],
+                         "warmed_up": run.warmed_up,
                          "reward_epoch_fraction": full.epoch_fraction if full.learned else None,
                          "update_s_own": run.units.update, "update_s_pooled": pooled["update"],
                          "machine": machine(info), **{f"{k}_h": v / 3600 for k, v in projected.items()}})
@@ -242,18 +247,26 @@ def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> Non
         writer.writeheader()
         writer.writerows(rows)
     fmt = lambda v, spec=".2f": "–" if v is None else format(v, spec)  # noqa: E731
+    machines = sorted({r["machine"] for r in rows})
     lines = ["# Wall-clock: measured short runs, projected full budgets, paper Table 15", "",
-             f"Machine: {rows[0]['machine']}.", "",
+             f"Machine: {machines[0]}." if len(machines) == 1 else
+             "Machines: " + "; ".join(f"{r['task']} {r['method']}: {r['machine']}" for r in rows) + ".", "",
              "Shared phases (env, act, update, eval) use each task's median unit cost over its runs; "
-             "CER's resets are projected at the rate in the `resets` column (resets per session after the first), "
-             "and `no resets` is the same projection with none.", "",
-             "| task | method | frames run | measured h | full budget | projected h | × DrQ-v2 | resets | "
-             "no resets: h (×) | paper h | paper × |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "CER's resets are projected at the rate in the `resets` column (resets per session after the first; "
+             "`assumed`: the run saw under two sessions, so a reset at every later one, an upper bound), "
+             "and `no resets` is the same projection with none. Per-step units (env, act, update, reward "
+             "inference) come from the `steady frames` only: after the seed frames and, for a run not warmed "
+             "up (warm_up=true), after the first timing row that ran updates.", "",
+             "| task | method | frames run | steady frames | measured h | full budget | projected h | × DrQ-v2 | "
+             "resets | no resets: h (×) | paper h | paper × |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['task']} | {r['method']} | {r['frames_run']} | {fmt(r['measured_h'], '.3f')} | "
+        resets = fmt(r["reset_rate"]) + (" (assumed)" if r.get("reset_rate_assumed") else "")
+        steady = (f"{r['steady_from_frame']}–{r['steady_to_frame']}" + (" (warmed up)" if r.get("warmed_up") else "")
+                  if "steady_from_frame" in r else "–")
+        lines.append(f"| {r['task']} | {r['method']} | {r['frames_run']} | {steady} | {fmt(r['measured_h'], '.3f')} | "
                      f"{r['full_frames']} | {fmt(r['projected_h'])} | {fmt(r['ratio_to_drqv2'])} | "
-                     f"{fmt(r['reset_rate'])} | {fmt(r['projected_no_reset_h'])} ({fmt(r['ratio_no_reset'])}) | "
+                     f"{resets} | {fmt(r['projected_no_reset_h'])} ({fmt(r['ratio_no_reset'])}) | "
                      f"{fmt(r['paper_h'])} | {fmt(r['paper_ratio'])} |")
     if missing:
         lines += ["", f"Not measured yet: {', '.join(missing)}."]

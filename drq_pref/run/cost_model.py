@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from drq_pref.foundations.files import read_rows
-from drq_pref.foundations.timing import PHASES as TIMED
+from drq_pref.foundations.timing import DEVICE_FIELDS, PHASES as TIMED
 from drq_pref.preference.schedule import session_frames
-from drq_pref.run.run_info import read_config
+from drq_pref.run.run_info import read_info
 
 
 @dataclass(frozen=True)
@@ -180,22 +180,58 @@ class MeasuredRun:
     cfg: dict[str, Any]
     schedule: Schedule  # what the run actually did
     units: UnitCosts
-    seconds: dict[str, float]  # measured per phase
+    seconds: dict[str, float]  # measured per phase, over the whole run
     total_time: float
     counts: dict[str, float]  # how many of each unit the run did: a unit it never did was not measured
+    window: tuple[int, int] = (0, 0)  # the frames the per-step units come from (`steady_window`)
+    warmed_up: bool = False  # the run paid its one-time costs before its clock started (warm_up=true)
+    reset_rate_assumed: bool = False  # under two sessions: a reset at every later session, not a measured rate
 
     def full_budget(self) -> Schedule:
         return replace(self.schedule, frames=int(self.cfg["num_train_frames_full"]))
 
 
+PER_STEP = {"env_step": "env", "act_step": "act", "update": "update", "inference_step": "reward_inference"}
+
+
+def steady_window(rows: list[dict[str, str]], seed_frames: int, warmed_up: bool) -> int:
+    """The timing row the steady state starts at: the first at or past the seed frames (where updates begin),
+    or, for a run that was not warmed up, the first after some updates ran (those carried the one-time costs);
+    -1 (from the run's start) when no such row comes before the last."""
+    for k, row in enumerate(rows[:-1]):
+        if int(row["frame"]) >= seed_frames and (warmed_up or int(row["updates"]) > 0):
+            return k
+    return -1
+
+
 def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
-    """Unit costs of a finished run, from its timing.csv, feedback.csv, eval.csv and run_info.json."""
-    cfg = dict(read_config(run_dir), num_train_frames_full=full_frames)
-    timing = read_rows(run_dir / "timing.csv")[-1]
-    seconds = {k[:-2]: float(v) for k, v in timing.items() if k.endswith("_s")}
-    # checkpoints are left out of the model: how often to write one is the user's choice, not the method's
-    other = float(timing["total_time"]) - sum(seconds.values())
+    """Unit costs of a finished run, from its timing.csv, feedback.csv, eval.csv and run_info.json.
+
+    The per-step units (env, act, update, reward inference, the time no phase covers) come from the steady window:
+    the difference between the last timing row and `steady_window`'s, so neither the seed frames (no update)
+    nor the first updates' one-time costs are multiplied onto a full budget. A session's units come from its
+    sessions (warm_up=true pays their one-time costs ahead). On a GPU an update is billed its device time
+    (CUDA events, `update_device_s`): its kernels ran beside the next environment step, and what was left of
+    them the next action waited for, so that wait is taken out of `act`."""
+    info = read_info(run_dir)
+    cfg = dict(info["config"], num_train_frames_full=full_frames)
+    rows = read_rows(run_dir / "timing.csv")
+    timing = rows[-1]
+    warmed_up = bool(cfg.get("warm_up")) and info.get("warm_up_s") is not None
+    first = steady_window(rows, int(cfg["num_seed_frames"]), warmed_up)
+    before = rows[first] if first >= 0 else {k: "0" for k in timing}
+    since = {k: float(timing[k] or 0) - float(before.get(k) or 0) for k in timing
+             if k not in ("frame", "step", "updates")}
+    seconds = {k[:-2]: float(v) for k, v in timing.items() if k.endswith("_s") and k not in DEVICE_FIELDS}
     steps, updates = int(timing["step"]), int(timing["updates"])
+    window_steps, window_updates = steps - int(before["step"]), updates - int(before["updates"])
+    steady = {phase: since[f"{phase}_s"] for phase in PER_STEP.values()}
+    # checkpoints are left out of the model: how often to write one is the user's choice, not the method's
+    steady_other = since["total_time"] - sum(v for k, v in since.items() if k.endswith("_s") and k not in DEVICE_FIELDS)
+    device = since.get("update_device_s", 0.0)
+    if info.get("device", "cpu").startswith("cuda") and device > steady["update"]:
+        steady["act"] = max(steady["act"] - (device - steady["update"]), 0.0)
+        steady["update"] = device
     train = read_rows(run_dir / "train.csv")
     episode_length = int(train[0]["episode_length"])
     sessions = read_rows(run_dir / "feedback.csv")
@@ -224,9 +260,15 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
               "eval_step": evals * schedule.eval_episodes * episode_length, "inference_step": steps,
               "sampling_session": len(sessions), "labelling_session": len(sessions), "reward_pair_epoch": pair_epochs,
               "relabel_transition": relabelled, "reset": resets, "other_step": steps}
-    phase_of = {"env_step": "env", "act_step": "act", "update": "update", "eval_step": "eval",
-                "inference_step": "reward_inference", "sampling_session": "sampling", "labelling_session": "labelling",
-                "reward_pair_epoch": "reward_train", "relabel_transition": "relabel", "reset": "reset"}
-    spent = {unit: seconds[phase] for unit, phase in phase_of.items()} | {"other_step": max(other, 0.0)}
-    units = UnitCosts(**{unit: spent[unit] / count if count else 0.0 for unit, count in counts.items()})
-    return MeasuredRun(cfg, schedule, units, seconds, float(timing["total_time"]), counts)
+    per_session = {"eval_step": "eval", "sampling_session": "sampling", "labelling_session": "labelling",
+                   "reward_pair_epoch": "reward_train", "relabel_transition": "relabel", "reset": "reset"}
+    units = {unit: seconds[phase] / counts[unit] if counts[unit] else 0.0 for unit, phase in per_session.items()}
+    window_counts = {"env_step": window_steps, "act_step": window_steps, "update": window_updates,
+                     "inference_step": window_steps}
+    units |= {unit: steady[phase] / window_counts[unit] if window_counts[unit] else 0.0
+              for unit, phase in PER_STEP.items()}
+    units["other_step"] = max(steady_other, 0.0) / window_steps if window_steps else 0.0
+    if window_updates == 0 and updates:  # a window with no update in it: the whole run's, one-time costs and all
+        units["update"] = seconds["update"] / updates
+    return MeasuredRun(cfg, schedule, UnitCosts(**units), seconds, float(timing["total_time"]), counts,
+                       (int(before["frame"]), int(timing["frame"])), warmed_up, len(sessions) < 2 and schedule.cer)

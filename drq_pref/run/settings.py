@@ -81,6 +81,8 @@ class RuntimeSettings:
                                   "one", SWITCH)
     metrics_every_updates: Optional[int] = setting(None, "read agent update metrics every N updates",
                                                   or_null(POSITIVE_INT, "1 on a CPU, 32 on a GPU"))
+    warm_up: bool = setting(False, "pay the one-time costs (cuDNN autotuning, lazy kernels, a first frame) on "
+                            "throwaway work before the clock starts; the run trains the same", SWITCH)
     tune_malloc: bool = setting(True, "keep freed memory in glibc's heap (faster CPU updates; run/allocator.py)",
                                 SWITCH)
     run_dir: str = setting("runs/${task_name}/${method.name}/seed_${seed}", "where the run writes (a sweep job: "

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from omegaconf import DictConfig, OmegaConf
 
 from drq_pref.envs import TimeStep
@@ -17,7 +16,7 @@ from drq_pref.envs.rendering import check_renderer_fits
 from drq_pref.foundations.files import CSVLog
 from drq_pref.foundations.machine import configure_torch
 from drq_pref.foundations.preemption import EvaluationStopped, LabellingStopped, RunStopped, StopRequests
-from drq_pref.foundations.timing import TIMING_FIELDS, PhaseTimer
+from drq_pref.foundations.timing import TIMING_FIELDS, DeviceClock, PhaseTimer
 from drq_pref.rl.agent import resolve_device
 from drq_pref.rl.evaluation import Evaluations
 from drq_pref.rl.update_metrics import PendingMetrics
@@ -31,6 +30,7 @@ from drq_pref.run.logs import EVAL_FIELDS, TRAIN_FIELDS, Scalars
 from drq_pref.run.machine_info import machine_info
 from drq_pref.run.progress import Progress, announce
 from drq_pref.run.run_state import RandomState, RunState, StatePart, check_counters
+from drq_pref.run.warm_up import warm_up
 
 
 class Trainer:
@@ -50,17 +50,15 @@ class Trainer:
         RandomState.seed(cfg.seed)
         self.replay = build_replay(cfg, self.train_env, self.device)
         self.agent = build_agent(cfg, self.train_env, self.device)
-        self.timer = PhaseTimer(torch.cuda.synchronize if self.device.type == "cuda" else None)
+        self.timer = PhaseTimer(DeviceClock() if self.device.type == "cuda" else None)  # no sync of its own
         self.pending = PendingMetrics(cfg.metrics_every_updates or (32 if self.device.type == "cuda" else 1))
         self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.run_dir, handed)
         self.divergences = DivergenceLog(self.run_dir)
         self.guard = DivergenceGuard.from_settings(cfg, self.source.reward_bound(self.train_env), lambda event: (
             self.divergences.write(event, self.step, "train_on")))
-        self.rollbacks = 0
         self.stop_requested = lambda: False  # outside train(): nothing listens for stops
         self.recent_returns: deque[float] = deque(maxlen=10)  # true returns, for the teacher's margin
-        self.last_episode_length = 0
-        self.step = self.episode = self.updates = 0
+        self.step = self.episode = self.updates = self.rollbacks = self.last_episode_length = 0
         self.elapsed_before = 0.0  # wall time of earlier sessions of this run
         self.open_episode = EpisodeUnderWay(self.train_env, self.replay, self.timer)
         self.evaluations = Evaluations(self.agent, self.eval_env, self.source, cfg.num_eval_episodes)
@@ -85,9 +83,11 @@ class Trainer:
                                  "people" if people else "teacher", enabled=cfg.progress_bar)
         self.timer.listener = self.progress
         self.estimate = RunEstimate(cfg, self.device, self.run_dir, self.train_env.episode_length, people)
+        warmed = warm_up(cfg, self.eval_env, self.agent, self.replay) if cfg.warm_up else None  # before any clock
         self.run_state.write_info({"config": resolved, "precision": self.agent.precision, **self.tf32,
                                    **machine_info(self.device), "replay_on_device": self.replay.mirror is not None,
-                                   "malloc_tuned": self.malloc_tuned, "parameters": self.agent.param_counts()})
+                                   "malloc_tuned": self.malloc_tuned, "parameters": self.agent.param_counts(),
+                                   "warm_up_s": warmed})
 
     def _truncate_logs(self) -> None:
         """Drop the rows a resumed (or rolled back) run will write again."""
@@ -126,7 +126,8 @@ class Trainer:
     def last_checkpoint_frame(self) -> int:
         return self.run_state.last_frame
 
-    def write_timing(self) -> None:
+    def write_timing(self, wait: bool = False) -> None:
+        self.timer.collect(wait)  # the update's device time, of the updates that have finished (`wait`: all)
         self.timing_log.write({"frame": self.frame, "step": self.step, "updates": self.updates,
                                "total_time": self.total_time(), **self.timer.row()})
 
@@ -264,7 +265,7 @@ class Trainer:
                 bar.advance(self.frame)
             if self.frame != self.last_checkpoint_frame:
                 self.save_checkpoint()
-            self.write_timing()
+            self.write_timing(wait=True)
             bar.close()
             self.close()
         if stop.signum is not None:

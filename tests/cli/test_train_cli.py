@@ -38,7 +38,8 @@ def test_train_writes_csvs_checkpoint_and_run_info(finished_run):
     assert list((run_dir / "videos").glob("eval_*.mp4")) and list((run_dir / "tb").iterdir())
     assert "final eval at frame 2000" in out.stdout
     timing = rows(run_dir / "timing.csv")[-1]
-    phases = {k: float(v) for k, v in timing.items() if k.endswith("_s")}
+    phases = {k: float(v) for k, v in timing.items() if k.endswith("_s") and not k.endswith("_device_s")}
+    assert float(timing["update_device_s"]) == phases["update_s"]  # on a CPU nothing is queued
     assert phases["env_s"] > 0 and phases["update_s"] > 0 and phases["eval_s"] > 0 and phases["relabel_s"] == 0
     # the phases account for the run's wall time (what is left is CSV writing and bookkeeping)
     assert 0.95 * float(timing["total_time"]) <= sum(phases.values()) <= 1.001 * float(timing["total_time"])

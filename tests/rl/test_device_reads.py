@@ -140,23 +140,54 @@ def test_reward_training_reads_its_accuracy_once_an_epoch(monkeypatch):
     assert out.epochs == 4 and reads == ["train_reward"] * 4
 
 
-def test_a_phase_is_billed_its_own_queued_device_work(monkeypatch):
-    """On CUDA the trainer's PhaseTimer is given torch.cuda.synchronize: the wait for a phase's queued kernels
-    happens before its clock stops, so it is charged to that phase, not to the next one that reads the device."""
+def test_a_phase_clock_adds_no_wait_and_the_update_is_billed_its_device_time(monkeypatch):
+    """On CUDA the PhaseTimer gets a DeviceClock: no phase waits for the device (the loop timed is the loop run,
+    its update's kernels beside the next env step), CUDA events around the update give its device time, read
+    only once they have finished (never a wait of their own), or waited for at the run's end."""
     from drq_pref.foundations import timing
 
-    clock, billed_when_synced = [100.0], []
+    clock = [100.0]
     monkeypatch.setattr(timing, "time", type("Clock", (), {"perf_counter": staticmethod(lambda: clock[0])}))
 
-    def sync():  # the queued kernels take 5 s to finish
-        billed_when_synced.append(dict(timer.last))
-        clock[0] += 5.0
+    class Event:  # a CUDA event's interface; `done` says whether the device has reached it
+        made: list = []
 
-    timer = timing.PhaseTimer(sync=sync)
+        def __init__(self):
+            self.done, self.at, self.waited = False, None, False
+            Event.made.append(self)
+
+        def record(self):
+            self.at = clock[0]
+
+        def query(self):
+            return self.done
+
+        def synchronize(self):
+            self.waited = self.done = True
+
+        def elapsed_time(self, end):  # ms; the device took 5 s per update
+            return 5000.0
+
+    device = timing.DeviceClock()
+    device.event = Event
+    timer = timing.PhaseTimer(device_clock=device)
     with timer.phase("update"):
         clock[0] += 1.0  # the host's own time: queueing the kernels
     with timer.phase("act"):
         clock[0] += 0.5
-    assert billed_when_synced[0]["update"] == 0.0  # the clock had not stopped when the sync began
-    assert timer.last["update"] == 6.0 and timer.seconds["update"] == 6.0
-    assert timer.last["act"] == 5.5  # its own 0.5 s and its own sync, none of update's
+    assert timer.last["update"] == 1.0 and timer.last["act"] == 0.5  # no wait added to either
+    assert len(Event.made) == 2  # one pair, around the update only
+    timer.collect()  # not finished: nothing read, nothing waited for
+    assert timer.row()["update_device_s"] == 0.0 and len(device.pending) == 1
+    assert not any(e.waited for e in Event.made)
+    Event.made[1].done = True
+    timer.collect()
+    assert timer.row()["update_device_s"] == 5.0 and not device.pending
+    with timer.phase("update"):
+        clock[0] += 1.0
+    timer.collect(wait=True)  # the run's end
+    assert timer.row()["update_device_s"] == 10.0 and Event.made[-1].waited
+    assert timer.row()["update_s"] == 2.0
+    timer.load_state_dict(timer.state_dict())  # a checkpoint keeps both
+    assert timer.row()["update_device_s"] == 10.0 and timer.row()["update_s"] == 2.0
+

@@ -127,6 +127,18 @@ def test_replay_on_the_device_trains_the_same_run(tmp_path, unbroken):
     assert_same_run(logs, trainer, unbroken)
 
 
+def test_a_warmed_up_run_trains_the_same_run(tmp_path, unbroken):
+    """warm_up=true (drq-pref-wallclock's): a twin agent's update, a twin ensemble's reward epoch and relabel on
+    blank windows mirrored as the run's replay is, a rendered frame, all before the clock; every random generator
+    put back, so the logs and weights equal the unbroken run's, and run_info.json says how long it took."""
+    import json
+
+    trainer = Trainer(config(tmp_path / "warm", "warm_up=true", "replay_device=device"))
+    trainer.train()
+    assert json.loads((tmp_path / "warm" / "run_info.json").read_text())["warm_up_s"] > 0
+    assert_same_run(clockless_logs(tmp_path / "warm"), trainer, unbroken)
+
+
 def test_an_older_checkpoint_is_migrated_on_reading_and_a_newer_one_refused(tmp_path):
     """A format-1 checkpoint (before meta.json carried its format) is read as this version writes one: a part's
     old name, a part it lacked, a key its state lacked; one missing a part a run has fails in one line; one of a

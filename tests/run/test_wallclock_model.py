@@ -70,3 +70,78 @@ def test_surf_minibatches_carry_a_fixed_unlabelled_slice():
                  batch_size=16, unlabeled_batch=16)
     assert [s.pairs_per_epoch(n) for n in (10, 16, 17, 40)] == [26, 32, 49, 88]
     assert s.reward_pair_epochs() == (26 + 20 + 16 * 2 + 30 + 16 * 2 + 40 + 16 * 3) * 20
+
+
+@pytest.fixture(scope="module")
+def timed_runs(tmp_path_factory):
+    """Tiny drqv2 runs (cartpole, 1000-frame episodes, seed frames to 1000, 2500 frames): warmed up or not."""
+    from tiny_runs import TINY
+
+    from drq_pref.run.compose import compose
+    from drq_pref.run.trainer import Trainer
+
+    runs = {}
+    for warm in (True, False):
+        run_dir = tmp_path_factory.mktemp(f"warm_{warm}")
+        Trainer(compose([*TINY, "method=drqv2", f"run_dir={run_dir}", "checkpoint_every_frames=0",
+                         f"warm_up={str(warm).lower()}"], check=False)).train()
+        runs[warm] = run_dir
+    return runs
+
+
+def steady_by_hand(run_dir, from_frame):
+    from drq_pref.foundations.files import read_rows
+
+    rows = read_rows(run_dir / "timing.csv")
+    first, last = next(r for r in rows if int(r["frame"]) == from_frame), rows[-1]
+    d = lambda key: float(last[key]) - float(first[key])  # noqa: E731
+    return d, int(last["step"]) - int(first["step"]), int(last["updates"]) - int(first["updates"])
+
+
+@pytest.mark.parametrize("warm, from_frame", [(True, 1000), (False, 2000)])
+def test_per_step_units_come_from_the_steady_window(timed_runs, warm, from_frame):
+    """Not the seed frames (no update), nor, without a warm-up, the first row that ran updates (their one-time
+    costs): the difference of the last timing row and the window's first, divided by the steps and updates
+    between them."""
+    from drq_pref.run.cost_model import measure
+
+    run = measure(timed_runs[warm], full_frames=100_000)
+    d, steps, updates = steady_by_hand(timed_runs[warm], from_frame)
+    assert run.window[0] == from_frame and run.window[1] >= 2500 and run.warmed_up is warm and updates > 0
+    assert run.units.env_step == pytest.approx(d("env_s") / steps)
+    assert run.units.act_step == pytest.approx(d("act_s") / steps)
+    assert run.units.update == pytest.approx(d("update_s") / updates)
+    assert run.counts["update"] >= updates  # the counts stay the whole run's
+
+
+def test_on_a_gpu_the_update_is_billed_its_device_time_and_the_wait_leaves_act(timed_runs, tmp_path):
+    """A record as a GPU run writes it: update_device_s above the host's update_s (the kernels ran on after the
+    host had queued them, and the next action waited for what was left): the difference moves from act to update,
+    and the time no phase covers stays as it was."""
+    import json
+    import shutil
+
+    from drq_pref.foundations.files import read_rows
+    from drq_pref.run.cost_model import measure
+
+    run_dir = tmp_path / "gpu"
+    shutil.copytree(timed_runs[True], run_dir)
+    info = json.loads((run_dir / "run_info.json").read_text())
+    (run_dir / "run_info.json").write_text(json.dumps({**info, "device": "cuda:0"}))
+    rows = read_rows(run_dir / "timing.csv")
+    rows[-1]["update_device_s"] = str(float(rows[-1]["update_s"]) + 0.1)  # 0.1 s more on the device, in the window
+    with open(run_dir / "timing.csv", "w") as f:
+        f.write(",".join(rows[0]) + "\n" + "".join(",".join(r.values()) + "\n" for r in rows))
+    cpu, gpu = measure(timed_runs[True], 100_000), measure(run_dir, 100_000)
+    d, steps, updates = steady_by_hand(run_dir, 1000)
+    assert d("act_s") > 0.1  # the wait fits in what the actions took
+    assert gpu.units.update == pytest.approx(cpu.units.update + 0.1 / updates)
+    assert gpu.units.act_step == pytest.approx(cpu.units.act_step - 0.1 / steps)
+    assert gpu.units.other_step == pytest.approx(cpu.units.other_step)
+    assert measure(run_dir, 100_000).units == gpu.units and cpu.units.env_step == gpu.units.env_step
+
+
+def test_a_reset_rate_from_under_two_sessions_is_marked_assumed(timed_runs):
+    from drq_pref.run.cost_model import measure
+
+    assert not measure(timed_runs[True], 100_000).reset_rate_assumed  # drqv2: no CER at all
