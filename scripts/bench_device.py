@@ -2,7 +2,7 @@
 
 Environment step with rendering (paper and fast quality), batch sampling from the host buffer and from its
 device mirror, host-to-device copies of a batch (pageable, pinned, and through the agent's staging), the agent update in fp32 and bf16 (CUDA
-events on a GPU; on a GPU fp32 both strict and with TF32 for matmuls and cuDNN, each row naming its flags), and the host syncs per update of the trainer's update path (`torch.cuda.set_sync_debug_mode`).
+events on a GPU; on a GPU fp32 both strict and with TF32 for matmuls and cuDNN, each row naming its flags), and the host waits per update of the trainer's update path (`torch.cuda.set_sync_debug_mode`'s and the staging sets' own).
 Medians over rounds. On a CPU (`--device cpu`) it runs as a dry run of itself: the CUDA-only rows are left out.
 `scripts/device_check.sh` runs it after the end-to-end runs.
 
@@ -66,10 +66,18 @@ def env_rows(task: str, steps: int, rounds: int) -> dict[str, float]:
     return rows
 
 
+def staging_waits(agent: DrQV2Agent, replay: ReplayBuffer) -> int:
+    """Host waits in the staging sets of the update path (an event's wait, which torch's sync debug mode misses)."""
+    sets = [agent.staging, *((replay.mirror.staging, replay.mirror.row_staging) if replay.mirror else ())]
+    return sum(s.waits for s in sets if s is not None)
+
+
 def syncs_per_update(agent: DrQV2Agent, replay: ReplayBuffer, batch: int, updates: int, every: int) -> float:
-    """Host syncs per update of the trainer's path: sample, update_on_device, metrics read every `every`."""
+    """Every host wait per update of the trainer's path (sample, update_on_device, metrics read every `every`):
+    the synchronising calls torch's sync debug mode reports, and the staging sets' waits."""
     pending = PendingMetrics(every)
     torch.cuda.synchronize()
+    waits = staging_waits(agent, replay)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         torch.cuda.set_sync_debug_mode("warn")
@@ -79,7 +87,8 @@ def syncs_per_update(agent: DrQV2Agent, replay: ReplayBuffer, batch: int, update
                     list(pending.read())
         finally:
             torch.cuda.set_sync_debug_mode("default")
-    return sum("synchroniz" in str(w.message) for w in caught) / updates
+    reported = sum("synchroniz" in str(w.message) for w in caught)
+    return (reported + staging_waits(agent, replay) - waits) / updates
 
 
 def main() -> None:

@@ -8,9 +8,10 @@ numbers. Which rows a batch takes (the RNG, validity, stacking across episode st
 The row numbers cross in one page-locked, non-blocking copy (`PinnedStaging.pack`), so gathering a batch does
 not wait for the updates queued on the GPU before it (a blocking copy waits for all of them). Reward learning
 reads its windows here too (`window`): the frames it trains on and relabels from are already on the device.
-New rows (one a step, a few tens of KB) cross from pageable memory without blocking: CUDA stages such a copy at
-once, without waiting for the stream's queued updates; only a relabelled reward column (4 MB at 1M rows, once a
-session) may outgrow the driver's staging and wait. That no step's first batch waits is not yet measured on a GPU.
+New rows (one a step, a few tens of KB) and a relabelled reward column cross the same way, through page-locked
+sets of their own, in chunks (a resume's refill of a whole buffer stages 1024 rows at a time): a copy from pageable
+memory may wait for the stream's queued work, which would take from the loop the overlap of an update with the
+next environment step. What waits is counted: `PinnedStaging.waits`, in the device check's syncs per update.
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ import torch
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.rl.staging import PinnedStaging
 
+ROWS_AT_ONCE = 1024  # rows staged in one copy: 21 MB of 84-pixel frames, so two sets stay small
 
 
 def fits_on_device(nbytes: int, device: torch.device, share: float = 0.5) -> bool:
@@ -52,6 +54,7 @@ class DeviceReplay:
         self.loads = 0
         # a batch's row numbers are a few KB: a few sets, so the host may gather some updates ahead of the GPU
         self.staging = PinnedStaging(device, slots=4)
+        self.row_staging = PinnedStaging(device, slots=2)  # new rows and reward columns, ROWS_AT_ONCE at most
 
     @staticmethod
     def columns_nbytes(buffer: Any) -> int:
@@ -63,9 +66,16 @@ class DeviceReplay:
         if self.loads != b.loads:  # a restored or rolled-back buffer: everything again
             self.copied, self.rewards_version, self.loads = 0, -1, b.loads
         start = max(self.copied, b.oldest)
-        for lo, hi in b.row_ranges(start, b.total):
-            for name in ("frames", "actions", "rewards", "discounts"):
-                getattr(self, name)[lo:hi].copy_(torch.from_numpy(getattr(b, name)[lo:hi]), non_blocking=True)
+        for first, end in b.row_ranges(start, b.total):
+            for lo in range(first, end, ROWS_AT_ONCE):
+                hi = min(lo + ROWS_AT_ONCE, end)
+                (frames,) = self.row_staging.pack(b.frames[lo:hi])
+                self.frames[lo:hi].copy_(frames)
+                actions, rewards, discounts = self.row_staging.pack(b.actions[lo:hi], b.rewards[lo:hi],
+                                                                    b.discounts[lo:hi])
+                self.actions[lo:hi].copy_(actions)
+                self.rewards[lo:hi].copy_(rewards)
+                self.discounts[lo:hi].copy_(discounts)
         self.copied = b.total
 
     def sync(self) -> None:
@@ -73,7 +83,9 @@ class DeviceReplay:
         self.sync_rows()
         b = self.buffer
         if self.rewards_version != b.rewards_version:
-            self.rewards.copy_(torch.from_numpy(b.rewards), non_blocking=True)
+            for lo in range(0, b.capacity, 64 * ROWS_AT_ONCE):  # 256 kB a copy
+                (rewards,) = self.row_staging.pack(b.rewards[lo:lo + 64 * ROWS_AT_ONCE])
+                self.rewards[lo:lo + 64 * ROWS_AT_ONCE].copy_(rewards)
             self.rewards_version = b.rewards_version
 
     def transitions(self, index: np.ndarray) -> dict[str, torch.Tensor]:

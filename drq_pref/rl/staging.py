@@ -6,7 +6,8 @@ targets.
 
 A copy from pageable memory makes the host wait for it; from page-locked memory it is queued on the stream
 like a kernel. Sets of buffers are used in turn, and a set is refilled only once the copy that last read it
-has finished (its CUDA event), so a queued copy never reads a half-overwritten batch.
+has finished (its CUDA event), so a queued copy never reads a half-overwritten batch; each time that means a
+wait, `waits` counts it (torch's sync debug mode does not see an event's wait).
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ class PinnedStaging:
         self.slots: list[dict[str, torch.Tensor]] = [{} for _ in range(slots)]
         self.events: list[Any] = [None] * slots
         self.turn = 0
+        self.waits = 0  # host waits: a set whose last copy had not finished when it was wanted again
 
     def _buffer(self, slot: dict[str, torch.Tensor], key: str, value: np.ndarray) -> torch.Tensor:
         dtype = torch.from_numpy(value[:0]).dtype
@@ -35,7 +37,8 @@ class PinnedStaging:
     def _next_slot(self) -> int:
         k = self.turn % len(self.slots)
         self.turn += 1
-        if self.events[k] is not None:
+        if self.events[k] is not None and not self.events[k].query():
+            self.waits += 1
             self.events[k].synchronize()  # the copy that last read this set is done: it may be refilled
         return k
 

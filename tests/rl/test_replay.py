@@ -180,10 +180,16 @@ def test_stacks_never_reach_overwritten_rows():
     assert newest_values(buffer.observations(np.array(11))) == [10, 10, 11]
 
 
-def test_device_storage_draws_exactly_the_host_buffers_batches():
+@pytest.mark.parametrize("rows_at_once", [1024, 7])
+def test_device_storage_draws_exactly_the_host_buffers_batches(monkeypatch, rows_at_once):
     """The device mirror (here on CPU tensors, the code a GPU runs) gives the host buffer's batches bit for bit for
-    the same seed: through FIFO wrap-around, n-step sums with terminal discounts, relabelled rewards, and a restore."""
+    the same seed: through FIFO wrap-around, n-step sums with terminal discounts, relabelled rewards, and a restore;
+    new rows and reward columns cross through its page-locked sets, in chunks of ROWS_AT_ONCE rows."""
     import torch
+
+    from drq_pref.rl import replay_device
+
+    monkeypatch.setattr(replay_device, "ROWS_AT_ONCE", rows_at_once)
 
     host, mirrored = make(capacity=40, nstep=3), make(capacity=40, nstep=3)
     mirrored.store_on(torch.device("cpu"))
@@ -215,6 +221,8 @@ def test_device_storage_draws_exactly_the_host_buffers_batches():
     i = host.sample_indices(16)
     for key, value in host.transitions(i).items():
         np.testing.assert_array_equal(value, restored.batch(i)[key].numpy(), err_msg=key)
+    # staged, never copied straight from pageable memory: two packs a chunk (frames; actions, rewards, discounts)
+    assert restored.mirror.row_staging.turn >= 2 * -(-40 // rows_at_once) and mirrored.mirror.row_staging.turn > 0
 
 
 def test_staged_batches_arrive_whole_while_their_buffers_are_reused():
