@@ -55,8 +55,10 @@ def main() -> None:
     parser.add_argument("--device", default="cuda")
     parser.add_argument("--stops", type=int, nargs="+", default=[1480, 2008], help="frames to stop at")
     parser.add_argument("--out", type=Path)
+    parser.add_argument("overrides", nargs="*", help="more settings for every run, after -- (a dry run's smaller "
+                        "frames and networks)")
     args = parser.parse_args()
-    extra = [f"device={args.device}"]
+    extra = [f"device={args.device}", *args.overrides]
     with tempfile.TemporaryDirectory() as tmp:
         unbroken = Trainer(config(Path(tmp) / "unbroken", *extra))
         unbroken.train()
@@ -76,7 +78,7 @@ def main() -> None:
         weights_equal = all(torch.equal(a[k], b[k]) for k in a)
     device = torch.device(unbroken.device)
     result = {"device": str(device), "device_name": torch.cuda.get_device_name(device) if device.type == "cuda"
-              else cpu_name(), "stops": args.stops, "logs_equal": logs_equal, "weights_equal": weights_equal,
+              else cpu_name(), "stops": args.stops, "overrides": args.overrides, "logs_equal": logs_equal, "weights_equal": weights_equal,
               "exact": all(logs_equal.values()) and weights_equal}
     print(json.dumps(result, indent=1))
     if args.out:

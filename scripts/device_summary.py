@@ -2,7 +2,8 @@
 whatever is there: when and how it was written, the settings, every planned step and what became of it (ran,
 failed, cut off at its limit, stopped, skipped for lack of time, not reached), the versions that ran (Python,
 torch, CUDA, driver, numpy, mujoco, dm_control, ...), the card, the renderer, end-to-end frames/s over training
-time only, the wall-clock table, the update's parts, the resume check and, after PART=learn, the curves.
+time only (with the seed frames and over the steady rows), precision and TF32 per run, the wall-clock table,
+the update's parts, the resume check and, after PART=learn, the curves.
 
 Standard library only, and a section that cannot be read becomes one line: the summary must appear even where
 the imports a step needs are broken.
@@ -73,7 +74,8 @@ def versions(work: Path) -> list[str]:
              f"CUDA available: {info.get('cuda_available')}; GPU: {info.get('gpu', 'none')}"
              + (f" (compute capability {info['capability']}, {info['gpu_memory_gb']} GiB, {info['gpu_count']} "
                 f"visible)" if "capability" in info else "")
-             + f"; TF32 as found: matmul {info.get('tf32_matmul')}, cuDNN {info.get('tf32_cudnn')} "
+             + f"; TF32 as this torch starts (each run sets its own, `tf32`: the end-to-end table says what "
+               f"ran): matmul {info.get('tf32_matmul')}, cuDNN {info.get('tf32_cudnn')} "
                f"(float32 matmul precision {info.get('float32_matmul_precision')})."]
     if info.get("problems"):
         lines.append("Preflight problems: " + "; ".join(info["problems"]) + ".")
@@ -101,9 +103,20 @@ def renderer(work: Path) -> list[str]:
     return lines
 
 
+def steady_windows(work: Path) -> dict[str, tuple[int, int, bool]]:
+    """The frames each method's per-step units came from, as drq-pref-wallclock chose them (wallclock.csv)."""
+    path = work / "runs" / "wallclock.csv"
+    if not path.exists():
+        return {}
+    return {r["method"]: (int(r["steady_from_frame"]), int(r["steady_to_frame"]), r.get("warmed_up") == "True")
+            for r in rows(path) if r.get("steady_from_frame")}
+
+
 def end_to_end(work: Path) -> list[str]:
-    """Frames/s over training time (`training_seconds`), never over a total that holds evaluations."""
+    """Frames/s over training time (`training_seconds`), never over a total that holds evaluations: over the whole
+    run (seed frames included: no update in them) and over the steady rows only (the table's window)."""
     settings = dict((r + [""])[:2] for r in tsv(work / "settings.tsv"))
+    windows = steady_windows(work)
     lines = []
     for timing in sorted(work.glob("runs/walker_walk/*/timing.csv")):
         table = rows(timing)
@@ -111,22 +124,36 @@ def end_to_end(work: Path) -> list[str]:
             continue  # a run that stopped before its first row
         last, run = table[-1], timing.parent
         info = json.loads((run / "run_info.json").read_text()) if (run / "run_info.json").exists() else {}
-        episodes = info.get("config", {}).get("num_eval_episodes", "?")
+        config = info.get("config", {})
+        episodes = config.get("num_eval_episodes", "?")
         evals = len(rows(run / "eval.csv")) if (run / "eval.csv").exists() else 0
         total, evaluating, train = float(last["total_time"]), float(last.get("eval_s") or 0), training_seconds(last)
         frame = int(float(last["frame"]))
         wanted = int(settings.get("FRAMES") or 0)
-        # an unfinished run's last row is where it last wrote one (an evaluation): no rate to quote
-        rate = f"{frame / train:.0f}" if frame >= wanted and train > 0 else "– (unfinished)"
+        done = frame >= wanted and train > 0  # an unfinished run's last row is where it last wrote one
+        rate = f"{frame / train:.0f}" if done else "– (unfinished)"
+        steady = "– (no table: the run did not finish)"
+        if run.name in windows:
+            lo, hi, warmed = windows[run.name]
+            first = next((r for r in table if int(float(r["frame"])) == lo), None)
+            if first is not None and hi > lo:
+                span = train - training_seconds(first)
+                steady = (f"{(hi - lo) / span:.0f} (frames {lo}–{hi}"
+                          + (", warmed up" if warmed else ", after the first row with updates") + ")")
+        tf32 = (f"TF32 matmul {info.get('tf32_matmul')}, cuDNN {info.get('tf32_cudnn')}"
+                if str(info.get("device", "")).startswith("cuda") else "no TF32 (CPU)")
         lines.append(f"| {run.name} | {frame}{f' of {wanted}' if frame < wanted else ''} | {last['updates']} | "
-                     f"{train:.1f} | {rate} | "
+                     f"{train:.1f} | {rate} | {steady} | {info.get('precision', '?')}, {tf32} | "
                      f"{evals} × {episodes} | {evaluating:.1f} | {total:.1f} |")
     if not lines:
         return []
     return ["End to end on walker_walk: frames/s over training time only (the run's total less its evaluations "
-            "and checkpoints):", "",
-            "| method | frames | updates | training s | frames/s (training) | evaluations × episodes | eval s | "
-            "total s |", "|---|---|---|---|---|---|---|---|", *lines]
+            "and checkpoints), over the whole run (its seed frames run no update) and over the steady rows the "
+            "wall-clock table used (after the seed frames; PoLiCER's first feedback session falls in them); "
+            "precision and TF32 as each run's run_info.json records them:", "",
+            "| method | frames | updates | training s | frames/s, seed frames in | frames/s, steady rows | "
+            "precision | evaluations × episodes | eval s | total s |", "|---|---|---|---|---|---|---|---|---|---|",
+            *lines]
 
 
 def wallclock(work: Path) -> list[str]:

@@ -83,6 +83,8 @@ def test_a_term_during_the_preflight_leaves_the_summary_and_the_archive(tmp_path
         assert time.time() < deadline and proc.poll() is None, seen
         if select.select([proc.stdout], [], [], 1)[0]:
             seen += proc.stdout.readline()
+    # OUT holds a summary before the preflight starts: a kill at any moment leaves one
+    assert (out / "summary.md").read_text().startswith("# Device check\n\nWritten as the check began, before the")
     time.sleep(1)
     os.killpg(proc.pid, signal.SIGTERM)
     rest, _ = proc.communicate(timeout=40)
@@ -148,7 +150,17 @@ def test_the_summary_rates_training_time_only_and_survives_a_damaged_file(tmp_pa
     assert done.returncode == 0, done.stderr
     last = read_rows(RECORD / "timing.csv")[-1]
     train = float(last["total_time"]) - float(last["eval_s"]) - float(last["checkpoint_s"])
-    assert f"| drqv2 | 5000 | 250 | {train:.1f} | {5000 / train:.0f} |" in done.stdout
+    assert f"| drqv2 | 5000 | 250 | {train:.1f} | {5000 / train:.0f} | – (no table" in done.stdout
+    # with the table's steady window (wallclock.csv), the rate over those rows only, named
+    timing = read_rows(RECORD / "timing.csv")
+    lo = timing[1]
+    (work / "runs" / "wallclock.csv").write_text("method,steady_from_frame,steady_to_frame,warmed_up\n"
+                                                 f"drqv2,{lo['frame']},5000,False\n")
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "device_summary.py"), str(work), "as a test"],
+                          capture_output=True, text=True, timeout=30)
+    span = train - (float(lo["total_time"]) - float(lo["eval_s"]) - float(lo["checkpoint_s"]))
+    steady = f"{(5000 - int(lo['frame'])) / span:.0f} (frames {lo['frame']}–5000, after the first row with updates)"
+    assert f"| drqv2 | 5000 | 250 | {train:.1f} | {5000 / train:.0f} | {steady} |" in done.stdout
     assert "(versions: could not be read: JSONDecodeError" in done.stdout
     assert "| preflight | ok |" in done.stdout and "| e2e | not reached |" in done.stdout
 
