@@ -5,7 +5,7 @@ the first reward step, relabel chunk and rendered frame do the same for theirs. 
 seconds land in its few updates and its one feedback session, whose unit costs the cost model multiplies by
 hundreds (updates to 1M frames) and tens (sessions). Here they are spent on a twin agent, a twin reward ensemble
 and a small buffer of blank windows, built from the run's settings and thrown away; every random generator is
-put back, so the run trains exactly as without it (`tests/run/test_warm_up.py`). What it cannot pay ahead: the
+put back, so the run trains exactly as without it (`tests/run/test_resume.py`). What it cannot pay ahead: the
 shapes a later session meets first (a last minibatch of a new size), and a compiled agent's compilation.
 """
 from __future__ import annotations
