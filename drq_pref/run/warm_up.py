@@ -25,7 +25,7 @@ from drq_pref.run.run_state import RandomState
 
 def blank_windows(cfg: Any, replay: ReplayBuffer, windows: int) -> tuple[ReplayBuffer, np.ndarray]:
     """A buffer of `windows` all-black query windows of the run's sizes, mirrored where the run's replay is."""
-    window = cfg.feedback.segment + 2 * cfg.reward.time_shift
+    window = max(cfg.feedback.segment + 2 * cfg.reward.time_shift, replay.nstep + 1)  # an update's n steps too
     rows = replay.frame_stack - 1 + window + 1
     frames = np.zeros((windows, rows, *replay.frame_shape), np.uint8)
     actions = np.zeros((windows, window, *replay.actions.shape[1:]), np.float32)
