@@ -45,6 +45,10 @@ def hydra_value(value: Any) -> str:
 
 def overrides(task: str | None, method: str | None, settings: dict[str, Any], prefix: str = "") -> list[str]:
     """The command line these arguments stand for (before `drq-pref-train`'s rewrites)."""
+    for name, value in (("task", task), ("method", method)):
+        if value is not None and not isinstance(value, str):
+            raise DrqPrefError(f"{name} must be a name, e.g. {name}='{'walker_walk' if name == 'task' else 'policer'}'"
+                               f", got the {type(value).__name__} {value!r:.80}")
     out = [f"task={task}"] if task is not None else []
     out += [f"method={method}"] if method is not None else []
     for key, value in settings.items():

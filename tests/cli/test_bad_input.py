@@ -148,13 +148,15 @@ def test_config_mistake_is_one_line_and_writes_nothing(tmp_path, args, pattern):
     ("policer", {"cer": {"reset_layers": 4}}, r"^cer.reset_layers must be at most 3: "),
     ("drqv2", {"task": "walker_walk", "paper_wallclock_hours": {"drqv2": -1}},  # a dotted key: checked once composed
      r"^paper_wallclock_hours.drqv2 must be a positive number, got -1.0$"),
+    ("drqv2", {"task": ["walker_walk", "cheetah_run"]}, r"^task must be a name, e.g. task='walker_walk', got the list \['walker_walk'"),
+    (2, {}, r"^method must be a name, e.g. method='policer', got the int 2$"),
 ])
 def test_python_api_refuses_a_setting_before_writing_anything(tmp_path, method, settings, pattern):
     import drq_pref
     from drq_pref.foundations.errors import DrqPrefError
 
     run_dir = tmp_path / "run"
-    settings = {"task": "cartpole_balance", **settings}
+    settings = {"task": "cartpole_balance", **settings}  # a task or method that is no name: one line too
     with pytest.raises(DrqPrefError, match=pattern):
         drq_pref.train(method=method, run_dir=str(run_dir), num_train_frames=1, num_threads=1, **settings)
     assert not run_dir.exists()
