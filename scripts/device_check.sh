@@ -380,8 +380,8 @@ if [ "$device" = cpu ]; then  # a dry run: each at a scale a 2-core CPU runs in 
     tiny_bench=(--episodes 2 --rounds 2 --updates 2)
     tiny_resume=(--stops 1480 -- image_size=32 num_filters=8 reward.num_filters=8)
 fi
-step bench 40 "$py" "$root/scripts/bench_device.py" --device "$device" --batch-size "$batch" "${tiny_bench[@]}" \
-    --out "$work/bench_device.json"
+step bench 40 "$py" "$root/scripts/bench_device.py" --device "$device" --batch-size "$batch" \
+    ${tiny_bench[@]+"${tiny_bench[@]}"} --out "$work/bench_device.json"  # (the + form: bash before 4.4, set -u)
 SIG=KILL step resume 60 "$py" "$root/scripts/check_resume.py" --device "$device" --out "$work/resume.json" \
-    "${tiny_resume[@]}"
+    ${tiny_resume[@]+"${tiny_resume[@]}"}
 finish

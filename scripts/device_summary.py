@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import Callable
 
-RESULTS = {"0": "ok", "124": "cut off at its limit", "137": "killed 10 s after its limit",
+RESULTS = {"0": "ok", "124": "cut off at its limit", "137": "killed (SIGKILL: at or after its limit, or out of memory)",
            "skipped": "skipped: no time left before the deadline", "stopped": "stopped by a signal to the check",
            "n/a": "not applicable", "failed": "failed"}
 
@@ -135,7 +135,8 @@ def end_to_end(work: Path) -> list[str]:
         steady = "– (no table: the run did not finish)"
         if run.name in windows:
             lo, hi, warmed = windows[run.name]
-            first = next((r for r in table if int(float(r["frame"])) == lo), None)
+            start = {"total_time": "0", "eval_s": "0", "checkpoint_s": "0"}  # a window from the run's start
+            first = start if lo == 0 else next((r for r in table if int(float(r["frame"])) == lo), None)
             if first is not None and hi > lo:
                 span = train - training_seconds(first)
                 steady = (f"{(hi - lo) / span:.0f} (frames {lo}–{hi}"

@@ -106,7 +106,8 @@ def set_tf32(enabled: bool) -> dict[str, bool]:
 
 def configure_torch(device: Any, num_threads: int | None, deterministic: bool, tf32: bool) -> dict[str, bool]:
     """torch as a run asks for it: its thread count, determinism, cuDNN's autotuning (it picks the fastest
-    convolution for a batch's shape once, and the pick may differ between runs: off when deterministic) and TF32.
+    convolution for a batch's shape once, and the pick may differ between runs: off when deterministic), TF32, and
+the current GPU (`cuda:N`).
     Returns the TF32 flags as set (`set_tf32`)."""
     import torch
 
@@ -115,6 +116,8 @@ def configure_torch(device: Any, num_threads: int | None, deterministic: bool, t
     if deterministic:
         use_deterministic_algorithms()
     torch.backends.cudnn.benchmark = device.type == "cuda" and not deterministic
+    if device.type == "cuda" and device.index is not None:  # events and streams default to the current GPU: the
+        torch.cuda.set_device(device)  # run's, so a timing event or a staging copy's event is on the run's stream
     return set_tf32(tf32)
 
 

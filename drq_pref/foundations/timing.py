@@ -114,6 +114,9 @@ class PhaseTimer:
                 **{f"{name}_device_s": self.device_total(name) for name in DEVICE_PHASES}}
 
     def state_dict(self) -> dict[str, float]:
+        """A checkpoint's: every phase's device time, the ones still on the device waited for (a checkpoint
+        has just read the metrics, so little is left), or a resumed run would lose them."""
+        self.collect(wait=True)
         return {**self.seconds, **{f"{name}_device": self.device_total(name) for name in DEVICE_PHASES}}
 
     def load_state_dict(self, state: dict[str, float]) -> None:

@@ -210,9 +210,10 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     The per-step units (env, act, update, reward inference, the time no phase covers) come from the steady window:
     the difference between the last timing row and `steady_window`'s, so neither the seed frames (no update)
     nor the first updates' one-time costs are multiplied onto a full budget. A session's units come from its
-    sessions (warm_up=true pays their one-time costs ahead). On a GPU an update is billed its device time
-    (CUDA events, `update_device_s`): its kernels ran beside the next environment step, and what was left of
-    them the next action waited for, so that wait is taken out of `act`."""
+    sessions (warm_up=true pays their one-time costs ahead). On a GPU an update's kernels run beside the next
+    environment step and the next action waits for what is left of them (`update_device_s`, CUDA events, is
+    their device time): that wait moves from `act` to the update, so the update is billed what it cost the loop
+    and the per-step total stays the measured one."""
     info = read_info(run_dir)
     cfg = dict(info["config"], num_train_frames_full=full_frames)
     rows = read_rows(run_dir / "timing.csv")
@@ -230,8 +231,12 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     steady_other = since["total_time"] - sum(v for k, v in since.items() if k.endswith("_s") and k not in DEVICE_FIELDS)
     device = since.get("update_device_s", 0.0)
     if info.get("device", "cpu").startswith("cuda") and device > steady["update"]:
-        steady["act"] = max(steady["act"] - (device - steady["update"]), 0.0)
-        steady["update"] = device
+        # what the actions waited for: at most what they took beyond their own cost, which the seed rows show
+        # (there nothing is queued); the rest of the device time ran beside the env step and cost no wall time
+        own = float(before["act_s"]) / int(before["step"]) * window_steps if int(before["step"]) else 0.0
+        waited = min(device - steady["update"], max(steady["act"] - own, 0.0))
+        steady["act"] -= waited
+        steady["update"] += waited
     train = read_rows(run_dir / "train.csv")
     episode_length = int(train[0]["episode_length"])
     sessions = read_rows(run_dir / "feedback.csv")

@@ -282,8 +282,8 @@ class Trainer:
             self.last_eval = self.evaluate(stoppable=not updated)
         with self.timer.phase("act"):
             action = self.agent.act(time_step.observation, self.step, eval_mode=False)
-        if not updated:
-            self.run_updates(self.updates_due())
+        if not updated and (due := self.updates_due()):  # no phase (nor its events) for a step with none
+            self.run_updates(due)
         with self.timer.phase("env"):
             time_step = self.train_env.step(action)
             self.replay.add(time_step)

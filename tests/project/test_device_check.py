@@ -161,6 +161,12 @@ def test_the_summary_rates_training_time_only_and_survives_a_damaged_file(tmp_pa
     span = train - (float(lo["total_time"]) - float(lo["eval_s"]) - float(lo["checkpoint_s"]))
     steady = f"{(5000 - int(lo['frame'])) / span:.0f} (frames {lo['frame']}–5000, after the first row with updates)"
     assert f"| drqv2 | 5000 | 250 | {train:.1f} | {5000 / train:.0f} | {steady} |" in done.stdout
+    # a window from the run's start (a run too short for a steady one): the whole run's rate, no row needed
+    (work / "runs" / "wallclock.csv").write_text("method,steady_from_frame,steady_to_frame,warmed_up\n"
+                                                 "drqv2,0,5000,True\n")
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "device_summary.py"), str(work), "as a test"],
+                          capture_output=True, text=True, timeout=30)
+    assert f"| {5000 / train:.0f} | {5000 / train:.0f} (frames 0–5000, warmed up) |" in done.stdout
     assert "(versions: could not be read: JSONDecodeError" in done.stdout
     assert "| preflight | ok |" in done.stdout and "| e2e | not reached |" in done.stdout
 

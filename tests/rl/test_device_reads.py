@@ -185,9 +185,13 @@ def test_a_phase_clock_adds_no_wait_and_the_update_is_billed_its_device_time(mon
     assert timer.row()["update_device_s"] == 5.0 and not device.pending
     with timer.phase("update"):
         clock[0] += 1.0
+    state = timer.state_dict()  # a checkpoint: what is still on the device is waited for, not lost to a resume
+    assert state["update_device"] == 10.0 and Event.made[-1].waited and state["update"] == 2.0
+    resumed = timing.PhaseTimer(device_clock=timing.DeviceClock())
+    resumed.load_state_dict(state)
+    assert resumed.row()["update_device_s"] == 10.0 and resumed.row()["update_s"] == 2.0
+    with timer.phase("update"):
+        clock[0] += 1.0
     timer.collect(wait=True)  # the run's end
-    assert timer.row()["update_device_s"] == 10.0 and Event.made[-1].waited
-    assert timer.row()["update_s"] == 2.0
-    timer.load_state_dict(timer.state_dict())  # a checkpoint keeps both
-    assert timer.row()["update_device_s"] == 10.0 and timer.row()["update_s"] == 2.0
+    assert timer.row()["update_device_s"] == 15.0 and Event.made[-1].waited
 

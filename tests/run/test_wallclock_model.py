@@ -114,10 +114,13 @@ def test_per_step_units_come_from_the_steady_window(timed_runs, warm, from_frame
     assert run.counts["update"] >= updates  # the counts stay the whole run's
 
 
-def test_on_a_gpu_the_update_is_billed_its_device_time_and_the_wait_leaves_act(timed_runs, tmp_path):
-    """A record as a GPU run writes it: update_device_s above the host's update_s (the kernels ran on after the
-    host had queued them, and the next action waited for what was left): the difference moves from act to update,
-    and the time no phase covers stays as it was."""
+@pytest.mark.parametrize("excess, seed_act", [(0.1, "0"), (100.0, "0"), (0.1, None), (100.0, None)])
+def test_on_a_gpu_the_actions_wait_moves_to_the_update_and_the_loop_costs_what_it_cost(timed_runs, tmp_path,
+                                                                                        excess, seed_act):
+    """A record as a GPU run writes it: update_device_s above the host's update_s. The next action waited for what
+    was left of the kernels, at most what it took beyond its own cost (the seed rows', where nothing is queued; the
+    rest ran beside the env step): that much moves from act to update, and env + act + update over the steady rows
+    stays what the loop measured, however large the device time (no double count)."""
     import json
     import shutil
 
@@ -129,16 +132,21 @@ def test_on_a_gpu_the_update_is_billed_its_device_time_and_the_wait_leaves_act(t
     info = json.loads((run_dir / "run_info.json").read_text())
     (run_dir / "run_info.json").write_text(json.dumps({**info, "device": "cuda:0"}))
     rows = read_rows(run_dir / "timing.csv")
-    rows[-1]["update_device_s"] = str(float(rows[-1]["update_s"]) + 0.1)  # 0.1 s more on the device, in the window
+    window = next(r for r in rows if r["frame"] == "1000")
+    if seed_act is not None:
+        window["act_s"] = seed_act  # the actions' own cost taken as nothing: all of act could be a wait
+    rows[-1]["update_device_s"] = str(float(rows[-1]["update_s"]) + excess)
     with open(run_dir / "timing.csv", "w") as f:
         f.write(",".join(rows[0]) + "\n" + "".join(",".join(r.values()) + "\n" for r in rows))
-    cpu, gpu = measure(timed_runs[True], 100_000), measure(run_dir, 100_000)
     d, steps, updates = steady_by_hand(run_dir, 1000)
-    assert d("act_s") > 0.1  # the wait fits in what the actions took
-    assert gpu.units.update == pytest.approx(cpu.units.update + 0.1 / updates)
-    assert gpu.units.act_step == pytest.approx(cpu.units.act_step - 0.1 / steps)
-    assert gpu.units.other_step == pytest.approx(cpu.units.other_step)
-    assert measure(run_dir, 100_000).units == gpu.units and cpu.units.env_step == gpu.units.env_step
+    own = float(window["act_s"]) / int(window["step"]) * steps
+    waited = min(excess, max(d("act_s") - own, 0.0))
+    gpu = measure(run_dir, 100_000)
+    assert gpu.units.update == pytest.approx((d("update_s") + waited) / updates)
+    assert gpu.units.act_step == pytest.approx((d("act_s") - waited) / steps)
+    assert gpu.units.act_step * steps + gpu.units.update * updates == pytest.approx(d("act_s") + d("update_s"))
+    if seed_act is not None:
+        assert waited == (excess if excess < d("act_s") else d("act_s"))
 
 
 def test_a_reset_rate_from_under_two_sessions_is_marked_assumed(timed_runs):
