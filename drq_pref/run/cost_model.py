@@ -230,7 +230,7 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     # checkpoints are left out of the model: how often to write one is the user's choice, not the method's
     steady_other = since["total_time"] - sum(v for k, v in since.items() if k.endswith("_s") and k not in DEVICE_FIELDS)
     device = since.get("update_device_s", 0.0)
-    if info.get("device", "cpu").startswith("cuda") and device > steady["update"]:
+    if str(info.get("device", "cpu")).startswith("cuda") and device > steady["update"]:
         # what the actions waited for: at most what they took beyond their own cost, which the seed rows show
         # (there nothing is queued); the rest of the device time ran beside the env step and cost no wall time
         own = float(before["act_s"]) / int(before["step"]) * window_steps if int(before["step"]) else 0.0

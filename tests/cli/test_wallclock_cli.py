@@ -110,3 +110,27 @@ def test_a_stop_reaches_the_training_run_and_leaves_no_orphan(tmp_path):
     lines = err.strip().splitlines()
     assert proc.returncode == 2 and "was stopped at a checkpoint" in lines[-1], err[-2000:]
     assert not trainers() and (run_dir / "checkpoint" / "meta.json").exists()
+
+
+def test_a_record_with_hostile_values_is_tabulated_or_refused_in_one_line(root, tmp_path):
+    """A record from elsewhere: a device that is no string still tabulates (it is only read as text); a timing
+    cell that is no number is one line naming the run, never a traceback."""
+    import json
+    import shutil
+
+    run = tmp_path / "walker_walk" / "drqv2"
+    shutil.copytree(root / "docs" / "results" / "wallclock_intel_runs" / "walker_walk" / "drqv2", run)
+    info = json.loads((run / "run_info.json").read_text())
+    (run / "run_info.json").write_text(json.dumps({**info, "device": 7}))
+    args = [CMD, "--table-only", "--frames", "5000", "--tasks", "walker_walk", "--methods", "drqv2", "--out",
+            str(tmp_path)]
+    done = forked_cli.run(args, capture_output=True, text=True)
+    assert done.returncode == 0 and "| walker_walk | drqv2 | 5000 |" in done.stdout, done.stderr
+    rows = list(csv.DictReader(open(run / "timing.csv")))
+    rows[-1]["act_s"] = "abc"
+    with open(run / "timing.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    one_line_error(forked_cli.run(args, capture_output=True, text=True),
+                   r"drqv2: its logs cannot be read for the table \(ValueError: ")
