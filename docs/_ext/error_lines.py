@@ -4,6 +4,7 @@ message as written, the parts filled in at run time shown as …). A troubleshoo
 lines it explains; the build warns (and so, built strictly, fails) when a module that raises is claimed by no
 section, or by two, or a section claims a module that raises nothing: a new refusal cannot go unexplained."""
 import ast
+from functools import lru_cache
 from pathlib import Path
 from typing import NamedTuple
 
@@ -44,8 +45,10 @@ def _name(call: ast.Call) -> str | None:
     return getattr(call.func, "id", None) or getattr(call.func, "attr", None)
 
 
-def lines(package: Path = PACKAGE) -> list[Line]:
-    """Every one-line error of the package, in module and line order."""
+@lru_cache(maxsize=None)
+def lines(package: Path = PACKAGE) -> tuple[Line, ...]:
+    """Every one-line error of the package, in module and line order: read once a build, though every section
+    and the final check ask."""
     found = []
     for path in sorted(package.rglob("*.py")):
         module = path.relative_to(package).as_posix()
@@ -60,7 +63,7 @@ def lines(package: Path = PACKAGE) -> list[Line]:
             if message is None and _name(call) in CALLED:
                 continue  # passes on an error already made, whose line is listed where it is made
             found.append(Line(module, call.lineno, message or f"(built at run time: {ast.unparse(call)[:80]})"))
-    return sorted(found, key=lambda line: (line.module, line.lineno))
+    return tuple(sorted(found, key=lambda line: (line.module, line.lineno)))
 
 
 class ErrorLines(SphinxDirective):
