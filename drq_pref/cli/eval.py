@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 from pathlib import Path
 from typing import Any
 
@@ -44,17 +45,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
-def free_name(path: Path) -> Path:
-    """`path`, or path_2, path_3, ... where an earlier evaluation's file is: nothing is overwritten."""
-    k, candidate = 1, path
-    while candidate.exists():
-        k += 1
-        candidate = path.with_name(f"{path.stem}_{k}{path.suffix}")
-    return candidate
-
-
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.foundations.folder import Folder
     from drq_pref.foundations.imports import one_line
     from drq_pref.rl.evaluation import play, write_video
     from drq_pref.run.saved_run import SavedRun
@@ -77,6 +70,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             raise DrqPrefError(f"checkpoint {run.checkpoint} holds no evaluation seeds this version reads "
                                f"({one_line(exc)}); --seed S plays fresh episodes") from None
     video = [] if args.video is not None else None
+    films = Folder.open(args.video.parent, create=True, what="--video's folder") if video is not None else None
     rows = []
     for k, episode in enumerate(play(agent, env, args.episodes, step, film=lambda k: True, video=video,
                                      size=args.size)):
@@ -85,20 +79,30 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         shown = f", success {episode.success:g}" if episode.success is not None else ""
         print(f"episode {k + 1}: return {episode.episode_return:.2f}{shown}", flush=True)
     filmed = None
-    if video:
-        filmed = free_name(args.video)
-        write_video(filmed, video)
+    if video:  # beside an earlier evaluation's film, never over it
+        filmed = films / write_video(films, args.video.name, video, new=True)
     return {"rows": rows, "checkpoint": run.checkpoint, "frame": meta["frame"], "seeding": seeding, "video": filmed}
 
 
-def write_csv(rows: list[dict[str, Any]], out: Path) -> Path:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out = free_name(out)
-    with open(out, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows({k: "" if v is None else v for k, v in row.items()} for row in rows)
-    return out
+def write_csv(rows: list[dict[str, Any]], folder: Any, name: str) -> Path:
+    """The returns as `name` in `folder`, or name_2, name_3, ... beside an earlier evaluation's: nothing is
+    overwritten, and nothing is written through a link."""
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows({k: "" if v is None else v for k, v in row.items()} for row in rows)
+    stem, suffix = Path(name).stem, Path(name).suffix
+    return folder / folder.write_new(stem, suffix, text.getvalue().encode())
+
+
+def out_folder(args: argparse.Namespace) -> tuple[Any, str]:
+    """Where the CSV goes: `--out` as typed, or RUN_DIR/evaluations/ (made inside the run, never through a
+    link there)."""
+    from drq_pref.foundations.folder import Folder
+
+    if args.out is not None:
+        return Folder.open(args.out.parent, create=True, what="--out's folder"), args.out.name
+    return Folder.open(args.run_dir, what="run directory").sub("evaluations", create=True), ""
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -106,9 +110,10 @@ def main(argv: list[str] | None = None) -> None:
 
     args = parse(argv)
     try:
+        folder, name = out_folder(args)  # before the episodes: a link there is refused before any is played
         done = evaluate(args)
         rows = done["rows"]
-        out = write_csv(rows, args.out or args.run_dir / "evaluations" / f"frame_{done['frame']}.csv")
+        out = write_csv(rows, folder, name or f"frame_{done['frame']}.csv")
     except DrqPrefError as exc:
         exit_with_error(PROG, exc)
     except MemoryError as exc:

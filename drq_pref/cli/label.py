@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> None:
 def annotators(args: argparse.Namespace) -> None:
     """Issue, take away or list the run's per-annotator links (the label store is made if it is not there yet:
     a run may be given its people before its first session)."""
+    from drq_pref.foundations.text import for_terminal
     from drq_pref.human.label_db import LabelDB
     from drq_pref.human.service import label_dir
 
@@ -90,13 +91,13 @@ def annotators(args: argparse.Namespace) -> None:
     if args.list_annotators:
         issued = db.annotators()
         for name, added in issued:
-            print(f"{name}\tsince {time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(added))}")
+            print(f"{for_terminal(name)}\tsince {time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(added))}")
         if not issued:
             print(f"no links issued for {args.run_dir}: --add-annotator NAME issues one")
         return
     if args.remove_annotator is not None:
         db.remove_annotator(args.remove_annotator)
-        print(f"{args.remove_annotator}'s link no longer works (their labels stay)")
+        print(f"{for_terminal(args.remove_annotator)}'s link no longer works (their labels stay)")
         return
     key = db.add_annotator(args.add_annotator, rotate=args.rotate)
     base, where = link_base(args)

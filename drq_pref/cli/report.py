@@ -35,12 +35,16 @@ def main(argv: list[str] | None = None) -> None:
         exit_with_error("drq-pref-report", exc)
 
 
+FIGURES = ("aggregates.png", "learning_curves.png", "critic_and_overestimation.png", "query_loglik.png", "resets.png")
+
+
 def _fmt(value: float) -> str:
     return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
 
 
 def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) -> Path:
     from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.foundations.folder import Folder
     from drq_pref.report import figures
     from drq_pref.report.agreement import agreement_section
     from drq_pref.report.aggregates import METRICS, interval_estimates, normalised_scores
@@ -51,8 +55,10 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
     runs, notes = find_runs(sweep_dir)
     if not runs:
         raise DrqPrefError(f"no runs under {sweep_dir} (a run is a directory with run_info.json)")
-    out = out or sweep_dir / "report"
-    out.mkdir(parents=True, exist_ok=True)
+    folder = (Folder.open(out, create=True, what="--out") if out is not None else
+              Folder.open(sweep_dir, what="sweep").sub("report", create=True, what="the report's folder"))
+    for name in ("report.md", "report.json", *FIGURES):  # a link at any of them: refused before anything is written
+        folder.expect(name)
     lines = [f"# Report: {sweep_dir}", "", f"{len(runs)} runs, read {time.strftime('%Y-%m-%d %H:%M')}.", ""]
 
     expected = expected_grid(sweep_dir)
@@ -110,32 +116,32 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
         for method, values in estimates.items():
             cells = [f"{_fmt(p)} [{_fmt(lo)}, {_fmt(hi)}]" for p, lo, hi in (values[k] for k in METRICS)]
             lines.append(f"| {method} | {scores[method].shape[0]}×{scores[method].shape[1]} | " + " | ".join(cells) + " |")
-        figures.aggregates(estimates, out / "aggregates.png")
+        figures.aggregates(estimates, (folder, "aggregates.png"))
         lines += ["", "![aggregate metrics](aggregates.png)"]
     lines += [f"- {note}" for note in agg_notes] + [""]
 
     lines += ["## Curves", ""]
-    figures.curves(runs, [("score", "score")], out / "learning_curves.png")
+    figures.curves(runs, [("score", "score")], (folder, "learning_curves.png"))
     lines += ["Learning curves (mean ± sample std over seeds, unfinished runs as far as they got; dashed: the "
               "last feedback session).", "",
               "![learning curves](learning_curves.png)", ""]
     figures.curves(runs, [("critic_q", "mean critic Q"), ("reward_overestimation", "(R̂ − R) / R")],
-                   out / "critic_and_overestimation.png")
+                   (folder, "critic_and_overestimation.png"))
     lines += ["Critic output on evaluation episodes, and the learned reward's overestimation of the return.", "",
               "![critic and overestimation](critic_and_overestimation.png)", ""]
-    if figures.query_likelihood(runs, out / "query_loglik.png"):
+    if figures.query_likelihood(runs, (folder, "query_loglik.png")):
         lines += ["Mean log-likelihood under the current policy of the queried segments (solid) and of a uniform "
                   "draw from the same pool (dotted), per feedback session.", "", "![query likelihood](query_loglik.png)", ""]
-    if figures.resets(runs, out / "resets.png"):
+    if figures.resets(runs, (folder, "resets.png")):
         lines += ["CER's resets so far, per run.", "", "![resets](resets.png)", ""]
-    (out / "report.md").write_text("\n".join(lines) + "\n")
+    folder.write_text("report.md", "\n".join(lines) + "\n")
     summary = {"runs": len(runs), "missing": [list(m) for m in missing],
                "unfinished": [[r.task, r.method, r.seed, r.frame] for r in unfinished],
                "final_scores": {f"{t}/{m}": v for (t, m), v in finals.items()},
                "divergences": [[r.task, r.method, r.seed, len(r.divergences)] for r in diverged],
                "aggregate_tasks": agg_tasks, "aggregates": estimates, "agreement": agreement}
-    (out / "report.json").write_text(json.dumps(summary, indent=1) + "\n")
-    return out / "report.md"
+    folder.write_text("report.json", json.dumps(summary, indent=1) + "\n")
+    return folder / "report.md"
 
 
 if __name__ == "__main__":

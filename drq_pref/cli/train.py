@@ -60,11 +60,14 @@ def _sweep_job(cfg) -> bool:
         # requeued before its first checkpoint: start again, keeping the first attempt's files aside
         import time
 
-        aside = run_dir / f"attempt-before-{time.strftime('%Y%m%d-%H%M%S')}"
-        aside.mkdir()
-        for path in list(run_dir.iterdir()):
-            if path != aside and not path.name.startswith("attempt-before-"):
-                path.rename(aside / path.name)
+        from drq_pref.foundations.folder import Folder
+
+        with Folder.open(run_dir, what="run_dir") as folder:
+            name = f"attempt-before-{time.strftime('%Y%m%d-%H%M%S')}"
+            with folder.sub(name, create=True) as aside:
+                for entry in folder.names():
+                    if not entry.startswith("attempt-before-"):
+                        folder.move_into(entry, aside)
     return True
 
 

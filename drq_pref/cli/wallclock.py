@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import shutil
 import signal
 import subprocess
 import sys
@@ -49,11 +48,20 @@ def finished(run_dir: Path, frames: int) -> bool:
         raise DrqPrefError(f"{timing}: its last row has no frame count ({rows[-1].get('frame')!r})") from None
 
 
-def keep_record(run_dir: Path, dest: Path) -> None:
-    dest.mkdir(parents=True, exist_ok=True)
-    for name in RECORD_FILES:
-        if (run_dir / name).exists():
-            shutil.copy(run_dir / name, dest / name)
+RECORD_BYTES = 64 << 20  # a short run's logs are a few kB
+
+
+def keep_record(run_dir: Path, records: Path, task: str, method: str) -> None:
+    """A finished run's record copied to RECORDS/TASK/METHOD: read as a regular file of its own, written inside
+    RECORDS, never through a link there."""
+    from drq_pref.foundations.folder import Folder
+
+    source = Folder.open(run_dir, what="run directory")
+    with Folder.open(records, create=True, what="--records").sub(task, create=True).sub(method, create=True) as dest:
+        for name in RECORD_FILES:
+            if source.expect(name):
+                dest.write_bytes(name, source.read_bytes(name, RECORD_BYTES))
+    source.close()
 
 
 class RunWasStopped(DrqPrefError):
@@ -105,7 +113,10 @@ def run_forwarding_stops(cmd: list[str]) -> subprocess.CompletedProcess:
 
 
 def run_one(out: Path, task: str, method: str, frames: int, overrides: list[str]) -> Path:
+    from drq_pref.foundations.folder import Folder
+
     run_dir = out / task / method
+    Folder.open(out, create=True, what="--out").sub(task, create=True).close()  # a link at OUT/TASK refused
     meta = run_dir / "checkpoint" / "meta.json"
     if finished(run_dir, frames):
         return run_dir  # measured before: reuse
@@ -166,9 +177,11 @@ def main() -> None:
             rows, missing, ended_by = table(args)
         if not rows:
             raise ended_by or DrqPrefError(f"no finished run of {args.frames} frames in {args.out} to tabulate")
+        write(args.out, rows, missing)
     except DrqPrefError as exc:
         exit_with_error("drq-pref-wallclock", exc)
-    write(args.out, rows, missing)
+    except OSError as exc:
+        exit_with_error("drq-pref-wallclock", f"could not write {exc.filename or args.out}: {exc.strerror or exc}")
     if ended_by is not None:  # the table holds what finished before it; the stop or failure is still an error
         exit_with_error("drq-pref-wallclock", ended_by)
 
@@ -207,7 +220,7 @@ def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str], Dr
                 raise DrqPrefError(f"{run_dir}: its logs cannot be read for the table ({type(exc).__name__}: "
                                    f"{exc})") from None
             if args.records is not None and args.records.resolve() != args.out.resolve():
-                keep_record(run_dir, args.records / task / method)
+                keep_record(run_dir, args.records, task, method)
         if not measured:
             continue
         pooled = {u: statistics.median(getattr(run.units, u) for _, _, run in measured.values())
@@ -241,11 +254,18 @@ def table(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str], Dr
 
 
 def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "wallclock.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    """wallclock.csv and wallclock.md in `out` (never through a link there), and the table printed."""
+    import io
+
+    from drq_pref.foundations.folder import Folder
+
+    folder = Folder.open(out, create=True, what="--out")
+    folder.expect("wallclock.md")  # both refused before either is written
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    folder.write_text("wallclock.csv", text.getvalue())
     fmt = lambda v, spec=".2f": "–" if v is None else format(v, spec)  # noqa: E731
     machines = sorted({r["machine"] for r in rows})
     lines = ["# Wall-clock: measured short runs, projected full budgets, paper Table 15", "",
@@ -274,7 +294,7 @@ def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> Non
               "|---|---|" + "---|" * len(PHASES)]
     for r in rows:
         lines.append(f"| {r['task']} | {r['method']} | " + " | ".join(fmt(r[f'{p}_h']) for p in PHASES) + " |")
-    (out / "wallclock.md").write_text("\n".join(lines) + "\n")
+    folder.write_text("wallclock.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

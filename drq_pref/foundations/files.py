@@ -1,29 +1,16 @@
-"""Files that survive a crash: folders whose entries reach the disk, and append-only CSV logs whose rows do.
+"""Append-only CSV logs whose rows survive a crash, read back as a stranger's files; the code's commit.
 
-Shared by every part that writes to a run directory (checkpoints, logs, people's labels and clips)."""
+Shared by every part that writes to a run directory; the writing itself is `folder.py`'s."""
 from __future__ import annotations
 
 import csv
+import io
 import os
 from pathlib import Path
 from typing import Any, Iterable
 
-
-def write_atomic(path: Path, data: bytes, mode: int | None = None) -> None:
-    """`data` as the whole of `path`: written beside it, on disk, then renamed over it, so that a kill or a power
-    cut half-way leaves the old file or the new one, never half of either, and a reader never sees it empty.
-    `mode`: the file's permissions from its creation on (0o600 for one holding a secret)."""
-    tmp = path.with_name(path.name + ".tmp")
-    if mode is not None:
-        tmp.unlink(missing_ok=True)  # a leftover of another mode
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666 if mode is None else mode)
-    with os.fdopen(fd, "wb") as f:
-        if mode is not None:
-            os.fchmod(f.fileno(), mode)
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.folder import Folder
 
 
 def git_commit() -> str | None:
@@ -39,35 +26,13 @@ def git_commit() -> str | None:
     return out.stdout.strip() or None if out.returncode == 0 else None
 
 
-def fsync_dir(path: Path) -> None:
-    """A folder's entries (new names, renames) on disk, not only its files."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 CSV_BYTES = 256 << 20  # a run's logs: a row an episode, an evaluation or a session, a few MB over a million frames
 CSV_COLUMNS = 256
-
-
-def sync_folder(folder: Path, files: bool = True) -> None:
-    """Every file in `folder` (unless not `files`) and the folder's own entries on disk: a checkpoint or a dataset
-    written beside its final name is whole on disk before it is renamed into place."""
-    if files:
-        for path in folder.iterdir():
-            with open(path, "rb") as f:
-                os.fsync(f.fileno())
-    fsync_dir(folder)
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
     """A log's rows (none where it does not exist), read as a stranger's file: a regular file only (a FIFO would
     hang the reader), at most CSV_BYTES and CSV_COLUMNS (a 20 MB file of 300,000 empty columns held 1 GB)."""
-    import io
-
-    from drq_pref.foundations.errors import DrqPrefError
     from drq_pref.foundations.untrusted import open_regular
 
     if not os.path.lexists(path):
@@ -85,31 +50,53 @@ def read_rows(path: Path) -> list[dict[str, str]]:
         raise DrqPrefError(f"log {path} is unreadable ({type(exc).__name__}: {str(exc)[:120]})") from None
 
 
-def _drop_torn_line(path: Path) -> None:
-    """A row cut short (a full disk, a kill mid-write) is dropped, so the next row starts on a line of its own."""
-    data = path.read_bytes()
-    if not data.endswith(b"\n"):
-        write_atomic(path, data[:data.rfind(b"\n") + 1])
+def _declared_header(header: list[str] | None, fields: list[str], where: Path) -> list[str]:
+    """The columns of a log found on resume: kept only when they are this project's own (an older version's
+    file lacks the newer columns; a header naming anything else came from somewhere else)."""
+    if not header:
+        return fields
+    strange = [name for name in header if name not in fields]
+    if strange or len(set(header)) != len(header) or header[0] != fields[0]:
+        shown = ", ".join(repr(name[:40]) for name in (strange or header)[:3])
+        raise DrqPrefError(f"log {where} has a header this version never writes ({shown}): refused, not continued "
+                           f"(move it aside to start the log again)")
+    return header
 
 
 class CSVLog:
-    """Append-only CSV with a fixed header; `truncate_after(frame)` drops rows a resumed run will redo.
+    """Append-only CSV with a fixed header, in a run's folder; `truncate_after(frame)` drops rows a resumed run
+    will redo.
 
     `fields` is the one list of the file's columns: a row naming a column it does not declare is refused, so a
-    row's keys and the header cannot drift apart unseen."""
+    row's keys and the header cannot drift apart unseen. A log found on resume is continued only when its header
+    is one this project writes."""
 
-    def __init__(self, path: Path, fields: Iterable[str]):
-        self.path = path
+    def __init__(self, folder: Folder, name: str, fields: Iterable[str]):
+        self.folder, self.name, self.path = folder, name, folder / name
         self.fields = list(fields)
         self.declared = frozenset(self.fields)
-        new = not path.exists() or path.stat().st_size == 0
-        if not new:
-            _drop_torn_line(path)
-            with open(path, newline="") as f:  # a run resumed by a newer version keeps its file's columns
-                self.fields = next(csv.reader(f), None) or self.fields
-        self._file = open(path, "a", newline="")
+        rows = self._read() if folder.expect(name) else []
+        new = not rows
+        if not new:  # a run resumed by a newer version keeps its file's columns
+            self.fields = _declared_header(rows[0], self.fields, self.path)
+            if not self._whole:  # a row cut short (a full disk, a kill mid-write) goes
+                self._rewrite(rows[1:])
+        self._open(write_header=new)
+
+    def _read(self) -> list[list[str]]:
+        data = self.folder.read_bytes(self.name, CSV_BYTES)
+        self._whole = data.endswith(b"\n") or not data
+        if not self._whole:
+            data = data[:data.rfind(b"\n") + 1]
+        try:
+            return list(csv.reader(io.StringIO(data.decode("utf-8"), newline="")))
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise DrqPrefError(f"log {self.path} is unreadable ({type(exc).__name__}): refused, not continued") from None
+
+    def _open(self, write_header: bool) -> None:
+        self._file = io.TextIOWrapper(self.folder.append(self.name), newline="", encoding="utf-8")
         self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
-        if new:
+        if write_header:
             self._writer.writeheader()
             self._file.flush()
 
@@ -128,18 +115,19 @@ class CSVLog:
 
     def truncate_after(self, frame: int) -> None:
         """Rewritten beside and renamed over: a kill half-way leaves the whole old log, never half of it."""
-        import io
-
         self._file.close()
-        with open(self.path, newline="") as f:
-            rows = [r for r in csv.DictReader(f) if r.get("frame") and int(float(r["frame"])) <= frame]
+        rows = self._read()[1:]
+        column = self.fields.index("frame")
+        kept = [r for r in rows if len(r) > column and r[column] and int(float(r[column])) <= frame]
+        self._rewrite(kept)
+        self._open(write_header=False)
+
+    def _rewrite(self, rows: list[list[str]]) -> None:
         text = io.StringIO(newline="")
-        writer = csv.DictWriter(text, fieldnames=self.fields, extrasaction="ignore")
-        writer.writeheader()
+        writer = csv.writer(text)
+        writer.writerow(self.fields)
         writer.writerows(rows)
-        write_atomic(self.path, text.getvalue().encode())
-        self._file = open(self.path, "a", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
+        self.folder.write_text(self.name, text.getvalue())
 
     def close(self) -> None:
         self._file.close()

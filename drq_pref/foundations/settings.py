@@ -30,10 +30,11 @@ class Check:
 
 
 def setting(default: Any, doc: str, check: Check | None = None, *, any_value: str | None = None,
-            imports: bool = False) -> Any:
+            imports: bool = False, secret: bool = False) -> Any:
     """A section's field. `imports`: its check imports a module a name points at, or probes the machine, so a
-    stranger's recorded settings skip it (the reader that builds the part checks it, `envs/trust.py`)."""
-    meta = {"doc": doc, "check": check, "any_value": any_value, "imports": imports}
+    stranger's recorded settings skip it (the reader that builds the part checks it, `envs/trust.py`). `secret`:
+    its value is never written where a run records its settings (run_info.json, W&B): a run travels."""
+    meta = {"doc": doc, "check": check, "any_value": any_value, "imports": imports, "secret": secret}
     if isinstance(default, (list, dict)):
         return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
     return field(default=default, metadata=meta)
@@ -53,6 +54,7 @@ class Key:
     check: Check | None
     any_value: str | None
     imports: bool
+    secret: bool = False
 
 
 def keys(kind: type, prefix: str = "") -> Iterator[Key]:
@@ -65,7 +67,7 @@ def keys(kind: type, prefix: str = "") -> Iterator[Key]:
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
         m = f.metadata
         yield Key(prefix + f.name, hints[f.name], default, m.get("doc", ""), m.get("check"), m.get("any_value"),
-                  m.get("imports", False))
+                  m.get("imports", False), m.get("secret", False))
 
 
 def sections(kind: type, prefix: str = "") -> Iterator[tuple[str, str]]:

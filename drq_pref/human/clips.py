@@ -4,14 +4,12 @@ what people see, enlarged pixel for pixel). A clip is one JPEG filmstrip (frames
 clips in lockstep from one timer and needs no video codec."""
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 
 from drq_pref.envs import PixelEnv
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.foundations.files import write_atomic
+from drq_pref.foundations.folder import Folder
 from drq_pref.rl.replay import ReplayBuffer
 
 
@@ -28,18 +26,27 @@ def render_clip(env: PixelEnv, buffer: ReplayBuffer, start: int, length: int, si
     return np.stack([env.render_state(state, scene, size) for state in states])
 
 
-def write_filmstrip(frames: np.ndarray, path: Path, quality: int = 88) -> None:
+def write_filmstrip(frames: np.ndarray, folder: Folder, name: str, quality: int = 88) -> None:
     """Frames left to right in one JPEG, written to a temporary name and renamed: never half a file."""
     strip = np.concatenate(list(frames), axis=1)
     ok, data = cv2.imencode(".jpg", cv2.cvtColor(strip, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
-        raise DrqPrefError(f"could not encode clip {path}")
-    write_atomic(path, data.tobytes())  # on disk before the session that shows it is published
+        raise DrqPrefError(f"could not encode clip {folder / name}")
+    folder.write_bytes(name, data.tobytes())  # on disk before the session that shows it is published
 
 
-def readable_clip(path: Path) -> bool:
-    """A clip the page can show: present, and a JPEG that decodes."""
-    if not path.is_file():
+CLIP_BYTES = 64 << 20  # a 50-frame strip of 512 px views is a few MB
+
+
+def readable_clip(folder: Folder, name: str) -> bool:
+    """A clip the page can show: a regular file of its own (never a link), and a JPEG that decodes."""
+    if folder.kind(name) != "file":
+        if folder.kind(name) is not None:
+            folder.remove(name)  # a link or a folder where a clip goes: made again, nothing read through it
         return False
-    return cv2.imdecode(np.fromfile(path, np.uint8), cv2.IMREAD_COLOR) is not None
+    try:
+        data = folder.read_bytes(name, CLIP_BYTES)
+    except DrqPrefError:
+        return False
+    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) is not None
 

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any, Iterator, NamedTuple
 
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.text import check_name, for_csv
 from drq_pref.human.agreement import aggregate
 
 CHOICES = ("left", "right", "equal", "skip")
@@ -318,9 +319,7 @@ class LabelDB:
             raise Rejected(400, "pair_id must be a positive integer")
         if choice not in CHOICES:
             raise Rejected(400, f"choice must be one of {', '.join(CHOICES)}")
-        if not isinstance(annotator, str) or not 0 < len(annotator.strip()) <= 64:
-            raise Rejected(400, "annotator must be a name of 1 to 64 characters")
-        who = annotator.strip()
+        who = typed_name(annotator)
         with self._write() as db:
             row = db.execute("SELECT s.closed, s.labels_per_pair FROM pairs p JOIN sessions s "
                              "ON s.session = p.session WHERE p.id = ?", (pair_id,)).fetchone()
@@ -434,9 +433,17 @@ class LabelDB:
         writer = csv.writer(buffer, lineterminator="\n")
         writer.writerow(["session", "frame", "pair", "start_1", "start_2", "choice", "annotator", "submitted"])
         # a cell a spreadsheet would read as a formula (an annotator named "=HYPERLINK(...)") is quoted as text
-        writer.writerows([["'" + c if isinstance(c, str) and c[:1] in ("=", "+", "-", "@") else c for c in row]
-                          for row in rows])
+        writer.writerows([[for_csv(c) for c in row] for row in rows])
         return buffer.getvalue()
+
+
+def typed_name(name: Any) -> str:
+    """A name typed on a page (the shared-token way), as it is stored and leased under: stripped, printable
+    (foundations/text.check_name), or Rejected with 400: a name is shown on terminals and in reports."""
+    try:
+        return check_name(name)
+    except ValueError as bad:
+        raise Rejected(400, f"annotator must be {bad}") from None
 
 
 def _digest(key: str) -> str:

@@ -4,14 +4,16 @@ Loopback only unless told otherwise; on any other address every request must car
 the `X-Label-Token` header). A submission that is malformed, unknown, a duplicate or late gets a 4xx with its
 reason and changes nothing. Clips are served by name from the run's clip folder only.
 
-Abuse is bounded: at most MAX_CONNECTIONS connections at once, each with HEADER_SECONDS to send its request line
-and headers and REQUEST_SECONDS for the whole request, however slowly it trickles in, so clients cannot exhaust
-the trainer's file descriptors. A place is taken before a request is read, so it needs no credential: when every
-place is taken, a new connection takes the place of the oldest that has not sent its headers yet (one that has
-sent nothing at all first), and is refused only while every place holds a request being answered. Idle or
-trickling sockets therefore only ever displace each other, never a page's request; `/api/*`
-answers same-origin requests only (Sec-Fetch-Site / Origin), and a pair is leased by POST, which a page on
-another site cannot send without asking first.
+Abuse is bounded without any credential (_QuietServer): one thread reads every request and writes every answer
+without blocking, and a request reaches a handler only once it is whole, so a client that trickles its headers
+or body, or never reads its answer, holds a socket and a buffer, never a thread. A connection has HEADER_SECONDS
+for its request line and headers and REQUEST_SECONDS for the whole request, body included, counted from when it
+connected (not per byte), and ANSWER_SECONDS for its answer to leave. At most MAX_CONNECTIONS connect at once and
+PER_PEER from one peer; past either, a new connection takes the place of one that has had longest and is least
+done (its request still coming, say), and is refused only while every place holds a request being answered. A
+page sends its request whole with its connection and it is read as it is accepted, so trickling or idle sockets
+only ever displace each other, never a page's request. `/api/*` answers same-origin requests only (Sec-Fetch-Site
+/ Origin), and a pair is leased by POST, which a page on another site cannot send without asking first.
 
 With k labels per pair (`teacher.human.labels_per_pair`) a pair is leased to as many pages at once as it still
 needs answers, never to two pages of one annotator, and never again to one who answered it. Progress carries
@@ -19,7 +21,9 @@ each session's agreement (drq_pref/human/agreement.py); its oracle agreement onl
 so that it cannot steer the answers still to come.
 
 Who answers. With one shared token (or none, on loopback) a page's `annotator` is taken on trust: that is how a
-k = 1 run without links works. Once the label store holds an annotator's link (`drq-pref-label RUN
+k = 1 run without links works. Its name must be printable text (label_db.typed_name), and its holds are a
+courtesy: a page that finds every open pair held takes the one held longest, so invented page ids cannot keep a
+page from pairs (they can, like anyone let in, answer pairs themselves: only links say who answers). Once the label store holds an annotator's link (`drq-pref-label RUN
 --add-annotator NAME`: a key, `?key=` or the `X-Label-Key` header), and whenever the run asks k > 1 people per
 pair, the API and the clips answer a valid key only (else 401, with why), and the key alone says who answers
 (an `annotator` that is another name is 403). A label is then accepted only for a pair that one of this
@@ -41,14 +45,21 @@ link's holds are let go at the next lease anyone asks for).
 from __future__ import annotations
 
 import hmac
+import http.client
+import io
+import ipaddress
 import json
+import math
+import queue
 import re
 import secrets
+import selectors
+import socket
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from http.server import BaseHTTPRequestHandler, HTTPServer
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
@@ -56,7 +67,7 @@ from urllib.parse import parse_qs, urlsplit
 
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.human.agreement import finite, session_agreement
-from drq_pref.human.label_db import LabelDB, Rejected
+from drq_pref.human.label_db import LabelDB, Pair, Rejected, typed_name
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 LEASE_SECONDS = 120.0  # a pair shown on one page is not shown on another (past its k) for this long
@@ -65,9 +76,15 @@ MAX_KEY = 100  # characters: an issued key is 32
 NEEDS_LINK = ("each person labelling this run needs a link of their own: ask the person running this for your own "
               "link (drq-pref-label RUN_DIR --add-annotator NAME prints it)")
 MAX_BODY = 4096
-MAX_CONNECTIONS = 32  # people labelling one run: a handful of pages, each with one request at a time
-REQUEST_SECONDS = 30.0  # the whole request, headers and body, however slowly it arrives
-HEADER_SECONDS = 3.0  # the request line and headers: a page sends them at once, with the connection
+MAX_HEAD = 65536  # bytes of request line and headers (a browser's cookies for localhost come along)
+MAX_CONNECTIONS = 64  # in all: people labelling one run are a handful of pages, each with one request at a time
+PER_PEER = 32  # from one peer (loopback counts as one): one remote host cannot take every place
+WORKERS = 4  # requests answered at once: a label store's queries take milliseconds
+HEADER_SECONDS = 3.0  # the request line and headers, from the connection: a page sends them at once with it
+REQUEST_SECONDS = 5.0  # the whole request, headers and body, from the connection, however slowly it arrives
+ANSWER_SECONDS = 30.0  # for an answer (a clip) to leave, over a slow tunnel too
+LINGER_SECONDS = 2.0  # after the answer, for the client to close: its unread bytes then do not reset the answer
+ACCEPTS_PER_TURN = 8  # connections one turn of the loop accepts, each read as it comes: a burst displaces few
 BACKLOG = 128  # connections the kernel queues before they are accepted: a flood's reconnects do not crowd a page out
 CLIP_NAME = re.compile(r"[A-Za-z0-9_]+\.jpg")
 NUMBER = re.compile(r"[0-9]{1,18}")  # a count or id from a request: ASCII digits ('²' is a digit to str.isdigit)
@@ -83,10 +100,28 @@ def label_dir(run_dir: Path) -> Path:
     return Path(run_dir) / "labels"
 
 
+ANNOUNCE = "service.json"
+
+
+def announced_url(labels: Any) -> str | None:
+    """The address a running (or the last) service announced in the `labels` folder, for this machine's own
+    trainer to print; None where there is none or it is not one (a link, a FIFO, a stranger's text are never
+    read as an address)."""
+    from drq_pref.foundations.errors import DrqPrefError
+
+    try:
+        if labels.kind(ANNOUNCE) != "file":
+            return None
+        url = json.loads(labels.read_bytes(ANNOUNCE, 4096).decode("utf-8")).get("url")
+    except (DrqPrefError, OSError, ValueError, AttributeError):
+        return None
+    return url if isinstance(url, str) and url.startswith("http://") and url.isprintable() else None
+
+
 class LabelService:
     def __init__(self, run_dir: Path, host: str = "127.0.0.1", port: int = 0, token: str | None = None,
                  connections: int = MAX_CONNECTIONS, request_seconds: float = REQUEST_SECONDS,
-                 header_seconds: float = HEADER_SECONDS):
+                 header_seconds: float = HEADER_SECONDS, per_peer: int = PER_PEER):
         self.dir = label_dir(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / "clips").mkdir(exist_ok=True)
@@ -98,7 +133,7 @@ class LabelService:
         self._lock = threading.Lock()
         self._page = files("drq_pref.human").joinpath("page.html").read_bytes()
         try:
-            self.server = _QuietServer((host, port), _handler(self), connections=connections,
+            self.server = _QuietServer((host, port), _handler(self), connections=connections, per_peer=per_peer,
                                        seconds=request_seconds, header_seconds=header_seconds)
         except OSError as exc:
             raise DrqPrefError(f"label service cannot listen on {host}:{port}: {exc.strerror or exc}") from None
@@ -151,19 +186,35 @@ class LabelService:
                     del self._leases[pair_id]
             if linked:
                 self._bound_pages(annotator, page)
-            for pair, needed in self.db.open_pairs(annotator):
-                if pair.id in skip:
-                    continue
+            shown = [(pair, needed) for pair, needed in self.db.open_pairs(annotator) if pair.id not in skip]
+            for pair, needed in shown:
                 held = self._leases.get(pair.id, {})
                 mine = page in held
                 if not mine and (len(held) >= needed or any(who == annotator for who, _ in held.values())):
                     continue
-                self._let_go(page, but=pair.id)  # a page shows one pair: the one it held before is free
-                self._leases[pair.id] = {**held, page: (annotator, now)}
-                out = asdict(pair)
-                out["clip_1"], out["clip_2"] = f"/clips/{pair.clip_1}", f"/clips/{pair.clip_2}"
-                return out
+                return self._lease(page, annotator, pair, now)
+            if not linked and (oldest := self._longest_held([pair for pair, _ in shown])) is not None:
+                pair, holder = oldest  # without a link a hold is a courtesy: no set of page ids keeps a page out
+                del self._leases[pair.id][holder]
+                return self._lease(page, annotator, pair, now)
         return None
+
+    def _lease(self, page: tuple[str | None, str], annotator: str, pair: Pair, now: float) -> dict[str, Any]:
+        """Hold `pair` for `page` (which lets go of the one it held: a page shows one pair), as the route
+        answers it. Called with the lock held."""
+        self._let_go(page, but=pair.id)
+        self._leases[pair.id] = {**self._leases.get(pair.id, {}), page: (annotator, now)}
+        out = asdict(pair)
+        out["clip_1"], out["clip_2"] = f"/clips/{pair.clip_1}", f"/clips/{pair.clip_2}"
+        return out
+
+    def _longest_held(self, pairs: list[Pair]) -> tuple[Pair, tuple[str | None, str]] | None:
+        """Of `pairs`, the one whose hold by a page without a link is oldest, and that page: what a page without
+        a link takes when every open pair is held, so that invented page ids (anyone can invent them at k = 1)
+        cannot hold every pair. Called with the lock held."""
+        holds = [(since, pair.id, pair, holder) for pair in pairs
+                 for holder, (_, since) in self._leases.get(pair.id, {}).items() if holder[0] is None]
+        return min(holds, key=lambda hold: hold[:2])[2:] if holds else None
 
     def _let_go(self, page: tuple[str | None, str], but: int | None = None) -> None:
         """Free every pair `page` holds (but one). Called with the lock held."""
@@ -277,139 +328,293 @@ class LabelService:
             raise Rejected(HTTPStatus.UNAUTHORIZED, NEEDS_LINK)
 
 
-WAITING, READING, ANSWERING = "waiting", "reading", "answering"  # a connection's request: none yet, its headers, all
+# a connection's phases: nothing yet, part of its request, its request whole (a worker answers it), its answer
+# leaving, its answer sent (what the client still sends is read and dropped, so that closing does not reset the
+# answer away before the client reads it)
+WAITING, READING, ANSWERING, WRITING, LINGERING = "waiting", "reading", "answering", "writing", "lingering"
+HEADERS_END = re.compile(rb"\r?\n\r?\n")  # an empty line ends the headers, as http.server reads them
 
 
-@dataclass
+@dataclass(eq=False)
 class _Connection:
-    """One accepted connection: when it came, and how far its request has come (what _evict and _watch need)."""
+    """One accepted connection: its peer, when it came, how far it has come, its request's bytes as they arrive
+    (a handler reads them from memory once whole), its answer's as they leave, and when its phase runs out."""
 
+    sock: socket.socket
+    address: Any
+    peer: str
     since: float  # time.monotonic() when it was accepted
+    deadline: float
     phase: str = WAITING
+    data: bytearray = field(default_factory=bytearray)
+    need: int | None = None  # the whole request's bytes, once its headers say how long its body is
+    out: memoryview = field(default_factory=lambda: memoryview(b""))
 
 
-class _QuietServer(ThreadingHTTPServer):
-    """At most `connections` connections, each cut at `header_seconds` unless its headers are in and at `seconds`
-    in all. A place is taken before anything is read (so without any credential): when all are taken, a new
-    connection takes the place of the oldest that has not sent its headers, one that has sent nothing first, so
-    that a flood of idle sockets displaces only itself; it is refused only while every place is being answered."""
+class _QuietServer(HTTPServer):
+    """One thread reads every request and writes every answer, without blocking; a request reaches a handler
+    (`workers` threads) only once it is whole, so a client that trickles its headers or its body, or never reads
+    its answer, holds a socket and a buffer, never a thread. Each connection has `header_seconds` for its
+    headers and `seconds` for the whole request from when it connected, `answer_seconds` for its answer to leave.
+    At most `connections` at once and `per_peer` from one peer (an IPv4 address, an IPv6 /64, loopback as one):
+    a new connection past either takes the place of the one that has had longest and is least done (an answer
+    already sent first, then a request not yet whole, then an answer leaving), and is refused only while every
+    place holds a request being answered. A page sends its request whole with its connection and it is read at
+    once, so trickling or idle sockets only ever displace each other, never a page."""
 
-    daemon_threads = True
     request_queue_size = BACKLOG
 
-    def __init__(self, *args: Any, connections: int = MAX_CONNECTIONS, seconds: float = REQUEST_SECONDS,
-                 header_seconds: float = HEADER_SECONDS, **kwargs: Any):
-        self.connections, self.request_seconds = connections, seconds
-        self.header_seconds = min(header_seconds, seconds)
-        self._live: dict[Any, _Connection] = {}
-        self._changed = threading.Condition()
-        self._closed = False
-        super().__init__(*args, **kwargs)
-        threading.Thread(target=self._watch, name="label-service-deadlines", daemon=True).start()
+    def __init__(self, address: Any, handler: Any, connections: int = MAX_CONNECTIONS, per_peer: int = PER_PEER,
+                 seconds: float = REQUEST_SECONDS, header_seconds: float = HEADER_SECONDS,
+                 answer_seconds: float = ANSWER_SECONDS, workers: int = WORKERS):
+        self.connections, self.per_peer, self.workers = connections, min(per_peer, connections), workers
+        self.request_seconds, self.header_seconds = seconds, min(header_seconds, seconds)
+        self.answer_seconds = answer_seconds
+        self._live: set[_Connection] = set()
+        self._requests: queue.SimpleQueue[_Connection | None] = queue.SimpleQueue()
+        self._answers: queue.SimpleQueue[tuple[_Connection, bytes]] = queue.SimpleQueue()
+        self._stop, self._stopped = threading.Event(), threading.Event()
+        self._stopped.set()
+        self._wake, self._woken = socket.socketpair()  # a worker's answer, or shutdown, wakes the loop
+        self._woken.setblocking(False)
+        self._wake.setblocking(False)
+        super().__init__(address, handler)  # a port taken: it calls server_close, which closes the pair too
 
-    def process_request(self, request: Any, client_address: Any) -> None:
-        with self._changed:
-            admitted = len(self._live) < self.connections or self._evict()
-            if admitted:
-                self._live[request] = _Connection(time.monotonic())
-                self._changed.notify()  # the watcher learns the new deadline
-        if not admitted:  # every place is a request being answered: refuse at once rather than queue a thread
-            self.shutdown_request(request)
+    def serve_forever(self, poll_interval: float = 0.5) -> None:
+        """The loop: accept, read, hand whole requests to the workers, write their answers, cut at deadlines."""
+        self._stop.clear()
+        self._stopped.clear()
+        workers = [threading.Thread(target=self._work, name="label-service-answer", daemon=True)
+                   for _ in range(self.workers)]
+        for worker in workers:
+            worker.start()
+        self.socket.setblocking(False)
+        try:
+            with selectors.DefaultSelector() as selector:
+                self._selector = selector
+                selector.register(self.socket, selectors.EVENT_READ)
+                selector.register(self._woken, selectors.EVENT_READ)
+                while not self._stop.is_set():
+                    self._turn(selector, poll_interval)
+                for connection in list(self._live):  # nothing outlives the service
+                    self._close(connection)
+        finally:
+            for _ in workers:
+                self._requests.put(None)
+            self._stopped.set()
+
+    def _turn(self, selector: selectors.BaseSelector, poll_interval: float) -> None:
+        now = time.monotonic()
+        due = min((c.deadline for c in self._live), default=now + poll_interval)
+        for key, events in selector.select(max(0.0, min(due - now, poll_interval))):
+            if key.fileobj is self.socket:
+                self._accept()
+            elif key.fileobj is self._woken:
+                self._answered()
+            elif key.data in self._live:  # not cut earlier in this turn
+                if events & selectors.EVENT_READ:
+                    self._read(key.data)
+                elif events & selectors.EVENT_WRITE:
+                    self._write(key.data)
+        now = time.monotonic()
+        for connection in [c for c in self._live if c.deadline <= now]:
+            self._close(connection)
+
+    def _accept(self) -> None:
+        """Up to ACCEPTS_PER_TURN new connections, each read at once: a page's request is there with it, and is
+        whole (so safe from displacement) before the next connection can displace anyone."""
+        for _ in range(ACCEPTS_PER_TURN):
+            try:
+                sock, address = self.socket.accept()
+            except OSError:  # none left to accept (or none can be: the next turn tries again)
+                return
+            sock.setblocking(False)
+            now = time.monotonic()
+            connection = _Connection(sock, address, _peer(address), now, now + self.header_seconds)
+            if not self._make_room(connection.peer):
+                sock.close()  # every place is a request being answered: refused at once, no thread queued
+                continue
+            self._live.add(connection)
+            self._selector.register(sock, selectors.EVENT_READ, connection)
+            self._read(connection)
+
+    def _make_room(self, peer: str) -> bool:
+        """Whether a new connection from `peer` has a place: free, or taken from the one of that peer (when the
+        peer has `per_peer`) or of all (when all `connections` are taken) least worth keeping (_displaced)."""
+        mine = [c for c in self._live if c.peer == peer]
+        crowd = mine if len(mine) >= self.per_peer else list(self._live) if len(self._live) >= self.connections else []
+        if not crowd:
+            return True
+        victim = _displaced(crowd)
+        if victim is not None:
+            self._close(victim)
+        return victim is not None
+
+    def _read(self, connection: _Connection) -> None:
+        """What has arrived: a request's bytes (handed to a worker once whole), or, after its answer, dropped."""
+        try:
+            chunk = connection.sock.recv(MAX_HEAD + MAX_BODY)
+        except (BlockingIOError, InterruptedError):
             return
-        super().process_request(request, client_address)
+        except OSError:
+            chunk = b""
+        if not chunk:  # the client has gone (or, after reading its answer, closed its side)
+            return self._close(connection)
+        if connection.phase == LINGERING:  # what comes after the answer is dropped
+            return
+        searched = max(len(connection.data) - 3, 0)
+        connection.data += chunk
+        connection.phase = READING
+        if connection.need is None:
+            end = HEADERS_END.search(connection.data, searched)
+            if end is None:
+                if len(connection.data) > MAX_HEAD:
+                    self._respond(connection, b"HTTP/1.0 431 Request Header Fields Too Large\r\nContent-Length: "
+                                              b"0\r\n\r\n")
+                return
+            connection.need = end.end() + _body_length(bytes(connection.data[:end.end()]))
+            connection.deadline = connection.since + self.request_seconds
+        if len(connection.data) >= connection.need:
+            connection.phase, connection.deadline = ANSWERING, math.inf
+            self._selector.unregister(connection.sock)
+            self._requests.put(connection)
 
-    def shutdown_request(self, request: Any) -> None:
-        with self._changed:  # forgotten before it is closed: the watcher and _evict touch registered sockets only
-            self._live.pop(request, None)
-        super().shutdown_request(request)
+    def _work(self) -> None:
+        """A worker: answer whole requests in memory (the handler's rfile and wfile are buffers), never a socket."""
+        while (connection := self._requests.get()) is not None:
+            try:
+                answer = self.RequestHandlerClass(connection, connection.address, self).answer
+            except Exception:  # noqa: BLE001 (the handler answers every error it knows; anything else: hang up)
+                answer = b""
+            self._answers.put((connection, answer))
+            try:
+                self._wake.send(b"\0")
+            except OSError:  # the loop has a wake-up pending already, or has stopped
+                pass
 
-    def advance(self, request: Any, phase: str) -> None:
-        """The handler's word that `request` has sent its request line (READING) or all its headers (ANSWERING)."""
-        with self._changed:
-            if request in self._live:
-                self._live[request].phase = phase
+    def _answered(self) -> None:
+        try:
+            while self._woken.recv(4096):
+                pass
+        except OSError:
+            pass
+        while True:
+            try:
+                connection, answer = self._answers.get_nowait()
+            except queue.Empty:
+                return
+            if connection in self._live:  # else cut as the service stopped
+                self._respond(connection, answer)
 
-    def _evict(self) -> bool:
-        """Make room: cut the oldest connection without its headers, preferring one that has sent nothing (its
-        request neither read nor waiting in the socket: a page's is there as soon as it connects). False when
-        every place holds a request being answered. Called with the lock held."""
-        unheaded = sorted((c for c, state in self._live.items() if state.phase != ANSWERING),
-                          key=lambda c: self._live[c].since)
-        if not unheaded:
-            return False
-        idle = next((c for c in unheaded if self._live[c].phase == WAITING and not _pending(c)), None)
-        self._drop(idle if idle is not None else unheaded[0])
-        return True
+    def _respond(self, connection: _Connection, answer: bytes) -> None:
+        """Send `answer` (nothing: hang up) within answer_seconds, from the loop, as the socket takes it."""
+        if not answer:
+            return self._close(connection)
+        connection.phase, connection.out = WRITING, memoryview(answer)
+        connection.deadline = time.monotonic() + self.answer_seconds
+        try:
+            self._selector.modify(connection.sock, selectors.EVENT_WRITE, connection)
+        except KeyError:  # a request a worker answered is not registered while it is answered
+            self._selector.register(connection.sock, selectors.EVENT_WRITE, connection)
+        self._write(connection)
 
-    def _drop(self, request: Any) -> None:
-        """Cut `request` and free its place now; its thread, woken by the cut, closes it. Lock held."""
-        _cut(request)
-        del self._live[request]
+    def _write(self, connection: _Connection) -> None:
+        try:
+            connection.out = connection.out[connection.sock.send(connection.out):]
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            return self._close(connection)
+        if connection.out:
+            return
+        try:  # all sent: say so, and read what the client still sends until it closes (or LINGER_SECONDS)
+            connection.sock.shutdown(socket.SHUT_WR)
+        except OSError:
+            return self._close(connection)
+        connection.phase, connection.deadline = LINGERING, time.monotonic() + LINGER_SECONDS
+        self._selector.modify(connection.sock, selectors.EVENT_READ, connection)
 
-    def _watch(self) -> None:
-        """Cut each connection at its deadline: HEADER_SECONDS while its headers are not in, REQUEST_SECONDS for
-        the whole request, a body however slowly it trickles included. One thread for all, asleep until the next."""
-        with self._changed:
-            while not self._closed:
-                now, due = time.monotonic(), []
-                for request, state in list(self._live.items()):
-                    deadline = state.since + (self.request_seconds if state.phase == ANSWERING else self.header_seconds)
-                    if deadline <= now:
-                        self._drop(request)
-                    else:
-                        due.append(deadline)
-                self._changed.wait(min(due) - now if due else None)
+    def _close(self, connection: _Connection) -> None:
+        self._live.discard(connection)
+        try:
+            self._selector.unregister(connection.sock)
+        except (KeyError, ValueError):
+            pass  # being answered: not registered
+        connection.sock.close()
+
+    def phases(self) -> dict[str, int]:
+        """How many connections are in each phase now (for whoever watches the service, tests among them)."""
+        counts: dict[str, int] = {}
+        for connection in list(self._live):
+            counts[connection.phase] = counts.get(connection.phase, 0) + 1
+        return counts
+
+    def shutdown(self) -> None:
+        """Stop the loop and wait for it (at once when it never ran); the workers end as they finish."""
+        self._stop.set()
+        try:
+            self._wake.send(b"\0")
+        except OSError:
+            pass
+        self._stopped.wait()
 
     def server_close(self) -> None:
-        with self._changed:
-            self._closed = True
-            for request in list(self._live):  # nothing outlives the service
-                self._drop(request)
-            self._changed.notify()
         super().server_close()
+        self._wake.close()
+        self._woken.close()
 
-    def handle_error(self, request: Any, client_address: Any) -> None:
-        pass  # a request that broke before routing (a timeout, a reset): nothing for the trainer's terminal
+
+def _displaced(crowd: list[_Connection]) -> _Connection | None:
+    """The connection to cut for a new one: an answered one first, then the oldest request not yet whole (a page
+    sends its request at once: one still coming has had longest), then the oldest answer still leaving; None
+    when every one is a request being answered."""
+    for phases in ((LINGERING,), (WAITING, READING), (WRITING,)):
+        candidates = [c for c in crowd if c.phase in phases]
+        if candidates:
+            return min(candidates, key=lambda c: c.since)
+    return None
 
 
-def _pending(connection: Any) -> bool:
-    """Whether bytes (or its end) wait in `connection` unread: a poll that never blocks, unlike a peek through a
-    socket with a timeout."""
-    import select
-
+def _peer(address: Any) -> str:
+    """Who a connection is from, for the bound per peer: an IPv4 address, an IPv6 /64 (one host's usual share),
+    or loopback (any 127.x or ::1: one machine, whichever source address a process picks)."""
     try:
-        poll = select.poll()
-        poll.register(connection.fileno(), select.POLLIN)
-        return bool(poll.poll(0))
-    except (OSError, ValueError):
-        return True  # closing as we look: not the idle one to cut
+        ip = ipaddress.ip_address(str(address[0]).split("%")[0])
+    except (ValueError, IndexError, TypeError):
+        return str(address)
+    if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped is not None:
+        ip = ip.ipv4_mapped
+    if ip.is_loopback:
+        return "loopback"
+    return str(ipaddress.ip_network(f"{ip}/64", strict=False)) if ip.version == 6 else str(ip)
 
 
-def _cut(connection: Any) -> None:
-    import socket
-
+def _body_length(head: bytes) -> int:
+    """The body a request's headers promise, as the handler will read it (0 for none, or for a length it will
+    refuse unread: not a number, or past MAX_BODY)."""
     try:
-        connection.shutdown(socket.SHUT_RDWR)
-    except OSError:
-        pass
+        headers = http.client.parse_headers(io.BytesIO(head.partition(b"\n")[2]))
+    except (http.client.HTTPException, ValueError):
+        return 0
+    length = number(headers.get("Content-Length") or "")
+    return length if length is not None and length <= MAX_BODY else 0
 
 
 def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
+        """One request, read whole by the server's loop (`request` is its _Connection): it is parsed from memory
+        and answered into memory (`answer`), which the loop sends; a handler never waits on a client."""
+
         server_version = "drq-pref-label"
-        timeout = 30  # a client that promises a body and never sends it does not hold a thread for ever
+
+        def setup(self) -> None:
+            self.rfile, self.wfile = io.BytesIO(bytes(self.request.data)), io.BytesIO()
+
+        def finish(self) -> None:
+            self.answer = self.wfile.getvalue()
 
         def log_message(self, format: str, *args: Any) -> None:  # quiet: the trainer's terminal is shared
             pass
-
-        def parse_request(self) -> bool:
-            """Tell the server how far the request has come: its line is read (READING), then all its headers
-            (ANSWERING: from then on it keeps its place until the whole request's deadline)."""
-            self.server.advance(self.connection, READING)
-            complete = super().parse_request()
-            if complete:
-                self.server.advance(self.connection, ANSWERING)
-            return complete
 
         def _send(self, status: int, body: bytes, kind: str = "application/json") -> None:
             self.send_response(status)
@@ -446,7 +651,8 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
                 service.require_link(name)
             if method == "POST" and url.path == "/api/next":  # it leases a pair: not a GET an <img> can send
                 client = (query.get("client") or query.get("annotator") or ["anonymous"])[0][:64] or "anonymous"
-                annotator = ((query.get("annotator") or [""])[0][:64]).strip() or None
+                typed = (query.get("annotator") or [""])[0]
+                annotator = typed_name(typed) if typed.strip() else None  # shown and stored: checked as text
                 if name is not None and annotator not in (None, name):
                     raise Rejected(403, f"this link labels as {name} only")
                 skip = frozenset(n for i in (query.get("skip") or [""])[0].split(",")[:100]

@@ -27,7 +27,7 @@ class HumanSettings:
                                   "to start without)")
     port: int = setting(8765, "the service's port (0 picks a free one)", whole(0, 65535))
     token: Optional[str] = setting(None, "null: none on loopback, a random one elsewhere (printed in the page's "
-                                   "address)", any_value="a secret of the user's choosing")
+                                   "address; never saved with the run)", any_value="a secret of the user's choosing", secret=True)
     clip_size: int = setting(256, "pixels of one view in the clips people see (re-rendered from simulator "
                               "states)", whole(32))
     render_quality: str = setting("paper", "the clips' render_quality", one_of(*RENDER_QUALITIES))

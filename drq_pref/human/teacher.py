@@ -14,17 +14,16 @@ from __future__ import annotations
 import json
 import sys
 import time
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-from drq_pref.foundations.files import fsync_dir
+from drq_pref.foundations.folder import Folder
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.human.clips import readable_clip, render_clip, write_filmstrip
 from drq_pref.human.agreement import NAN, STAT_FIELDS, session_agreement
 from drq_pref.human.label_db import TARGETS, LabelDB
-from drq_pref.human.service import LabelService, label_dir
+from drq_pref.human.service import LabelService, announced_url, label_dir
 from drq_pref.foundations.preemption import LabellingStopped
 from drq_pref.preference.teachers import Labels, Question, ScriptedTeacher
 
@@ -37,16 +36,17 @@ class HumanTeacher:
 
     waits_for_people = True
 
-    def __init__(self, human: Any, run_dir: Path, run: dict[str, Any], clip_env: Callable[[], Any]):
+    def __init__(self, human: Any, run_folder: Folder, run: dict[str, Any], clip_env: Callable[[], Any]):
         """`human`: the teacher.human settings; `run`: what the label store records of the run (task, method,
         segment, max_feedback); `clip_env`: makes the simulator that re-renders clips (at the first session)."""
         self.human, self.clip_env = human, clip_env
-        self.dir = label_dir(run_dir)
-        (self.dir / "clips").mkdir(parents=True, exist_ok=True)
+        self.labels = run_folder.sub(label_dir(run_folder.path).name, create=True)
+        self.clips = self.labels.sub("clips", create=True)
+        self.dir = self.labels.path
         self.db = LabelDB(self.dir / "labels.sqlite")
         self.db.set_meta(**run, fps=self.human.fps, criteria=json.dumps(list(self.human.criteria)),
                          labels_per_pair=self.human.labels_per_pair)
-        self.service = (LabelService(run_dir, self.human.host, self.human.port, self.human.token).start()
+        self.service = (LabelService(run_folder.path, self.human.host, self.human.port, self.human.token).start()
                         if self.human.serve else None)
         self.should_stop: Callable[[], bool] = lambda: False
         self._env = None  # made at the first session: a second simulator, only for rendering clips
@@ -56,16 +56,16 @@ class HumanTeacher:
     def url(self) -> str:
         if self.service is not None:
             return self.service.url
-        announced = self.dir / "service.json"
-        if announced.exists():
-            return json.loads(announced.read_text())["url"]
+        announced = announced_url(self.labels)
+        if announced is not None:
+            return announced
         return f"the page of `drq-pref-label {self.dir.parent}` (not started yet)"
 
     def _render(self, question: Question, start: int, name: str) -> None:
         if self._env is None:
             self._env = self.clip_env()
         frames = render_clip(self._env, question.buffer, int(start), question.segment, self.human.clip_size)
-        write_filmstrip(frames, self.dir / "clips" / name)
+        write_filmstrip(frames, self.clips, name)
 
     def _clips(self, question: Question) -> list[tuple[int, int, str, str]]:
         pairs = []
@@ -75,7 +75,7 @@ class HumanTeacher:
                 names.append(f"s{question.session:04d}_{i:03d}_{side}.jpg")
                 self._render(question, start, names[-1])
             pairs.append((int(a), int(b), *names))
-        fsync_dir(self.dir / "clips")  # every clip on disk before the session is
+        self.clips.sync()  # every clip on disk before the session is
         return pairs
 
     def _repair_clips(self, question: Question, pairs: list[Any]) -> None:
@@ -83,11 +83,11 @@ class HumanTeacher:
         repaired = False
         for pair in pairs:
             for start, name in ((pair.start_1, pair.clip_1), (pair.start_2, pair.clip_2)):
-                if not readable_clip(self.dir / "clips" / name):
+                if not readable_clip(self.clips, name):
                     self._render(question, start, name)
                     repaired = True
         if repaired:
-            fsync_dir(self.dir / "clips")
+            self.clips.sync()
 
     @staticmethod
     def oracle_choices(question: Question, starts_1: np.ndarray, starts_2: np.ndarray) -> list[str] | None:

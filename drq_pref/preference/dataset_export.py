@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -13,10 +12,10 @@ import numpy as np
 
 from drq_pref.envs.trust import check_plain_name
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.foundations.files import sync_folder
+from drq_pref.foundations.folder import Folder
 from drq_pref.preference.dataset import (ARRAYS, CHOICES, COMPRESSED, FORMAT, LABEL_COLUMNS, LABELS_FILE, META_FILE,
                                          SETTINGS, VALUE_RANGES, VERSION, Dataset, LabelTable, StoreLike, bad_value,
-                                         label_problem, sha256)
+                                         label_problem, stream_sha256)
 from drq_pref.preference.preference_store import window_length
 
 
@@ -72,29 +71,31 @@ def write_dataset(out_dir: Path, buffer: Any, store: StoreLike, meta: dict[str, 
         "fields": sorted(arrays),
         "rerenders": "physics" in arrays,
     }
-    tmp = out_dir.with_name(f".{out_dir.name}.partial-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
+    parent = Folder.open(out_dir.parent, create=True, what="the dataset's folder")
+    tmp_name = f".{out_dir.name}.partial-{os.getpid()}"
     try:
-        tmp.mkdir(parents=True)
-        files = {}
-        for name, array in arrays.items():
-            files[f"{name}.npz" if name in COMPRESSED else f"{name}.npy"] = write_array(tmp, name, array)
-        (tmp / LABELS_FILE).write_text(json.dumps(table) + "\n")
-        files[LABELS_FILE] = file_entry(tmp / LABELS_FILE)
-        info["files"] = files
-        (tmp / META_FILE).write_text(json.dumps(info, indent=1) + "\n")  # last: it vouches for the rest
-        sync_folder(tmp)
-        if out_dir.exists():
-            out_dir.rmdir()  # empty, as checked
-        tmp.rename(out_dir)
-        sync_folder(out_dir.parent, files=False)
+        with parent.make_fresh(tmp_name) as tmp:
+            files = {}
+            for name, array in arrays.items():
+                files[f"{name}.npz" if name in COMPRESSED else f"{name}.npy"] = write_array(tmp, name, array)
+            tmp.write_text(LABELS_FILE, json.dumps(table) + "\n")
+            files[LABELS_FILE] = file_entry(tmp, LABELS_FILE)
+            info["files"] = files
+            tmp.write_text(META_FILE, json.dumps(info, indent=1) + "\n")  # last: it vouches for the rest
+            tmp.sync_files()
+        if parent.expect(out_dir.name, "folder"):
+            os.rmdir(out_dir.name, dir_fd=parent.fd)  # empty, as checked
+        parent.rename(tmp_name, out_dir.name)
+        parent.sync()
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        parent.remove(tmp_name)
         raise
     return Dataset(info, arrays, table, out_dir)
 
 
 def refuse_existing(out_dir: Path) -> None:
+    if os.path.islink(out_dir):
+        raise DrqPrefError(f"{out_dir} is a symbolic link: refused, nothing written through it")
     if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
         raise DrqPrefError(f"{out_dir} exists and is not an empty folder; choose another (nothing was written)")
 
@@ -129,18 +130,19 @@ def gather(buffer: Any, store: StoreLike, labels: LabelTable) -> tuple[dict[str,
     return arrays, kept
 
 
-def write_array(folder: Path, name: str, array: np.ndarray) -> dict[str, Any]:
-    if name in COMPRESSED:
-        path = folder / f"{name}.npz"
-        np.savez_compressed(path, **{name: array})
-    else:
-        path = folder / f"{name}.npy"
-        np.save(path, array)
-    return {"shape": list(array.shape), "dtype": str(array.dtype), **file_entry(path)}
+def write_array(folder: Folder, name: str, array: np.ndarray) -> dict[str, Any]:
+    file = f"{name}.npz" if name in COMPRESSED else f"{name}.npy"
+    with folder.writing(file) as f:
+        if name in COMPRESSED:
+            np.savez_compressed(f, **{name: array})
+        else:
+            np.save(f, array)
+    return {"shape": list(array.shape), "dtype": str(array.dtype), **file_entry(folder, file)}
 
 
-def file_entry(path: Path) -> dict[str, Any]:
-    return {"bytes": path.stat().st_size, "sha256": sha256(path)}
+def file_entry(folder: Folder, name: str) -> dict[str, Any]:
+    with folder.open_read(name) as f:
+        return {"bytes": os.fstat(f.fileno()).st_size, "sha256": stream_sha256(f)}
 
 
 def code_version() -> dict[str, Any]:

@@ -7,7 +7,6 @@ feedback ends; evaluations report how far the learned return lies above the true
 """
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -19,6 +18,7 @@ from drq_pref.preference.parts import release
 from drq_pref.preference.preference_store import window_length
 from drq_pref.preference.pretraining import PRETRAIN_FIELDS
 from drq_pref.foundations.files import CSVLog
+from drq_pref.foundations.folder import Folder
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.rl.replay_mixing import HybridReplay
 from drq_pref.rl.reward_source import Loop, RewardSource
@@ -102,11 +102,11 @@ class PreferenceReward(RewardSource):
     def start(self, should_stop: Callable[[], bool]) -> None:
         self.feedback.teacher.should_stop = should_stop
 
-    def open_logs(self, run_dir: Path) -> list[CSVLog]:
-        self.log = CSVLog(run_dir / "feedback.csv", FEEDBACK_FIELDS)
+    def open_logs(self, run: Folder) -> list[CSVLog]:
+        self.log = CSVLog(run, "feedback.csv", FEEDBACK_FIELDS)
         if self.feedback.pretraining is None:
             return [self.log]
-        self.pretrain_log = CSVLog(run_dir / "pretrain.csv", PRETRAIN_FIELDS)  # apart from the run's own labels
+        self.pretrain_log = CSVLog(run, "pretrain.csv", PRETRAIN_FIELDS)  # apart from the run's own labels
         return [self.log, self.pretrain_log]
 
     def truncate_logs(self, frame: int) -> None:

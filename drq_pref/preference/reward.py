@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from drq_pref.foundations.machine import resolve_precision
+from drq_pref.foundations.weights import check_weights
 from drq_pref.rl.networks import DRQV2_FILTERS, Encoder, fp32_output, random_shift, weight_init
 
 
@@ -121,6 +122,10 @@ class RewardEnsemble:
                                 action.reshape(sides * steps, -1), augment).reshape(2, sides // 2, steps)
         return r[0], r[1]
 
+    def weights(self) -> dict[str, Any]:
+        """What a saved ensemble's weights are loaded into: its members and their optimiser."""
+        return {"members": self.members, "opt": self.opt}
+
     def state_dict(self) -> dict:
         # which parameters hold a gradient: with per-member steps a zeroed gradient still moves Adam's moments,
         # so a resumed run must have gradients where the unbroken one had them (their values are zeroed anyway)
@@ -128,6 +133,9 @@ class RewardEnsemble:
                 "grads_held": [p.grad is not None for p in self.members.parameters()]}
 
     def load_state_dict(self, state: dict) -> None:
+        """A checkpoint's members and Adam state, checked against this ensemble's before anything is copied (a
+        checkpoint may be a stranger's): DrqPrefError names the first tensor that does not fit."""
+        check_weights("the reward ensemble", self.weights(), state)
         self.members.load_state_dict(state["members"])
         self.opt.load_state_dict(state["opt"])
         for p, held in zip(self.members.parameters(), state.get("grads_held", [])):

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 from collections import defaultdict
 from pathlib import Path
-from typing import Iterable
+from typing import Any, Iterable
 
 import numpy as np
 
+from drq_pref.foundations.folder import Folder
 from drq_pref.report.runs import Run
 
 from drq_pref.run.methods import METHODS as METHOD_ORDER
@@ -68,15 +69,24 @@ def _label(ax, title: str, ylabel: str) -> None:
     ax.grid(alpha=0.3)
 
 
-def _save(plt, fig, axes, out: Path, legend_size: int = 7) -> Path:
+Target = tuple[Folder, str]  # a figure's folder and file name: written inside it, never through a link
+
+
+def _write_png(plt, fig, out: Target, **options: Any) -> Path:
+    folder, name = out
+    with folder.writing(name) as f:
+        fig.savefig(f, format="png", dpi=110, **options)
+    plt.close(fig)
+    return folder / name
+
+
+def _save(plt, fig, axes, out: Target, legend_size: int = 7) -> Path:
     axes[0][-1].legend(fontsize=legend_size)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _write_png(plt, fig, out)
 
 
-def curves(runs: list[Run], columns: list[tuple[str, str]], out: Path) -> Path:
+def curves(runs: list[Run], columns: list[tuple[str, str]], out: Target) -> Path:
     """One row per (column, label), one subplot per task, one band per method."""
     plt = _plt()
     grouped = _by_task_method(runs)
@@ -98,7 +108,7 @@ def curves(runs: list[Run], columns: list[tuple[str, str]], out: Path) -> Path:
     return _save(plt, fig, axes, out, legend_size=8)
 
 
-def query_likelihood(runs: list[Run], out: Path) -> Path | None:
+def query_likelihood(runs: list[Run], out: Target) -> Path | None:
     """Mean log-likelihood of the queried segments under the policy, and of a uniform draw from the same pool."""
     with_feedback = [r for r in runs if r.feedback]
     if not with_feedback:
@@ -115,7 +125,7 @@ def query_likelihood(runs: list[Run], out: Path) -> Path | None:
     return _save(plt, fig, axes, out)
 
 
-def resets(runs: list[Run], out: Path) -> Path | None:
+def resets(runs: list[Run], out: Target) -> Path | None:
     """CER's resets so far at each feedback session, one line per run."""
     cer_runs = [r for r in runs if any(row.get("reset") for row in r.feedback) or r.config.get("cer", {}).get("enabled")]
     if not cer_runs:
@@ -132,7 +142,7 @@ def resets(runs: list[Run], out: Path) -> Path | None:
     return _save(plt, fig, axes, out)
 
 
-def aggregates(estimates: dict[str, dict[str, tuple[float, float, float]]], out: Path) -> Path:
+def aggregates(estimates: dict[str, dict[str, tuple[float, float, float]]], out: Target) -> Path:
     plt = _plt()
     from rliable import plot_utils
 
@@ -145,6 +155,4 @@ def aggregates(estimates: dict[str, dict[str, tuple[float, float, float]]], out:
     fig, _ = plot_utils.plot_interval_estimates(points, intervals, metric_names=list(METRICS), algorithms=methods,
                                                 xlabel="DrQ-v2-normalised score", row_height=0.5,
                                                 xlabel_y_coordinate=-0.4)
-    fig.savefig(out, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return out
+    return _write_png(plt, fig, out, bbox_inches="tight")

@@ -17,6 +17,7 @@ from torch import nn
 
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.machine import resolve_precision, warn_once, why_no_cuda
+from drq_pref.foundations.weights import check_weights
 from drq_pref.rl.networks import DRQV2_FILTERS, Actor, Critic, Encoder, StateEncoder, TruncatedNormal, random_shift, schedule_value
 from drq_pref.rl.staging import PinnedStaging
 
@@ -224,12 +225,14 @@ class DrQV2Agent:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=self.lr)
 
     # ------------------------------------------------------------------ checkpoints
+    PARTS = ("encoder", "actor", "critic", "critic_target", "encoder_opt", "actor_opt", "critic_opt")
+
     def state_dict(self) -> dict[str, Any]:
-        return {
-            name: getattr(self, name).state_dict()
-            for name in ("encoder", "actor", "critic", "critic_target", "encoder_opt", "actor_opt", "critic_opt")
-        }
+        return {name: getattr(self, name).state_dict() for name in self.PARTS}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        for name, value in state.items():
-            getattr(self, name).load_state_dict(value)
+        """A checkpoint's networks and optimisers, checked whole against this agent's before anything is copied
+        (a checkpoint may be a stranger's): DrqPrefError names the first tensor that does not fit."""
+        check_weights("the agent", {name: getattr(self, name) for name in self.PARTS}, state)
+        for name in self.PARTS:
+            getattr(self, name).load_state_dict(state[name])

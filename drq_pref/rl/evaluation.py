@@ -9,11 +9,11 @@ frame, and a stop can abandon one between episodes with the stream put back, to 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from drq_pref.foundations.folder import Folder
 from drq_pref.foundations.preemption import EvaluationStopped
 
 
@@ -58,19 +58,19 @@ def play(agent: Any, env: Any, episodes: int, step: int, on_episode: Callable[[i
         agent.train(True)
 
 
-def write_video(path: Path, frames: list[np.ndarray], fps: int = 30) -> None:
+def write_video(folder: Folder, name: str, frames: list[np.ndarray], fps: int = 30, new: bool = False) -> str:
+    """An .mp4 of `frames` as `name` in `folder` (`new`: beside an earlier one, never over it); returns its name."""
     import imageio
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(path, frames, fps=fps, macro_block_size=1)
+    return folder.write_by_path(name, lambda path: imageio.mimsave(path, frames, fps=fps, macro_block_size=1), new)
 
 
 def evaluate_policy(agent: Any, env: Any, episodes: int, step: int, source: Any,
-                    video_path: Path | None = None,
+                    video_to: tuple[Folder, str] | None = None,
                     on_episode: Callable[[int], None] | None = None) -> dict[str, float | None]:
-    """Means over `episodes` episodes of eval.csv's measures; the first episode is filmed to `video_path`."""
+    """Means over `episodes` episodes of eval.csv's measures; the first episode is filmed to `video_to` (a folder and a name)."""
     returns, successes, lengths, critic_q, overestimation = [], [], [], [], []
-    video: list[np.ndarray] | None = [] if video_path is not None else None
+    video: list[np.ndarray] | None = [] if video_to is not None else None
     for episode in play(agent, env, episodes, step, on_episode, film=lambda k: k == 0, video=video):
         returns.append(episode.episode_return)
         lengths.append(episode.length)
@@ -81,7 +81,7 @@ def evaluate_policy(agent: Any, env: Any, episodes: int, step: int, source: Any,
         if over is not None:
             overestimation.append(over)
     if video:
-        write_video(video_path, video)
+        write_video(*video_to, video)
     return {"episode_return": mean_or_none(returns), "success": mean_or_none(successes),
             "episode_length": mean_or_none(lengths), "critic_q": mean_or_none(critic_q),
             "reward_overestimation": mean_or_none(overestimation)}
@@ -95,7 +95,7 @@ class Evaluations:
         self.agent, self.env, self.source, self.episodes = agent, env, source, episodes
         self.start: dict[str, Any] | None = None
 
-    def run(self, frame: int, step: int, video_path: Path | None, detail: Callable[[str], None],
+    def run(self, frame: int, step: int, video_to: tuple[Folder, str] | None, detail: Callable[[str], None],
             should_stop: Callable[[], bool] | None = None) -> dict[str, float | None]:
         """eval.csv's means; with `should_stop`, a stop between episodes raises EvaluationStopped."""
         self.start = {"frame": frame, "step": step, "rng": self.env.get_rng_state()}
@@ -106,7 +106,7 @@ class Evaluations:
                 raise EvaluationStopped
 
         try:
-            return evaluate_policy(self.agent, self.env, self.episodes, step, self.source, video_path, on_episode)
+            return evaluate_policy(self.agent, self.env, self.episodes, step, self.source, video_to, on_episode)
         except EvaluationStopped:
             self.env.set_rng_state(self.start["rng"])  # as it stood: the resumed run plays the same episodes
             raise

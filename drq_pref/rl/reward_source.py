@@ -8,11 +8,11 @@ must hold. `RewardSource` itself is DrQ-v2 on the environment's reward, which ch
 """
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from drq_pref.foundations.folder import Folder
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.rl.replay_mixing import HybridReplay
 
@@ -76,8 +76,8 @@ class RewardSource:
     def start(self, should_stop: Callable[[], bool]) -> None:
         """The run begins; `should_stop` says whether a stop signal has come (a source that waits may ask)."""
 
-    def open_logs(self, run_dir: Path) -> list[Any]:
-        """Open the source's own logs in `run_dir`; returns them, so the loop syncs them with its own."""
+    def open_logs(self, run: Folder) -> list[Any]:
+        """Open the source's own logs in the run's folder; returns them, so the loop syncs them with its own."""
         return []
 
     def truncate_logs(self, frame: int) -> None:

@@ -2,12 +2,12 @@
 (the only place where the loop's parts and preference learning meet)."""
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 from drq_pref.rl.agent import DrQV2Agent
 from drq_pref.envs import PixelEnv, make_env
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.folder import Folder
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.rl.replay_device import DeviceReplay, fits_on_device
 from drq_pref.rl.replay_mixing import HybridReplay
@@ -58,26 +58,26 @@ def check_reward_source(cfg: Any, env: PixelEnv) -> Any:
     return handed(cfg, env.observation_spec().shape, env.action_spec().shape[0])
 
 
-def build_teacher(cfg: Any, run_dir: Path | None) -> Any:
+def build_teacher(cfg: Any, run: Folder | None) -> Any:
     """B-Pref's scripted teachers by name or your own as `module.path:Name` (both by the parts' loader), or
     `human`: people labelling in a browser (drq_pref/human/). Each is a `Teacher`."""
     if cfg.teacher.name != "human":
         from drq_pref.preference.parts import load_part
 
         return load_part("teacher", cfg.teacher.name, cfg.teacher, cfg.seed)
-    if run_dir is None:
+    if run is None:
         raise DrqPrefError("teacher=human needs a run directory for its label store")
     from drq_pref.human.teacher import HumanTeacher
 
-    run = {"task": cfg.task_name, "method": cfg.method.name, "segment": cfg.feedback.segment,
+    recorded = {"task": cfg.task_name, "method": cfg.method.name, "segment": cfg.feedback.segment,
            "max_feedback": cfg.feedback.max_feedback}
     clip_env = lambda: make_env(cfg.task_name, cfg.seed, render_quality=cfg.teacher.human.render_quality,  # noqa: E731
                                 **env_settings(cfg))
-    return HumanTeacher(cfg.teacher.human, run_dir, run, clip_env)
+    return HumanTeacher(cfg.teacher.human, run, recorded, clip_env)
 
 
 def build_feedback(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer | None = None,
-                   run_dir: Path | None = None, handed: Any = None) -> Any:
+                   run: Folder | None = None, handed: Any = None) -> Any:
     """The feedback session, assembled by itself from its sections of the settings and what it is handed
     (`check_reward_source`'s, read here when not given)."""
     from drq_pref.preference.feedback import Feedback
@@ -85,16 +85,16 @@ def build_feedback(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer
 
     obs_shape = (replay.frame_shape[0] * replay.frame_stack, *replay.frame_shape[1:])
     given = handed if handed is not None else read_handed(cfg, obs_shape, agent.action_dim)
-    return Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run_dir), replay, agent,
+    return Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run), replay, agent,
                     cfg.seed, cfg.num_seed_frames, timer, given.members, given.frozen, given.pretraining)
 
 
-def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run_dir: Path,
+def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run: Folder,
                         handed: Any = None) -> RewardSource:
     mixing = HybridReplay(cfg.replay_mixing.recent_ratio, cfg.replay_mixing.recent_episodes, cfg.replay_mixing.until)
     if not cfg.reward.learned:
         return RewardSource(replay, mixing)
     from drq_pref.preference.preference_reward import PreferenceReward
 
-    return PreferenceReward(build_feedback(cfg, replay, agent, timer, run_dir, handed), cfg.feedback.first_session,
+    return PreferenceReward(build_feedback(cfg, replay, agent, timer, run, handed), cfg.feedback.first_session,
                             replay, mixing)

@@ -14,14 +14,13 @@ checkpoint must be a regular file of its own: a symbolic link or a FIFO is refus
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.foundations.files import fsync_dir, sync_folder
+from drq_pref.foundations.folder import Folder
 from drq_pref.foundations.untrusted import check_npy_file, open_regular, read_json
 from drq_pref.run import torch_file
 from drq_pref.run.checkpoint_format import FORMAT, migrate
@@ -29,28 +28,31 @@ from drq_pref.run.checkpoint_format import FORMAT, migrate
 NAME = "checkpoint"
 
 
-def save(run_dir: Path, state: dict[str, Any], arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
+def save(run: Folder, state: dict[str, Any], arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
     import torch  # in here: a report reads meta.json without loading torch
 
-    final, tmp, old = run_dir / NAME, run_dir / f"{NAME}.tmp", run_dir / f"{NAME}.old"
-    shutil.rmtree(tmp, ignore_errors=True)
+    tmp_name, old_name = f"{NAME}.tmp", f"{NAME}.old"
+    for name in (NAME, tmp_name, old_name):
+        run.expect(name, "folder")  # a link planted at any of them is refused before anything is written
     try:
-        tmp.mkdir(parents=True)
-        torch.save(state, tmp / "state.pt")
-        for name, array in arrays.items():
-            np.save(tmp / f"{name}.npy", np.ascontiguousarray(array))
-        (tmp / "meta.json").write_text(json.dumps({**meta, "format": FORMAT}, indent=2) + "\n")  # last: complete
-        sync_folder(tmp)
+        with run.make_fresh(tmp_name) as tmp:
+            with tmp.writing("state.pt") as f:
+                torch.save(state, f)
+            for name, array in arrays.items():
+                with tmp.writing(f"{name}.npy") as f:
+                    np.save(f, np.ascontiguousarray(array))
+            tmp.write_text("meta.json", json.dumps({**meta, "format": FORMAT}, indent=2) + "\n")  # last: complete
+            tmp.sync_files()
     except BaseException:  # a full disk, an interrupt: the half-written copy goes, the previous one stays
-        shutil.rmtree(tmp, ignore_errors=True)
+        run.remove(tmp_name)
         raise
-    if final.exists():
-        shutil.rmtree(old, ignore_errors=True)
-        final.rename(old)
-    tmp.rename(final)
-    fsync_dir(run_dir)
-    shutil.rmtree(old, ignore_errors=True)
-    return final
+    if run.exists(NAME):
+        run.remove(old_name)
+        run.rename(NAME, old_name)
+    run.rename(tmp_name, NAME)
+    run.sync()
+    run.remove(old_name)
+    return run / NAME
 
 
 def find(run_dir: Path) -> Path | None:

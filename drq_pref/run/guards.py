@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import math
 import sys
-from pathlib import Path
 from typing import Any, Callable
 
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.files import CSVLog
+from drq_pref.foundations.folder import Folder
 
 DIVERGENCE_FIELDS = ("frame", "step", "reason", "action")
 
@@ -102,13 +102,13 @@ class DivergenceLog:
     """`divergence.csv`, opened at the first event (a run without one has no such file), and the warning line
     of an event trained on."""
 
-    def __init__(self, run_dir: Path):
-        self.path = run_dir / "divergence.csv"
+    def __init__(self, run: Folder):
+        self.run, self.path = run, run / "divergence.csv"
         self.log: CSVLog | None = None
 
     def write(self, event: Diverged, step: int, action: str) -> None:
         if self.log is None:
-            self.log = CSVLog(self.path, DIVERGENCE_FIELDS)
+            self.log = CSVLog(self.run, "divergence.csv", DIVERGENCE_FIELDS)
         self.log.write({"frame": event.frame, "step": step, "reason": event.reason, "action": action})
         if action == "train_on":
             self.log.sync()  # a warning's row is on disk before the person reads the line

@@ -8,6 +8,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from drq_pref.foundations.folder import Folder
+
 TRAIN_FIELDS = ("frame", "step", "episode", "episode_return", "episode_length", "success", "fps", "total_time",
                 "buffer_size", "critic_loss", "actor_loss", "actor_q", "batch_reward")
 EVAL_FIELDS = ("frame", "step", "episode", "episode_return", "success", "episode_length", "total_time", "critic_q",
@@ -15,12 +17,13 @@ EVAL_FIELDS = ("frame", "step", "episode", "episode_return", "success", "episode
 
 
 class TensorBoard:
-    def __init__(self, log_dir: Path | None):
+    def __init__(self, log_dir: Folder | None):
+        """`log_dir`: a folder already made and checked (no link); TensorBoard writes its files there by path."""
         self._writer = None
         if log_dir is not None:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._writer = SummaryWriter(str(log_dir))
+            self._writer = SummaryWriter(str(log_dir.path))
 
     def write(self, prefix: str, row: dict[str, Any], frame: int) -> None:
         if self._writer is None:
@@ -39,7 +42,7 @@ class WandB:
     (files under RUN_DIR/wandb, for `wandb sync` later) where W&B cannot be reached, as on most cluster nodes.
     A resumed run continues the same W&B run: its id is kept in RUN_DIR/wandb_id."""
 
-    def __init__(self, run_dir: Path, config: dict[str, Any], project: str, entity: str | None, mode: str,
+    def __init__(self, run: Folder, config: dict[str, Any], project: str, entity: str | None, mode: str,
                  name: str):
         try:
             import wandb
@@ -47,11 +50,12 @@ class WandB:
             from drq_pref.foundations.errors import DrqPrefError
 
             raise DrqPrefError("use_wandb=true needs the wandb package: pip install -e '.[wandb]'") from None
-        id_file = run_dir / "wandb_id"
-        run_id = id_file.read_text().strip() if id_file.exists() else secrets.token_hex(4)
-        id_file.write_text(run_id + "\n")
+        kept = run.read_bytes("wandb_id", 64).decode("ascii", "replace").strip() if run.expect("wandb_id") else ""
+        run_id = kept if kept.isalnum() else secrets.token_hex(4)
+        run.write_text("wandb_id", run_id + "\n")
+        run.sub("wandb", create=True).close()  # W&B writes under it by path: made here, a link there refused
         self.mode = wandb_mode(mode)
-        self.run = wandb.init(project=project, entity=entity, name=name, id=run_id, resume="allow", dir=str(run_dir),
+        self.run = wandb.init(project=project, entity=entity, name=name, id=run_id, resume="allow", dir=str(run.path),
                               config=config, mode=self.mode, settings=wandb.Settings(silent=True))
         self._video = wandb.Video
 
@@ -95,10 +99,10 @@ class Scalars:
         self.sinks = [s for s in sinks if s is not None]
 
     @classmethod
-    def from_settings(cls, cfg: Any, run_dir: Path, resolved: dict[str, Any]) -> "Scalars":
+    def from_settings(cls, cfg: Any, run: Folder, resolved: dict[str, Any]) -> "Scalars":
         """TensorBoard with `use_tb`, W&B with `use_wandb` (the run named `<task>/<method>/seed_<seed>`)."""
-        return cls(TensorBoard(run_dir / "tb") if cfg.use_tb else None, WandB(
-            run_dir, resolved, cfg.wandb.project, cfg.wandb.entity, cfg.wandb.mode,
+        return cls(TensorBoard(run.sub("tb", create=True)) if cfg.use_tb else None, WandB(
+            run, resolved, cfg.wandb.project, cfg.wandb.entity, cfg.wandb.mode,
             f"{cfg.task_name}/{cfg.method.name}/seed_{cfg.seed}") if cfg.use_wandb else None)
 
     def write(self, prefix: str, row: dict[str, Any], frame: int) -> None:

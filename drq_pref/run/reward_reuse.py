@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.weights import check_weights
 
 
 def ensemble_shapes(state: dict[str, Any]) -> dict[str, tuple[int, ...]]:
@@ -42,7 +43,7 @@ def other_members(cfg: Any, fresh: Any) -> dict[str, Any]:
                   f"{differ} is {there.get(differ)} there, {here[differ]} here")
         raise DrqPrefError(f"{where}: its reward model has another shape ({detail}; frames, frame stack, image "
                            f"size, actions and reward.hidden_dim / ensemble_size must match)")
-    check_finite(where, state["members"])
+    check_weights(f"{where}: its reward model", fresh.weights(), state)
     return state["members"]
 
 
@@ -55,15 +56,6 @@ def check_members(where: str, state: Any) -> None:
             isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in members.items()):
         raise DrqPrefError(f"{where}: its checkpoint's reward model is not a mapping of named tensors (found "
                            f"{type(members).__name__}): refused")
-
-
-def check_finite(where: str, members: dict[str, Any]) -> None:
-    """Every weight finite: a NaN would train on, or, frozen, give every step a NaN reward."""
-    import torch
-
-    bad = next((k for k, v in members.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())), None)
-    if bad is not None:
-        raise DrqPrefError(f"{where}: its reward model's {bad} holds NaN or infinite weights: refused")
 
 
 @dataclass

@@ -7,6 +7,7 @@ registers itself here instead of being written into the trainer's save and resto
 from __future__ import annotations
 
 import json
+import os
 import platform
 import random
 from pathlib import Path
@@ -18,7 +19,9 @@ import torch
 from drq_pref.run import checkpoint
 from drq_pref.run.checkpoint_format import array_name, columns_of
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.foundations.files import git_commit, write_atomic
+from drq_pref.foundations.files import git_commit
+from drq_pref.foundations.folder import Folder
+from drq_pref.foundations.untrusted import read_json
 
 Loaded = tuple[dict[str, Any], dict[str, np.ndarray], dict[str, Any]]
 
@@ -75,10 +78,11 @@ class RandomState:
         torch.manual_seed(seed)
 
 
-def prepare_run_dir(run_dir: Path, resume: bool) -> None:
-    """Refuse to write into someone else's run; refuse to resume what has no checkpoint."""
+def prepare_run_dir(run_dir: Path, resume: bool) -> Folder:
+    """The run's folder, held open for every write of the run; refuses to write into someone else's run, and to
+    resume what has no checkpoint."""
     holds_run = run_dir.exists() and any(
-        (run_dir / name).exists()
+        os.path.lexists(run_dir / name)
         for name in ("train.csv", "eval.csv", "checkpoint", "checkpoint.old", "run_info.json", "labels")
     )
     if resume:
@@ -89,13 +93,37 @@ def prepare_run_dir(run_dir: Path, resume: bool) -> None:
                            f"it can be resumed) or choose another run_dir")
     elif holds_run:
         raise DrqPrefError(f"{run_dir} already holds a run: pass resume=true to continue it, or choose another run_dir")
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        probe = run_dir / ".write_test"
-        probe.write_bytes(b"")
-        probe.unlink()
+    folder = Folder.open(run_dir, create=True, what="run_dir")
+    try:  # a folder that cannot be written is one line now, not a traceback at the first log row
+        folder.write_bytes(".write_test", b"")
+        folder.remove(".write_test")
     except OSError as exc:
+        folder.close()
         raise DrqPrefError(f"cannot write to run_dir {run_dir}: {exc.strerror or exc}") from None
+    return folder
+
+
+def lock_holder(fd: int) -> str:
+    """Who holds the flock on the open file `fd`, as the kernel says (/proc/locks: the pid, and its command), not as
+    the file says: a stranger's run may have left any text in `run.lock`."""
+
+    st = os.fstat(fd)
+    want = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    try:
+        with open("/proc/locks") as f:
+            fields = [line.split() for line in f.read(1 << 20).splitlines()]
+    except OSError:
+        return "another process"
+    pids = [row[4] for row in fields if len(row) > 5 and row[1] == "FLOCK" and row[5] == want and row[4].isdigit()]
+    if not pids:
+        return "another process"
+    try:
+        with open(f"/proc/{pids[0]}/cmdline", "rb") as f:
+            command = " ".join(f.read(4096).decode("utf-8", "replace").split("\0")).strip()
+    except OSError:
+        command = ""
+    shown = "".join(c if c.isprintable() else "?" for c in command)[:120]
+    return f"pid {pids[0]}" + (f" ({shown})" if shown else "")
 
 
 class RunLock:
@@ -105,24 +133,23 @@ class RunLock:
 
     NAME = "run.lock"
 
-    def __init__(self, run_dir: Path):
+    def __init__(self, run: Folder):
         import fcntl
-        import os
         import socket
         import time
 
-        self.file = open(run_dir / self.NAME, "a+")
+        self.file = run.open_locked_file(self.NAME)
         try:
             fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            self.file.seek(0)
-            holder = self.file.read().strip() or "another process"
+            holder = lock_holder(self.file.fileno())
             self.file.close()
-            raise DrqPrefError(f"{run_dir} is in use by {holder}: one trainer per run directory (wait for it to end, "
-                               f"or choose another run_dir)") from None
+            raise DrqPrefError(f"{run.path} is in use by {holder}: one trainer per run directory (wait for it to "
+                               f"end, or choose another run_dir)") from None
         self.file.seek(0)
         self.file.truncate()
-        self.file.write(f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        self.file.write(f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n"
+                        .encode())
         self.file.flush()
 
     def release(self) -> None:
@@ -159,9 +186,11 @@ class RunState:
                 raise DrqPrefError(f"{run_dir} already reached num_train_frames={num_train_frames} (frame "
                                    f"{meta['frame']}): nothing to resume; raise num_train_frames to train on")
 
-    def prepare(self, resume: bool) -> None:
-        prepare_run_dir(self.run_dir, resume)
-        self.lock = RunLock(self.run_dir)
+    def prepare(self, resume: bool) -> Folder:
+        """The run's folder, made or found, and locked for this process: every write of the run goes into it."""
+        self.folder = prepare_run_dir(self.run_dir, resume)
+        self.lock = RunLock(self.folder)
+        return self.folder
 
     def release(self) -> None:
         lock = getattr(self, "lock", None)
@@ -181,7 +210,7 @@ class RunState:
                 arrays.update({array_name(name, k): v for k, v in part_arrays.items()})
             else:
                 state[name] = part.state_dict()
-        checkpoint.save(self.run_dir, state, arrays, {"frame": frame, **meta, **self.identity})
+        checkpoint.save(self.folder, state, arrays, {"frame": frame, **meta, **self.identity})
         self.last_frame = frame
 
     def restore(self, loaded: Loaded | None = None) -> dict[str, Any]:
@@ -193,6 +222,8 @@ class RunState:
                     part.load_state_dict(state[name], columns_of(name, arrays))
                 else:
                     part.load_state_dict(state[name])
+        except DrqPrefError as exc:  # a part's own check of what it loads (foundations/weights.py)
+            raise DrqPrefError(f"checkpoint in {self.run_dir}: {exc}") from None
         except (KeyError, RuntimeError, ValueError) as exc:
             raise DrqPrefError(f"checkpoint in {self.run_dir} does not fit this run ({type(exc).__name__}: {exc})") from None
         self.last_frame = meta["frame"]
@@ -207,12 +238,13 @@ class RunState:
 
     def write_info(self, info: dict[str, Any]) -> None:
         """run_info.json: the resolved config, versions and machine; `resumes` counts the restarts."""
-        path = self.run_dir / "run_info.json"
         try:
-            resumes = json.loads(path.read_text()).get("resumes", 0) + 1 if path.exists() else 0
-        except (ValueError, AttributeError):  # emptied by a crash of an older version, which wrote it in place
+            resumes = read_json(self.run_dir / "run_info.json").get("resumes", 0) + 1 \
+                if self.folder.expect("run_info.json") else 0
+        except (DrqPrefError, AttributeError, TypeError):  # emptied by a crash of an older version, which wrote it in place
             resumes = 1
-        write_atomic(path, (json.dumps({**info, "versions": versions(), "resumes": resumes}, indent=2) + "\n").encode())
+        self.folder.write_text("run_info.json", json.dumps({**info, "versions": versions(), "resumes": resumes},
+                                                           indent=2) + "\n")
 
     def _check_fits(self, meta: dict[str, Any]) -> None:
         for key, value in self.identity.items():

@@ -98,14 +98,12 @@ class SavedRun(SavedState):
                                f"settings make it {list(wanted[differ])}")
 
     def _load(self, part: Any, state: Any, what: str) -> None:
-        import torch
-
-        bad = next((k for k, v in flat_tensors(state).items() if v.is_floating_point() and not bool(
-            torch.isfinite(v).all())), None)
-        if bad is not None:
-            raise DrqPrefError(f"checkpoint {self.checkpoint}: {what}'s {bad} holds NaN or infinite values: refused")
+        """The checkpoint's state into `part`, whose own `load_state_dict` checks every tensor's dtype, shape and
+        values first (`foundations/weights.check_weights`)."""
         try:
             part.load_state_dict(state)
+        except DrqPrefError as exc:
+            raise DrqPrefError(f"checkpoint {self.checkpoint}: {exc}") from None
         except (KeyError, TypeError, RuntimeError, ValueError) as exc:
             raise DrqPrefError(f"checkpoint {self.checkpoint} does not fit {self.run_dir}'s settings: {what} "
                                f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None

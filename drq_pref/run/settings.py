@@ -148,6 +148,20 @@ def resolved(cfg: Any, key: str) -> Any:
         raise cause from None
 
 
+def recorded(cfg: Any) -> dict[str, Any]:
+    """The resolved settings as a run records them (run_info.json, W&B): every secret key's value left out (None),
+    since a run directory travels and is read by whoever it is handed to."""
+    values = OmegaConf.to_container(cfg, resolve=True)
+    for key in (k for k in all_keys().values() if k.secret):
+        *path, last = key.name.split(".")
+        holder = values
+        for name in path:
+            holder = holder.get(name) if isinstance(holder, dict) else None
+        if isinstance(holder, dict) and holder.get(last) is not None:
+            holder[last] = None
+    return values
+
+
 def validate(cfg: Any) -> None:
     """Every key's check on the composed config (for drqv2 too: a misspelt sampler or teacher is an error, not
     silently unused), then the rules between keys."""

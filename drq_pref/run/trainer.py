@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from drq_pref.envs import TimeStep
 from drq_pref.envs.pixel_env import SimulatorDiverged
@@ -22,7 +22,7 @@ from drq_pref.rl.evaluation import Evaluations
 from drq_pref.rl.update_metrics import PendingMetrics
 from drq_pref.run.allocator import keep_freed_memory
 from drq_pref.run.build import build_agent, build_env, build_replay, build_reward_source, check_reward_source
-from drq_pref.run.settings import validate
+from drq_pref.run.settings import recorded, validate
 from drq_pref.run.cost_estimate import RunEstimate
 from drq_pref.run.episode import EpisodeUnderWay
 from drq_pref.run.guards import DivergenceGuard, DivergenceLog, Diverged, stopped
@@ -42,7 +42,7 @@ class Trainer:
                                   cfg.replay_buffer_size, "method": cfg.method.name}, cfg.num_train_frames)
         self.train_env, self.eval_env = build_env(cfg), build_env(cfg)
         handed = check_reward_source(cfg, self.train_env)  # read once, before the run directory is touched
-        self.run_state.prepare(cfg.resume)
+        self.folder = self.run_state.prepare(cfg.resume)  # every write of the run goes into it
         self.malloc_tuned = keep_freed_memory() if cfg.tune_malloc else False
         self.device = resolve_device(cfg.device)
         check_renderer_fits(self.device, cfg.allow_software_rendering)
@@ -52,8 +52,8 @@ class Trainer:
         self.agent = build_agent(cfg, self.train_env, self.device)
         self.timer = PhaseTimer(DeviceClock() if self.device.type == "cuda" else None)  # no sync of its own
         self.pending = PendingMetrics(cfg.metrics_every_updates or (32 if self.device.type == "cuda" else 1))
-        self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.run_dir, handed)
-        self.divergences = DivergenceLog(self.run_dir)
+        self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.folder, handed)
+        self.divergences = DivergenceLog(self.folder)
         self.guard = DivergenceGuard.from_settings(cfg, self.source.reward_bound(self.train_env), lambda event: (
             self.divergences.write(event, self.step, "train_on")))
         self.stop_requested = lambda: False  # outside train(): nothing listens for stops
@@ -70,14 +70,14 @@ class Trainer:
             self.run_state.register(name, part, arrays=name == "replay")
         if self.run_state.pending is not None:
             self.run_state.restore()
-        self.train_log = CSVLog(self.run_dir / "train.csv", TRAIN_FIELDS)
-        self.eval_log = CSVLog(self.run_dir / "eval.csv", EVAL_FIELDS)
-        self.timing_log = CSVLog(self.run_dir / "timing.csv", TIMING_FIELDS)
-        self.logs = [self.train_log, self.eval_log, self.timing_log, *self.source.open_logs(self.run_dir)]
+        self.train_log = CSVLog(self.folder, "train.csv", TRAIN_FIELDS)
+        self.eval_log = CSVLog(self.folder, "eval.csv", EVAL_FIELDS)
+        self.timing_log = CSVLog(self.folder, "timing.csv", TIMING_FIELDS)
+        self.logs = [self.train_log, self.eval_log, self.timing_log, *self.source.open_logs(self.folder)]
         if self.run_state.pending is not None:
             self._truncate_logs()
-        resolved = OmegaConf.to_container(cfg, resolve=True)
-        self.scalars = Scalars.from_settings(cfg, self.run_dir, resolved)
+        resolved = recorded(cfg)  # no secret in what the run records
+        self.scalars = Scalars.from_settings(cfg, self.folder, resolved)
         people = self.source.waits_for_people
         self.progress = Progress(cfg.num_train_frames, self.frame, cfg.num_seed_frames,
                                  "people" if people else "teacher", enabled=cfg.progress_bar)
@@ -167,15 +167,15 @@ class Trainer:
     def evaluate(self, stoppable: bool = False) -> dict[str, Any]:
         """`stoppable`: a stop signal abandons it between episodes (EvaluationStopped), to be played again whole."""
         with self.timer.phase("eval"):
-            video = self.run_dir / "videos" / f"eval_{self.frame}.mp4" if self.cfg.save_video else None
+            video = (self.folder.sub("videos", create=True), f"eval_{self.frame}.mp4") if self.cfg.save_video else None
             means = self.evaluations.run(self.frame, self.step, video, self.timer.detail,
                                          self.stop_requested if stoppable else None)
             row = {"frame": self.frame, "step": self.step, "episode": self.episode, **means,
                    "total_time": self.total_time()}
             self.eval_log.write(row)
             self.scalars.write("eval", row, self.frame)
-            if video is not None and video.exists():
-                self.scalars.video("eval/video", video, self.frame)
+            if video is not None and video[0].exists(video[1]):
+                self.scalars.video("eval/video", video[0] / video[1], self.frame)
             self.progress.evaluated(row["episode_return"])
             return row
 

@@ -76,12 +76,13 @@ def test_a_log_resumed_with_new_columns_keeps_its_header(tmp_path):
     import csv
 
     from drq_pref.foundations.files import CSVLog
+    from drq_pref.foundations.folder import Folder
 
-    path = tmp_path / "feedback.csv"
-    old = CSVLog(path, ["frame", "reward_acc"])
+    path, folder = tmp_path / "feedback.csv", Folder.open(tmp_path)
+    old = CSVLog(folder, "feedback.csv", ["frame", "reward_acc"])
     old.write({"frame": 1000, "reward_acc": 0.9})
     old.close()
-    new = CSVLog(path, ["frame", "reward_acc", "pseudo_label_share"])
+    new = CSVLog(folder, "feedback.csv", ["frame", "reward_acc", "pseudo_label_share"])
     new.write({"frame": 2000, "reward_acc": 0.95, "pseudo_label_share": 0.3})
     new.truncate_after(2000)
     new.close()
@@ -152,7 +153,9 @@ def test_an_older_checkpoint_is_migrated_on_reading_and_a_newer_one_refused(tmp_
     old = RunState(tmp_path, False, {"task_name": "t"}, 10)
     old.register("feedback", StatePart(lambda: {"labels": 4, "teacher_rng": 7}, None))
     old.register("agent", StatePart(lambda: {"w": 1}, None))
+    old.prepare(False)
     old.save(3, {"step": 1})
+    old.release()
     meta_file = tmp_path / "checkpoint" / "meta.json"
     meta = json.loads(meta_file.read_text())
     assert meta.pop("format") == FORMAT
@@ -183,8 +186,9 @@ def test_an_older_checkpoint_is_migrated_on_reading_and_a_newer_one_refused(tmp_
 def test_a_row_with_an_undeclared_column_is_refused(tmp_path):
     """The declared fields are the one list of a log's columns: a misspelt key fails instead of vanishing."""
     from drq_pref.foundations.files import CSVLog
+    from drq_pref.foundations.folder import Folder
 
-    log = CSVLog(tmp_path / "eval.csv", ["frame", "episode_return"])
+    log = CSVLog(Folder.open(tmp_path), "eval.csv", ["frame", "episode_return"])
     log.write({"frame": 1, "episode_return": 2.0})
     with pytest.raises(KeyError, match="episode_retrun"):
         log.write({"frame": 2, "episode_retrun": 3.0})

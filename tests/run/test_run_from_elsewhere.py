@@ -3,10 +3,12 @@ it too, a small file cannot claim a large allocation, and a reward model that is
 tensors is refused. Each attack is crafted from a real tiny run; each refusal is one line, exit 2, nothing
 written."""
 import collections
+import functools
 import io
 import json
 import os
 import pickle
+import re
 import shutil
 import zipfile
 
@@ -306,7 +308,7 @@ def saved_ensemble(run_dir, change):
 @pytest.mark.parametrize("change, pattern, modes", [
     (lambda s: s.pop("ensemble"), r"holds no reward model", ["fine_tune"]),
     (lambda s: s["ensemble"].update(members=[1, 2]), r"not a mapping of named tensors \(found list\)", ["frozen"]),
-    (lambda s: next(iter(s["ensemble"]["members"].values())).fill_(float("nan")), r"holds NaN or infinite weights",
+    (lambda s: next(iter(s["ensemble"]["members"].values())).fill_(float("nan")), r"holds NaN or infinite values",
      ["fine_tune", "frozen"]),  # frozen, NaN weights would give every step a NaN reward
 ])
 def test_a_reward_model_that_is_not_data_to_train_on_is_refused(train_cmd, copy, tmp_path, change, pattern, modes):
@@ -316,3 +318,84 @@ def test_a_reward_model_that_is_not_data_to_train_on_is_refused(train_cmd, copy,
                   f"run_dir={tmp_path / mode}")
         one_line_error(out, rf"reward.init_from=.*: .*{pattern}")
         assert not (tmp_path / mode).exists()
+
+
+# Weights checked by what they are: torch's load_state_dict would copy a complex tensor's real part (with a
+# warning), turn integers into floats, and keep an Adam moment of another shape or a NaN one; each is refused in
+# one line by whichever path loads it, before anything is trained or played.
+def complex_weight(weights, opt):
+    key = next(iter(weights))
+    weights[key] = torch.complex(torch.full_like(weights[key], float("nan")), torch.zeros_like(weights[key]))
+    return key, r"has dtype complex64, not float32"
+
+
+def integer_weight(weights, opt):
+    key = next(iter(weights))
+    weights[key] = weights[key].to(torch.int32)
+    return key, r"has dtype int32, not float32"
+
+
+def moment_of_another_shape(weights, opt):
+    moments = opt["state"][0]
+    moments["exp_avg_sq"] = moments["exp_avg_sq"].flatten()
+    return "state.0.exp_avg_sq", r"has shape \[\d+\], not \[\d+(, \d+)+\]"
+
+
+def nan_moment(weights, opt):
+    moment = opt["state"][0]["exp_avg"]
+    moment[(0,) * moment.dim()] = float("nan")
+    return "state.0.exp_avg", r"holds NaN or infinite values"
+
+
+ATTACKS = [complex_weight, integer_weight, moment_of_another_shape, nan_moment]
+# where a part's weights and their optimiser lie in a checkpoint, what the line calls the part, and their keys there
+PARTS = {"agent": (("agent", "actor"), ("agent", "actor_opt"), "the agent", "actor.", "actor_opt."),
+         "ensemble": (("reward_source", "ensemble", "members"), ("reward_source", "ensemble", "opt"),
+                      "the reward ensemble", "members.", "opt.")}
+
+
+def tamper(run_dir, part, attack, called=None):
+    """The checkpoint's `part` changed by `attack`; the pattern of the line that must refuse it, which calls the
+    part `called` (default: as a checkpoint's reader does)."""
+    path = run_dir / "checkpoint" / "state.pt"
+    state = checkpoint.load_data(path)
+    weights_at, opt_at, what, weights_key, opt_key = PARTS[part]
+    dig = lambda keys: functools.reduce(lambda d, k: d[k], keys, state)  # noqa: E731
+    key, why = attack(dig(weights_at), dig(opt_at))
+    torch.save(state, path)
+    name = f"{called or what}'s {opt_key if key.startswith('state.') else weights_key}{key}"
+    return rf"{re.escape(name)} {why}: refused$"
+
+
+@pytest.mark.parametrize("part", PARTS)
+@pytest.mark.parametrize("attack", ATTACKS)
+def test_load_refuses_weights_that_are_not_what_the_network_holds(copy, part, attack):
+    pattern = tamper(copy, part, attack)
+    with pytest.raises(DrqPrefError) as refused:
+        drq_pref.load(copy, device="cpu")
+    assert "\n" not in str(refused.value) and re.search(rf"^checkpoint .*: {pattern}", str(refused.value))
+
+
+@pytest.mark.parametrize("attack", ATTACKS)
+def test_eval_refuses_weights_that_are_not_what_the_network_holds(root, copy, attack):
+    pattern = tamper(copy, "agent", attack)
+    one_line_error(run(eval_cmd(root), str(copy), "--episodes", "1"), rf"checkpoint .*: {pattern}")
+    nothing_written(copy)
+
+
+@pytest.mark.parametrize("part", PARTS)
+@pytest.mark.parametrize("attack", ATTACKS)
+def test_a_resume_refuses_weights_that_are_not_what_the_network_holds(train_cmd, copy, part, attack):
+    pattern = tamper(copy, part, attack)
+    before = {name: (copy / name).read_bytes() for name in ("train.csv", "feedback.csv", "checkpoint/meta.json")}
+    out = run(train_cmd, *SHORT, "num_train_frames=1200", "resume=true", f"run_dir={copy}")
+    one_line_error(out, rf"checkpoint in .*: {pattern}")
+    assert {name: (copy / name).read_bytes() for name in before} == before  # nothing trained, nothing saved
+
+
+@pytest.mark.parametrize("attack", ATTACKS)
+def test_reward_init_from_refuses_weights_that_are_not_what_the_network_holds(train_cmd, copy, tmp_path, attack):
+    pattern = tamper(copy, "ensemble", attack, called="its reward model")
+    out = run(train_cmd, *SHORT, f"reward.init_from={copy}", "reward.init_mode=frozen", f"run_dir={tmp_path / 'run'}")
+    one_line_error(out, rf"reward.init_from=.*: {pattern}")
+    assert not (tmp_path / "run").exists()
