@@ -134,13 +134,13 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
                   "draw from the same pool (dotted), per feedback session.", "", "![query likelihood](query_loglik.png)", ""]
     if figures.resets(runs, (folder, "resets.png")):
         lines += ["CER's resets so far, per run.", "", "![resets](resets.png)", ""]
-    folder.write_text("report.md", "\n".join(lines) + "\n")
+    folder.write("report.md", "\n".join(lines) + "\n")
     summary = {"runs": len(runs), "missing": [list(m) for m in missing],
                "unfinished": [[r.task, r.method, r.seed, r.frame] for r in unfinished],
                "final_scores": {f"{t}/{m}": v for (t, m), v in finals.items()},
                "divergences": [[r.task, r.method, r.seed, len(r.divergences)] for r in diverged],
                "aggregate_tasks": agg_tasks, "aggregates": estimates, "agreement": agreement}
-    folder.write_text("report.json", json.dumps(summary, indent=1) + "\n")
+    folder.write("report.json", json.dumps(summary, indent=1) + "\n")
     return folder / "report.md"
 
 

@@ -60,7 +60,7 @@ def keep_record(run_dir: Path, records: Path, task: str, method: str) -> None:
     with Folder.open(records, create=True, what="--records").sub(task, create=True).sub(method, create=True) as dest:
         for name in RECORD_FILES:
             if source.expect(name):
-                dest.write_bytes(name, source.read_bytes(name, RECORD_BYTES))
+                dest.write(name, source.read_bytes(name, RECORD_BYTES))
     source.close()
 
 
@@ -265,7 +265,7 @@ def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> Non
     writer = csv.DictWriter(text, fieldnames=list(rows[0]))
     writer.writeheader()
     writer.writerows(rows)
-    folder.write_text("wallclock.csv", text.getvalue())
+    folder.write("wallclock.csv", text.getvalue())
     fmt = lambda v, spec=".2f": "–" if v is None else format(v, spec)  # noqa: E731
     machines = sorted({r["machine"] for r in rows})
     lines = ["# Wall-clock: measured short runs, projected full budgets, paper Table 15", "",
@@ -294,7 +294,7 @@ def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> Non
               "|---|---|" + "---|" * len(PHASES)]
     for r in rows:
         lines.append(f"| {r['task']} | {r['method']} | " + " | ".join(fmt(r[f'{p}_h']) for p in PHASES) + " |")
-    folder.write_text("wallclock.md", "\n".join(lines) + "\n")
+    folder.write("wallclock.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

@@ -127,7 +127,7 @@ class CSVLog:
         writer = csv.writer(text)
         writer.writerow(self.fields)
         writer.writerows(rows)
-        self.folder.write_text(self.name, text.getvalue())
+        self.folder.write(self.name, text.getvalue())
 
     def close(self) -> None:
         self._file.close()

@@ -5,9 +5,10 @@ planted to point anywhere the user can write (`eval.csv.tmp -> ~/.bashrc`, `labe
 a directory opened once by descriptor, its last name not followed, and every name below it is reached from that
 descriptor (`dir_fd`), never by a path that the kernel would walk again: a sub-folder is opened with O_NOFOLLOW,
 a new file is created exclusively with O_NOFOLLOW beside its target and renamed over it, a file appended to is
-opened with O_NOFOLLOW, and a link found where something would be written is refused in one line (a rename would
-only replace the link, but whoever planted it meant something, and nothing is left half-done). Swapping a name
-for a link between the check and the write gains nothing: the write itself does not follow links.
+opened with O_NOFOLLOW (and refused where it has a second name, a hard link), and a link found where something
+would be written is refused in one line (a rename would only replace the link, but whoever planted it meant
+something, and nothing is left half-done). Swapping a name for a link between the check and the write gains
+nothing: the write itself does not follow links.
 
 Writers that only take a path (ffmpeg through imageio, SQLite, TensorBoard) write into a private temporary
 folder of their own (`write_by_path`), streamed in afterwards, or are handed a path only after `check_path` has
@@ -153,12 +154,10 @@ class Folder:
             raise
         self.sync()
 
-    def write_bytes(self, name: str, data: bytes, mode: int | None = None) -> None:
+    def write(self, name: str, data: bytes | str, mode: int | None = None) -> None:
+        """`data` (text as UTF-8) as the whole of `name`, atomically (`writing`)."""
         with self.writing(name, mode) as f:
-            f.write(data)
-
-    def write_text(self, name: str, text: str, mode: int | None = None) -> None:
-        self.write_bytes(name, text.encode("utf-8"), mode)
+            f.write(data.encode("utf-8") if isinstance(data, str) else data)
 
     def write_new(self, stem: str, suffix: str, data: bytes | Path) -> str:
         """`data` (bytes, or a file of ours to stream) under `stem+suffix`, or stem_2, stem_3, ... where an earlier
@@ -215,8 +214,11 @@ class Folder:
                 raise _refused_link(self.path / name) from None
             raise
         try:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
+            found = os.fstat(fd)
+            if not stat.S_ISREG(found.st_mode):
                 raise DrqPrefError(f"{self.path / name} is not a regular file: refused, nothing written there")
+            if flags & (os.O_WRONLY | os.O_RDWR) and found.st_nlink > 1:
+                raise _hard_link(self.path / name)
             os.set_blocking(fd, True)
             return os.fdopen(fd, how)
         except BaseException:
@@ -243,7 +245,8 @@ class Folder:
         makes `beside` (a journal, `name + suffix`) are seen to be regular files or absent, never links. Another
         process swapping one for a link afterwards is not caught: such a folder is the user's own."""
         for each in (name, *(name + suffix for suffix in beside)):
-            self.expect(each)
+            if self.expect(each) and os.stat(each, dir_fd=self.fd, follow_symlinks=False).st_nlink > 1:
+                raise _hard_link(self.path / each)
         return self.path / name
 
     # ------------------------------------------------------------------ folders and names
@@ -288,6 +291,11 @@ class Folder:
                 finally:
                     os.close(fd)
         self.sync()
+
+
+def _hard_link(path: Path) -> DrqPrefError:
+    return DrqPrefError(f"{path} has another name (a hard link): refused, nothing written to it (what is written "
+                        f"there would change the other file too)")
 
 
 def _check_name(name: str) -> None:

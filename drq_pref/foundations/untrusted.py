@@ -1,8 +1,8 @@
 """Reading a file someone else wrote: every read bounded before it allocates, every surprise one line.
 
 A run directory, a checkpoint or a preference dataset travels between people, so its files are data from a
-stranger. JSON is read capped in bytes and in nesting depth, with a duplicated key refused (Python's json keeps
-the last silently); a zip archive is listed from its central directory, and each member's declared size checked,
+stranger. JSON and YAML are read capped in bytes and in nesting depth (JSON with a duplicated key refused: Python's
+json keeps the last silently; YAML with safe tags only and no aliases); a zip archive is listed from its central directory, and each member's declared size checked,
 before anything inflates; a `.npy` header is read and checked against the shape and dtype expected before the
 array behind it is. The parts decide what to expect; this module only reads within it.
 """
@@ -25,6 +25,8 @@ from drq_pref.foundations.errors import DrqPrefError
 
 JSON_BYTES = 1 << 20  # a run's settings, a checkpoint's meta, a dataset's description: a few KB each
 JSON_DEPTH = 32  # the deepest of them nests 6 levels; Python's parser recurses once per level
+YAML_BYTES = 1 << 20  # Hydra's multirun.yaml: a sweep's whole config, some 20 KB
+YAML_DEPTH = 32  # the same nests 6 levels; Python's composer recurses once per level
 READ_BLOCK = 1 << 22  # an array is read in blocks of 4 MiB: a stream never holds more than one in flight
 NPY_HEADER_BYTES = 10_012  # magic, version, length and the 10,000 bytes npy_header reads at most
 _STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
@@ -35,16 +37,8 @@ def read_json(path: Path, max_bytes: int = JSON_BYTES, max_depth: int = JSON_DEP
     `max_depth`, repeats a key in one object, holds a number that is not finite (NaN, Infinity, 1e999), or is
     not UTF-8 JSON at all; with `regular`, also a link, FIFO or device (`open_regular`)."""
     path = Path(path)
-    try:
-        with (open_regular(path, "file") if regular else open(path, "rb")) as f:
-            data = f.read(max_bytes + 1)
-    except OSError as exc:
-        raise DrqPrefError(f"{path} is unreadable ({type(exc).__name__}: {exc.strerror or exc})") from None
-    if len(data) > max_bytes:
-        raise DrqPrefError(f"{path} is larger than the {max_bytes:,} bytes such a file may have: refused unread")
-    depth = json_depth(data)
-    if depth > max_depth:
-        raise DrqPrefError(f"{path} nests {depth} levels deep, more than the {max_depth} such a file may: refused")
+    data = read_capped(path, max_bytes, regular)
+    _check_depth(path, json_depth(data), max_depth)
     try:
         return json.loads(data.decode("utf-8"), object_pairs_hook=_unique_keys, parse_constant=_no_constant,
                           parse_float=_finite)
@@ -54,11 +48,75 @@ def read_json(path: Path, max_bytes: int = JSON_BYTES, max_depth: int = JSON_DEP
         raise DrqPrefError(f"{path} is not JSON ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})") from None
 
 
+def read_yaml(path: Path, max_bytes: int = YAML_BYTES, max_depth: int = YAML_DEPTH) -> Any:
+    """The YAML value in the regular file `path`, read as read_json reads JSON: refused in one line if it is a
+    link, FIFO or device, larger than `max_bytes`, nests deeper than `max_depth` (counted on the parser's events
+    before a node is built: the composer recurses once per level, and 200,000 `[` were a RecursionError), uses an
+    alias (`*name`: a few bytes of them stand for an exponentially large tree), or is not UTF-8 YAML. Only YAML's
+    safe tags are built: nothing the file names is imported or called."""
+    import yaml
+
+    path = Path(path)
+    data = read_capped(path, max_bytes, True)
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml where PyYAML has it: 10 times faster
+    try:
+        text = data.decode("utf-8")
+        _check_depth(path, yaml_depth(path, text, loader, max_depth), max_depth, at_least=True)
+        return yaml.load(text, Loader=loader)
+    except (UnicodeDecodeError, yaml.YAMLError, ValueError, OverflowError, RecursionError) as exc:
+        raise DrqPrefError(f"{path} is not YAML ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})") from None
+
+
+def read_capped(path: Path, max_bytes: int, regular: bool = True) -> bytes:
+    """The bytes of `path`, refused in one line past `max_bytes` (read no further than one byte past them); with
+    `regular`, opened only as a regular file of its own (`open_regular`)."""
+    try:
+        with (open_regular(path, "file") if regular else open(path, "rb")) as f:
+            data = f.read(max_bytes + 1)
+    except OSError as exc:
+        raise DrqPrefError(f"{path} is unreadable ({type(exc).__name__}: {exc.strerror or exc})") from None
+    if len(data) > max_bytes:
+        raise DrqPrefError(f"{path} is larger than the {max_bytes:,} bytes such a file may have: refused unread")
+    return data
+
+
+def _check_depth(path: Path, depth: int, max_depth: int, at_least: bool = False) -> None:
+    if depth > max_depth:
+        raise DrqPrefError(f"{path} nests {'at least ' if at_least else ''}{depth} levels deep, more than the "
+                           f"{max_depth} such a file may: refused")
+
+
+def yaml_depth(path: Path, text: str, loader: type, stop_past: int) -> int:
+    """How deep sequences and mappings nest in YAML `text` (read from `path`), from the parser's events (a state
+    machine: no frame per level), counting stopped once past `stop_past`; an alias is refused on sight."""
+    import yaml
+
+    depth = deepest = 0
+    for event in yaml.parse(text, Loader=loader):
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            deepest = max(deepest, depth)
+            if deepest > stop_past:
+                break
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
+        elif isinstance(event, yaml.AliasEvent):
+            raise DrqPrefError(f"{path} uses an alias (*{str(event.anchor)[:40]}): refused (a few bytes of "
+                               f"them can stand for a tree of any size)")
+    return deepest
+
+
 def json_depth(data: bytes) -> int:
     """How deep `[` and `{` nest in JSON text, strings left out: counted without parsing, so that a file of a
     million brackets costs one pass, not a RecursionError."""
-    bare = np.frombuffer(_STRING.sub(b'""', data), np.uint8)
-    step = (np.isin(bare, (ord("["), ord("{"))).astype(np.int32) - np.isin(bare, (ord("]"), ord("}"))))
+    return bracket_depth(data, _STRING, b"[{", b"]}")
+
+
+def bracket_depth(data: bytes, strings: re.Pattern[bytes], opens: bytes, closes: bytes) -> int:
+    """How deep the brackets `opens` (closed by `closes`) nest in `data`, what `strings` matches left out: one
+    vectorised pass over the bytes, whatever the depth."""
+    bare = np.frombuffer(strings.sub(b'""', data), np.uint8)
+    step = np.isin(bare, list(opens)).astype(np.int32) - np.isin(bare, list(closes))
     return int(np.cumsum(step).max(initial=0))
 
 

@@ -32,7 +32,7 @@ def write_filmstrip(frames: np.ndarray, folder: Folder, name: str, quality: int 
     ok, data = cv2.imencode(".jpg", cv2.cvtColor(strip, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise DrqPrefError(f"could not encode clip {folder / name}")
-    folder.write_bytes(name, data.tobytes())  # on disk before the session that shows it is published
+    folder.write(name, data.tobytes())  # on disk before the session that shows it is published
 
 
 CLIP_BYTES = 64 << 20  # a 50-frame strip of 512 px views is a few MB

@@ -78,13 +78,13 @@ def write_dataset(out_dir: Path, buffer: Any, store: StoreLike, meta: dict[str, 
             files = {}
             for name, array in arrays.items():
                 files[f"{name}.npz" if name in COMPRESSED else f"{name}.npy"] = write_array(tmp, name, array)
-            tmp.write_text(LABELS_FILE, json.dumps(table) + "\n")
+            tmp.write(LABELS_FILE, json.dumps(table) + "\n")
             files[LABELS_FILE] = file_entry(tmp, LABELS_FILE)
             info["files"] = files
-            tmp.write_text(META_FILE, json.dumps(info, indent=1) + "\n")  # last: it vouches for the rest
+            tmp.write(META_FILE, json.dumps(info, indent=1) + "\n")  # last: it vouches for the rest
             tmp.sync_files()
         if parent.expect(out_dir.name, "folder"):
-            os.rmdir(out_dir.name, dir_fd=parent.fd)  # empty, as checked
+            parent.remove(out_dir.name)  # empty, as checked
         parent.rename(tmp_name, out_dir.name)
         parent.sync()
     except BaseException:

@@ -2,7 +2,12 @@
 from __future__ import annotations
 
 import csv
+import itertools
+import math
+import os
+import re
 from dataclasses import dataclass, field
+from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
@@ -10,6 +15,7 @@ from drq_pref.run import checkpoint
 from drq_pref.run.run_info import read_config
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.files import read_rows
+from drq_pref.foundations.untrusted import bracket_depth, read_yaml
 
 
 def _number(value: str) -> float | None:
@@ -88,32 +94,79 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
     return runs, notes
 
 
+GRID = ("task", "method", "seed")  # the sweep's keys a run is found by
+SWEEP_RUNS = 100_000  # no real sweep asks for more: 100 tasks × 10 methods × 100 seeds
+OVERRIDE_CHARS = 1 << 14  # a sweep's command line: a few hundred characters (Hydra's parser takes 8 µs each)
+OVERRIDE_DEPTH = 8  # brackets in an override's value (a list, a dict, a sweep); the parser recurses per level
+_QUOTED = re.compile(rb"'(?:[^'\\]|\\.)*'|\"(?:[^\"\\]|\\.)*\"", re.DOTALL)
+
+
 def expected_grid(root: Path) -> set[tuple[str, str, int]] | None:
-    """(task, method, seed) the sweep asked for, from Hydra's multirun.yaml; None when there is none."""
+    """(task, method, seed) the sweep asked for, from Hydra's multirun.yaml; None when there is none. The file is
+    a stranger's (`read_yaml`), and the grid is counted from its parsed overrides before it is expanded: a range
+    of a trillion seeds is a few bytes."""
     path = root / "multirun.yaml"
-    if not path.exists():
+    if not os.path.lexists(path):  # a dangling link is there, and refused
         return None
-    import itertools
-
-    import yaml
     from hydra.core.override_parser.overrides_parser import OverridesParser
-
     from hydra.errors import HydraException
 
-    from drq_pref.foundations.errors import DrqPrefError
-
     try:
-        multirun = yaml.safe_load(path.read_text())
-        overrides = OverridesParser.create().parse_overrides(multirun["hydra"]["overrides"]["task"])
-        values: dict[str, list[str]] = {"task": [multirun.get("task_name", "")],
-                                        "method": [multirun["method"]["name"]], "seed": [str(multirun["seed"])]}
-    except (yaml.YAMLError, HydraException, KeyError, TypeError, AttributeError) as exc:
-        raise DrqPrefError(f"{path} is not a Hydra multirun.yaml ({type(exc).__name__}); move it aside to report "
-                           f"the runs alone") from None
-    for override in overrides:
-        key = override.get_key_element()
-        key = "task" if key == "task_name" else key  # a task without a file of its own: task=dmc task_name=X
-        if key in ("task", "method", "seed"):
-            values[key] = (list(override.sweep_string_iterator()) if override.is_sweep_override()
-                           else [override.get_value_element_as_str()])
-    return {(t, m, int(s)) for t, m, s in itertools.product(values["task"], values["method"], values["seed"])}
+        multirun = read_yaml(path)
+    except DrqPrefError as exc:
+        raise DrqPrefError(f"{exc}; move it aside to report the runs alone") from None
+    try:
+        words = multirun["hydra"]["overrides"]["task"]
+        if not isinstance(words, list) or not all(isinstance(w, str) for w in words):
+            raise TypeError("hydra.overrides.task is not a list of strings")
+        _check_words(path, words)
+        defaults = {"task": [str(multirun.get("task_name", ""))], "method": [str(multirun["method"]["name"])],
+                    "seed": [str(multirun["seed"])]}
+        swept = {}
+        for override in OverridesParser.create().parse_overrides(words):
+            key = override.get_key_element()
+            key = "task" if key == "task_name" else key  # a task without a file of its own: task=dmc task_name=X
+            if key in GRID:
+                swept[key] = override
+        runs = math.prod(_sweep_size(o) for o in swept.values())
+        if runs > SWEEP_RUNS:
+            raise DrqPrefError(f"{path} asks for {runs:,} runs (task × method × seed), more than the "
+                               f"{SWEEP_RUNS:,} a sweep may: refused; move it aside to report the runs alone")
+        grid = {**defaults, **{key: list(o.sweep_string_iterator()) if o.is_sweep_override()
+                               else [o.get_value_element_as_str()] for key, o in swept.items()}}
+        return {(t, m, int(s)) for t, m, s in itertools.product(grid["task"], grid["method"], grid["seed"])}
+    except (HydraException, KeyError, TypeError, AttributeError, ValueError, RecursionError) as exc:
+        raise DrqPrefError(f"{path} is not a Hydra multirun.yaml ({type(exc).__name__}: "
+                           f"{' '.join(str(exc).split())[:120]}); move it aside to report the runs alone") from None
+
+
+def _check_words(path: Path, words: list[str]) -> None:
+    """The sweep's override words bounded before Hydra's parser sees them, in length and in bracket depth."""
+    chars = sum(len(w) for w in words)
+    deepest = max((bracket_depth(w.encode(), _QUOTED, b"[{(", b"]})") for w in words), default=0)
+    if chars > OVERRIDE_CHARS or deepest > OVERRIDE_DEPTH:
+        raise DrqPrefError(f"{path}'s overrides run to {chars:,} characters nesting {deepest} brackets deep, more "
+                           f"than a sweep's {OVERRIDE_CHARS:,} and {OVERRIDE_DEPTH}: refused")
+
+
+def _sweep_size(override: Any) -> int:
+    """How many values one parsed override stands for, without expanding it: a choice's list, a range's length
+    by arithmetic. One that cannot be counted from the file alone (an interval, a glob over config files) is a
+    HydraException, as expanding it would be."""
+    from hydra.core.override_parser.types import ChoiceSweep, RangeSweep
+    from hydra.errors import HydraException
+
+    value = override.value()
+    if not override.is_sweep_override():
+        return 1
+    if isinstance(value, list):
+        return len(value)
+    if isinstance(value, ChoiceSweep):
+        return len(value.list)
+    if isinstance(value, RangeSweep) and value.start is not None and value.stop is not None and value.step:
+        start, stop, step = value.start, value.stop, value.step
+        if all(type(x) is int for x in (start, stop, step)):
+            return max(0, -((start - stop) // step))  # len(range(...)), which overflows past 2**63
+        return max(0, math.ceil((Decimal(stop) - Decimal(start)) / Decimal(step)))  # Hydra steps floats in Decimal
+    raise HydraException(f"the sweep {override.input_line or override.key_or_group!r} cannot be counted from "
+                         f"multirun.yaml alone")

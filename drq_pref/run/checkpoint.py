@@ -41,7 +41,7 @@ def save(run: Folder, state: dict[str, Any], arrays: dict[str, np.ndarray], meta
             for name, array in arrays.items():
                 with tmp.writing(f"{name}.npy") as f:
                     np.save(f, np.ascontiguousarray(array))
-            tmp.write_text("meta.json", json.dumps({**meta, "format": FORMAT}, indent=2) + "\n")  # last: complete
+            tmp.write("meta.json", json.dumps({**meta, "format": FORMAT}, indent=2) + "\n")  # last: complete
             tmp.sync_files()
     except BaseException:  # a full disk, an interrupt: the half-written copy goes, the previous one stays
         run.remove(tmp_name)

@@ -52,7 +52,7 @@ class WandB:
             raise DrqPrefError("use_wandb=true needs the wandb package: pip install -e '.[wandb]'") from None
         kept = run.read_bytes("wandb_id", 64).decode("ascii", "replace").strip() if run.expect("wandb_id") else ""
         run_id = kept if kept.isalnum() else secrets.token_hex(4)
-        run.write_text("wandb_id", run_id + "\n")
+        run.write("wandb_id", run_id + "\n")
         run.sub("wandb", create=True).close()  # W&B writes under it by path: made here, a link there refused
         self.mode = wandb_mode(mode)
         self.run = wandb.init(project=project, entity=entity, name=name, id=run_id, resume="allow", dir=str(run.path),

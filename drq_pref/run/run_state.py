@@ -95,7 +95,7 @@ def prepare_run_dir(run_dir: Path, resume: bool) -> Folder:
         raise DrqPrefError(f"{run_dir} already holds a run: pass resume=true to continue it, or choose another run_dir")
     folder = Folder.open(run_dir, create=True, what="run_dir")
     try:  # a folder that cannot be written is one line now, not a traceback at the first log row
-        folder.write_bytes(".write_test", b"")
+        folder.write(".write_test", b"")
         folder.remove(".write_test")
     except OSError as exc:
         folder.close()
@@ -243,7 +243,7 @@ class RunState:
                 if self.folder.expect("run_info.json") else 0
         except (DrqPrefError, AttributeError, TypeError):  # emptied by a crash of an older version, which wrote it in place
             resumes = 1
-        self.folder.write_text("run_info.json", json.dumps({**info, "versions": versions(), "resumes": resumes},
+        self.folder.write("run_info.json", json.dumps({**info, "versions": versions(), "resumes": resumes},
                                                            indent=2) + "\n")
 
     def _check_fits(self, meta: dict[str, Any]) -> None:

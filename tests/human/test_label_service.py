@@ -55,8 +55,10 @@ def test_labels_are_stored_with_who_and_when_and_progress_counts_them(service):
 
 def test_two_annotators_get_different_pairs(service):
     svc, _, _ = service
-    assert next_pair(svc, "ana")["pair"]["id"] != next_pair(svc, "ben")["pair"]["id"]
-    assert next_pair(svc, "cy")["pair"] is None  # both open pairs are held by someone
+    first = next_pair(svc, "ana")["pair"]["id"]
+    assert first != next_pair(svc, "ben")["pair"]["id"]
+    # both open pairs are held: without links a hold is a courtesy, and cy takes the one held longest
+    assert next_pair(svc, "cy")["pair"]["id"] == first
 
 
 @pytest.mark.parametrize("body, status, reason", [
@@ -219,14 +221,14 @@ def linked(tmp_path, pairs=2):
 
 def test_idle_sockets_cannot_keep_an_annotator_with_a_link_out(tmp_path):
     """The attack: 40 sockets to the service that never send a byte, each reopened as soon as it is cut, took all
-    MAX_CONNECTIONS places before any request was read, and a page with a valid link got an empty reply. Now a
-    new connection takes the place of the oldest that has sent nothing: with the flood going on, ana's page gets
+    the places before any request was read, and a page with a valid link got an empty reply. Now a new
+    connection takes the place of the oldest that has sent nothing: with the flood going on, ana's page gets
     each pair and labels it within seconds, at the first try."""
     import socket
     import threading
     import time
 
-    from drq_pref.human.service import MAX_CONNECTIONS
+    from drq_pref.human.service import PER_PEER
 
     db, key = linked(tmp_path)
     svc = LabelService(tmp_path, port=0).start()
@@ -242,14 +244,14 @@ def test_idle_sockets_cannot_keep_an_annotator_with_a_link_out(tmp_path):
             except OSError:
                 time.sleep(0.01)
 
-    flood = [threading.Thread(target=idle, daemon=True) for _ in range(MAX_CONNECTIONS + 8)]
+    flood = [threading.Thread(target=idle, daemon=True) for _ in range(PER_PEER + 8)]
     try:
         for thread in flood:
             thread.start()
         deadline = time.time() + 10
-        while len(svc.server._live) < MAX_CONNECTIONS and time.time() < deadline:
+        while sum(svc.server.phases().values()) < PER_PEER and time.time() < deadline:
             time.sleep(0.05)
-        assert len(svc.server._live) == MAX_CONNECTIONS  # every place is taken by the flood
+        assert sum(svc.server.phases().values()) == PER_PEER  # every place loopback may take is the flood's
         started = time.time()
         for _ in range(2):
             status, body = request(svc.url + f"api/next?client=page&key={key}", body={})
@@ -264,14 +266,16 @@ def test_idle_sockets_cannot_keep_an_annotator_with_a_link_out(tmp_path):
         svc.stop()
 
 
-def test_headers_have_seconds_a_body_the_whole_request_and_answered_requests_keep_their_place(tmp_path):
+def test_headers_have_seconds_a_request_its_whole_and_only_requests_being_answered_keep_their_place(tmp_path):
     """A socket that sends nothing is cut at the headers' deadline though places are free; one whose headers are
-    in keeps its place while its body trickles, until the whole request's deadline; with every place held by such
-    requests a new connection is closed at once and takes no one's place."""
+    in is cut at the whole request's deadline, counted from when it connected, however its body trickles; a new
+    connection takes the place of the oldest request not yet whole; and with every place holding a request being
+    answered (the store locked by a writer), a new connection is closed at once and takes no one's place."""
     import socket
+    import sqlite3
     import time
 
-    _, key = linked(tmp_path)
+    db, key = linked(tmp_path)
     svc = LabelService(tmp_path, port=0, connections=2, request_seconds=2.5, header_seconds=0.5).start()
     port = svc.server.server_address[1]
 
@@ -295,26 +299,53 @@ def test_headers_have_seconds_a_body_the_whole_request_and_answered_requests_kee
             except OSError:
                 return time.monotonic() - since
 
+    def label_request(pair_id):
+        body = json.dumps({"pair_id": pair_id, "choice": "left"}).encode()
+        return (f"POST /api/label?key={key} HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                f"Content-Length: {len(body)}\r\n\r\n").encode() + body
+
     try:
         s, since = connect()
         with s:
             assert 0.4 < until_cut(s, since) < 1.5
         headers = (f"POST /api/label?key={key} HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
-                   f"Content-Length: 4000\r\n\r\n").encode()  # ana's link: the service reads the body
+                   f"Content-Length: 4000\r\n\r\n").encode()  # a body promised, then trickled
         a, a_since = connect()
-        b, b_since = connect()
-        with a, b:
+        with a:
             a.sendall(headers)
+            assert 2.3 < until_cut(a, a_since, trickle=True) < 4.0  # the whole request's deadline, not per byte
+        b, _ = connect()
+        c, _ = connect()
+        with b, c:
             b.sendall(headers)
-            time.sleep(0.8)  # past the headers' deadline: both are answered requests now
-            late, late_since = connect()
+            c.sendall(headers)
+            time.sleep(0.3)
+            late, late_since = connect()  # both places hold requests still coming: the oldest, b's, is cut
             with late:
-                assert until_cut(late, late_since) < 0.4  # no place: closed at once, no one's place taken
-            assert 1.8 < until_cut(a, a_since, trickle=True) < 4.0  # the whole request's deadline
-            assert until_cut(b, b_since, trickle=True) < 4.0
-        time.sleep(0.2)
-        status, _ = request(svc.url + "api/progress")
-        assert status == 401  # the service answers again (ana's link is needed)
+                assert until_cut(b, time.monotonic()) < 1.0
+                assert svc.server.phases() == {"reading": 1, "waiting": 1}
+        time.sleep(0.6)  # the late socket, which sent nothing, is gone at the headers' deadline
+        pairs = [p.id for p in db.pairs(1)]
+        for pair_id in pairs:
+            status, _ = request(svc.url + f"api/next?client=p{pair_id}&key={key}", body={})
+            assert status == 200
+        lock = sqlite3.connect(db.path, isolation_level=None)
+        lock.execute("BEGIN IMMEDIATE")  # a writer holds the store: both labels wait in their handlers
+        answered = [socket.create_connection(("127.0.0.1", port), timeout=10) for _ in pairs]
+        for sock, pair_id in zip(answered, pairs):
+            sock.sendall(label_request(pair_id))
+        time.sleep(0.3)
+        assert svc.server.phases() == {"answering": 2}
+        late, late_since = connect()
+        with late:
+            assert until_cut(late, late_since) < 0.4  # no place: closed at once, no one's place taken
+        lock.execute("ROLLBACK")
+        lock.close()
+        for sock in answered:
+            with sock:
+                sock.settimeout(10)
+                assert sock.recv(1024).startswith(b"HTTP/1.0 200")  # answered once the store was free
+        assert db.progress()["answered"] == 2
     finally:
         svc.stop()
 

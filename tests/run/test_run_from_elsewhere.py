@@ -347,7 +347,16 @@ def nan_moment(weights, opt):
     return "state.0.exp_avg", r"holds NaN or infinite values"
 
 
+def complex_nan_moment(weights, opt):
+    """A NaN where a reader that tests only floating-point tensors would not look (Adam casts it to a float NaN)."""
+    moment = opt["state"][0]["exp_avg"]
+    opt["state"][0]["exp_avg"] = torch.complex(torch.full_like(moment, float("nan")), torch.zeros_like(moment))
+    return "state.0.exp_avg", r"has dtype complex64, not float32"
+
+
 ATTACKS = [complex_weight, integer_weight, moment_of_another_shape, nan_moment]
+# a reader of a run (drq_pref.load, drq-pref-eval) refused a float NaN anywhere in the state before
+READ_BACK = [complex_weight, integer_weight, moment_of_another_shape, complex_nan_moment]
 # where a part's weights and their optimiser lie in a checkpoint, what the line calls the part, and their keys there
 PARTS = {"agent": (("agent", "actor"), ("agent", "actor_opt"), "the agent", "actor.", "actor_opt."),
          "ensemble": (("reward_source", "ensemble", "members"), ("reward_source", "ensemble", "opt"),
@@ -368,7 +377,7 @@ def tamper(run_dir, part, attack, called=None):
 
 
 @pytest.mark.parametrize("part", PARTS)
-@pytest.mark.parametrize("attack", ATTACKS)
+@pytest.mark.parametrize("attack", READ_BACK)
 def test_load_refuses_weights_that_are_not_what_the_network_holds(copy, part, attack):
     pattern = tamper(copy, part, attack)
     with pytest.raises(DrqPrefError) as refused:
@@ -376,7 +385,7 @@ def test_load_refuses_weights_that_are_not_what_the_network_holds(copy, part, at
     assert "\n" not in str(refused.value) and re.search(rf"^checkpoint .*: {pattern}", str(refused.value))
 
 
-@pytest.mark.parametrize("attack", ATTACKS)
+@pytest.mark.parametrize("attack", READ_BACK)
 def test_eval_refuses_weights_that_are_not_what_the_network_holds(root, copy, attack):
     pattern = tamper(copy, "agent", attack)
     one_line_error(run(eval_cmd(root), str(copy), "--episodes", "1"), rf"checkpoint .*: {pattern}")
