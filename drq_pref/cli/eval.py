@@ -70,7 +70,6 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             raise DrqPrefError(f"checkpoint {run.checkpoint} holds no evaluation seeds this version reads "
                                f"({one_line(exc)}); --seed S plays fresh episodes") from None
     video = [] if args.video is not None else None
-    films = Folder.open(args.video.parent, create=True, what="--video's folder") if video is not None else None
     rows = []
     for k, episode in enumerate(play(agent, env, args.episodes, step, film=lambda k: True, video=video,
                                      size=args.size)):
@@ -80,6 +79,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         print(f"episode {k + 1}: return {episode.episode_return:.2f}{shown}", flush=True)
     filmed = None
     if video:  # beside an earlier evaluation's film, never over it
+        films = Folder.open(args.video.parent, create=True, what="--video's folder")
         filmed = films / write_video(films, args.video.name, video, new=True)
     return {"rows": rows, "checkpoint": run.checkpoint, "frame": meta["frame"], "seeding": seeding, "video": filmed}
 
@@ -93,6 +93,15 @@ def write_csv(rows: list[dict[str, Any]], folder: Any, name: str) -> Path:
     writer.writerows({k: "" if v is None else v for k, v in row.items()} for row in rows)
     stem, suffix = Path(name).stem, Path(name).suffix
     return folder / folder.write_new(stem, suffix, text.getvalue().encode())
+
+
+def look_before(path: Path, kind: str = "file") -> None:
+    """A link where a file or folder is to be written, refused before any episode is played (nothing is made)."""
+    from drq_pref.foundations.folder import Folder
+
+    if path.parent.is_dir():
+        with Folder.open(path.parent, what="folder") as folder:
+            folder.expect(path.name, kind)
 
 
 def out_folder(args: argparse.Namespace) -> tuple[Any, str]:
@@ -110,9 +119,12 @@ def main(argv: list[str] | None = None) -> None:
 
     args = parse(argv)
     try:
-        folder, name = out_folder(args)  # before the episodes: a link there is refused before any is played
+        csv_to = (args.out, "file") if args.out is not None else (args.run_dir / "evaluations", "folder")
+        for path, kind in (csv_to, *([(args.video, "file")] if args.video is not None else [])):
+            look_before(path, kind)
         done = evaluate(args)
         rows = done["rows"]
+        folder, name = out_folder(args)
         out = write_csv(rows, folder, name or f"frame_{done['frame']}.csv")
     except DrqPrefError as exc:
         exit_with_error(PROG, exc)

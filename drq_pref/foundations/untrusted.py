@@ -1,10 +1,10 @@
 """Reading a file someone else wrote: every read bounded before it allocates, every surprise one line.
 
 A run directory, a checkpoint or a preference dataset travels between people, so its files are data from a
-stranger. JSON and YAML are read capped in bytes and in nesting depth (JSON with a duplicated key refused: Python's
-json keeps the last silently; YAML with safe tags only and no aliases); a zip archive is listed from its central directory, and each member's declared size checked,
-before anything inflates; a `.npy` header is read and checked against the shape and dtype expected before the
-array behind it is. The parts decide what to expect; this module only reads within it.
+stranger. JSON and YAML are read capped in bytes and in nesting depth (JSON with a duplicated key refused:
+Python's json keeps the last silently; YAML with safe tags only and no aliases); a zip archive is listed from its
+central directory, and each member's declared size checked, before anything inflates; a `.npy` header is read and
+checked against the shape and dtype expected before the array behind it is. The parts decide what to expect; this module only reads within it.
 """
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any, NoReturn, Union
+from typing import Any
 
 import torch
 from torch import nn
@@ -19,7 +19,7 @@ from torch import nn
 from drq_pref.foundations.errors import DrqPrefError
 
 # a module, an optimiser, or a mapping of named ones (an agent's networks and optimisers)
-Target = Union[nn.Module, torch.optim.Optimizer, Mapping[str, Any]]
+Target = nn.Module | torch.optim.Optimizer | Mapping[str, Any]
 
 
 def check_weights(what: str, target: Target, state: Any) -> None:
@@ -37,21 +37,21 @@ def _check(what: str, at: str, target: Target, state: Any) -> None:
         _optimiser(what, at, target, state)
         return
     own = target.state_dict() if isinstance(target, nn.Module) else target
-    kind = "a state dict" if isinstance(target, nn.Module) else f"a mapping of {', '.join(own)}"
     if not isinstance(state, Mapping):
-        _refuse(what, at, f"is a {type(state).__name__}, not {kind}")
+        kind = "a state dict" if isinstance(target, nn.Module) else f"a mapping of {', '.join(own)}"
+        raise DrqPrefError(f"{_who(what, at)} is of type {type(state).__name__}, not {kind}: refused")
     missing = next((k for k in own if k not in state), None)
     if missing is not None:
-        _refuse(what, _at(at, missing), "is missing")
-    if isinstance(target, nn.Module):
-        extra = next((k for k in state if k not in own), None)
-        if extra is not None:
-            _refuse(what, _at(at, str(extra)), f"is not one of {type(target).__name__}'s weights")
-        for key, tensor in own.items():
-            _tensor(what, _at(at, key), state[key], tensor.dtype, tuple(tensor.shape))
-    else:
+        raise DrqPrefError(f"{_who(what, _at(at, missing))} is missing: refused")
+    if not isinstance(target, nn.Module):
         for name, part in own.items():
             _check(what, _at(at, name), part, state[name])
+        return
+    extra = next((str(k) for k in state if k not in own), None)
+    if extra is not None:
+        raise DrqPrefError(f"{_who(what, _at(at, extra))} is not one of {type(target).__name__}'s weights: refused")
+    for key, tensor in own.items():
+        _tensor(what, _at(at, key), state[key], tensor.dtype, tuple(tensor.shape))
 
 
 def _optimiser(what: str, at: str, opt: torch.optim.Optimizer, state: Any) -> None:
@@ -59,59 +59,64 @@ def _optimiser(what: str, at: str, opt: torch.optim.Optimizer, state: Any) -> No
     ids to `opt`'s parameters in order, so the same is done here."""
     if not isinstance(state, Mapping) or not isinstance(state.get("param_groups"), list) or \
             not isinstance(state.get("state"), Mapping):
-        _refuse(what, at, f"is a {type(state).__name__} without param_groups and state, not an optimiser's state")
+        raise DrqPrefError(f"{_who(what, at)} is of type {type(state).__name__}, not an optimiser's state (with "
+                           f"param_groups and state): refused")
     groups = state["param_groups"]
     if len(groups) != len(opt.param_groups):
-        _refuse(what, _at(at, "param_groups"), f"holds {len(groups)} groups, not {len(opt.param_groups)}")
-    params: dict[Any, torch.Tensor] = {}
+        raise DrqPrefError(f"{_who(what, _at(at, 'param_groups'))} holds {len(groups)} groups, not "
+                           f"{len(opt.param_groups)}: refused")
+    params: dict[int, torch.Tensor] = {}
     for i, (saved, own) in enumerate(zip(groups, opt.param_groups)):
         where = _at(at, f"param_groups.{i}")
         ids = saved.get("params") if isinstance(saved, Mapping) else None
         if not isinstance(ids, list) or any(type(k) is not int for k in ids) or len(ids) != len(own["params"]):
-            _refuse(what, where, f"does not list {len(own['params'])} parameter indices")
+            raise DrqPrefError(f"{_who(what, where)} does not list {len(own['params'])} parameter indices: refused")
         for key, value in saved.items():
             if key != "params" and not _hyperparameter(value):
-                _refuse(what, _at(where, str(key)), f"is {str(value)[:40]}, not a finite number")
+                raise DrqPrefError(f"{_who(what, _at(where, str(key)))} is {str(value)[:40]}, not a finite number: "
+                                   f"refused")
         params.update(zip(ids, own["params"]))
     if len(params) != sum(len(g["params"]) for g in groups):
-        _refuse(what, _at(at, "param_groups"), "lists a parameter twice")
+        raise DrqPrefError(f"{_who(what, _at(at, 'param_groups'))} lists a parameter twice: refused")
     for pid, entry in state["state"].items():
         where = _at(at, f"state.{pid}")
         if pid not in params:
-            _refuse(what, where, "is the state of a parameter no group holds")
+            raise DrqPrefError(f"{_who(what, where)} is the state of a parameter no group holds: refused")
         if not isinstance(entry, Mapping):
-            _refuse(what, where, f"is a {type(entry).__name__}, not a parameter's state")
-        param = params[pid]
+            raise DrqPrefError(f"{_who(what, where)} is of type {type(entry).__name__}, not a parameter's state: "
+                               f"refused")
         for key, value in entry.items():
             if key == "step":
                 _step(what, _at(where, "step"), value)
             elif isinstance(value, torch.Tensor):
-                _tensor(what, _at(where, str(key)), value, param.dtype, tuple(param.shape))
+                _tensor(what, _at(where, str(key)), value, params[pid].dtype, tuple(params[pid].shape))
             elif not _number(value):
-                _refuse(what, _at(where, str(key)), f"is {str(value)[:40]}, not a tensor or a finite number")
+                raise DrqPrefError(f"{_who(what, _at(where, str(key)))} is {str(value)[:40]}, not a tensor or a "
+                                   f"finite number: refused")
 
 
 def _tensor(what: str, at: str, value: Any, dtype: torch.dtype, shape: tuple[int, ...]) -> None:
     if not isinstance(value, torch.Tensor):
-        _refuse(what, at, f"is a {type(value).__name__}, not a tensor")
+        raise DrqPrefError(f"{_who(what, at)} is of type {type(value).__name__}, not a tensor: refused")
     if value.layout != torch.strided:
-        _refuse(what, at, f"is a tensor of layout {value.layout}, not a dense one")
+        raise DrqPrefError(f"{_who(what, at)} is a tensor of layout {value.layout}, not a dense one: refused")
     if value.dtype != dtype:
-        _refuse(what, at, f"has dtype {_name(value.dtype)}, not {_name(dtype)}")
+        raise DrqPrefError(f"{_who(what, at)} has dtype {_name(value.dtype)}, not {_name(dtype)}: refused")
     if tuple(value.shape) != shape:
-        _refuse(what, at, f"has shape {list(value.shape)}, not {list(shape)}")
+        raise DrqPrefError(f"{_who(what, at)} has shape {list(value.shape)}, not {list(shape)}: refused")
     if value.is_floating_point() and not bool(torch.isfinite(value).all()):
-        _refuse(what, at, "holds NaN or infinite values")
+        raise DrqPrefError(f"{_who(what, at)} holds NaN or infinite values: refused")
 
 
 def _step(what: str, at: str, value: Any) -> None:
     """Adam's step count: a number, or a one-element float tensor as torch keeps it; finite and not negative."""
     if isinstance(value, torch.Tensor):
         if value.numel() != 1 or value.layout != torch.strided or not value.is_floating_point():
-            _refuse(what, at, f"has dtype {_name(value.dtype)} and shape {list(value.shape)}, not a step count's")
+            raise DrqPrefError(f"{_who(what, at)} has dtype {_name(value.dtype)} and shape {list(value.shape)}, "
+                               f"not a step count's: refused")
         value = value.item()
     if not _number(value) or value < 0:
-        _refuse(what, at, f"is {str(value)[:40]}, not a finite count of steps")
+        raise DrqPrefError(f"{_who(what, at)} is {str(value)[:40]}, not a finite count of steps: refused")
 
 
 def _number(value: Any) -> bool:
@@ -137,5 +142,6 @@ def _at(at: str, key: str) -> str:
     return f"{at}.{key}" if at else key
 
 
-def _refuse(what: str, at: str, why: str) -> NoReturn:
-    raise DrqPrefError(f"{what}'s {at or 'state'} {why}: refused")
+def _who(what: str, at: str) -> str:
+    """What a line names: `what`'s key, or `what` itself."""
+    return f"{what}'s {at}" if at else what

@@ -430,7 +430,9 @@ class LabelDB:
                 "FROM labels l JOIN pairs p ON p.id = l.pair_id JOIN sessions s ON s.session = p.session "
                 "ORDER BY p.session, p.idx, l.submitted").fetchall()
         buffer = io.StringIO(newline="")
-        writer = csv.writer(buffer, lineterminator="\n")
+        # RFC 4180's rows (CRLF): a cell holding a CR is quoted; with "\n" rows a bare CR went unquoted and began a
+        # row of its own, whose first cell a spreadsheet read as a formula
+        writer = csv.writer(buffer)
         writer.writerow(["session", "frame", "pair", "start_1", "start_2", "choice", "annotator", "submitted"])
         # a cell a spreadsheet would read as a formula (an annotator named "=HYPERLINK(...)") is quoted as text
         writer.writerows([[for_csv(c) for c in row] for row in rows])

@@ -136,10 +136,13 @@ class RewardEnsemble:
         """A checkpoint's members and Adam state, checked against this ensemble's before anything is copied (a
         checkpoint may be a stranger's): DrqPrefError names the first tensor that does not fit."""
         check_weights("the reward ensemble", self.weights(), state)
+        held = state.get("grads_held", [])
+        if not isinstance(held, list) or not all(isinstance(h, bool) for h in held):
+            raise ValueError(f"the reward ensemble's grads_held is {str(held)[:40]}, not a list of true and false")
         self.members.load_state_dict(state["members"])
         self.opt.load_state_dict(state["opt"])
-        for p, held in zip(self.members.parameters(), state.get("grads_held", [])):
-            p.grad = torch.zeros_like(p) if held else None
+        for p, grad in zip(self.members.parameters(), held):
+            p.grad = torch.zeros_like(p) if grad else None
 
 
 def bradley_terry(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -6,7 +6,7 @@ import math
 import sqlite3
 from typing import Any
 
-from drq_pref.human.agreement import STAT_FIELDS, finite, session_agreement
+from drq_pref.human.agreement import COHEN_NAMES, STAT_FIELDS, finite, session_agreement
 from drq_pref.human.label_db import read_store
 from drq_pref.report.runs import Run
 
@@ -52,7 +52,8 @@ def agreement_section(runs: list[Run]) -> tuple[list[str], dict[str, Any]]:
              "Per feedback session of each `teacher=human` run (feedback.csv): k labels per pair, annotators, mean "
              "pairwise Cohen's κ, Fleiss' κ, the share of answers equal to their pair's majority and of majorities "
              "equal to the oracle's label by true return; skips never count, – is undefined (one category only, "
-             "or nothing compared).", "",
+             f"or nothing compared). Cohen's κ, one for every two annotators, is given up to {COHEN_NAMES} "
+             "annotators; past that, Fleiss' κ alone.", "",
              "| run | session | frame | k | annotators | Cohen κ | Fleiss κ | with majority | with oracle |",
              "|---|---|---|---|---|---|---|---|---|"]
     summary: dict[str, Any] = {}

@@ -128,10 +128,10 @@ def expected_grid(root: Path) -> set[tuple[str, str, int]] | None:
             key = "task" if key == "task_name" else key  # a task without a file of its own: task=dmc task_name=X
             if key in GRID:
                 swept[key] = override
-        runs = math.prod(_sweep_size(o) for o in swept.values())
-        if runs > SWEEP_RUNS:
-            raise DrqPrefError(f"{path} asks for {runs:,} runs (task × method × seed), more than the "
-                               f"{SWEEP_RUNS:,} a sweep may: refused; move it aside to report the runs alone")
+        if math.prod(_sweep_size(o) for o in swept.values()) > SWEEP_RUNS:
+            raise DrqPrefError(f"{path} sweeps {' '.join(str(o.input_line)[:80] for o in swept.values())}: more "
+                               f"runs than the {SWEEP_RUNS:,} a sweep may (task × method × seed), refused unexpanded; "
+                               f"move it aside to report the runs alone")
         grid = {**defaults, **{key: list(o.sweep_string_iterator()) if o.is_sweep_override()
                                else [o.get_value_element_as_str()] for key, o in swept.items()}}
         return {(t, m, int(s)) for t, m, s in itertools.product(grid["task"], grid["method"], grid["seed"])}
@@ -150,9 +150,9 @@ def _check_words(path: Path, words: list[str]) -> None:
 
 
 def _sweep_size(override: Any) -> int:
-    """How many values one parsed override stands for, without expanding it: a choice's list, a range's length
-    by arithmetic. One that cannot be counted from the file alone (an interval, a glob over config files) is a
-    HydraException, as expanding it would be."""
+    """How many values one parsed override stands for (SWEEP_RUNS + 1 for any more), without expanding it: a
+    choice's list, a range's length by arithmetic. One that cannot be counted from the file alone (an interval, a
+    glob over config files) is a HydraException, as expanding it would be."""
     from hydra.core.override_parser.types import ChoiceSweep, RangeSweep
     from hydra.errors import HydraException
 
@@ -166,7 +166,9 @@ def _sweep_size(override: Any) -> int:
     if isinstance(value, RangeSweep) and value.start is not None and value.stop is not None and value.step:
         start, stop, step = value.start, value.stop, value.step
         if all(type(x) is int for x in (start, stop, step)):
-            return max(0, -((start - stop) // step))  # len(range(...)), which overflows past 2**63
-        return max(0, math.ceil((Decimal(stop) - Decimal(start)) / Decimal(step)))  # Hydra steps floats in Decimal
+            length = -((start - stop) // step)  # len(range(...)), which overflows past 2**63
+        else:  # Hydra steps a float range in Decimal
+            length = (Decimal(stop) - Decimal(start)) / Decimal(step)
+        return max(0, math.ceil(min(length, SWEEP_RUNS + 1)))
     raise HydraException(f"the sweep {override.input_line or override.key_or_group!r} cannot be counted from "
                          f"multirun.yaml alone")

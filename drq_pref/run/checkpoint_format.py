@@ -13,6 +13,7 @@ import numpy as np
 from drq_pref.foundations.errors import DrqPrefError
 
 FORMAT = 2
+UNMIGRATED = (AttributeError, IndexError, KeyError, TypeError, ValueError)  # what a value of the wrong kind raises
 
 
 def array_name(part: str, column: str) -> str:
@@ -41,10 +42,14 @@ def migrate(state: dict[str, Any], arrays: dict[str, np.ndarray] | None, meta: d
     if format_of(meta, where) == 1:
         try:
             state = _from_1(dict(state), arrays)
-        except (AttributeError, IndexError, KeyError, TypeError, ValueError) as exc:
-            raise DrqPrefError(f"checkpoint {where} (format 1) does not migrate to format {FORMAT} "
-                               f"({type(exc).__name__}: {str(exc)[:120]}): refused") from None
+        except UNMIGRATED as exc:
+            raise _unmigrated(where, exc) from None
     return state
+
+
+def _unmigrated(where: str, exc: Exception) -> DrqPrefError:
+    return DrqPrefError(f"checkpoint {where} (format 1) does not migrate to format {FORMAT} "
+                        f"({type(exc).__name__}: {str(exc)[:160]}): refused")
 
 
 def _from_1(state: dict[str, Any], arrays: dict[str, np.ndarray] | None) -> dict[str, Any]:
@@ -82,12 +87,19 @@ def _from_1(state: dict[str, Any], arrays: dict[str, np.ndarray] | None) -> dict
 def replay_arrays(meta: dict[str, Any], replay: dict[str, Any], columns: dict[str, np.ndarray],
                   where: str) -> dict[str, np.ndarray]:
     """A checkpoint's replay columns (by their own names, read apart from its state) as this format holds them."""
-    return {**columns, **_replay_columns(replay, columns)} if format_of(meta, where) == 1 else columns
+    if format_of(meta, where) != 1:
+        return columns
+    try:
+        return {**columns, **_replay_columns(replay, columns)}
+    except UNMIGRATED as exc:
+        raise _unmigrated(where, exc) from None
 
 
 def _replay_columns(replay: dict[str, Any], columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The replay's columns that came later: true rewards (the rewards it was given), and the episode ends (a
-    step is the last of its episode where the next step held begins one; the newest ends one)."""
+    step is the last of its episode where the next step held begins one; the newest ends one). The row indices
+    come from the counts the state declares, so those are held to the rows the arrays hold first: a few bytes
+    declaring 3e8 rows would otherwise allocate gigabytes of indices."""
     added = {}
     if "rewards" in columns and "true_rewards" not in columns:
         added["true_rewards"] = np.array(columns["rewards"])
@@ -95,6 +107,9 @@ def _replay_columns(replay: dict[str, Any], columns: dict[str, np.ndarray]) -> d
     if steps is not None and "_last" not in columns and isinstance(replay.get("total"), int) \
             and isinstance(replay.get("capacity"), int) and replay["capacity"] > 0:
         capacity, total = replay["capacity"], replay["total"]
+        if len(steps) != min(total, capacity):
+            raise ValueError(f"its replay buffer says capacity {capacity:,} and total {total:,}, but its "
+                             f"step_in_episode holds {len(steps):,} rows")
         index = np.arange(max(total - capacity, 0), total)
         last = np.zeros(len(steps), bool)
         last[index % capacity] = np.append(steps[index[1:] % capacity] == 0, True)

@@ -1,8 +1,9 @@
 """What a learned-reward run is handed from elsewhere: another run's trained ensemble (`reward.init_from=RUN_DIR`),
 fine-tuned by this run's sessions or frozen (`reward.init_mode`), and a preference dataset to pretrain on
 (`reward.pretrain_from`). Each is read once and checked against this run before its directory is touched: an
-ensemble of another shape, one that is not a mapping of tensors, or one holding a weight that is not finite is
-one line, not a stack of size mismatches or a run trained on NaN; the feedback session is built with them."""
+ensemble of another shape, one that is not a mapping of tensors, or one whose weights or Adam state are not what
+this run's ensemble holds (dtype, shape, finite values: `foundations/weights.check_weights`) is one line, not a
+stack of size mismatches or a run trained on NaN; the feedback session is built with them."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -18,7 +19,8 @@ def ensemble_shapes(state: dict[str, Any]) -> dict[str, tuple[int, ...]]:
 
 
 def other_members(cfg: Any, fresh: Any) -> dict[str, Any]:
-    """The members' weights of `reward.init_from`'s newest checkpoint, checked to fit `fresh` (this run's ensemble)."""
+    """The members' weights of `reward.init_from`'s newest checkpoint, checked to fit `fresh` (this run's ensemble):
+    its Adam state too, which is not loaded (a fresh Adam starts here) but is part of the model as saved."""
     from drq_pref.run.saved_state import SavedState
 
     where = f"reward.init_from={cfg.reward.init_from}"

@@ -9,7 +9,7 @@ import pytest
 from label_helpers import old_store
 
 from drq_pref.human import label_db
-from drq_pref.human.agreement import (STAT_FIELDS, aggregate, cohen_kappa, finite, fleiss_kappa,
+from drq_pref.human.agreement import (CATEGORIES, STAT_FIELDS, aggregate, cohen_kappa, finite, fleiss_kappa,
                                       session_agreement)
 from drq_pref.human.label_db import Answer, LabelDB, Rejected
 
@@ -205,3 +205,85 @@ def test_k_answers_per_pair_one_per_annotator_and_read_only_reading(tmp_path):
     labels, oracle, pairs = label_db.read_store(db.path)
     assert [a.annotator for a in labels[1, 0]] == ["ana", "ben"] and oracle == {(1, 0): "left", (1, 1): "right"}
     assert [(p.session, p.idx) for p in pairs] == [(1, 0), (1, 1)]
+
+
+def kappas_by_definition(labels):
+    """Cohen's κ of every two annotators, written out as the module's docstring defines it, one two at a time:
+    (name, name) -> (pairs both answered without a skip, κ)."""
+    answers = {pair: {a.annotator: a.choice for a in given} for pair, given in labels.items()}
+    names = sorted({name for given in answers.values() for name in given})
+    kappas = {}
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            both = [(g[a], g[b]) for g in answers.values() if a in g and b in g and "skip" not in (g[a], g[b])]
+            if both:
+                n = len(both)
+                p_o = sum(x == y for x, y in both) / n
+                p_e = sum(sum(x == c for x, _ in both) * sum(y == c for _, y in both) for c in CATEGORIES) / n ** 2
+                kappas[a, b] = n, (p_o - p_e) / (1 - p_e) if p_e < 1 - 1e-12 else math.nan
+    return names, kappas
+
+
+def mean_defined(values):
+    values = [v for v in values if not math.isnan(v)]
+    return sum(values) / len(values) if values else math.nan
+
+
+def test_agreement_equals_its_definition_pair_by_pair_on_random_sessions():
+    """The counts-per-pair computation against κ written out for every two annotators (and each annotator's
+    shares against their own answers), on 300 random sessions of up to 7 people, skips, and some pairs no one or
+    one person answered."""
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        people = [f"p{i}" for i in range(rng.integers(1, 8))]
+        labels = {pair: [Answer(who, str(rng.choice(["left", "right", "equal", "skip"], p=[.4, .3, .2, .1])), 0.0)
+                         for who in rng.permutation(people)[:rng.integers(0, len(people) + 1)]]
+                  for pair in range(rng.integers(0, 12))}
+        oracle = {pair: str(rng.choice(["left", "right"])) for pair in labels if rng.random() < 0.7}
+        stats = session_agreement(labels, oracle, 3)
+        names, kappas = kappas_by_definition(labels)
+        got = {tuple(e["annotators"]): (e["pairs"], e["kappa"]) for e in stats["pairwise"]}
+        assert list(got) == list(kappas)  # every two who share a pair, in the order of their names
+        for key, (n, kappa) in kappas.items():
+            assert got[key][0] == n and got[key][1] == pytest.approx(kappa, rel=1e-9, abs=1e-12, nan_ok=True)
+        assert stats["cohen_kappa"] == pytest.approx(mean_defined(k for _, k in kappas.values()), nan_ok=True)
+        assert list(stats["per_annotator"]) == names
+        for name, mine in stats["per_annotator"].items():
+            assert mine["cohen_kappa"] == pytest.approx(
+                mean_defined(k for key, (_, k) in kappas.items() if name in key), nan_ok=True)
+            given = {p: a.choice for p, answers in labels.items() for a in answers if a.annotator == name}
+            judged = {p: c for p, c in given.items() if c != "skip"}
+            contested = [p for p in judged if sum(a.choice != "skip" for a in labels[p]) >= 2]
+            checked = [p for p in judged if p in oracle]
+            assert (mine["labels"], mine["skips"]) == (len(given), len(given) - len(judged))
+            assert mine["majority_agreement"] == pytest.approx(
+                sum(judged[p] == aggregate(a.choice for a in labels[p]) for p in contested) / len(contested)
+                if contested else math.nan, nan_ok=True)
+            assert mine["oracle_agreement"] == pytest.approx(
+                sum(judged[p] == oracle[p] for p in checked) / len(checked) if checked else math.nan, nan_ok=True)
+
+
+def test_3000_names_on_one_pair_take_one_pass_in_bounded_memory():
+    """A stranger's store of 3,000 annotators on one pair (a κ for each of their 4.5 M twos held 1.4 GB for a
+    minute): the per-pair counts give Fleiss' κ and each one's shares; Cohen's κ stops at COHEN_NAMES people,
+    whose every two still get theirs."""
+    import tracemalloc
+
+    from drq_pref.human.agreement import COHEN_NAMES
+
+    labels = {0: [Answer(f"n{i:04d}", CATEGORIES[i % 3], float(i)) for i in range(3000)]}
+    tracemalloc.start()
+    try:
+        stats = session_agreement(labels, {0: "left"}, 3000)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 20e6, peak  # the answers themselves, a few MB
+    assert stats["pairwise"] == [] and math.isnan(stats["cohen_kappa"]) and stats["annotators"] == 3000
+    p_bar, p_e = 3 * 1000 * 999 / (3000 * 2999), 1 / 3  # 1,000 answers in each category
+    assert stats["fleiss_kappa"] == pytest.approx((p_bar - p_e) / (1 - p_e))
+    assert stats["majority_agreement"] == pytest.approx(1 / 3)  # a three-way tie is equal
+    assert [stats["per_annotator"][f"n{i:04d}"]["oracle_agreement"] for i in range(3)] == [1, 0, 0]
+    for people, twos in ((COHEN_NAMES, COHEN_NAMES * (COHEN_NAMES - 1) // 2), (COHEN_NAMES + 1, 0)):
+        stats = session_agreement({0: [Answer(f"n{i:03d}", CATEGORIES[i % 3], 0.0) for i in range(people)]})
+        assert len(stats["pairwise"]) == twos and math.isnan(stats["cohen_kappa"]) == (twos == 0)

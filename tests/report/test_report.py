@@ -2,6 +2,7 @@
 of an incomplete sweep."""
 import csv
 import json
+import os
 
 import numpy as np
 import pytest
@@ -202,3 +203,101 @@ def test_people_agreement_per_session_and_per_annotator(sweep, capsys):
     sessions = summary["walker_walk/pebble/1"]["sessions"]
     assert sessions[0]["fleiss_kappa"] == pytest.approx(5 / 11) and sessions[1]["cohen_kappa"] is None
     assert summary["walker_walk/pebble/1"]["annotators"]["ana"]["majority_agreement"] == 1.0
+
+
+def one_line_exit(capsys, args):
+    """drq-pref-report's end on a refused input: exit 2 and one stderr line, returned."""
+    with pytest.raises(SystemExit) as exit_info:
+        report_main(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_info.value.code == 2 and len(err) == 1 and err[0].startswith("drq-pref-report: error:"), err
+    return err[0]
+
+
+def test_a_sweep_of_a_trillion_seeds_is_counted_not_expanded(sweep, capsys):
+    """A multirun.yaml of a hundred bytes asking for seed=range(0, 10^12) (22 s and 2.85 GB to a MemoryError
+    before): its size is counted from the parsed overrides and refused, in one line that says the cap, holding
+    no more than a few MB."""
+    import tracemalloc
+
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.report.runs import SWEEP_RUNS, expected_grid
+
+    multirun = {"task_name": "walker_walk", "seed": 1, "method": {"name": "drqv2"},
+                "hydra": {"overrides": {"task": ["seed=range(0,1000000000000)"]}}}
+    (sweep / "multirun.yaml").write_text(yaml.safe_dump(multirun))
+    assert (sweep / "multirun.yaml").stat().st_size < 120
+    tracemalloc.start()
+    try:
+        with pytest.raises(DrqPrefError, match=f"more runs than the {SWEEP_RUNS:,} a sweep may"):
+            expected_grid(sweep)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 20e6, peak
+    line = one_line_exit(capsys, [str(sweep), "--reps", "50"])
+    assert "seed=range(0,1000000000000)" in line and "100,000" in line
+    # the largest sweep allowed is still expanded, and an override beyond the three keys is never expanded
+    multirun["hydra"]["overrides"]["task"] = ["task=a,b", "method=m", "seed=range(0,50000)",
+                                              "lr=range(0,1000000000000)"]
+    (sweep / "multirun.yaml").write_text(yaml.safe_dump(multirun))
+    assert len(expected_grid(sweep)) == SWEEP_RUNS
+
+
+@pytest.mark.parametrize("attack", ["link to /dev/zero", "fifo", "200,000 brackets", "nested dashes", "alias",
+                                    "larger than 1 MiB", "nested override"])
+def test_a_multirun_yaml_is_read_as_a_strangers_file(sweep, capsys, attack):
+    """multirun.yaml goes through the bounded reader JSON does: a regular file only (a link is not followed, a
+    FIFO not waited on), capped in bytes and in depth counted before anything is built (200,000 `[` were a
+    RecursionError), no aliases; its overrides capped before Hydra's recursive parser sees them. Each: one line."""
+    path = sweep / "multirun.yaml"
+    path.unlink()
+    overrides = {"hydra": {"overrides": {"task": ["seed=1"]}}, "seed": 1, "method": {"name": "drqv2"}}
+    if attack == "link to /dev/zero":
+        path.symlink_to("/dev/zero")
+    elif attack == "fifo":
+        os.mkfifo(path)
+    elif attack == "200,000 brackets":
+        path.write_text("[" * 200_000 + "]" * 200_000)
+    elif attack == "nested dashes":  # block sequences, 2 bytes a level
+        path.write_text("- " * 100_000 + "x\n")
+    elif attack == "alias":
+        path.write_text("a: &a [x, x, x, x, x, x, x, x, x]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a]\n"
+                        + yaml.safe_dump(overrides))
+    elif attack == "larger than 1 MiB":
+        path.write_text(yaml.safe_dump(overrides) + "# padding " * 120_000 + "\n")
+    else:
+        overrides["hydra"]["overrides"]["task"] = ["seed=" + "[" * 2000 + "]" * 2000]
+        path.write_text(yaml.safe_dump(overrides))
+    line = one_line_exit(capsys, [str(sweep), "--reps", "50"])
+    assert str(path) in line, line
+
+
+def test_a_label_store_of_3000_names_on_one_pair_is_reported_in_one_pass(sweep, capsys):
+    """3,000 annotators answering one pair (a 160 KB store: 62 s and 1.4 GB before, a κ for each of 4.5 M two of
+    them): each annotator gets a row, Fleiss' κ speaks for them all, and Cohen's κ, one for every two people, is
+    left out past COHEN_NAMES."""
+    import sqlite3
+
+    from drq_pref.human.agreement import COHEN_NAMES
+    from drq_pref.human.label_db import LabelDB
+
+    run = sweep / "walker_walk" / "pebble" / "seed_1"
+    with open(run / "feedback.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["frame", "session", "sampler", "query_loglik", "uniform_loglik", "reset", "labels_per_pair"])
+        w.writerow([2000, 1, "uniform", -1, -1.5, 0, 3000])
+    (run / "labels").mkdir()
+    db = LabelDB(run / "labels" / "labels.sqlite")
+    (pair,) = db.publish(1, 2000, [(0, 10, "a", "b")], 3000, ["left"])
+    with sqlite3.connect(db.path) as store:  # as a stranger writes it: one transaction, no service in between
+        store.executemany("INSERT INTO labels (pair_id, annotator, choice, submitted) VALUES (?, ?, ?, ?)",
+                          [(pair.id, f"annotator{i:04d}", ("left", "right", "equal")[i % 3], float(i))
+                           for i in range(3000)])
+    report_main([str(sweep), "--reps", "50"])
+    text = (sweep / "report" / "report.md").read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| walker_walk / pebble / seed 1 | annotator")]
+    assert len(rows) == 3000 and f"is given up to {COHEN_NAMES} annotators" in text
+    # a three-way tie is `equal`; the oracle says left
+    assert rows[:3] == [f"| walker_walk / pebble / seed 1 | annotator000{i} | 1 | 0 | – | {majority} | {oracle} |"
+                        for i, majority, oracle in ((0, "0 %", "100 %"), (1, "0 %", "0 %"), (2, "100 %", "0 %"))]

@@ -240,3 +240,43 @@ def test_a_stop_during_an_evaluation_abandons_it_and_the_resume_plays_it_whole(t
     expected = weights(unbroken)
     for name, value in weights(resumed).items():
         assert torch.equal(value, expected[name]), name
+
+
+def test_a_format_1_checkpoint_declaring_more_rows_than_it_holds_is_refused_unallocated(tmp_path):
+    """A format-1 checkpoint whose replay state declares 3e8 rows over 1,000 held (a few hundred KB that allocated
+    4.9 GB of row indices, then an IndexError): the counts are held to the rows its arrays hold before anything is
+    allocated from them, as a resume and as an export read it, in one line."""
+    import json
+    import tracemalloc
+
+    from drq_pref.foundations.errors import DrqPrefError
+    from drq_pref.run import checkpoint
+    from drq_pref.run.checkpoint_format import columns_of, replay_arrays
+    from drq_pref.run.run_state import RunState, StatePart
+
+    rows, declared = 1000, 300_000_000
+    replay = {"capacity": declared, "total": declared, "committed": declared, "scene_starts": []}
+    columns = {"step_in_episode": np.arange(rows) % 100, "rewards": np.zeros(rows, np.float32)}  # format 1: no _last
+    old = RunState(tmp_path, False, {"task_name": "t"}, 10)
+    old.prepare(False)
+    old.register("replay", StatePart(lambda: (replay, columns), None), arrays=True)
+    old.save(3, {"step": 1})
+    old.release()
+    meta_file = tmp_path / "checkpoint" / "meta.json"
+    meta = json.loads(meta_file.read_text())
+    meta.pop("format")
+    meta_file.write_text(json.dumps(meta))  # as format 1 wrote it
+    pattern = "says capacity 300,000,000 and total 300,000,000, but its step_in_episode holds 1,000 rows"
+    tracemalloc.start()
+    try:
+        with pytest.raises(DrqPrefError, match=f"\\(format 1\\) does not migrate .*{pattern}") as resumed:
+            checkpoint.load_at(tmp_path / "checkpoint")
+        state, arrays, _ = checkpoint.load_at(tmp_path / "checkpoint", arrays=False)
+        with pytest.raises(DrqPrefError, match=pattern) as exported:  # the replay's columns read apart (an export)
+            replay_arrays(meta, state["replay"], columns_of("replay", {"replay_" + k: v for k, v in columns.items()}),
+                          "theirs")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 50e6, peak
+    assert "\n" not in str(resumed.value) and "\n" not in str(exported.value)

@@ -55,3 +55,22 @@ def test_the_key_list_prints_from_the_command_line():
     for key in KEYS:
         assert f"\n{key.name} = " in "\n" + out.stdout, key.name
     assert "cer.scope = heads  (str; heads | critic)" in out.stdout
+
+
+def test_a_secret_setting_is_never_written_where_the_run_records_its_settings(tmp_path, train_cmd):
+    """The label service's token given on the command line: in none of the run's files (run_info.json travels
+    with the run, readable by whoever it is handed to), though the run itself had it."""
+    from cli_helpers import run
+    from tiny_runs import TINY
+
+    from drq_pref.run.settings import recorded
+
+    secret = "s3cret-token-xyz"
+    assert [k.name for k in all_keys().values() if k.secret] == ["teacher.human.token"]
+    cfg = compose([*TINY, "method=drqv2", f"teacher.human.token={secret}", f"run_dir={tmp_path}"], check=False)
+    assert cfg.teacher.human.token == secret and recorded(cfg)["teacher"]["human"]["token"] is None
+    out = run(train_cmd, *TINY, "method=drqv2", "num_train_frames=1000", f"teacher.human.token={secret}",
+              f"run_dir={tmp_path / 'run'}")
+    assert out.returncode == 0, out.stderr[-2000:]
+    files = [p for p in (tmp_path / "run").rglob("*") if p.is_file()]
+    assert files and not [p for p in files if secret.encode() in p.read_bytes()]
