@@ -6,6 +6,7 @@ import time
 import urllib.error
 import urllib.request
 
+from drq_pref.foundations.folder import Folder
 from drq_pref.human.clips import render_clip, write_filmstrip
 from drq_pref.human.label_db import LabelDB
 from drq_pref.human.service import LabelService
@@ -27,15 +28,14 @@ def published(tmp_path, episode, criteria, steps, size, **session):
     """A label store with one session of two pairs (starts 0/10 and 5/20), its clips `steps` frames of `size`
     pixels, and a label service serving it."""
     env, buffer = episode
-    clips = tmp_path / "labels" / "clips"
-    clips.mkdir(parents=True)
-    db = LabelDB(tmp_path / "labels" / "labels.sqlite")
+    clips = Folder.open(tmp_path / "labels" / "clips", create=True)
+    db = LabelDB.at(tmp_path / "labels" / "labels.sqlite")
     db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=SEGMENT, criteria=criteria)
     pairs = []
     for i, (a, b) in enumerate([(0, 10), (5, 20)]):
         names = [f"s0001_{i:03d}_{side}.jpg" for side in (1, 2)]
         for name, start in zip(names, (a, b)):
-            write_filmstrip(render_clip(env, buffer, start, steps, size), clips / name)
+            write_filmstrip(render_clip(env, buffer, start, steps, size), clips, name)
         pairs.append((a, b, *names))
     db.publish(1, 1000, pairs, **session)
     return LabelService(tmp_path, port=0).start(), db

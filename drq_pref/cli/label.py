@@ -50,8 +50,9 @@ def main(argv: list[str] | None = None) -> None:
 
 def run(args: argparse.Namespace) -> None:
     from drq_pref.foundations.errors import DrqPrefError
-    from drq_pref.human.label_db import LabelDB
-    from drq_pref.human.service import LabelService, label_dir
+    from drq_pref.foundations.folder import Folder
+    from drq_pref.human.label_db import LABELS, STORE, LabelDB, label_folder
+    from drq_pref.human.service import LabelService
 
     if not args.run_dir.is_dir():
         raise DrqPrefError(f"{args.run_dir} is not a run directory")
@@ -63,13 +64,13 @@ def run(args: argparse.Namespace) -> None:
         dataset = export_run(args.run_dir, args.export_dataset)
         print(f"{len(dataset)} pairs, {dataset.meta['counts']['labels']} labels written to {args.export_dataset}")
         return
-    store = label_dir(args.run_dir) / "labels.sqlite"
     if args.export:
-        if not store.exists():
-            raise DrqPrefError(f"{args.run_dir} has no labels yet ({store} does not exist)")
-        if args.export.exists():
-            raise DrqPrefError(f"{args.export} exists; choose another file (nothing was overwritten)")
-        print(f"{LabelDB(store).export_csv(args.export)} labels written to {args.export}")
+        run = Folder.open(args.run_dir, what="run directory")
+        if run.kind(LABELS) is None or run.sub(LABELS, what="label folder").kind(STORE) is None:
+            raise DrqPrefError(f"{args.run_dir} has no labels yet ({args.run_dir / LABELS / STORE} does not exist)")
+        out = Folder.open(args.export.parent, what="folder")
+        rows = LabelDB(label_folder(args.run_dir)).export_csv(out, args.export.name)
+        print(f"{rows} labels written to {args.export}")
         return
     if not 0 <= args.port <= 65535:
         raise DrqPrefError(f"--port must be in 0..65535, got {args.port}")
@@ -82,12 +83,12 @@ def annotators(args: argparse.Namespace) -> None:
     """Issue, take away or list the run's per-annotator links (the label store is made if it is not there yet:
     a run may be given its people before its first session)."""
     from drq_pref.foundations.text import for_terminal
-    from drq_pref.human.label_db import LabelDB
-    from drq_pref.human.service import label_dir
+    from drq_pref.human.label_db import LabelDB, label_folder
+    from drq_pref.human.service import ANNOUNCE
 
-    folder = label_dir(args.run_dir)
-    folder.mkdir(exist_ok=True)
-    db = LabelDB(folder / "labels.sqlite")
+    labels = label_folder(args.run_dir, create=True)
+    labels.expect(ANNOUNCE)  # a link or a FIFO where the service announces itself: refused before a key is made
+    db = LabelDB(labels)
     if args.list_annotators:
         issued = db.annotators()
         for name, added in issued:
@@ -100,27 +101,25 @@ def annotators(args: argparse.Namespace) -> None:
         print(f"{for_terminal(args.remove_annotator)}'s link no longer works (their labels stay)")
         return
     key = db.add_annotator(args.add_annotator, rotate=args.rotate)
-    base, where = link_base(args)
+    shown = f"[{args.host}]" if ":" in args.host else args.host
+    base = f"http://{shown}:{args.port}/"
     print(f"{args.add_annotator}'s link: {base}?key={key}")
-    print(f"(shown once: only a hash of the key is kept; {where}; the key works on whatever address the service "
-          f"runs, no token needed)")
+    print("(shown once: only a hash of the key is kept; the key works on whatever address the service runs, no "
+          "token needed)")
+    if not _announced_here(args.run_dir, base):
+        print("the address is the one these --host and --port give (a run's own file is never taken for it): "
+              "pass the ones the service runs on (the trainer's teacher.human.host and port) if they differ",
+              file=sys.stderr)
 
 
-def link_base(args: argparse.Namespace) -> tuple[str, str]:
-    """The page's address without its query, and where it came from: the running (or last) service's
-    announcement, else the address `drq-pref-label RUN_DIR` serves with these --host and --port."""
-    import json
+def _announced_here(run_dir: Path, base: str) -> bool:
+    """Whether the service last announced in the run's labels folder was at `base` (only to say so: a handed-over
+    run's service.json is never where a link comes from)."""
+    from drq_pref.human.label_db import label_folder
+    from drq_pref.human.service import announced_url
 
-    from drq_pref.human.service import label_dir
-
-    announced = label_dir(args.run_dir) / "service.json"
-    try:
-        url = json.loads(announced.read_text())["url"]
-        return url.split("?")[0], f"the address is the one the service last announced in {announced}"
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        shown = f"[{args.host}]" if ":" in args.host else args.host
-        return (f"http://{shown}:{args.port}/", "no service has announced its address yet: this is the one "
-                                                "drq-pref-label serves with these --host and --port")
+    url = announced_url(label_folder(run_dir))  # never a link or a FIFO: checked by annotators() first
+    return url is not None and url.split("?")[0] == base
 
 
 def export_run(run_dir: Path, out_dir: Path) -> Any:
@@ -188,15 +187,16 @@ def human_labels(run_dir: Path, store: Any) -> Any:
     import numpy as np
 
     from drq_pref.foundations.errors import DrqPrefError
-    from drq_pref.human.label_db import read_store
-    from drq_pref.human.service import label_dir
+    from drq_pref.foundations.folder import Folder
+    from drq_pref.human.label_db import LABELS, STORE, read_store
     from drq_pref.preference.dataset import LabelTable
 
-    path = label_dir(run_dir) / "labels.sqlite"
-    if not path.is_file():
+    path = run_dir / LABELS / STORE
+    run = Folder.open(run_dir, what="run directory")
+    if run.kind(LABELS) is None or run.sub(LABELS, what="label folder").kind(STORE) is None:
         raise DrqPrefError(f"{run_dir} is a teacher=human run without its label store ({path} does not exist)")
     try:
-        view = read_store(path)
+        view = read_store(run.sub(LABELS, what="label folder"))
     except sqlite3.Error as exc:
         raise DrqPrefError(f"{path} is not a label store this version reads ({exc})") from None
     answered = lambda pair: any(a.choice != "skip" for a in view.labels.get(pair[:2], []))  # noqa: E731

@@ -45,6 +45,7 @@ def _fmt(value: float) -> str:
 def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) -> Path:
     from drq_pref.foundations.errors import DrqPrefError
     from drq_pref.foundations.folder import Folder
+    from drq_pref.foundations.text import for_markdown
     from drq_pref.report import figures
     from drq_pref.report.agreement import agreement_section
     from drq_pref.report.aggregates import METRICS, interval_estimates, normalised_scores
@@ -59,7 +60,8 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
               Folder.open(sweep_dir, what="sweep").sub("report", create=True, what="the report's folder"))
     for name in ("report.md", "report.json", *FIGURES):  # a link at any of them: refused before anything is written
         folder.expect(name)
-    lines = [f"# Report: {sweep_dir}", "", f"{len(runs)} runs, read {time.strftime('%Y-%m-%d %H:%M')}.", ""]
+    md = for_markdown  # every name and note below may be a stranger's: shown as written, never as markup
+    lines = [f"# Report: {md(sweep_dir)}", "", f"{len(runs)} runs, read {time.strftime('%Y-%m-%d %H:%M')}.", ""]
 
     expected = expected_grid(sweep_dir)
     found = {(r.task, r.method, r.seed) for r in runs}
@@ -67,9 +69,9 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
     unfinished = sorted((r for r in runs if not r.finished), key=lambda r: (r.task, r.method, r.seed))
     if missing or unfinished or notes:
         lines += ["## Missing", ""]
-        lines += [f"- not started: {t} / {m} / seed {s}" for t, m, s in missing]
-        lines += [f"- unfinished: {r.task} / {r.method} / seed {r.seed} {r.stands_at}" for r in unfinished]
-        lines += [f"- {note}" for note in notes]
+        lines += [f"- not started: {md(t)} / {md(m)} / seed {s}" for t, m, s in missing]
+        lines += [f"- unfinished: {r.shown} {md(r.stands_at)}" for r in unfinished]
+        lines += [f"- {md(note)}" for note in notes]
         lines.append("")
 
     finals: dict[tuple[str, str], list[float]] = defaultdict(list)
@@ -80,14 +82,14 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
     methods = [m for m in figures.METHOD_ORDER if any((t, m) in finals for t in tasks)]
     methods += sorted({m for _, m in finals} - set(methods))
     lines += ["## Final scores", "", "Last evaluation of each finished run (return; success rate on Meta-World), "
-              "mean ± sample std over seeds (n).", "", "| method | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
+              "mean ± sample std over seeds (n).", "", "| method | " + " | ".join(map(md, tasks)) + " |", "|---" * (len(tasks) + 1) + "|"]
     for method in methods:
         cells = []
         for task in tasks:
             v = finals.get((task, method))
             cells.append(f"{_fmt(float(np.mean(v)))} ± {_fmt(float(np.std(v, ddof=1 if len(v) > 1 else 0)))} ({len(v)})"
                          if v else "–")
-        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+        lines.append(f"| {md(method)} | " + " | ".join(cells) + " |")
     lines.append("")
 
     diverged = sorted((r for r in runs if r.divergences), key=lambda r: (r.task, r.method, r.seed))
@@ -99,8 +101,8 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
             first = r.divergences[0]
             score = _fmt(r.final_score) if r.finished and r.final_score is not None else r.stands_at
             actions = ", ".join(sorted({e.get("action") or "?" for e in r.divergences}))
-            lines.append(f"| {r.task} / {r.method} / seed {r.seed} | {score} | {len(r.divergences)} | frame "
-                         f"{first.get('frame')}: {first.get('reason')} | {actions} |")
+            lines.append(f"| {r.shown} | {md(score)} | {len(r.divergences)} | frame "
+                         f"{md(first.get('frame'))}: {md(first.get('reason'))} | {md(actions)} |")
         lines.append("")
 
     agreement_lines, agreement = agreement_section(runs)
@@ -108,17 +110,17 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
 
     scores, agg_tasks, agg_notes = normalised_scores(runs, baseline)
     estimates = interval_estimates(scores, reps=reps) if scores else {}
-    lines += ["## Aggregate metrics", "", f"Final scores divided by {baseline}'s mean on each task "
-              f"({', '.join(agg_tasks) or 'none'}); point estimate [95 % stratified bootstrap interval, {reps} "
+    lines += ["## Aggregate metrics", "", f"Final scores divided by {md(baseline)}'s mean on each task "
+              f"({', '.join(map(md, agg_tasks)) or 'none'}); point estimate [95 % stratified bootstrap interval, {reps} "
               f"resamples], by rliable.", ""]
     if estimates:
         lines += ["| method | runs | " + " | ".join(METRICS) + " |", "|---" * (len(METRICS) + 2) + "|"]
         for method, values in estimates.items():
             cells = [f"{_fmt(p)} [{_fmt(lo)}, {_fmt(hi)}]" for p, lo, hi in (values[k] for k in METRICS)]
-            lines.append(f"| {method} | {scores[method].shape[0]}×{scores[method].shape[1]} | " + " | ".join(cells) + " |")
+            lines.append(f"| {md(method)} | {scores[method].shape[0]}×{scores[method].shape[1]} | " + " | ".join(cells) + " |")
         figures.aggregates(estimates, (folder, "aggregates.png"))
         lines += ["", "![aggregate metrics](aggregates.png)"]
-    lines += [f"- {note}" for note in agg_notes] + [""]
+    lines += [f"- {md(note)}" for note in agg_notes] + [""]
 
     lines += ["## Curves", ""]
     figures.curves(runs, [("score", "score")], (folder, "learning_curves.png"))

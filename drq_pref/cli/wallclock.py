@@ -17,6 +17,7 @@ from typing import Any, Iterator
 
 from drq_pref.foundations.errors import DrqPrefError, exit_with_error
 from drq_pref.foundations.files import read_rows
+from drq_pref.foundations.text import for_markdown
 from drq_pref.run.methods import METHODS
 from drq_pref.run.run_info import read_info
 from drq_pref.run.cost_model import PHASES
@@ -267,10 +268,11 @@ def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> Non
     writer.writerows(rows)
     folder.write("wallclock.csv", text.getvalue())
     fmt = lambda v, spec=".2f": "–" if v is None else format(v, spec)  # noqa: E731
-    machines = sorted({r["machine"] for r in rows})
+    md = for_markdown  # a record's machine words come from its run_info.json: shown as written, never as markup
+    machines = sorted({md(r["machine"]) for r in rows})
     lines = ["# Wall-clock: measured short runs, projected full budgets, paper Table 15", "",
              f"Machine: {machines[0]}." if len(machines) == 1 else
-             "Machines: " + "; ".join(f"{r['task']} {r['method']}: {r['machine']}" for r in rows) + ".", "",
+             "Machines: " + "; ".join(f"{md(r['task'])} {md(r['method'])}: {md(r['machine'])}" for r in rows) + ".", "",
              "Shared phases (env, act, update, eval) use each task's median unit cost over its runs; "
              "CER's resets are projected at the rate in the `resets` column (resets per session after the first; "
              "`assumed`: the run saw under two sessions, so a reset at every later one, an upper bound), "
@@ -284,7 +286,7 @@ def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> Non
         resets = fmt(r["reset_rate"]) + (" (assumed)" if r.get("reset_rate_assumed") else "")
         steady = (f"{r['steady_from_frame']}–{r['steady_to_frame']}" + (" (warmed up)" if r.get("warmed_up") else "")
                   if "steady_from_frame" in r else "–")
-        lines.append(f"| {r['task']} | {r['method']} | {r['frames_run']} | {steady} | {fmt(r['measured_h'], '.3f')} | "
+        lines.append(f"| {md(r['task'])} | {md(r['method'])} | {r['frames_run']} | {steady} | {fmt(r['measured_h'], '.3f')} | "
                      f"{r['full_frames']} | {fmt(r['projected_h'])} | {fmt(r['ratio_to_drqv2'])} | "
                      f"{resets} | {fmt(r['projected_no_reset_h'])} ({fmt(r['ratio_no_reset'])}) | "
                      f"{fmt(r['paper_h'])} | {fmt(r['paper_ratio'])} |")
@@ -293,7 +295,7 @@ def write(out: Path, rows: list[dict[str, Any]], missing: list[str] = ()) -> Non
     lines += ["", "Projected hours by phase:", "", "| task | method | " + " | ".join(PHASES) + " |",
               "|---|---|" + "---|" * len(PHASES)]
     for r in rows:
-        lines.append(f"| {r['task']} | {r['method']} | " + " | ".join(fmt(r[f'{p}_h']) for p in PHASES) + " |")
+        lines.append(f"| {md(r['task'])} | {md(r['method'])} | " + " | ".join(fmt(r[f'{p}_h']) for p in PHASES) + " |")
     folder.write("wallclock.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
 

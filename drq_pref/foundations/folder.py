@@ -159,9 +159,10 @@ class Folder:
         with self.writing(name, mode) as f:
             f.write(data.encode("utf-8") if isinstance(data, str) else data)
 
-    def write_new(self, stem: str, suffix: str, data: bytes | Path) -> str:
+    def write_new(self, stem: str, suffix: str, data: bytes | Path, numbered: bool = True) -> str:
         """`data` (bytes, or a file of ours to stream) under `stem+suffix`, or stem_2, stem_3, ... where an earlier
-        file (or a link) holds the name: never overwriting, the name taken atomically. Returns the name."""
+        file (or a link) holds the name: never overwriting, the name taken atomically. Returns the name. Not
+        `numbered`: a name already taken is refused in one line (a file the person named)."""
         tmp = f".{stem}{suffix}.{secrets.token_hex(4)}.tmp"
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC, 0o666, dir_fd=self.fd)
         try:
@@ -176,6 +177,9 @@ class Folder:
                 except FileExistsError:
                     if self.kind(name) == "link":
                         raise _refused_link(self.path / name) from None
+                    if not numbered:
+                        raise DrqPrefError(f"{self.path / name} exists; choose another name (nothing was "
+                                           f"overwritten)") from None
                     continue
             else:
                 raise DrqPrefError(f"{self.path} holds {stem}{suffix} up to {stem}_9999{suffix}: clear some away")
@@ -183,6 +187,19 @@ class Folder:
             _unlink_quietly(tmp, self.fd)
         self.sync()
         return name
+
+    def make(self, name: str, mode: int = 0o666) -> bool:
+        """`name` made here, empty, where nothing is (exclusively, never through a link), with `mode` from its
+        creation on; True where this call made it, False where a regular file was there already."""
+        if self.expect(name):
+            return False
+        try:
+            os.close(os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC, mode,
+                             dir_fd=self.fd))
+        except FileExistsError:  # made in the meantime (by another process of the run's): kept as it is
+            self.expect(name)
+            return False
+        return True
 
     def append(self, name: str) -> BinaryIO:
         """`name` opened for appending (made if missing), never through a link; a regular file only."""

@@ -14,7 +14,10 @@ NAME_RULE = (f"a name of 1 to {MAX_NAME} printable characters (no newline, tab, 
              f"character)")
 # what a spreadsheet reads as the start of a formula: OWASP's list (tab and CR included), and the fullwidth forms
 FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r", "\uff1d", "\uff0b", "\uff0d", "\uff20")
-MARKDOWN_SPECIAL = frozenset(string.punctuation)  # CommonMark: any ASCII punctuation escaped means itself
+# CommonMark: any ASCII punctuation escaped means itself; these few mean nothing in the middle of a line, and a
+# name or a task (walker_walk, ben.b@lab, seed_1/eval) stays readable in the raw file
+MARKDOWN_PLAIN = frozenset("./@,-")
+MARKDOWN_SPECIAL = frozenset(string.punctuation) - MARKDOWN_PLAIN
 
 
 def check_name(name: object) -> str:
@@ -37,8 +40,13 @@ def for_terminal(text: object) -> str:
 def for_markdown(text: object) -> str:
     """`text` as inline Markdown (a table cell, words in a line) that shows it as written: each ASCII punctuation
     character backslash-escaped (no `|` ends a cell, no `<` opens HTML, no `[`, `*` or backtick formats), then
-    what is not printable escaped as for a terminal, so that it never starts a line of its own."""
-    return for_terminal("".join("\\" + c if c in MARKDOWN_SPECIAL else c for c in str(text)))
+    what is not printable escaped as for a terminal, so that it never starts a line of its own. An underscore
+    between two letters or digits is left as it is: it cannot emphasise there."""
+    text = str(text)
+    return for_terminal("".join(
+        c if c not in MARKDOWN_SPECIAL or (c == "_" and 0 < i < len(text) - 1 and text[i - 1].isalnum()
+                                           and text[i + 1].isalnum()) else "\\" + c
+        for i, c in enumerate(text)))
 
 
 def for_csv(cell: object) -> object:

@@ -36,9 +36,13 @@ from pathlib import Path
 from typing import Any, Iterator, NamedTuple
 
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.folder import Folder
 from drq_pref.foundations.text import check_name, for_csv
 from drq_pref.human.agreement import aggregate
 
+LABELS = "labels"  # the folder in a run directory that holds its label store, clips and service.json
+STORE = "labels.sqlite"
+BESIDE = ("-journal", "-wal", "-shm")  # what SQLite makes beside a store, by the store's path + suffix
 CHOICES = ("left", "right", "equal", "skip")
 # P(second segment preferred), the target a choice stands for; a skip has none
 TARGETS = {"left": 0.0, "right": 1.0, "equal": 0.5}
@@ -181,18 +185,28 @@ def schema_version(db: sqlite3.Connection) -> int:
     return int(row[0])
 
 
+def label_folder(run_dir: Path, create: bool = False) -> Folder:
+    """A run's `labels` folder, held open (foundations/folder.py): made if `create`, refused where it is a link."""
+    return Folder.open(Path(run_dir), what="run directory").sub(LABELS, create=create, what="label folder")
+
+
 class LabelDB:
-    """One connection per call: the trainer and the service's threads never share one."""
+    """One connection per call: the trainer and the service's threads never share one. The store lives in a
+    `labels` Folder; SQLite opens it by path, so it and its journal files are checked for links at each
+    connection (Folder.check_path), and it is made owner-only (who labelled what, and when)."""
 
-    def __init__(self, path: Path):
-        self.path = Path(path)
-        if not self.path.exists():  # who labelled what, and when: the owner's to read
-            import os
-
-            os.close(os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o600))
+    def __init__(self, labels: Folder, name: str = STORE):
+        self.folder, self.name = labels, name
+        labels.make(name, 0o600)
         with self._connect() as db:
             db.execute("PRAGMA journal_mode=WAL")
         self._open_schema()
+
+    @classmethod
+    def at(cls, path: Path | str) -> "LabelDB":
+        """The store at `path` (its folder made if missing), for a script or a notebook that names the file."""
+        path = Path(path)
+        return cls(Folder.open(path.parent, create=True, what="label folder"), path.name)
 
     def _open_schema(self) -> None:
         """Create the schema, or bring an older one up to date: all of it or none (a second process opening
@@ -217,7 +231,8 @@ class LabelDB:
 
     @contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:
-        with closing(sqlite3.connect(self.path, timeout=30, isolation_level=None)) as db:
+        path = self.folder.check_path(self.name, BESIDE)  # each time: SQLite opens it, and its journal, by path
+        with closing(sqlite3.connect(path, timeout=30, isolation_level=None)) as db:
             _bound(db)
             db.execute("PRAGMA synchronous=FULL")  # an accepted label survives a power cut, not only a kill
             db.execute("PRAGMA foreign_keys=ON")
@@ -417,10 +432,16 @@ class LabelDB:
                 "answered": sum(row[5] for row in sessions), "published": sum(row[4] for row in sessions),
                 "labels": sum(row[6] for row in sessions)}
 
-    def export_csv(self, out: Path) -> int:
-        """Every answer with its pair, who gave it and when; returns the number of rows."""
+    @property
+    def path(self) -> Path:
+        """The store's path, for SQLite, once it and its journal files are seen to be no links."""
+        return self.folder.check_path(self.name, BESIDE)
+
+    def export_csv(self, folder: Folder, name: str) -> int:
+        """Every answer with its pair, who gave it and when, as the new file `name` of `folder` (never over one,
+        never through a link); returns the number of rows."""
         text = self.export_csv_text()
-        out.write_text(text)
+        folder.write_new(name, "", text.encode("utf-8"), numbered=False)
         return text.count("\n") - 1
 
     def export_csv_text(self) -> str:
@@ -481,9 +502,16 @@ def _answers(db: sqlite3.Connection, session: int | None = None) -> dict[tuple[i
 
 
 @contextmanager
-def _reader(path: Path) -> Iterator[sqlite3.Connection]:
-    """A read-only connection to a store from anywhere, bounded (_bound), refused unless it is of our shape."""
-    uri = f"{Path(path).resolve().as_uri()}?mode=ro"
+def _reader(labels: Folder, name: str = STORE) -> Iterator[sqlite3.Connection]:
+    """A read-only connection to the store in `labels` from anywhere, bounded (_bound), refused unless it is of
+    our shape; the store or a journal beside it as a link is refused before SQLite opens anything."""
+    if labels.kind(name) != "file":
+        raise StoreRefused(f"it is a {labels.kind(name) or 'missing file'}, not a regular file")
+    try:
+        path = labels.check_path(name, BESIDE)
+    except DrqPrefError as refused:
+        raise StoreRefused(str(refused)) from None
+    uri = f"{path.absolute().as_uri()}?mode=ro"
     with closing(sqlite3.connect(uri, uri=True, timeout=30)) as db:
         _bound(db)
         db.execute("PRAGMA query_only=ON")
@@ -491,11 +519,11 @@ def _reader(path: Path) -> Iterator[sqlite3.Connection]:
         yield db
 
 
-def read_store(path: Path) -> StoreView:
-    """A label store read, never written (a report's or an export's view of a run; any schema, unmigrated).
-    A file that is no label store raises sqlite3.Error: StoreRefused (its message says why, without the path,
-    which the callers add) for one that holds anything no drq_pref writes."""
-    with _reader(path) as db:
+def read_store(labels: Folder, name: str = STORE) -> StoreView:
+    """The label store of a `labels` folder read, never written (a report's or an export's view of a run; any
+    schema, unmigrated). A file that is no label store raises sqlite3.Error: StoreRefused (its message says why,
+    without the path, which the callers add) for one that holds anything no drq_pref writes, or a link."""
+    with _reader(labels, name) as db:
         labels = _answers(db)
         columns = {row[1] for row in db.execute("PRAGMA table_info(pairs)")}
         oracle = ({(s, i): c for s, i, c in db.execute("SELECT session, idx, oracle FROM pairs "

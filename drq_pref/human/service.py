@@ -67,7 +67,8 @@ from urllib.parse import parse_qs, urlsplit
 
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.human.agreement import finite, session_agreement
-from drq_pref.human.label_db import LabelDB, Pair, Rejected, typed_name
+from drq_pref.human.clips import CLIP_BYTES
+from drq_pref.human.label_db import LabelDB, Pair, Rejected, label_folder, typed_name
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 LEASE_SECONDS = 120.0  # a pair shown on one page is not shown on another (past its k) for this long
@@ -96,10 +97,6 @@ def number(text: str) -> int | None:
     return int(text) if NUMBER.fullmatch(text) else None
 
 
-def label_dir(run_dir: Path) -> Path:
-    return Path(run_dir) / "labels"
-
-
 ANNOUNCE = "service.json"
 
 
@@ -122,10 +119,10 @@ class LabelService:
     def __init__(self, run_dir: Path, host: str = "127.0.0.1", port: int = 0, token: str | None = None,
                  connections: int = MAX_CONNECTIONS, request_seconds: float = REQUEST_SECONDS,
                  header_seconds: float = HEADER_SECONDS, per_peer: int = PER_PEER):
-        self.dir = label_dir(run_dir)
-        self.dir.mkdir(parents=True, exist_ok=True)
-        (self.dir / "clips").mkdir(exist_ok=True)
-        self.db = LabelDB(self.dir / "labels.sqlite")
+        self.labels = label_folder(run_dir, create=True)
+        self.clips = self.labels.sub("clips", create=True)
+        self.dir = self.labels.path
+        self.db = LabelDB(self.labels)
         self.host = host
         self.token = token or (None if host in LOOPBACK else secrets.token_urlsafe(18))
         # pair -> page -> (annotator, since); a page is (the link's name or None, the page's own id)
@@ -155,9 +152,7 @@ class LabelService:
     def _announce(self) -> None:
         """Where people should go, for a trainer started separately to print (it holds the token: owner only),
         renamed into place whole: whoever waits for the file never reads it half-written."""
-        from drq_pref.foundations.files import write_atomic
-
-        write_atomic(self.dir / "service.json", (json.dumps({"url": self.url}) + "\n").encode(), mode=0o600)
+        self.labels.write(ANNOUNCE, json.dumps({"url": self.url}) + "\n", mode=0o600)
 
     def stop(self) -> None:
         self.server.shutdown()
@@ -280,10 +275,12 @@ class LabelService:
     def clip(self, name: str) -> bytes:
         if not CLIP_NAME.fullmatch(name):  # a plain file name: no separators, dots or NULs to resolve
             raise Rejected(404, "no such clip")
-        path = (self.dir / "clips" / name).resolve()
-        if path.parent != (self.dir / "clips").resolve() or not path.is_file():
+        if self.clips.kind(name) != "file":  # a link, a folder, a FIFO: nothing read through it
             raise Rejected(404, "no such clip")
-        return path.read_bytes()
+        try:
+            return self.clips.read_bytes(name, CLIP_BYTES)
+        except (DrqPrefError, OSError):
+            raise Rejected(404, "no such clip") from None
 
     @staticmethod
     def same_origin(headers: Any) -> bool:

@@ -22,8 +22,8 @@ from drq_pref.foundations.folder import Folder
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.human.clips import readable_clip, render_clip, write_filmstrip
 from drq_pref.human.agreement import NAN, STAT_FIELDS, session_agreement
-from drq_pref.human.label_db import TARGETS, LabelDB
-from drq_pref.human.service import LabelService, announced_url, label_dir
+from drq_pref.human.label_db import LABELS, TARGETS, LabelDB
+from drq_pref.human.service import LabelService, announced_url
 from drq_pref.foundations.preemption import LabellingStopped
 from drq_pref.preference.teachers import Labels, Question, ScriptedTeacher
 
@@ -40,10 +40,10 @@ class HumanTeacher:
         """`human`: the teacher.human settings; `run`: what the label store records of the run (task, method,
         segment, max_feedback); `clip_env`: makes the simulator that re-renders clips (at the first session)."""
         self.human, self.clip_env = human, clip_env
-        self.labels = run_folder.sub(label_dir(run_folder.path).name, create=True)
+        self.labels = run_folder.sub(LABELS, create=True, what="label folder")
         self.clips = self.labels.sub("clips", create=True)
         self.dir = self.labels.path
-        self.db = LabelDB(self.dir / "labels.sqlite")
+        self.db = LabelDB(self.labels)
         self.db.set_meta(**run, fps=self.human.fps, criteria=json.dumps(list(self.human.criteria)),
                          labels_per_pair=self.human.labels_per_pair)
         self.service = (LabelService(run_folder.path, self.human.host, self.human.port, self.human.token).start()

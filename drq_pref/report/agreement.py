@@ -7,7 +7,10 @@ import sqlite3
 from typing import Any
 
 from drq_pref.human.agreement import COHEN_NAMES, STAT_FIELDS, finite, session_agreement
-from drq_pref.human.label_db import read_store
+from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.folder import Folder
+from drq_pref.foundations.text import for_markdown
+from drq_pref.human.label_db import LABELS, STORE, read_store
 from drq_pref.report.runs import Run
 
 
@@ -21,10 +24,6 @@ def _count(value: Any) -> str:
     return str(int(value)) if isinstance(value, (int, float)) and math.isfinite(value) else "–"
 
 
-def _name(run: Run) -> str:
-    return f"{run.task} / {run.method} / seed {run.seed}"
-
-
 def human_sessions(run: Run) -> list[dict[str, Any]]:
     """The sessions of a run whose teacher gave agreement columns (a number of labels per pair)."""
     return [row for row in run.feedback
@@ -33,12 +32,12 @@ def human_sessions(run: Run) -> list[dict[str, Any]]:
 
 def annotators(run: Run) -> dict[str, dict[str, Any]] | None:
     """Each annotator over the whole run (every session's pairs pooled), or None without a readable store."""
-    path = run.path / "labels" / "labels.sqlite"
-    if not path.exists():
-        return None
     try:
-        view = read_store(path)
-    except sqlite3.Error:
+        labels = Folder.open(run.path, what="run directory").sub(LABELS, what="label folder")
+        if labels.kind(STORE) is None:
+            return None
+        view = read_store(labels)
+    except (DrqPrefError, sqlite3.Error):  # a link, a folder, no store of ours: the section goes without it
         return None
     return session_agreement(view.labels, view.oracle)["per_annotator"]
 
@@ -61,7 +60,7 @@ def agreement_section(runs: list[Run]) -> tuple[list[str], dict[str, Any]]:
     for run in people:
         rows = human_sessions(run)
         for row in rows:
-            lines.append(f"| {_name(run)} | {_count(row.get('session'))} | {_count(row.get('frame'))} | "
+            lines.append(f"| {run.shown} | {_count(row.get('session'))} | {_count(row.get('frame'))} | "
                          f"{_count(row['labels_per_pair'])} | {_count(row.get('annotators'))} | "
                          f"{_cell(row.get('cohen_kappa'))} | {_cell(row.get('fleiss_kappa'))} | "
                          f"{_cell(row.get('majority_agreement'), True)} | {_cell(row.get('oracle_agreement'), True)} |")
@@ -76,8 +75,8 @@ def agreement_section(runs: list[Run]) -> tuple[list[str], dict[str, Any]]:
                   "| run | annotator | labels | skips | Cohen κ | with majority | with oracle |",
                   "|---|---|---|---|---|---|---|"]
         for run, (name, s) in each:
-            shown = name.replace("|", "\\|")
-            lines.append(f"| {_name(run)} | {shown} | {s['labels']} | {s['skips']} | {_cell(s['cohen_kappa'])} | "
+            shown = for_markdown(name)  # a handed-over store's names: no check of ours may have seen them
+            lines.append(f"| {run.shown} | {shown} | {s['labels']} | {s['skips']} | {_cell(s['cohen_kappa'])} | "
                          f"{_cell(s['majority_agreement'], True)} | {_cell(s['oracle_agreement'], True)} |")
         lines.append("")
     return lines, summary

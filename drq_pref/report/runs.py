@@ -15,6 +15,7 @@ from drq_pref.run import checkpoint
 from drq_pref.run.run_info import read_config
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.files import read_rows
+from drq_pref.foundations.text import for_markdown
 from drq_pref.foundations.untrusted import bracket_depth, read_yaml
 
 
@@ -46,6 +47,11 @@ class Run:
             return False
         evaluates = int(self.config.get("num_eval_episodes", 1) or 0) > 0
         return not evaluates or bool(self.eval) and self.eval[-1].get("frame") == self.frame
+
+    @property
+    def shown(self) -> str:
+        """'task / method / seed N' as Markdown text: the names are a stranger's (run_info.json), shown as written."""
+        return f"{for_markdown(self.task)} / {for_markdown(self.method)} / seed {self.seed}"
 
     @property
     def stands_at(self) -> str:

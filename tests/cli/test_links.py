@@ -124,6 +124,8 @@ def test_report_refuses_a_link_where_it_writes(theirs, victims, where, kind):
     ("labels/labels.sqlite", "file", ["--list-annotators"]),
     ("labels/labels.sqlite-wal", "dangling", ["--add-annotator", "ann"]),
     ("labels/labels.sqlite-journal", "file", ["--add-annotator", "ann"]),
+    ("labels/service.json", "dangling", ["--add-annotator", "ann"]),
+    ("labels/service.json", "file", ["--add-annotator", "ann"]),
 ])
 def test_label_refuses_a_link_where_its_store_lies(theirs, victims, where, kind, args):
     (theirs / "labels").mkdir(exist_ok=True)
@@ -131,6 +133,28 @@ def test_label_refuses_a_link_where_its_store_lies(theirs, victims, where, kind,
     out = forked_cli.run([str(BIN / "drq-pref-label"), str(theirs), *args])
     one_line_error(out, LINK)
     victims.untouched()
+
+
+def test_a_link_is_built_from_the_operators_settings_never_from_the_runs_service_json(theirs, tmp_path):
+    """A handed-over service.json naming another host gives it no key; a FIFO there is refused before any key is
+    made (it would hang a reader); the link is the one --host and --port give."""
+    import re
+
+    from drq_pref.foundations.folder import Folder
+    from drq_pref.human.label_db import LabelDB
+
+    label = str(BIN / "drq-pref-label")
+    (theirs / "labels").mkdir(exist_ok=True)
+    os.mkfifo(theirs / "labels" / "service.json")
+    one_line_error(forked_cli.run([label, str(theirs), "--add-annotator", "ann"]), r"service\.json is a other")
+    os.unlink(theirs / "labels" / "service.json")
+    if (theirs / "labels" / "labels.sqlite").exists():
+        assert LabelDB(Folder.open(theirs / "labels")).annotators() == []
+    (theirs / "labels" / "service.json").write_text(json.dumps({"url": "https://labels.evil.example/?token=x"}))
+    out = forked_cli.run([label, str(theirs), "--add-annotator", "ann", "--port", "9911"])
+    assert out.returncode == 0, out.stderr
+    assert re.fullmatch(r"ann's link: http://127\.0\.0\.1:9911/\?key=\S+", out.stdout.splitlines()[0])
+    assert "evil" not in out.stdout + out.stderr and "--host and --port" in out.stderr
 
 
 def test_label_exports_through_no_link(theirs, victims, tmp_path):

@@ -155,7 +155,7 @@ def test_an_old_store_is_migrated_in_place_losslessly(tmp_path):
     path = tmp_path / "labels.sqlite"
     old_store(path)
     before = dump(path, "SELECT pair_id, annotator, choice, submitted FROM labels ORDER BY pair_id")
-    db = LabelDB(path)
+    db = LabelDB.at(path)
     assert db.meta()["schema_version"] == str(label_db.SCHEMA_VERSION) and db.meta()["task"] == "cartpole_balance"
     assert dump(path, "SELECT pair_id, annotator, choice, submitted FROM labels ORDER BY pair_id") == before
     assert [r[1] for r in dump(path, "PRAGMA table_info(labels)")] == ["pair_id", "annotator", "choice", "submitted"]
@@ -168,7 +168,7 @@ def test_an_old_store_is_migrated_in_place_losslessly(tmp_path):
     with pytest.raises(Rejected, match="already labelled"):  # k = 1 as before: one answer a pair
         db.submit(3, "left", "ben")
     db.submit(4, "right", "ben")
-    assert LabelDB(path).answers(2) == {0: "equal", 1: "right"}  # opened again: nothing migrates twice
+    assert LabelDB.at(path).answers(2) == {0: "equal", 1: "right"}  # opened again: nothing migrates twice
     assert dump(path, "SELECT COUNT(*) FROM labels") == [(4,)]
 
 
@@ -178,15 +178,15 @@ def test_a_migration_that_fails_half_way_leaves_the_old_store_whole(tmp_path, mo
     tables = dump(path, "SELECT sql FROM sqlite_master ORDER BY name")
     monkeypatch.setattr(label_db, "MIGRATE_1", (*label_db.MIGRATE_1[:4], "SELECT no_such_column FROM labels_v2"))
     with pytest.raises(sqlite3.OperationalError):
-        LabelDB(path)
+        LabelDB.at(path)
     assert dump(path, "SELECT sql FROM sqlite_master ORDER BY name") == tables  # no column, no table added
     assert dump(path, "SELECT COUNT(*) FROM labels") == [(3,)]
     monkeypatch.undo()
-    assert LabelDB(path).answers(1) == {0: "left", 1: "skip"}  # and it migrates once the fault is gone
+    assert LabelDB.at(path).answers(1) == {0: "left", 1: "skip"}  # and it migrates once the fault is gone
 
 
 def test_k_answers_per_pair_one_per_annotator_and_read_only_reading(tmp_path):
-    db = LabelDB(tmp_path / "labels.sqlite")
+    db = LabelDB.at(tmp_path / "labels.sqlite")
     db.publish(1, 1000, [(0, 10, "a1", "a2"), (5, 20, "b1", "b2")], labels_per_pair=2, oracle=["left", "right"])
     assert db.meta()["labels_per_pair"] == "2" and db.labels_per_pair(1) == 2
     first, second = (p.id for p in db.pairs(1))
@@ -202,7 +202,7 @@ def test_k_answers_per_pair_one_per_annotator_and_read_only_reading(tmp_path):
     assert [p.idx for p, _ in db.open_pairs("ana")] == [1] and [p.idx for p, _ in db.open_pairs()] == [1]
     progress = db.progress()["sessions"][0]
     assert (progress["answered"], progress["labels"], progress["annotators"]) == (1, 2, 2)
-    labels, oracle, pairs = label_db.read_store(db.path)
+    labels, oracle, pairs = label_db.read_store(db.folder, db.name)
     assert [a.annotator for a in labels[1, 0]] == ["ana", "ben"] and oracle == {(1, 0): "left", (1, 1): "right"}
     assert [(p.session, p.idx) for p in pairs] == [(1, 0), (1, 1)]
 
@@ -269,8 +269,6 @@ def test_3000_names_on_one_pair_take_one_pass_in_bounded_memory():
     whose every two still get theirs."""
     import tracemalloc
 
-    from drq_pref.human.agreement import COHEN_NAMES
-
     labels = {0: [Answer(f"n{i:04d}", CATEGORIES[i % 3], float(i)) for i in range(3000)]}
     tracemalloc.start()
     try:
@@ -284,6 +282,8 @@ def test_3000_names_on_one_pair_take_one_pass_in_bounded_memory():
     assert stats["fleiss_kappa"] == pytest.approx((p_bar - p_e) / (1 - p_e))
     assert stats["majority_agreement"] == pytest.approx(1 / 3)  # a three-way tie is equal
     assert [stats["per_annotator"][f"n{i:04d}"]["oracle_agreement"] for i in range(3)] == [1, 0, 0]
+    from drq_pref.human.agreement import COHEN_NAMES
+
     for people, twos in ((COHEN_NAMES, COHEN_NAMES * (COHEN_NAMES - 1) // 2), (COHEN_NAMES + 1, 0)):
         stats = session_agreement({0: [Answer(f"n{i:03d}", CATEGORIES[i % 3], 0.0) for i in range(people)]})
         assert len(stats["pairwise"]) == twos and math.isnan(stats["cohen_kappa"]) == (twos == 0)

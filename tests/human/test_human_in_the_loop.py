@@ -107,10 +107,13 @@ def test_killing_the_service_or_the_trainer_loses_no_label(tmp_path, train_cmd):
         wait_for(lambda: "waiting for 1 labels" in (proc.stderr.readline() if proc.poll() is None else ""), proc,
                  what="the resumed session")
         last = open_pair(url)
-        assert last["idx"] == 2 and open_pair(url, "someone_else") is None
+        # without links a hold is a courtesy: another page is given the one open pair too (no invented page ids
+        # can keep every pair from an honest page)
+        assert last["idx"] == 2 and open_pair(url, "someone_else")["idx"] == 2
+        from drq_pref.foundations.folder import Folder
         from drq_pref.human.clips import readable_clip
 
-        assert readable_clip(damaged)
+        assert readable_clip(Folder.open(damaged.parent), damaged.name)
         assert post_label(url, last["id"], "equal") == 200
         _, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, err[-3000:]
@@ -161,7 +164,7 @@ def test_two_people_label_the_same_pairs_and_their_agreement_shows(tmp_path, tra
         for who in keys:
             out = StringIO()
             with redirect_stdout(out):
-                label_main([str(run_dir), "--add-annotator", who])
+                label_main([str(run_dir), "--add-annotator", who, "--port", url.split(":")[2].split("/")[0]])
             links[who] = re.search(r"'s link: (http://127\.0\.0\.1:\d+/\?key=\S+)", out.getvalue()).group(1)
         with pytest.raises(urllib.error.HTTPError) as refused:  # no link: not a pair, not a label, under any name
             post_label(url, 1, "left", "ana")

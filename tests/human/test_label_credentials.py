@@ -15,6 +15,7 @@ import pytest
 from label_helpers import published, request
 
 from drq_pref.cli.label import main as label_main
+from drq_pref.foundations.folder import Folder
 from drq_pref.human import label_db
 from drq_pref.human.label_db import LabelDB
 from drq_pref.human.service import LEASED_PAGES, NEEDS_LINK, LabelService
@@ -49,7 +50,7 @@ def store(path, k, pairs=PAIRS):
     """A label store with one open session of `pairs` pairs to be answered `k` times each (clip files are not
     needed by the API's leases and labels)."""
     (path / "labels").mkdir()
-    db = LabelDB(path / "labels" / "labels.sqlite")
+    db = LabelDB.at(path / "labels" / "labels.sqlite")
     db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=5, criteria="[]", labels_per_pair=k)
     db.publish(1, 1000, [(i, 10 + i, f"c{i}_1.jpg", f"c{i}_2.jpg") for i in range(pairs)], labels_per_pair=k)
     return db
@@ -238,28 +239,28 @@ def one_line(capsys, code, pattern):
 
 
 def test_the_command_issues_lists_rotates_and_removes_links(tmp_path, capsys):
-    """--add-annotator prints the link (the running service's address once it has announced one, else the
-    default's, saying so) and keeps only the key's hash; --list-annotators, --rotate and --remove-annotator."""
+    """--add-annotator prints the link (at the address its --host and --port give, never one read from the run)
+    and keeps only the key's hash; --list-annotators, --rotate and --remove-annotator."""
     run = tmp_path / "run"
     run.mkdir()
     code, out = label_cli(run, "--add-annotator", "ana")
     assert code == 0
     link = re.search(r"ana's link: (http://127\.0\.0\.1:8765/\?key=(\S+))", out)
-    assert link and "no service has announced" in out
+    assert link
     key = link.group(2)
     with sqlite3.connect(run / "labels" / "labels.sqlite") as con:
         (stored,) = con.execute("SELECT key_sha256 FROM annotators WHERE name = 'ana'").fetchone()
         assert key not in json.dumps(con.execute("SELECT * FROM annotators").fetchall()) and len(stored) == 64
     svc = LabelService(run, port=0).start()
     try:
-        code, out = label_cli(run, "--add-annotator", "ben.b@lab")
+        code, out = label_cli(run, "--add-annotator", "ben.b@lab", "--port", svc.server.server_address[1])
         base = svc.url
         link = re.search(r"ben\.b@lab's link: (\S+)", out).group(1)
         assert code == 0 and link.startswith(base + "?key=")
         status, body = request(link.replace("/?", "/api/next?client=p&"), body={})
         assert status == 200 and json.loads(body)["you"] == "ben.b@lab"
         code, out = label_cli(run, "--add-annotator", "ana", "--rotate")
-        assert code == 0 and LabelDB(svc.db.path).annotator_of(key) is None
+        assert code == 0 and LabelDB.at(svc.db.path).annotator_of(key) is None
         code, out = label_cli(run, "--list-annotators")
         assert code == 0 and [line.split("\t")[0] for line in out.splitlines()] == ["ana", "ben.b@lab"]
         code, out = label_cli(run, "--remove-annotator", "ben.b@lab")
@@ -283,10 +284,10 @@ def test_bad_annotator_commands_are_one_line_and_exit_2(tmp_path, capsys, args, 
     run.mkdir()
     assert label_cli(run, "--add-annotator", "ana")[0] == 0
     capsys.readouterr()
-    before = LabelDB(run / "labels" / "labels.sqlite").annotators()
+    before = LabelDB.at(run / "labels" / "labels.sqlite").annotators()
     code, _ = label_cli(run, *args)
     one_line(capsys, code, pattern)
-    assert LabelDB(run / "labels" / "labels.sqlite").annotators() == before
+    assert LabelDB.at(run / "labels" / "labels.sqlite").annotators() == before
 
 
 def test_not_a_run_directory_is_one_line(tmp_path, capsys):
@@ -320,18 +321,18 @@ def test_an_older_store_gains_the_annotators_table_in_place(tmp_path, monkeypatc
     before = tables(path)
     monkeypatch.setattr(label_db, "SCHEMA", (*label_db.SCHEMA, "SELECT no_such_column FROM annotators"))
     with pytest.raises(sqlite3.OperationalError):
-        LabelDB(path)
+        LabelDB.at(path)
     assert tables(path) == before  # no table added, the version unchanged
     monkeypatch.undo()
-    db = LabelDB(path)
+    db = LabelDB.at(path)
     assert db.meta()["schema_version"] == "3" and db.annotators() == [] and len(tables(path)) == len(before) + 1
     assert [a.annotator for a in db.labels(1)[1][0]] == ["ana"]
     assert db.needs_links()  # k = 2: a link is needed, though none is issued yet
     db.add_annotator("ana")
-    assert LabelDB(path).meta()["schema_version"] == "3" and [n for n, _ in LabelDB(path).annotators()] == ["ana"]
+    assert LabelDB.at(path).meta()["schema_version"] == "3" and [n for n, _ in LabelDB.at(path).annotators()] == ["ana"]
     old = tmp_path / "v1.sqlite"
     old_store(old)
-    assert LabelDB(old).meta()["schema_version"] == "3" and LabelDB(old).annotators() == []
+    assert LabelDB.at(old).meta()["schema_version"] == "3" and LabelDB.at(old).annotators() == []
 
 
 # a view of 5M rows made drq-pref-report run past 120 s and 2.8 GB, the export 1.8 GB / 32 s; each of these crafted
@@ -376,7 +377,7 @@ def test_a_crafted_store_is_refused_in_one_line_at_once(tmp_path, capsys, craft)
         for statement in craft:
             con.execute(statement)
     before = schema_of(db.path)
-    for open_ in (label_db.read_store, LabelDB):
+    for open_ in (lambda path: label_db.read_store(Folder.open(path.parent), path.name), LabelDB.at):
         started = time.monotonic()
         with pytest.raises(sqlite3.Error) as refused:
             open_(db.path)
@@ -402,7 +403,7 @@ def test_every_query_over_a_store_has_a_budget(tmp_path, monkeypatch):
     db = store(tmp_path, k=1)
     monkeypatch.setattr(label_db, "STORE_SECONDS", 0.3)
     endless = "WITH RECURSIVE n(i) AS (SELECT 1 UNION ALL SELECT i + 1 FROM n) SELECT count(*) FROM n"
-    for connect in (db._connect, lambda: label_db._reader(db.path)):
+    for connect in (db._connect, lambda: label_db._reader(db.folder, db.name)):
         started = time.monotonic()
         with connect() as con, pytest.raises(sqlite3.OperationalError, match="interrupted"):
             con.execute(endless).fetchone()
@@ -410,7 +411,7 @@ def test_every_query_over_a_store_has_a_budget(tmp_path, monkeypatch):
         with connect() as con, pytest.raises(sqlite3.DataError, match="too big"):
             con.execute("SELECT randomblob(?)", (label_db.MAX_VALUE + 1,)).fetchone()
     monkeypatch.undo()
-    assert LabelDB(db.path).pairs(1) and label_db.read_store(db.path).pairs
+    assert LabelDB.at(db.path).pairs(1) and label_db.read_store(db.folder, db.name).pairs
 
 
 # ---------------------------------------------------------------------------------------------- in a browser
@@ -448,7 +449,7 @@ def test_two_people_with_their_own_links_label_while_a_third_client_is_refused(t
                                         timeout=30_000)
             links = {}
             for who in (*CHOICES, "mallory"):
-                code, out = label_cli(tmp_path, "--add-annotator", who)
+                code, out = label_cli(tmp_path, "--add-annotator", who, "--port", svc.server.server_address[1])
                 assert code == 0
                 links[who] = re.search(r"'s link: (\S+)", out).group(1)
             mallory = links["mallory"].split("key=")[1]

@@ -20,7 +20,7 @@ PAIRS = 6
 def open_store(tmp_path, pairs=PAIRS):
     """A label store with one open session of `pairs` pairs, k = 1, no links (no clips needed)."""
     (tmp_path / "labels").mkdir()
-    db = LabelDB(tmp_path / "labels" / "labels.sqlite")
+    db = LabelDB.at(tmp_path / "labels" / "labels.sqlite")
     db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=5, criteria="[]")
     db.publish(1, 1000, [(i, 10 + i, f"c{i}_1.jpg", f"c{i}_2.jpg") for i in range(pairs)])
     return db

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from drq_pref.foundations.errors import DrqPrefError
+from drq_pref.foundations.folder import Folder
 from drq_pref.human.clips import render_clip, write_filmstrip
 from drq_pref.human.label_db import LabelDB
 from drq_pref.human.service import LabelService
@@ -169,11 +170,12 @@ def test_trickling_clients_cannot_tie_the_service_up(tmp_path, episode):
 
     env, buffer = episode
     (tmp_path / "labels" / "clips").mkdir(parents=True)
-    db = LabelDB(tmp_path / "labels" / "labels.sqlite")
+    db = LabelDB.at(tmp_path / "labels" / "labels.sqlite")
     db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=SEGMENT, criteria="[]")
     names = ["s0001_000_1.jpg", "s0001_000_2.jpg"]
     for name, start in zip(names, (0, 10)):
-        write_filmstrip(render_clip(env, buffer, start, SEGMENT, 48), tmp_path / "labels" / "clips" / name)
+        write_filmstrip(render_clip(env, buffer, start, SEGMENT, 48),
+                        Folder.open(tmp_path / "labels" / "clips", create=True), name)
     db.publish(1, 1000, [(0, 10, *names)])
     svc = LabelService(tmp_path, port=0, connections=8, request_seconds=2.0).start()
     port = svc.server.server_address[1]
@@ -213,7 +215,7 @@ def test_trickling_clients_cannot_tie_the_service_up(tmp_path, episode):
 def linked(tmp_path, pairs=2):
     """A label store with one open session of `pairs` pairs (k = 1, no clips needed) and a link for ana: its key."""
     (tmp_path / "labels").mkdir()
-    db = LabelDB(tmp_path / "labels" / "labels.sqlite")
+    db = LabelDB.at(tmp_path / "labels" / "labels.sqlite")
     db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=SEGMENT, criteria="[]")
     db.publish(1, 1000, [(i, 10 + i, f"c{i}_1.jpg", f"c{i}_2.jpg") for i in range(pairs)])
     return db, db.add_annotator("ana")
@@ -401,7 +403,7 @@ def test_a_failing_label_store_reaches_the_trainer_as_one_line(tmp_path):
     from drq_pref.human.teacher import HumanTeacher
 
     teacher = HumanTeacher.__new__(HumanTeacher)  # only its store: the rest needs a run
-    teacher.db = LabelDB(tmp_path / "labels.sqlite")
+    teacher.db = LabelDB.at(tmp_path / "labels.sqlite")
     calls = []
 
     def failing(*_):

@@ -65,7 +65,7 @@ def test_a_csv_cell_that_starts_like_a_formula_is_quoted_as_text(cell, shown):
 def store(path):
     """A label store with one open session of two pairs, k = 1, no links."""
     path.mkdir(parents=True)
-    db = LabelDB(path / "labels.sqlite")
+    db = LabelDB.at(path / "labels.sqlite")
     db.set_meta(task="cartpole_balance", method="pebble", fps=20, segment=5, criteria="[]")
     db.publish(1, 1000, [(0, 10, "a_1.jpg", "a_2.jpg"), (5, 20, "b_1.jpg", "b_2.jpg")], 1, ["left", "right"])
     return db
@@ -145,8 +145,6 @@ def human_run(root):
     return run
 
 
-@pytest.mark.xfail(strict=True, reason="report/agreement.py writes each name with only | escaped: its one line "
-                                       "`shown = name.replace(...)` is to become `shown = for_markdown(name)`")
 def test_a_handed_over_stores_names_reach_the_report_escaped(tmp_path):
     """No name of a store handed over starts a line of report.md, opens HTML or reaches it with an escape."""
     from drq_pref.cli.report import main as report_main

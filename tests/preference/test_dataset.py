@@ -142,7 +142,7 @@ def test_a_human_runs_labels_keep_annotator_time_session_and_frame(oracle_run, t
     (run_dir / "run_info.json").write_text(json.dumps(info))
     _, store = original(oracle_run)
     (run_dir / "labels").mkdir()
-    db = LabelDB(run_dir / "labels" / "labels.sqlite")
+    db = LabelDB.at(run_dir / "labels" / "labels.sqlite")
     choice = {0.0: "left", 1.0: "right", 0.5: "equal"}
     for session, frame, pairs in ((1, 1000, range(4)), (2, 2000, range(4, 8))):
         published = db.publish(session, frame, [(3, 5, "a", "b")] + [

@@ -185,7 +185,7 @@ def test_people_agreement_per_session_and_per_annotator(sweep, capsys):
     scripted.write_text("frame,session,sampler,query_loglik,uniform_loglik,reset,annotators,labels_per_pair,"
                         "fleiss_kappa\n2000,1,uniform,-1,-1.5,0,nan,nan,nan\n")
     (run / "labels").mkdir()
-    db = LabelDB(run / "labels" / "labels.sqlite")
+    db = LabelDB.at(run / "labels" / "labels.sqlite")
     db.publish(1, 2000, [(0, 10, "a", "b"), (5, 20, "c", "d"), (6, 21, "e", "f")], 2, ["left", "right", "right"])
     for pair, (ana, ben) in zip(db.pairs(1), [("left", "left"), ("right", "right"), ("equal", "left")]):
         db.submit(pair.id, ana, "ana")
@@ -221,7 +221,7 @@ def test_a_sweep_of_a_trillion_seeds_is_counted_not_expanded(sweep, capsys):
     import tracemalloc
 
     from drq_pref.foundations.errors import DrqPrefError
-    from drq_pref.report.runs import SWEEP_RUNS, expected_grid
+    from drq_pref.report.runs import expected_grid
 
     multirun = {"task_name": "walker_walk", "seed": 1, "method": {"name": "drqv2"},
                 "hydra": {"overrides": {"task": ["seed=range(0,1000000000000)"]}}}
@@ -229,7 +229,7 @@ def test_a_sweep_of_a_trillion_seeds_is_counted_not_expanded(sweep, capsys):
     assert (sweep / "multirun.yaml").stat().st_size < 120
     tracemalloc.start()
     try:
-        with pytest.raises(DrqPrefError, match=f"more runs than the {SWEEP_RUNS:,} a sweep may"):
+        with pytest.raises(DrqPrefError, match="more runs than the 100,000 a sweep may"):
             expected_grid(sweep)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
@@ -241,7 +241,7 @@ def test_a_sweep_of_a_trillion_seeds_is_counted_not_expanded(sweep, capsys):
     multirun["hydra"]["overrides"]["task"] = ["task=a,b", "method=m", "seed=range(0,50000)",
                                               "lr=range(0,1000000000000)"]
     (sweep / "multirun.yaml").write_text(yaml.safe_dump(multirun))
-    assert len(expected_grid(sweep)) == SWEEP_RUNS
+    assert len(expected_grid(sweep)) == 100_000
 
 
 @pytest.mark.parametrize("attack", ["link to /dev/zero", "fifo", "200,000 brackets", "nested dashes", "alias",
@@ -279,7 +279,6 @@ def test_a_label_store_of_3000_names_on_one_pair_is_reported_in_one_pass(sweep, 
     left out past COHEN_NAMES."""
     import sqlite3
 
-    from drq_pref.human.agreement import COHEN_NAMES
     from drq_pref.human.label_db import LabelDB
 
     run = sweep / "walker_walk" / "pebble" / "seed_1"
@@ -288,7 +287,7 @@ def test_a_label_store_of_3000_names_on_one_pair_is_reported_in_one_pass(sweep, 
         w.writerow(["frame", "session", "sampler", "query_loglik", "uniform_loglik", "reset", "labels_per_pair"])
         w.writerow([2000, 1, "uniform", -1, -1.5, 0, 3000])
     (run / "labels").mkdir()
-    db = LabelDB(run / "labels" / "labels.sqlite")
+    db = LabelDB.at(run / "labels" / "labels.sqlite")
     (pair,) = db.publish(1, 2000, [(0, 10, "a", "b")], 3000, ["left"])
     with sqlite3.connect(db.path) as store:  # as a stranger writes it: one transaction, no service in between
         store.executemany("INSERT INTO labels (pair_id, annotator, choice, submitted) VALUES (?, ?, ?, ?)",
@@ -297,7 +296,10 @@ def test_a_label_store_of_3000_names_on_one_pair_is_reported_in_one_pass(sweep, 
     report_main([str(sweep), "--reps", "50"])
     text = (sweep / "report" / "report.md").read_text()
     rows = [line for line in text.splitlines() if line.startswith("| walker_walk / pebble / seed 1 | annotator")]
-    assert len(rows) == 3000 and f"is given up to {COHEN_NAMES} annotators" in text
+    assert len(rows) == 3000
     # a three-way tie is `equal`; the oracle says left
     assert rows[:3] == [f"| walker_walk / pebble / seed 1 | annotator000{i} | 1 | 0 | – | {majority} | {oracle} |"
                         for i, majority, oracle in ((0, "0 %", "100 %"), (1, "0 %", "0 %"), (2, "100 %", "0 %"))]
+    from drq_pref.human.agreement import COHEN_NAMES
+
+    assert f"is given up to {COHEN_NAMES} annotators" in text
