@@ -149,6 +149,11 @@ class Folder:
                 os.fsync(f.fileno())
             self.expect(name)
             os.replace(tmp, name, src_dir_fd=self.fd, dst_dir_fd=self.fd)
+        except OSError as exc:
+            _unlink_quietly(tmp, self.fd)
+            if exc.filename is None:  # a full disk while writing: say which file it was
+                raise OSError(exc.errno, exc.strerror, str(self.path / name)) from None
+            raise
         except BaseException:
             _unlink_quietly(tmp, self.fd)
             raise

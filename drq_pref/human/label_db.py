@@ -509,8 +509,9 @@ def _reader(labels: Folder, name: str = STORE) -> Iterator[sqlite3.Connection]:
         raise StoreRefused(f"it is a {labels.kind(name) or 'missing file'}, not a regular file")
     try:
         path = labels.check_path(name, BESIDE)
-    except DrqPrefError as refused:
-        raise StoreRefused(str(refused)) from None
+    except DrqPrefError:
+        raise StoreRefused("it, or a journal SQLite keeps beside it, is a link or has a second name: read through "
+                           "nothing") from None
     uri = f"{path.absolute().as_uri()}?mode=ro"
     with closing(sqlite3.connect(uri, uri=True, timeout=30)) as db:
         _bound(db)

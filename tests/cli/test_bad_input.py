@@ -177,7 +177,8 @@ def test_at_least_thirty_inputs_are_tried():
 
 @pytest.mark.parametrize("place", ["/proc/drq_pref_run", "/etc/hostname/run"])
 def test_unwritable_run_directory(train_cmd, place):
-    one_line_error(run(train_cmd, *TINY, f"run_dir={place}"), rf"cannot write to run_dir {place}: ")
+    one_line_error(run(train_cmd, *TINY, f"run_dir={place}"),
+                   rf"(cannot make run_dir {place}: |run_dir {place} is not a folder)")
 
 
 @pytest.fixture(scope="module")
@@ -280,14 +281,14 @@ def test_full_disk_keeps_the_last_checkpoint(finished, tmp_path, train_cmd):
     shutil.copytree(finished, run_dir)
     hook = tmp_path / "hook"
     hook.mkdir()
-    # Simulated: every write of a replay array after its first 64 kB fails as a full disk does.
+    # Simulated: the write of the replay's frames fails after its first 64 kB as a full disk does.
     (hook / "sitecustomize.py").write_text(
         "import errno, numpy\n"
         "_save = numpy.save\n"
         "def save(file, arr, *a, **k):\n"
-        "    if 'replay_frames' in str(file):\n"
-        "        open(file, 'wb').write(b'\\0' * 65536)\n"
-        "        raise OSError(errno.ENOSPC, 'No space left on device', str(file))\n"
+        "    if arr.dtype == numpy.uint8 and arr.ndim == 4:  # the replay's frames\n"
+        "        file.write(b'\\0' * 65536)\n"
+        "        raise OSError(errno.ENOSPC, 'No space left on device')\n"
         "    return _save(file, arr, *a, **k)\n"
         "numpy.save = save\n")
     before = json.loads((run_dir / "checkpoint" / "meta.json").read_text())

@@ -126,7 +126,8 @@ def test_a_second_trainer_on_a_live_run_is_refused(tmp_path, train_cmd):
         assert live.poll() is None and time.time() < deadline, live.communicate()[1][-2000:]
         time.sleep(0.2)
     second = run(train_cmd, *TINY, "num_train_frames=3000", f"run_dir={run_dir}", "resume=true")
-    one_line_error(second, rf"{run_dir} is in use by pid {live.pid} on .*: one trainer per run directory")
+    one_line_error(second, rf"{run_dir} is in use by pid {live.pid} \(.*drq-pref-train .*\): one trainer per run "
+                           r"directory")
     _, err = live.communicate(timeout=600)
     assert live.returncode == 0, err[-2000:]
     assert [int(r["frame"]) for r in rows(run_dir / "eval.csv")] == [0, 1000, 2000, 3000]

@@ -136,8 +136,10 @@ def test_a_run_with_a_huge_csv_field_or_a_damaged_meta_is_a_note_not_a_traceback
     meta.write_text(json.dumps({**json.loads(meta.read_text()), "frame": "ten thousand"}))
     report_main([str(sweep), "--reps", "50"])
     text = (sweep / "report" / "report.md").read_text()
-    assert "seed_3: unreadable (DrqPrefError: log " in text and "(Error: field larger than field limit" in text
-    assert "seed_2: unreadable (DrqPrefError: checkpoint" in text and "has no frame count" in text
+    from drq_pref.foundations.text import for_markdown as md  # a note may quote a stranger's file: escaped
+
+    assert md("seed_3: unreadable (DrqPrefError: log ") in text and md("(Error: field larger than field limit") in text
+    assert md("seed_2: unreadable (DrqPrefError: checkpoint") in text and "has no frame count" in text
     assert len(json.loads((sweep / "report" / "report.json").read_text())["final_scores"]["walker_walk/drqv2"]) == 1
 
 
