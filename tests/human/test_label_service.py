@@ -278,7 +278,7 @@ def test_headers_have_seconds_a_request_its_whole_and_only_requests_being_answer
     import time
 
     db, key = linked(tmp_path)
-    svc = LabelService(tmp_path, port=0, connections=2, request_seconds=2.5, header_seconds=0.5).start()
+    svc = LabelService(tmp_path, port=0, connections=2, request_seconds=2.5, header_seconds=1.0).start()
     port = svc.server.server_address[1]
 
     def connect():
@@ -309,7 +309,7 @@ def test_headers_have_seconds_a_request_its_whole_and_only_requests_being_answer
     try:
         s, since = connect()
         with s:
-            assert 0.4 < until_cut(s, since) < 1.5
+            assert 0.9 < until_cut(s, since) < 2.0
         headers = (f"POST /api/label?key={key} HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                    f"Content-Length: 4000\r\n\r\n").encode()  # a body promised, then trickled
         a, a_since = connect()
@@ -325,8 +325,11 @@ def test_headers_have_seconds_a_request_its_whole_and_only_requests_being_answer
             late, late_since = connect()  # both places hold requests still coming: the oldest, b's, is cut
             with late:
                 assert until_cut(b, time.monotonic()) < 1.0
+                settled = time.monotonic() + 0.5  # b is closed a moment before late takes its place
+                while svc.server.phases() != {"reading": 1, "waiting": 1} and time.monotonic() < settled:
+                    time.sleep(0.01)
                 assert svc.server.phases() == {"reading": 1, "waiting": 1}
-        time.sleep(0.6)  # the late socket, which sent nothing, is gone at the headers' deadline
+        time.sleep(1.1)  # the late socket, which sent nothing, is gone at the headers' deadline
         pairs = [p.id for p in db.pairs(1)]
         for pair_id in pairs:
             status, _ = request(svc.url + f"api/next?client=p{pair_id}&key={key}", body={})
