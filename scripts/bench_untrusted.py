@@ -24,50 +24,50 @@ CASES = {
     "agreement": """
         from drq_pref.human.agreement import session_agreement
         from drq_pref.human.label_db import Answer
-        labels = {0: [Answer(f"n{i:04d}", ("left", "right", "equal")[i % 3], float(i)) for i in range({names})]}
+        labels = {0: [Answer(f"n{i:04d}", ("left", "right", "equal")[i % 3], float(i)) for i in range(NAMES)]}
         stats = session_agreement(labels)
-        outcome = f"fleiss_kappa {{stats['fleiss_kappa']:.4f}}, {{len(stats['per_annotator'])}} annotators"
+        outcome = f"fleiss_kappa {stats['fleiss_kappa']:.4f}, {len(stats['per_annotator'])} annotators"
     """,
     "sweep": """
         import yaml
         from pathlib import Path
         from drq_pref.report.runs import expected_grid
         root = Path(tmp)
-        (root / "multirun.yaml").write_text(yaml.safe_dump({{"task_name": "walker_walk", "seed": 1,
-            "method": {{"name": "drqv2"}}, "hydra": {{"overrides": {{"task": ["seed=range(0,1000000000000)"]}}}}}}))
+        (root / "multirun.yaml").write_text(yaml.safe_dump({"task_name": "walker_walk", "seed": 1,
+            "method": {"name": "drqv2"}, "hydra": {"overrides": {"task": ["seed=range(0,1000000000000)"]}}}))
         grid = expected_grid(root)
-        outcome = f"{{len(grid)}} runs expected"
+        outcome = f"{len(grid)} runs expected"
     """,
     "checkpoint": """
         import numpy as np
         from drq_pref.run.checkpoint_format import migrate
         rows, declared = 1000, 300_000_000
-        state = {{"replay": {{"capacity": declared, "total": declared, "committed": declared, "scene_starts": []}}}}
-        arrays = {{"replay_step_in_episode": np.arange(rows) % 100, "replay_rewards": np.zeros(rows, np.float32)}}
-        migrate(state, arrays, {{}}, "theirs")  # format 1: its meta.json names no format
-        outcome = f"migrated: {{sorted(arrays)}}"
+        state = {"replay": {"capacity": declared, "total": declared, "committed": declared, "scene_starts": []}}
+        arrays = {"replay_step_in_episode": np.arange(rows) % 100, "replay_rewards": np.zeros(rows, np.float32)}
+        migrate(state, arrays, {}, "theirs")  # format 1: its meta.json names no format
+        outcome = f"migrated: {sorted(arrays)}"
     """,
 }
 
 CHILD = """
 import resource, sys, tempfile, time, traceback
-sys.path.insert(0, {tree!r})
+sys.path.insert(0, TREE)
 tmp = tempfile.mkdtemp()
 started = time.perf_counter()
 try:
-{body}
+BODY
 except BaseException as exc:
     lines = traceback.format_exception_only(type(exc), exc)
-    outcome = f"{{type(exc).__name__}}: {{lines[-1].strip()[:200]}}"
+    outcome = f"{type(exc).__name__}: {lines[-1].strip()[:200]}"
 seconds = time.perf_counter() - started
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-print(__import__("json").dumps({{"seconds": round(seconds, 3), "peak_mb": round(peak, 1), "outcome": outcome}}))
+print(__import__("json").dumps({"seconds": round(seconds, 3), "peak_mb": round(peak, 1), "outcome": outcome}))
 """
 
 
 def measure(case: str, tree: Path, names: int, timeout: float, memory_gb: float) -> dict:
-    body = textwrap.indent(textwrap.dedent(CASES[case].format(names=names)), "    ")
-    code = CHILD.format(tree=str(tree), body=body)
+    body = textwrap.indent(textwrap.dedent(CASES[case].replace("NAMES", str(names))), "    ")
+    code = CHILD.replace("TREE", repr(str(tree))).replace("BODY", body)
     limit = f"ulimit -v {int(memory_gb * (1 << 20))}; "  # an unbounded read ends in a MemoryError, not the machine
     try:
         out = subprocess.run(["bash", "-c", limit + f'exec "{sys.executable}" -c "$0"', code], capture_output=True,
