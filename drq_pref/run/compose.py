@@ -60,7 +60,9 @@ def preflight(overrides: list[str]) -> None:
 
     if not (CONFIG_DIR / "config.yaml").exists():
         raise DrqPrefError(f"config directory {CONFIG_DIR} not found; set DRQ_PREF_CONFIG_DIR to the repo's configs/")
-    if any(a in ("-m", "--multirun") or a.startswith("-") for a in overrides):
+    if any(a in ("-m", "--multirun") for a in overrides):
+        _no_secret_in_a_sweep(overrides)
+    if any(a.startswith("-") for a in overrides):
         return  # sweeps and Hydra's own flags (--cfg, --help) go to Hydra as they are
     plain = [a for a in overrides if not a.startswith(("hydra.", "hydra/", "~hydra", "+hydra"))]
     for arg in plain:
@@ -72,6 +74,19 @@ def preflight(overrides: list[str]) -> None:
         if arg.startswith("~"):
             raise DrqPrefError(f"{arg!r} deletes a key the trainer needs; set it to another value instead")
     check_overrides(plain)
+
+
+def _no_secret_in_a_sweep(overrides: list[str]) -> None:
+    """Hydra saves a sweep's every override in plain text (multirun.yaml, beside the runs it travels with): a
+    secret setting is refused there unless it names an environment variable, which is saved as its name."""
+    from drq_pref.run.settings import all_keys
+
+    secret = {k.name for k in all_keys().values() if k.secret}
+    for arg in overrides:
+        key, _, value = arg.lstrip("+~").partition("=")
+        if key in secret and value and not value.strip("'\"").startswith("${oc.env:"):
+            raise DrqPrefError(f"{key} given to a sweep would be saved in plain text in its multirun.yaml: give "
+                               f"it as {key}='${{oc.env:NAME}}', with NAME set in the environment")
 
 
 def composition_error(exc: Exception) -> Exception:

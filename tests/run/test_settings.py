@@ -74,3 +74,24 @@ def test_a_secret_setting_is_never_written_where_the_run_records_its_settings(tm
     assert out.returncode == 0, out.stderr[-2000:]
     files = [p for p in (tmp_path / "run").rglob("*") if p.is_file()]
     assert files and not [p for p in files if secret.encode() in p.read_bytes()]
+
+
+def test_a_sweep_takes_a_secret_only_from_the_environment(tmp_path, train_cmd):
+    """Hydra saves a sweep's overrides in multirun.yaml, beside the runs: a token typed there is refused in one line
+    before anything is written; named as an environment variable it reaches the run and no file of the sweep."""
+    import os
+
+    from cli_helpers import one_line_error, run
+    from tiny_runs import TINY
+
+    secret = "s3cret-token-xyz"
+    sweep = tmp_path / "sweep"
+    out = run(train_cmd, "-m", *TINY, "method=drqv2", f"teacher.human.token={secret}", f"hydra.sweep.dir={sweep}")
+    one_line_error(out, r"teacher\.human\.token given to a sweep would be saved in plain text in its multirun\.yaml")
+    assert not sweep.exists()
+    out = run(train_cmd, "-m", *TINY, "method=drqv2", "num_train_frames=500", "num_eval_episodes=0",
+              "teacher.human.token=${oc.env:DRQ_PREF_TEST_TOKEN}", f"hydra.sweep.dir={sweep}",
+              env=dict(os.environ, DRQ_PREF_TEST_TOKEN=secret))
+    assert out.returncode == 0, out.stderr[-2000:]
+    files = [p for p in sweep.rglob("*") if p.is_file()]
+    assert (sweep / "multirun.yaml") in files and not [p for p in files if secret.encode() in p.read_bytes()]
