@@ -6,6 +6,7 @@ defaults:
   - _self_
   - task: walker_walk
   - method: drqv2
+  - optional preset: null  # preset=quick: a first run in a minute (configs/preset/); after task and method, so it wins
   - override hydra/hydra_logging: disabled
   - override hydra/job_logging: stdout
 

@@ -10,10 +10,8 @@ from pathlib import Path
 from cli_helpers import rows
 import forked_cli
 
-TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2000", "num_seed_frames=500",
-        "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=1000", "num_eval_episodes=1",
-        "render_quality=fast", "replay_buffer_size=4000", "progress_bar=false", "num_threads=1",
-        "num_expl_steps=100", "checkpoint_every_frames=100000", "precision=fp32", "image_size=32", "num_filters=8"]
+TINY = ["preset=quick", "save_video=false", "num_train_frames=2000", "num_seed_frames=500", "eval_every_frames=1000",
+        "replay_buffer_size=4000", "checkpoint_every_frames=100000"]  # the first-run preset, shorter
 
 
 def children(pid):

@@ -7,6 +7,7 @@ from pathlib import Path
 from cli_helpers import one_line_error
 import forked_cli
 
+# not the first-run preset: its 2,500-frame budget would become the full budget the table projects
 TINY = ["action_repeat=8", "num_seed_frames=1000", "batch_size=16", "feature_dim=16", "hidden_dim=32",
         "num_eval_episodes=1", "eval_every_frames=1000", "render_quality=fast", "replay_buffer_size=5000",
         "num_threads=1", "num_expl_steps=100", "feedback.every_frames=1000", "feedback.segment=10",

@@ -13,13 +13,10 @@ from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import train_reward
 from drq_pref.preference.surf import SemiSupervised
 
-TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "num_seed_frames=1000",
-        "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=100000", "num_eval_episodes=0",
-        "checkpoint_every_frames=100000", "render_quality=fast", "replay_buffer_size=5000", "progress_bar=false",
-        "num_expl_steps=100", "feedback.every_frames=500", "feedback.segment=10", "feedback.max_feedback=4",
-        "feedback.queries_per_session=2", "reward.epochs=1", "reward.hidden_dim=16", "precision=fp32",
-        "reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1", "image_size=32",
-        "num_filters=8", "reward.num_filters=8"]
+TINY = ["preset=quick", "save_video=false", "num_eval_episodes=0", "checkpoint_every_frames=100000",
+        "num_threads=null", "feedback.every_frames=500", "feedback.max_feedback=4", "feedback.queries_per_session=2",
+        "reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1", "reward.ensemble_size=3",
+        "sampler.pool_scale=10"]  # the first-run preset, sessions every 500 frames, the paper's ensemble
 
 
 def compose_cfg(root, *overrides):

@@ -11,13 +11,14 @@ import urllib.parse
 from pathlib import Path
 
 import forked_cli
+from page_blocks import QUICK
 import pytest
 from playwright import sync_api
 
 from drq_pref.human.browser import launch
 from drq_pref.run.settings import all_keys
 
-GROUPS = {"task", "method", "hydra/launcher", "hydra.run.dir", "hydra.sweep.dir", "hydra.sweep.subdir",
+GROUPS = {"task", "method", "preset", "hydra/launcher", "hydra.run.dir", "hydra.sweep.dir", "hydra.sweep.subdir",
           "hydra.job.num"}  # what a command line sets besides the settings
 
 
@@ -143,23 +144,24 @@ def test_every_code_block_runs_in_the_tests_or_says_why_not(root):
     for path in pages:
         if "results" in path.parts:
             continue
-        for language, first in fenced_blocks(path.read_text()):
+        for language, first, before in fenced_blocks(path.read_text()):
             if language == "python":
                 python_pages.add(path.name)
-            elif language in ("bash", "sh", "shell", "console") and not first.startswith(
-                    ("# run by", "# not run by the tests")):
+            elif language in ("bash", "sh", "shell", "console") and not before.startswith(QUICK) and not \
+                    first.startswith(("# run by", "# not run by the tests")):
                 unmarked.append(f"{path.name}: {first}")
     assert python_pages <= run_pages, python_pages - run_pages
     assert not unmarked, unmarked
 
 
 def fenced_blocks(text):
-    """(language, first line) of each fenced block; a block without a language is a picture or output."""
+    """(language, first line, the line before) of each fenced block; a block without a language is a picture or
+    output."""
     blocks, lines, i = [], text.splitlines(), 0
     while i < len(lines):
         if lines[i].startswith("```"):
             language = lines[i][3:].strip().strip("{}")
-            blocks.append((language, lines[i + 1] if i + 1 < len(lines) else ""))
+            blocks.append((language, lines[i + 1] if i + 1 < len(lines) else "", lines[i - 1] if i else ""))
             i += 1
             while i < len(lines) and not lines[i].startswith("```"):
                 i += 1
