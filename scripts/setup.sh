@@ -14,3 +14,4 @@ if [ "${SETUP_BROWSER:-1}" = 1 ] && ! [ -x /usr/bin/chromium ]; then  # SETUP_BR
     echo "setup: /usr/bin/chromium is missing; the browser test needs it (apt-get install chromium)" >&2
   fi
 fi
+echo "setup: done; source .venv/bin/activate puts drq-pref-train and the other commands on the PATH"

@@ -189,3 +189,42 @@ def test_every_one_line_error_the_code_raises_is_explained_on_the_troubleshootin
                if " ".join(max(line.message.split("…"), key=len).split()) not in built]
     assert not missing
     assert "already holds a run: pass resume=true to continue it" in built
+
+
+# what a page may run that this machine need not have: a cluster's, a container's, a GPU's, a remote shell's
+ELSEWHERE = {"sbatch", "squeue", "scancel", "srun", "docker", "nvidia-smi", "ssh", "apptainer", "singularity"}
+SHELL = {"cd", "source", "export", "for", "do", "done", "then", "fi", "if", "echo", "mkdir", "cat", "ls", "kill",
+         "wait", "tail", "git", "pip", "python3", "apt-get", "curl", "tar", "time", "nohup"}
+
+
+def shell_commands(text):
+    """(first word, line) of each command in the page's shell blocks: continuations joined, comments and
+    environment assignments (`MUJOCO_GL=egl cmd`) left out, each part of `a && b` or `a | b` its own."""
+    for block in re.findall(r"```(?:bash|sh|shell)\n(.*?)```", text, re.S):
+        for line in block.replace("\\\n", " ").splitlines():
+            line = line.split(" #", 1)[0].strip()
+            if not line or line.startswith("#"):
+                continue
+            for part in re.split(r"&&|\|\||;|\|", line):
+                words = [w for w in part.split() if not re.fullmatch(r"[A-Z_][A-Z0-9_]*=\S*", w)]
+                if words:
+                    yield words[0], line
+
+
+def test_every_command_a_page_shows_runs_as_typed_in_the_active_environment(root):
+    """With the environment active (its bin on the PATH, as the pages say), each command a shell block names is
+    there: the package's commands, the repository's scripts, the system's tools."""
+    import os
+    import shutil
+    import sys
+
+    path = f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"
+    missing = []
+    for page in [root / "README.md", *sorted((root / "docs").rglob("*.md"))]:
+        if "results" in page.parts:
+            continue
+        for word, line in shell_commands(page.read_text()):
+            if word in ELSEWHERE | SHELL or (root / word).exists() or shutil.which(word, path=path):
+                continue
+            missing.append(f"{page.name}: {word} ({line[:80]})")
+    assert not missing, missing
