@@ -8,7 +8,7 @@ import sys
 from docutils import nodes
 from sphinx.util.docutils import SphinxDirective
 
-COMMANDS = {"drq-pref-eval": "drq_pref.cli.eval", "drq-pref-label": "drq_pref.cli.label",
+COMMANDS = {"drq-pref-train": "drq_pref.cli.train", "drq-pref-eval": "drq_pref.cli.eval", "drq-pref-label": "drq_pref.cli.label",
             "drq-pref-reward": "drq_pref.cli.reward", "drq-pref-report": "drq_pref.cli.report",
             "drq-pref-wallclock": "drq_pref.cli.wallclock"}
 

@@ -99,6 +99,46 @@ def _run(cfg) -> None:
               + (f", success {result['success']:.2f}" if result.get("success") is not None else ""))
 
 
+HELP = """Train one run, or a sweep of them: a DrQ-v2 agent from pixels, on the task's reward (method=drqv2) or
+on a reward learned from preferences over clip pairs (pebble, surf, qpa, policer). Settings are words KEY=VALUE;
+every one is optional.
+
+Settings most runs name:
+  task=NAME            a task with settings of its own: {tasks};
+                       any other DMC or Meta-World v3 task (hopper_hop, drawer_open), gym:ENV_ID, or
+                       module.path:factory, your own (default walker_walk)
+  method=NAME          {methods} (default drqv2)
+  preset=quick         a whole run in about a minute on a CPU, to see that everything works
+  seed=N               the run's seed (default 1)
+  run_dir=PATH         where the run is written (default runs/TASK/METHOD/seed_SEED)
+  teacher.name=human   people label the clips in a browser instead of the scripted teacher
+  resume=true          carry on a stopped or crashed run from its last checkpoint
+
+Other words:
+  --help-settings      every setting with its default, range and meaning
+  -m KEY=A,B ...       a sweep: one run per combination (hydra/launcher=slurm sends them to SLURM)
+  --cfg job            print the composed settings without training
+
+Examples:
+  drq-pref-train preset=quick method=pebble
+  drq-pref-train task=walker_walk method=policer seed=2
+  drq-pref-train task=walker_walk method=policer seed=2 resume=true
+  drq-pref-train -m task=walker_walk,cheetah_run method=drqv2,policer seed=1,2,3
+"""
+
+
+def usage() -> str:
+    """drq-pref-train's own help: the tasks and methods named are the ones its configs hold (a task's base file,
+    which needs task_name, is not a task)."""
+    from drq_pref.run.compose import CONFIG_DIR
+
+    tasks = sorted(p.stem for p in (CONFIG_DIR / "task").glob("*.yaml") if "task_name: ???" not in p.read_text()
+                   and p.stem != "custom")
+    methods = sorted(p.stem for p in (CONFIG_DIR / "method").glob("*.yaml"))
+    return ("usage: drq-pref-train [KEY=VALUE ...] [--help-settings] [-m] [--cfg job]\n\n"
+            + HELP.format(tasks=", ".join(tasks), methods=", ".join(methods)))
+
+
 def main() -> None:
     from drq_pref.foundations.errors import DrqPrefError
 
@@ -106,6 +146,9 @@ def main() -> None:
 
     stop_cleanly_while_starting()
     try:
+        if {"-h", "--help"} & set(sys.argv[1:]):
+            print(usage(), end="")
+            return
         if "--help-settings" in sys.argv[1:]:
             from drq_pref.run.settings import describe
 

@@ -132,3 +132,21 @@ def test_a_second_trainer_on_a_live_run_is_refused(tmp_path, train_cmd):
     assert live.returncode == 0, err[-2000:]
     assert [int(r["frame"]) for r in rows(run_dir / "eval.csv")] == [0, 1000, 2000, 3000]
     assert json.loads((run_dir / "run_info.json").read_text())["resumes"] == 0
+
+
+def test_help_is_a_usage_of_its_own_whose_tasks_and_methods_compose(train_cmd):
+    """`drq-pref-train --help` says what it does and how (no Hydra dump), and every task and method it names
+    composes; the base files that need a task_name are not offered as tasks."""
+    import re
+
+    from drq_pref.run.compose import compose
+
+    out = run(train_cmd, "--help")
+    assert out.returncode == 0 and out.stdout.startswith("usage: drq-pref-train"), out.stderr
+    assert "powered by Hydra" not in out.stdout and "--help-settings" in out.stdout and "resume=true" in out.stdout
+    tasks = re.search(r"settings of its own: ([a-z_, ]+);", out.stdout).group(1).split(", ")
+    methods = re.search(r"method=NAME +([a-z0-9, ]+) \(default", out.stdout).group(1).split(", ")
+    assert "walker_walk" in tasks and not {"dmc", "metaworld", "custom"} & set(tasks)
+    assert set(methods) == {"drqv2", "pebble", "surf", "qpa", "policer"}
+    for task in tasks:
+        assert compose([f"task={task}"], check=False).task_name == task

@@ -122,7 +122,7 @@ def test_every_setting_a_page_names_exists(root):
     assert len(named) > 30 and not unknown, unknown
 
 
-@pytest.mark.parametrize("command", ["drq-pref-eval", "drq-pref-label", "drq-pref-reward", "drq-pref-report",
+@pytest.mark.parametrize("command", ["drq-pref-train", "drq-pref-eval", "drq-pref-label", "drq-pref-reward", "drq-pref-report",
                                      "drq-pref-wallclock"])
 def test_a_commands_page_shows_its_help_as_the_command_prints_it(root, site, command):
     import html
