@@ -20,7 +20,10 @@ root_doc = "index"
 exclude_patterns = ["_build", "_ext", "results/**"]  # results/README.md is included whole by results.md
 myst_heading_anchors = 3
 html_theme = "furo"
-html_title = "drq_pref"
+import drq_pref  # noqa: E402  (the package's own version, shown in the title)
+
+release = version = drq_pref.__version__
+html_title = f"drq_pref {release}"
 html_static_path = []
 nitpicky = True  # an unresolved reference is an error too
 autodoc_typehints = "description"

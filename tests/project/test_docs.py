@@ -12,6 +12,8 @@ from pathlib import Path
 
 import forked_cli
 from page_blocks import QUICK
+
+MARKS = (QUICK, "<!-- run by ", "<!-- not run: ")
 import pytest
 from playwright import sync_api
 
@@ -136,7 +138,9 @@ def test_a_commands_page_shows_its_help_as_the_command_prints_it(root, site, com
 
 
 def test_every_code_block_runs_in_the_tests_or_says_why_not(root):
-    """A shell block opens with `# run by ...` or `# not run by the tests: why`; a Python block lies on a page
+    """A shell block follows a comment the site does not show, `<!-- quick: ... -->` (run as printed),
+    `<!-- run by ... -->` or `<!-- not run: why -->` (or, still, opens with `# run by ...` or `# not run by the
+    tests: why`); a Python block lies on a page
     whose blocks the tests run (test_page_examples.py, and the dataset page's in test_dataset.py)."""
     run_pages = {"own-task.md", "own-part.md", "api.md", "dataset.md"}
     pages = [root / "README.md", *sorted((root / "docs").rglob("*.md"))]
@@ -147,7 +151,7 @@ def test_every_code_block_runs_in_the_tests_or_says_why_not(root):
         for language, first, before in fenced_blocks(path.read_text()):
             if language == "python":
                 python_pages.add(path.name)
-            elif language in ("bash", "sh", "shell", "console") and not before.startswith(QUICK) and not \
+            elif language in ("bash", "sh", "shell", "console") and not before.startswith(MARKS) and not \
                     first.startswith(("# run by", "# not run by the tests")):
                 unmarked.append(f"{path.name}: {first}")
     assert python_pages <= run_pages, python_pages - run_pages
