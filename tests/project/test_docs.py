@@ -139,8 +139,8 @@ def test_a_commands_page_shows_its_help_as_the_command_prints_it(root, site, com
 
 def test_every_code_block_runs_in_the_tests_or_says_why_not(root):
     """A shell block follows a comment the site does not show, `<!-- quick: ... -->` (run as printed),
-    `<!-- run by ... -->` or `<!-- not run: why -->` (or, still, opens with `# run by ...` or `# not run by the
-    tests: why`); a Python block lies on a page
+    `<!-- run by ... -->` or `<!-- not run: why -->`, never a line inside the block that a reader would copy; a
+    Python block lies on a page
     whose blocks the tests run (test_page_examples.py, and the dataset page's in test_dataset.py)."""
     run_pages = {"own-task.md", "own-part.md", "api.md", "dataset.md"}
     pages = [root / "README.md", *sorted((root / "docs").rglob("*.md"))]
@@ -151,8 +151,7 @@ def test_every_code_block_runs_in_the_tests_or_says_why_not(root):
         for language, first, before in fenced_blocks(path.read_text()):
             if language == "python":
                 python_pages.add(path.name)
-            elif language in ("bash", "sh", "shell", "console") and not before.startswith(MARKS) and not \
-                    first.startswith(("# run by", "# not run by the tests")):
+            elif language in ("bash", "sh", "shell", "console") and not before.startswith(MARKS):
                 unmarked.append(f"{path.name}: {first}")
     assert python_pages <= run_pages, python_pages - run_pages
     assert not unmarked, unmarked
