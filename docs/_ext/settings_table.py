@@ -6,17 +6,16 @@ from sphinx.util.docutils import SphinxDirective
 
 class SettingsTable(SphinxDirective):
     def run(self) -> list[nodes.Node]:
-        from omegaconf import OmegaConf
-
         from drq_pref.foundations.settings import sections
-        from drq_pref.run.settings import Settings, all_keys
+        from drq_pref.run.settings import Settings
+        from drq_pref.run.settings_help import rows
 
         docs = dict(sections(Settings))
         out: list[nodes.Node] = []
         groups: dict[str, list] = {}
-        for key in all_keys().values():
-            groups.setdefault(key.name.rpartition(".")[0], []).append(key)
-        for head, keys in groups.items():
+        for row in rows():
+            groups.setdefault(row[0].rpartition(".")[0], []).append(row)
+        for head, members in groups.items():
             section = nodes.section(ids=[f"settings-{head or 'top'}".replace(".", "-")])
             section += nodes.title(text=f"{head} — {docs[head]}" if head else "top-level keys")
             table = nodes.table()
@@ -29,15 +28,10 @@ class SettingsTable(SphinxDirective):
                 head_row += nodes.entry("", nodes.paragraph(text=label))
             group += nodes.thead("", head_row)
             body = nodes.tbody()
-            for key in keys:
-                kind = [a for a in getattr(key.type, "__args__", ()) if a is not type(None)] or [key.type]
-                name = getattr(kind[0], "__name__", str(kind[0]).replace("typing.", ""))
-                default = "set by the task" if key.default == "???" else \
-                    OmegaConf.to_yaml({"v": key.default})[3:].strip()
-                allowed = key.check.says if key.check is not None else f"any: {key.any_value}"
+            for name, default, kind, changed, meaning in members:
                 row = nodes.row()
-                for text, literal in ((key.name, True), (default, True), (f"{name}; {allowed}", False),
-                                      (key.doc, False)):
+                said = meaning + (f" Changed by {changed}." if changed else "")
+                for text, literal in ((name, True), (default, True), (kind, False), (said, False)):
                     cell = nodes.literal(text=text) if literal else nodes.Text(text)
                     row += nodes.entry("", nodes.paragraph("", "", cell))
                 body += row

@@ -150,9 +150,10 @@ def main() -> None:
             print(usage(), end="")
             return
         if "--help-settings" in sys.argv[1:]:
-            from drq_pref.run.settings import describe
+            from drq_pref.run.settings_help import describe
 
-            print(describe())
+            words = [w for w in sys.argv[1:] if w != "--help-settings"]
+            print(describe(words or None))
             return
         from drq_pref.run.compose import CONFIG_DIR, composition_error, preflight, rewrite_task
 

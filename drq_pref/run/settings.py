@@ -5,7 +5,7 @@
 sections' fields, and the YAML files hold only what a task or a method changes. `check` runs a key's range on
 a value as typed (before Hydra composes, so that a wrong value is one line and `compile=1` is not read as
 true); `validate` runs every key's on the composed config and then the rules between keys (`run/rules.py`).
-Mistakes stop a run before anything is written. `drq-pref-train --help-settings` prints them all (`describe`).
+Mistakes stop a run before anything is written. `drq-pref-train --help-settings` prints them all (`settings_help.describe`).
 """
 from __future__ import annotations
 
@@ -233,23 +233,6 @@ def check_overrides(overrides: list[str]) -> None:
         if isinstance(value, str) and "${" in value:
             continue  # an interpolation: its resolved value is checked once composed
         check(override.key_or_group, value)
-
-
-def describe() -> str:
-    """Every key: name, default, type and range, meaning (`drq-pref-train --help-settings`)."""
-    import typing
-
-    lines, docs, head = [], dict(sections(Settings)), ""
-    for key in all_keys().values():
-        if key.name.rpartition(".")[0] != head:
-            head = key.name.rpartition(".")[0]
-            lines.append(f"\n[{head}] {docs[head]}" if head else "")
-        kind = [a for a in typing.get_args(key.type) if a is not type(None)] or [key.type]
-        kind_name = getattr(kind[0], "__name__", str(kind[0]).replace("typing.", ""))
-        default = "??? (the task's)" if key.default == "???" else OmegaConf.to_yaml({"v": key.default})[3:].strip()
-        allowed = key.check.says if key.check is not None else f"any: {key.any_value}"
-        lines.append(f"{key.name} = {default}  ({kind_name}; {allowed})\n    {key.doc}")
-    return "\n".join(lines).lstrip("\n")
 
 
 def register() -> None:

@@ -8,7 +8,8 @@ import pytest
 from drq_pref.cli.api import hydra_value
 from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.run.compose import compose
-from drq_pref.run.settings import all_keys, describe
+from drq_pref.run.settings import all_keys
+from drq_pref.run.settings_help import describe
 
 KEYS = list(all_keys().values())
 
@@ -95,3 +96,32 @@ def test_a_sweep_takes_a_secret_only_from_the_environment(tmp_path, train_cmd):
     assert out.returncode == 0, out.stderr[-2000:]
     files = [p for p in sweep.rglob("*") if p.is_file()]
     assert (sweep / "multirun.yaml") in files and not [p for p in files if secret.encode() in p.read_bytes()]
+
+
+def test_the_listing_says_who_changes_a_key_and_shows_no_placeholder():
+    """The plain listing: each key's own default, the task files and methods that change it (batch_size 256,
+    Walker 512), a derived value as what it is made of and comes to, nothing shown as ???, {} or ${...}, every
+    entry on its two lines (the key, its meaning)."""
+    text = describe()
+    lines = {line.split(" = ", 1)[0]: line for line in text.splitlines() if " = " in line and not line[0].isspace()}
+    assert "changed by walker_walk: 512" in lines["batch_size"] and lines["batch_size"].startswith("batch_size = 256")
+    assert "qpa: 1" in lines["reward.ensemble_size"]
+    assert lines["cer.delta"].startswith("cer.delta = cer.delta_numerator / |A|") and ": 5.0 on walker_walk" in \
+        lines["cer.delta"]  # 30 / 6 actions
+    assert lines["task_name"].startswith("task_name = the task's")
+    assert not [line for line in text.splitlines() if "???" in line or "${" in line or " = {}" in line]
+    entries = [line for line in text.splitlines() if line and not line.startswith(("[", "    "))]
+    assert len(entries) == len(KEYS)
+
+
+def test_the_listing_of_one_run_gives_its_values_and_what_set_them(train_cmd):
+    from cli_helpers import run
+
+    out = run(train_cmd, "--help-settings", "task=walker_walk", "method=policer", "preset=quick", "seed=3")
+    assert out.returncode == 0, out.stderr
+    lines = {line.split(" = ", 1)[0]: line for line in out.stdout.splitlines() if " = " in line}
+    assert lines["nstep"] == "nstep = 1  (set by the task walker_walk)"
+    assert lines["sampler.name"] == "sampler.name = pls  (set by the method policer)"
+    assert lines["batch_size"] == "batch_size = 16  (set by the preset quick)"
+    assert lines["seed"] == "seed = 3  (set by you)" and lines["discount"] == "discount = 0.99  (default)"
+    assert lines["cer.delta"].endswith(": 5.0  (derived)")
