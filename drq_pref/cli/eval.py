@@ -24,10 +24,12 @@ PROG = "drq-pref-eval"
 
 
 def parse(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
-    parser.add_argument("run_dir", type=Path)
+    from drq_pref.cli.command import command_parser
+
+    parser = command_parser(PROG, __doc__)
+    parser.add_argument("run_dir", type=Path, help="the run to play: a directory drq-pref-train wrote")
     parser.add_argument("--checkpoint", type=Path, help="a checkpoint folder (default: the run's newest)")
-    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--episodes", type=int, default=10, help="how many episodes to play")
     parser.add_argument("--seed", type=int, help="fresh episodes from this seed (default: the trainer's)")
     parser.add_argument("--video", type=Path, help="an .mp4 of every episode")
     parser.add_argument("--size", type=int, default=256, help="the video's height and width in pixels")

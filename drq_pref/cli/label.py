@@ -22,8 +22,10 @@ from typing import Any
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="drq-pref-label", description=__doc__.splitlines()[0])
-    parser.add_argument("run_dir", type=Path)
+    from drq_pref.cli.command import command_parser
+
+    parser = command_parser("drq-pref-label", __doc__)
+    parser.add_argument("run_dir", type=Path, help="the teacher=human run whose clips are labelled")
     parser.add_argument("--host", default="127.0.0.1", help="any address but loopback requires a token")
     parser.add_argument("--port", type=int, default=8765, help="0 picks a free port")
     parser.add_argument("--token", default=None, help="default: none on loopback, a random one elsewhere")

@@ -18,8 +18,10 @@ import numpy as np
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="drq-pref-report", description=__doc__.splitlines()[0])
-    parser.add_argument("sweep_dir", type=Path)
+    from drq_pref.cli.command import command_parser
+
+    parser = command_parser("drq-pref-report", __doc__)
+    parser.add_argument("sweep_dir", type=Path, help="a sweep's folder (or any folder holding runs)")
     parser.add_argument("--out", type=Path, help="default: SWEEP_DIR/report")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
     parser.add_argument("--baseline", default="drqv2", help="the method scores are normalised by")

@@ -74,20 +74,25 @@ def seed(text: str) -> int:
 
 
 def parse(argv: list[str] | None) -> argparse.Namespace:
-    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0])
-    parser.add_argument("dataset", type=Path)
+    from drq_pref.cli.command import command_parser
+
+    parser = command_parser(PROG, __doc__, OneLineParser)
+    parser.add_argument("dataset", type=Path, help="a preference dataset's folder (docs/dataset.md)")
     parser.add_argument("--task", help="the task the dataset must be of; needed for a task that imports a module "
                                        "of its own (module:callable, gym:module:ID), whose code then runs")
     parser.add_argument("--holdout", type=share, default=0.2, help="share of the pairs held out (default 0.2)")
-    parser.add_argument("--seed", type=seed, default=1)
+    parser.add_argument("--seed", type=seed, default=1, help="the seed of the held-out split and the training")
     parser.add_argument("--epochs", type=setting("reward.epochs", int),
                         help="most passes over the training pairs (default: the task's)")
-    parser.add_argument("--ensemble-size", type=setting("reward.ensemble_size", int))
-    parser.add_argument("--hidden-dim", type=setting("reward.hidden_dim", int))
-    parser.add_argument("--lr", type=setting("reward.lr", float))
+    parser.add_argument("--ensemble-size", type=setting("reward.ensemble_size", int),
+                        help="reward models in the ensemble (default: the run's, reward.ensemble_size)")
+    parser.add_argument("--hidden-dim", type=setting("reward.hidden_dim", int),
+                        help="width of each model's hidden layers (default: the run's, reward.hidden_dim)")
+    parser.add_argument("--lr", type=setting("reward.lr", float),
+                        help="Adam's learning rate (default: the run's, reward.lr)")
     parser.add_argument("--stop-accuracy", type=setting("reward.stop_accuracy", float),
                         help="end after an epoch above this accuracy, in (0, 1]")
-    parser.add_argument("--device", default="auto")
+    parser.add_argument("--device", default="auto", help="cpu, cuda or auto (a GPU where there is one)")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     return parser.parse_args(argv)
 

@@ -150,11 +150,17 @@ def machine(info: dict[str, Any]) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(prog="drq-pref-wallclock", description=__doc__.splitlines()[0])
+    from drq_pref.cli.command import command_parser
+
+    parser = command_parser("drq-pref-wallclock", __doc__, epilog=f"With no options it trains {len(TASKS)} tasks "
+                            f"× {len(METHODS)} methods = {len(TASKS) * len(METHODS)} short runs, one after another.")
     parser.add_argument("--frames", type=int, default=8000, help="frames each short run trains (default 8000)")
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS))
-    parser.add_argument("--methods", nargs="+", default=list(METHODS))
-    parser.add_argument("--out", type=Path, default=Path("runs/wallclock"))
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), metavar="TASK",
+                        help=f"the paper's tasks to time, any of {', '.join(TASKS)}")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), metavar="METHOD",
+                        help=f"the methods to time, any of {', '.join(METHODS)}")
+    parser.add_argument("--out", type=Path, default=Path("runs/wallclock"),
+                        help="where the short runs and the tables (wallclock.csv, wallclock.md) go")
     parser.add_argument("--reset-rate", type=float, help="CER resets per session after the first, for the "
                         "projection (default: the short run's, or 1 when it saw under two sessions)")
     parser.add_argument("--table-only", action="store_true", help="train nothing: tabulate the runs of --out "
