@@ -194,6 +194,20 @@ class LabelService:
                 return self._lease(page, annotator, pair, now)
         return None
 
+    def held_elsewhere(self, annotator: str | None, client: str) -> dict[str, Any] | None:
+        """When a page gets no pair: how many open pairs this annotator still may answer are shown to others, and
+        in how many seconds the first of those holds runs out; None when no open pair waits for them at all (the
+        agent is training)."""
+        annotator = (annotator or client).strip()
+        now = time.time()
+        with self._lock:
+            waits = [pair for pair, _ in self.db.open_pairs(annotator)]
+            if not waits:
+                return None
+            ends = [since + LEASE_SECONDS - now for pair in waits
+                    for _, (_, since) in self._leases.get(pair.id, {}).items()]
+        return {"pairs": len(waits), "frees_in": max(0, math.ceil(min(ends))) if ends else 0}
+
     def _lease(self, page: tuple[str | None, str], annotator: str, pair: Pair, now: float) -> dict[str, Any]:
         """Hold `pair` for `page` (which lets go of the one it held: a page shows one pair), as the route
         answers it. Called with the lock held."""
@@ -655,8 +669,9 @@ def _handler(service: LabelService) -> type[BaseHTTPRequestHandler]:
                 skip = frozenset(n for i in (query.get("skip") or [""])[0].split(",")[:100]
                                  if (n := number(i)) is not None)  # an entry not a number: ignored
                 pair = service.next_pair(client, skip, name or annotator, linked=name is not None)
-                return self._json(200, {"pair": pair, "meta": service.db.meta(), "progress": service.progress(),
-                                        "you": name})
+                held = None if pair is not None else service.held_elsewhere(name or annotator, client)
+                return self._json(200, {"pair": pair, "held": held, "meta": service.db.meta(),
+                                        "progress": service.progress(), "you": name})
             if method == "GET" and url.path == "/api/progress":
                 return self._json(200, service.progress())
             if method == "GET" and url.path == "/api/export.csv":
