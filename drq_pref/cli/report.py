@@ -89,8 +89,8 @@ def write_report(sweep_dir: Path, out: Path | None, reps: int, baseline: str) ->
         cells = []
         for task in tasks:
             v = finals.get((task, method))
-            cells.append(f"{_fmt(float(np.mean(v)))} ± {_fmt(float(np.std(v, ddof=1 if len(v) > 1 else 0)))} ({len(v)})"
-                         if v else "–")
+            spread = f" ± {_fmt(float(np.std(v, ddof=1)))}" if len(v) > 1 else ""  # no spread from one run
+            cells.append(f"{_fmt(float(np.mean(v)))}{spread} ({len(v)})" if v else "–")
         lines.append(f"| {md(method)} | " + " | ".join(cells) + " |")
     lines.append("")
 

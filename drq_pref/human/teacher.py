@@ -141,7 +141,7 @@ class HumanTeacher:
             if missing != waiting:
                 waiting = missing
                 print(f"feedback session {session} (frame {question.frame}): waiting for {waiting} "
-                      f"labels at {self.url}", file=sys.stderr, flush=True)
+                      f"label{'' if waiting == 1 else 's'} at {self.url}", file=sys.stderr, flush=True)
             if self.should_stop():
                 raise LabellingStopped
             time.sleep(self.human.poll_seconds)

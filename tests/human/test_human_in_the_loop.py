@@ -104,7 +104,7 @@ def test_killing_the_service_or_the_trainer_loses_no_label(tmp_path, train_cmd):
         service = subprocess.Popen(label_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         url = re.search(r"at (http://\S+)", service.stdout.readline()).group(1)
         proc = trainer(train_cmd, run_dir, *args, "resume=true")
-        wait_for(lambda: "waiting for 1 labels" in (proc.stderr.readline() if proc.poll() is None else ""), proc,
+        wait_for(lambda: "waiting for 1 label at" in (proc.stderr.readline() if proc.poll() is None else ""), proc,
                  what="the resumed session")
         last = open_pair(url)
         # without links a hold is a courtesy: another page is given the one open pair too (no invented page ids
