@@ -24,7 +24,8 @@ import drq_pref  # noqa: E402  (the package's own version, shown in the title)
 
 release = version = drq_pref.__version__
 html_title = f"drq_pref {release}"
-html_static_path = []
+html_static_path = ["_static"]
+html_css_files = ["fit.css"]  # code blocks and tables wrap within the column
 nitpicky = True  # an unresolved reference is an error too
 autodoc_typehints = "description"
 autodoc_member_order = "bysource"

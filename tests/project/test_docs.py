@@ -66,12 +66,14 @@ def test_a_broken_link_fails_the_strict_build(root, tmp_path):
 
 
 def test_every_page_loads_whole_and_the_navigation_reaches_it(site, served):
+    """Every page is reached from the home page, loads without an error or a missing file, and at 1280 px no
+    code block or table is wider than its column."""
     expected = pages(site)
     assert {"index.html", "settings.html", "methods/policer.html", "api.html", "troubleshooting.html"} <= expected
     reached, queue, problems = set(), ["index.html"], []
     with sync_api.sync_playwright() as pw:
         browser = launch(pw)
-        page = browser.new_page()
+        page = browser.new_page(viewport={"width": 1280, "height": 900})
         page.on("console", lambda m: problems.append(f"{page.url}: {m.text}")
                 if m.type == "error" and not m.text.startswith("Failed to load resource") else None)
         page.on("response", lambda r: problems.append(f"{r.url}: {r.status}")  # a page's missing file, named
@@ -87,6 +89,12 @@ def test_every_page_loads_whole_and_the_navigation_reaches_it(site, served):
             broken = page.evaluate("[...document.images].filter(i => !i.complete || i.naturalWidth === 0)"
                                    ".map(i => i.src)")
             assert not broken, f"{name}: images that did not load: {broken}"
+            wide = page.evaluate("[...document.querySelectorAll('article pre, article table')]"
+                                 ".filter(e => e.scrollWidth > e.parentElement.clientWidth + 1 || "
+                                 "e.getBoundingClientRect().right > document.querySelector('article')"
+                                 ".getBoundingClientRect().right + 8).map(e => e.tagName + ': ' + "
+                                 "e.textContent.slice(0, 60))")
+            assert not wide, f"{name} at 1280 px: wider than the column: {wide}"
             for href in page.eval_on_selector_all("a[href]", "as => as.map(a => a.href)"):
                 local = urllib.parse.urldefrag(href)[0].removeprefix(served)
                 if local.endswith(".html") and not local.startswith(("http", "_")) and local in expected:
