@@ -5,6 +5,7 @@ import functools
 import html
 import http.server
 import re
+import shutil
 import subprocess
 import threading
 import urllib.parse
@@ -54,6 +55,7 @@ def test_a_broken_link_fails_the_strict_build(root, tmp_path):
     docs.mkdir()
     (docs / "conf.py").write_text((root / "docs" / "conf.py").read_text().replace("DOCS.parent", f"Path({str(root)!r})")
                                   .replace('str(DOCS / "_ext")', repr(str(root / "docs" / "_ext"))))
+    shutil.copytree(root / "docs" / "_static", docs / "_static")
     (docs / "index.md").write_text("# Home\n\n```{toctree}\ntasks\n```\n")
     (docs / "tasks.md").write_text("# Tasks\n\nSee [the missing page](no-such-page.md).\n")
     done = subprocess.run([str(root / ".venv" / "bin" / "python"), "-m", "sphinx", "-W", "--keep-going", "-n", "-q",
