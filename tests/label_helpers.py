@@ -87,3 +87,20 @@ def old_store(path):
                         (4, 2, 1, 8, 31, "d1", "d2")])
         db.executemany("INSERT INTO labels VALUES (?, ?, ?, ?)",
                        [(1, "left", "ana", 11.5), (2, "skip", "ben", 12.25), (3, "equal", "ana", 31.0)])
+
+
+def label_cli(*args):
+    """drq-pref-label in this process: (exit status, stdout)."""
+    from contextlib import redirect_stdout
+    from io import StringIO
+
+    from drq_pref.cli.label import main as label_main
+
+    out = StringIO()
+    with redirect_stdout(out):
+        try:
+            label_main([str(a) for a in args])
+            code = 0
+        except SystemExit as exit_:
+            code = exit_.code
+    return code, out.getvalue()

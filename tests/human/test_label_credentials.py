@@ -8,13 +8,10 @@ browser in which two people with their own links label with k = 2 while a third 
 import json
 import re
 import sqlite3
-from contextlib import redirect_stdout
-from io import StringIO
 
 import pytest
-from label_helpers import published, request
+from label_helpers import label_cli, published, request
 
-from drq_pref.cli.label import main as label_main
 from drq_pref.foundations.folder import Folder
 from drq_pref.human import label_db
 from drq_pref.human.label_db import LabelDB
@@ -220,16 +217,6 @@ def test_more_than_one_label_a_pair_needs_links_and_links_work_as_they_are_added
 
 
 # ---------------------------------------------------------------------------------------------- the command
-def label_cli(*args):
-    """drq-pref-label in this process: (exit status, stdout)."""
-    out = StringIO()
-    with redirect_stdout(out):
-        try:
-            label_main([str(a) for a in args])
-            code = 0
-        except SystemExit as exit_:
-            code = exit_.code
-    return code, out.getvalue()
 
 
 def one_line(capsys, code, pattern):

@@ -4,17 +4,14 @@ import csv
 import json
 import sqlite3
 import time
-from contextlib import redirect_stdout
-from io import StringIO
 from urllib.parse import quote
 
 import pytest
 
-from drq_pref.cli.label import main as label_main
 from drq_pref.foundations.text import check_name, for_csv, for_markdown, for_terminal
 from drq_pref.human.label_db import LabelDB, Rejected
 from drq_pref.human.service import LabelService
-from label_helpers import request
+from label_helpers import label_cli, request
 
 NEWLINE = "x\nssh-ed25519 AAAAC3NzaC1lZDI1NTE5AAAAIK attacker@evil\n"  # a line of its own in any file it reaches
 CLEAR = "mallory\x1b[2J\x1b[H"  # clears the screen it is printed on
@@ -100,15 +97,6 @@ def handed_over(run):
     return db, names
 
 
-def label_cli(*args):
-    out = StringIO()
-    with redirect_stdout(out):
-        try:
-            label_main([str(a) for a in args])
-            code = 0
-        except SystemExit as exit_:
-            code = exit_.code
-    return code, out.getvalue()
 
 
 def test_a_handed_over_stores_names_reach_the_terminal_and_the_csv_escaped(tmp_path):
