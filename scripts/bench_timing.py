@@ -18,10 +18,9 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-RUN = ["task=cartpole_balance", "method=drqv2", "action_repeat=8", "num_train_frames=6000", "num_seed_frames=1000",
-       "batch_size=32", "image_size=32", "num_filters=8", "feature_dim=16", "hidden_dim=32", "num_eval_episodes=0",
-       "checkpoint_every_frames=0", "progress_bar=false", "render_quality=fast", "num_threads=1",
-       "replay_buffer_size=10000"]
+# the quick preset's tiny DrQ-v2, longer and with nothing but training in it
+RUN = ["preset=quick", "method=drqv2", "num_train_frames=6000", "batch_size=32", "num_eval_episodes=0",
+       "checkpoint_every_frames=0", "save_video=false", "progress_bar=false", "replay_buffer_size=10000"]
 
 
 def untimed() -> None:

@@ -27,6 +27,7 @@ from drq_pref.foundations.machine import cpu_name
 from drq_pref.run import checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
+# Spelled out, not `preset=quick`: an older commit has no preset to compose (the list is the preset and a few more)
 TINY = ["task=cartpole_balance", "action_repeat=8", "num_train_frames=2500", "num_seed_frames=1000",
         "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=1000", "num_eval_episodes=1",
         "checkpoint_every_frames=1000", "render_quality=fast", "replay_buffer_size=5000", "progress_bar=false",

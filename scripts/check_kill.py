@@ -24,14 +24,12 @@ from _run_logs import clockless_logs
 from drq_pref.foundations.files import read_rows as rows
 
 FRAMES, EVERY, QUERIES, MAX_FEEDBACK, SEED_FRAMES = 6000, 1000, 4, 16, 1000
-RUN = ["task=cartpole_balance", "method=policer", "action_repeat=4", f"num_seed_frames={SEED_FRAMES}",
-       "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=1000", "num_eval_episodes=1",
-       "checkpoint_every_frames=1000", "render_quality=fast", "replay_buffer_size=5000", "progress_bar=false",
-       "num_threads=1", f"num_train_frames={FRAMES}", f"feedback.every_frames={EVERY}",
-       f"feedback.queries_per_session={QUERIES}", f"feedback.max_feedback={MAX_FEEDBACK}", "feedback.segment=10",
-       "reward.ensemble_size=2", "reward.hidden_dim=16", "reward.epochs=2", "reward.aug_ratio=2",
-       "reward.time_shift=1", "reward.time_crop=1", "sampler.pool_scale=2", "sampler.query_buffer_episodes=3",
-       "cer.beta0=-1000", "deterministic=true"]
+# the quick preset's tiny PoLiCER, longer (more checkpoints, sessions and evaluations to be killed in)
+RUN = ["preset=quick", "method=policer", "action_repeat=4", f"num_seed_frames={SEED_FRAMES}",
+       "eval_every_frames=1000", "save_video=false", "progress_bar=false", "num_expl_steps=2000",
+       f"num_train_frames={FRAMES}", f"feedback.every_frames={EVERY}", f"feedback.queries_per_session={QUERIES}",
+       f"feedback.max_feedback={MAX_FEEDBACK}", "reward.epochs=2", "reward.aug_ratio=2", "reward.time_shift=1",
+       "reward.time_crop=1", "sampler.query_buffer_episodes=3", "cer.beta0=-1000", "deterministic=true"]
 
 
 def start(run_dir: Path) -> subprocess.Popen:

@@ -23,13 +23,10 @@ from drq_pref.foundations.preemption import RunStopped
 from drq_pref.run.compose import compose
 from drq_pref.run.trainer import Trainer
 
-RUN = ["task=cartpole_balance", "method=policer", "action_repeat=8", "num_train_frames=2500", "num_seed_frames=1000",
-       "batch_size=16", "feature_dim=16", "hidden_dim=32", "eval_every_frames=800", "num_eval_episodes=1",
-       "checkpoint_every_frames=1000", "render_quality=fast", "replay_buffer_size=5000", "progress_bar=false",
-       "num_expl_steps=100", "feedback.every_frames=1000", "feedback.segment=10", "feedback.max_feedback=8",
-       "feedback.queries_per_session=3", "reward.epochs=1", "reward.ensemble_size=2", "reward.hidden_dim=16",
-       "sampler.pool_scale=2", "reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1",
-       "cer.beta0=-1000", "deterministic=true"]
+# the quick preset's tiny PoLiCER, with an evaluation inside the run, every augmentation and a CER reset at every
+# session, so that a stop can land in each of them
+RUN = ["preset=quick", "method=policer", "eval_every_frames=800", "save_video=false", "progress_bar=false",
+       "reward.aug_ratio=2", "reward.time_shift=1", "reward.time_crop=1", "cer.beta0=-1000", "deterministic=true"]
 
 
 class StopAt(Trainer):

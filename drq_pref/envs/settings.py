@@ -33,6 +33,6 @@ class EnvSettings:
                                              "start unless true", SWITCH)
     env_kwargs: Dict[str, Any] = setting({}, "keyword arguments for gymnasium.make or your factory (task=gym:ID or "
                                          "task=module:factory)", mapping("{reset_noise_scale:0.1}"))
-    reward_bound: Optional[float] = setting(None, "largest reward of one simulator step (the guard's Q bound, "
-                                            "R-hat's scale)", or_null(POSITIVE, "the suite's own: DMC 1, "
+    reward_bound: Optional[float] = setting(None, "largest reward of one simulator step (it bounds Q "
+                                            "for the divergence guard and scales the learned reward)", or_null(POSITIVE, "the suite's own: DMC 1, "
                                                                       "Meta-World 10, 1 elsewhere"))

@@ -52,7 +52,7 @@ class FirstSession:
 
     reset_critic: bool = setting(True, "re-create the whole critic, its target and optimiser (without unsupervised "
                                  "pre-training this re-draws its initial weights)", SWITCH)
-    updates: int = setting(100, "then run this many agent updates at once (its reset_update), in place of that "
+    updates: int = setting(100, "then run this many agent updates at once (the official code's reset_update), in place of that "
                            "step's own update", NON_NEGATIVE_INT)
 
 
@@ -80,7 +80,7 @@ class SemiSupervised:
 
 @dataclass
 class RewardSettings:
-    learned: bool = setting(False, "false: learn from the environment's reward (drqv2)", SWITCH)
+    learned: bool = setting(False, "true: learn the reward from preferences; false: train on the environment's reward (drqv2)", SWITCH)
     ensemble_size: int = setting(3, "members of the reward ensemble", POSITIVE_INT)
     lr: float = setting(3e-5, "the members' Adam learning rate", POSITIVE)
     batch_size: int = setting(16, "labelled pairs a reward minibatch", POSITIVE_INT)
@@ -91,8 +91,9 @@ class RewardSettings:
                                              "does", or_null(interval(0, 1, "(]"), "never"))
     learner: str = setting("bradley_terry", "who trains the ensemble on the store: bradley_terry | "
                            "module.path:Name (your own)", part("learner"), imports=True)
-    pretrain_from: Optional[str] = setting(None, "a preference dataset (docs/dataset.md) the ensemble trains on "
-                                           "before the first session, not counted against max_feedback",
+    pretrain_from: Optional[str] = setting(None, "a preference dataset (a folder or archive in the dataset "
+                                           "format) the ensemble trains on before the first session, not "
+                                           "counted against max_feedback",
                                            any_value="a path, read and checked as a dataset when the run starts")
     init_from: Optional[str] = setting(None, "another run's directory: start from its trained ensemble",
                                        any_value="a path, read and checked as a run directory when the run starts")
@@ -102,7 +103,7 @@ class RewardSettings:
                                   "shared optimiser (the official code) | joint: one step for all members",
                                   one_of(*OPTIMIZER_STEPS))
     aug_ratio: int = setting(1, "tau: temporal crops per labelled pair", POSITIVE_INT)
-    time_shift: int = setting(0, "a stored segment's window is segment + 2 * time_shift", NON_NEGATIVE_INT)
+    time_shift: int = setting(0, "steps stored on each side of a segment for temporal crops (a window of segment + 2 * time_shift)", NON_NEGATIVE_INT)
     time_crop: int = setting(0, "crops are segment +- time_crop long (at most time_shift)", NON_NEGATIVE_INT)
     image_shift: int = setting(0, "DrQ random-shift pad of reward-training frames (0: none, the paper's)",
                                NON_NEGATIVE_INT)
@@ -139,5 +140,6 @@ class CERSettings:
     scope: str = setting("heads", "heads: the last Linear layers of Q and reward heads, fresh Adam moments (the "
                          "paper's text) | critic: the official code's (whole critic, target and optimiser re-created)",
                          one_of(*SCOPES))
-    order: str = setting("train_reset_retrain", "official: train the reward, reset, train again | reset_train: "
-                         "reset first and train once (the paper's Algorithm 3)", one_of(*ORDERS))
+    order: str = setting("train_reset_retrain", "train_reset_retrain: train the reward, reset, train "
+                         "again (the official code) | reset_train: reset first and train once (the "
+                         "paper's Algorithm 3)", one_of(*ORDERS))

@@ -34,16 +34,16 @@ STDDEV_SCHEDULE = Check(_stddev_schedule, "linear(1.0,0.0,100)", "a positive std
 class AgentSettings:
     batch_size: int = setting(256, "transitions an agent update trains on", POSITIVE_INT)
     nstep: int = setting(3, "n of the n-step return", POSITIVE_INT)
-    discount: float = setting(0.99, "gamma", UP_TO_ONE)
+    discount: float = setting(0.99, "gamma: the discount of future rewards", UP_TO_ONE)
     lr: float = setting(1e-4, "Adam's learning rate for encoder, actor and critic", POSITIVE)
-    feature_dim: int = setting(50, "the trunk's output (after the encoder's flattened features)", POSITIVE_INT)
+    feature_dim: int = setting(50, "width of the trunk, the layer between the encoder and the actor's and critic's MLPs", POSITIVE_INT)
     hidden_dim: int = setting(1024, "width of the actor's and critic's MLPs", POSITIVE_INT)
     num_filters: int = setting(32, "the conv encoder's channels (DrQ-v2's 32; fewer is not the paper's network, "
                                "for quick runs)", POSITIVE_INT)
     critic_target_tau: float = setting(0.01, "soft-update rate of the target critic", UP_TO_ONE)
     num_expl_steps: int = setting(2000, "agent steps of uniform random actions at the start", NON_NEGATIVE_INT)
     update_every_steps: int = setting(2, "agent steps between updates", POSITIVE_INT)
-    stddev_schedule: str = setting("linear(1.0,0.1,500000)", "the actor's exploration std over frames",
+    stddev_schedule: str = setting("linear(1.0,0.1,500000)", "the actor's exploration noise (its std) by frame",
                                    STDDEV_SCHEDULE)
     stddev_clip: float = setting(0.3, "clip of the target policy's noise", POSITIVE)
     precision: str = setting("auto", "auto = fp32 everywhere, as the official code (no autocast) | fp32 | bf16 "

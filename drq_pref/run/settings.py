@@ -58,7 +58,7 @@ class ScheduleSettings:
     eval_every_frames: int = setting(10000, "frames between evaluations", POSITIVE_INT)
     num_eval_episodes: int = setting(10, "episodes an evaluation plays (0: none)", NON_NEGATIVE_INT)
     checkpoint_every_frames: int = setting(50000, "frames between checkpoints (0: none at all, not even at the end "
-                                           "or on a stop: benchmarks)", NON_NEGATIVE_INT)
+                                           "or on a stop; for benchmarks)", NON_NEGATIVE_INT)
 
 
 @dataclass
@@ -79,11 +79,12 @@ class RuntimeSettings:
     num_threads: Optional[int] = setting(None, "torch CPU threads", or_null(POSITIVE_INT, "torch's default"))
     deterministic: bool = setting(False, "torch's deterministic algorithms, so a resumed run repeats an unbroken "
                                   "one", SWITCH)
-    metrics_every_updates: Optional[int] = setting(None, "read agent update metrics every N updates",
+    metrics_every_updates: Optional[int] = setting(None, "read an update's losses and Q values every N updates (on a GPU each read waits for the device)",
                                                   or_null(POSITIVE_INT, "1 on a CPU, 32 on a GPU"))
     warm_up: bool = setting(False, "pay the one-time costs (cuDNN autotuning, lazy kernels, a first frame) on "
                             "throwaway work before the clock starts; the run trains the same", SWITCH)
-    tune_malloc: bool = setting(True, "keep freed memory in glibc's heap (faster CPU updates; run/allocator.py)",
+    tune_malloc: bool = setting(True, "keep freed memory in the process instead of returning it to the system after each update (faster "
+                                "CPU updates)",
                                 SWITCH)
     run_dir: str = setting("runs/${task_name}/${method.name}/seed_${seed}", "where the run writes (a sweep job: "
                            "its own directory)", any_value="a path, made when the run starts")

@@ -258,3 +258,17 @@ def test_the_site_speaks_to_users_not_of_the_workshop(root, site):
         text = html.unescape(re.sub(r"<[^>]+>", "", page.read_text()))
         found += [f"{page.name}: {word}" for word in WORKSHOP if re.search(word, text)]
     assert not found, found
+
+
+def test_each_method_page_shows_the_results_its_records_hold(root):
+    """The method pages' tables are drawn from the committed records: a new record, or a hand edit of a table,
+    that the script has not redrawn fails here."""
+    import sys
+
+    done = subprocess.run([sys.executable, str(root / "scripts" / "make_method_results.py"), "--check"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr
+    for method in ("drqv2", "pebble", "surf", "qpa", "policer"):
+        page = (root / "docs" / "methods" / f"{method}.md").read_text()
+        assert f"../results/methods/{method}.md" in page
+        assert (root / "docs" / "results" / "methods" / f"{method}.png").exists()
