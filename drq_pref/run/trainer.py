@@ -79,7 +79,9 @@ class Trainer:
         resolved = recorded(cfg)  # no secret in what the run records
         self.scalars = Scalars.from_settings(cfg, self.folder, resolved)
         people = self.source.waits_for_people
-        self.progress = Progress(cfg.num_train_frames, self.frame, cfg.num_seed_frames,
+        # the loop stops at the first whole agent step at or past the budget: the last frame it will show
+        last_frame = -(-cfg.num_train_frames // cfg.action_repeat) * cfg.action_repeat
+        self.progress = Progress(last_frame, self.frame, cfg.num_seed_frames,
                                  "people" if people else "teacher", enabled=cfg.progress_bar)
         self.timer.listener = self.progress
         self.estimate = RunEstimate(cfg, self.device, self.run_dir, self.train_env.episode_length, people)
