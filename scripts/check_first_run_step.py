@@ -23,14 +23,15 @@ RUN = ROOT / "runs" / "first_run_step" / "drqv2"
 OUT = ROOT / "docs" / "results"
 # DrQ-v2's own settings but a batch of 64 (its 256 costs some four times as much an update on a 2-core CPU),
 # evaluated every 5,000 frames so the rise shows.
-STEP = ["task=cartpole_balance", "method=drqv2", "batch_size=64", "num_train_frames=30000", "render_quality=fast",
+FRAMES = 40_000
+STEP = ["task=cartpole_balance", "method=drqv2", "batch_size=64", f"num_train_frames={FRAMES}", "render_quality=fast",
         "eval_every_frames=5000"]
 NATIVE_BF16 = ("amx_bf16", "avx512_bf16")
 
 
 def train() -> None:
     resume = any((RUN / name / "meta.json").exists() for name in ("checkpoint", "checkpoint.old"))
-    if resume and json.loads((RUN / "checkpoint" / "meta.json").read_text())["frame"] >= 30000:
+    if resume and json.loads((RUN / "checkpoint" / "meta.json").read_text())["frame"] >= FRAMES:
         return
     cmd = [sys.executable, "-m", "drq_pref.cli.train", *STEP, "progress_bar=false", f"run_dir={RUN}",
            f"resume={str(resume).lower()}"]
@@ -73,7 +74,7 @@ def plot(made: dict) -> None:
     by_frames.set(xlabel="frames", ylabel="mean eval return (10 episodes)", ylim=(0, 1050))
     by_minutes.plot([e["minutes"] for e in got], [e["return"] for e in got], "o-")
     by_minutes.set(xlabel="minutes of wall-clock")
-    bf16 = f", {'/'.join(made['native_bf16_flags'])}" if made["native_bf16_flags"] else ""
+    bf16 = f" ({', '.join(made['native_bf16_flags'])})" if made["native_bf16_flags"] else ""
     fig.suptitle(f"DrQ-v2, pixel cartpole balance, batch 64, seed 1: 2-core {made['cpu']}{bf16}, "
                  f"{made['precision']}, {made['date']}", fontsize=10)
     fig.tight_layout()

@@ -75,6 +75,13 @@ CURVES: dict[str, list[Curve]] = {
     "drqv2": [
         Curve("DrQ-v2, true reward, 60k frames (bf16)", "learning_check_cartpole_balance_drqv2_eval.csv",
               learning("drqv2", "", 2, "2026-12-14/15")),
+        Curve("DrQ-v2, true reward, batch 64 (fp32)", "first_run_step_eval.csv", Made(
+            command="python scripts/check_first_run_step.py",
+            machine="2-core AMD EPYC (AVX-512, avx512_bf16, no AMX), no GPU, torch 2.13.0+cpu, Mesa llvmpipe "
+                    "through EGL, 2 torch threads",
+            date="2026-12-25",
+            differs="`task=cartpole_balance batch_size=64 num_train_frames=40000 render_quality=fast "
+                    "eval_every_frames=5000` (the first-run page's learning step; resumed once, at 30k frames)")),
     ],
     "pebble": [
         Curve("PEBBLE, 120 oracle labels", "learning_check_cartpole_balance_pebble_eval.csv",

@@ -10,11 +10,13 @@ MECHANISMS = {
     "drqv2": ("precision", "divergence", "MuJoCo", "dm_control", "Meta-World"),
     "pebble": ("PEBBLE sampler", "candidate pool", "query window", "labels", "reward network", "ensemble size",
                "learning rate", "optimiser stepping", "epochs and early stop", "relabelling",
-               "first feedback session", "feedback schedule"),
-    "surf": ("SURF", "temporal augmentation", "epochs and early stop", "query window", "first feedback session"),
-    "qpa": ("QPA", "ensemble size", "temporal augmentation", "query window", "first feedback session"),
+               "first feedback session", "feedback schedule", "unsupervised"),
+    "surf": ("SURF", "temporal augmentation", "epochs and early stop", "query window", "first feedback session",
+             "unsupervised"),
+    "qpa": ("QPA", "ensemble size", "temporal augmentation", "query window", "first feedback session",
+            "unsupervised"),
     "policer": ("PoLiCER sampler", "query window", "temporal augmentation", "threshold", "Q_max", "trigger",
-                "order of reset", "what is reset", "replay ratio", "first feedback session"),
+                "order of reset", "what is reset", "replay ratio", "first feedback session", "unsupervised"),
 }
 
 

@@ -24,7 +24,7 @@ from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.preference.reward import RewardEnsemble
 from drq_pref.preference.reward_learning import RewardTraining, relabel
 from drq_pref.preference.samplers import SamplerContext, candidate_pool, policy_loglik
-from drq_pref.preference.schedule import next_session_frame, segments_held
+from drq_pref.rl.phases import Timeline, segments_held
 from drq_pref.preference.surf import SemiSupervised
 from drq_pref.preference.teachers import Question, Teacher
 from drq_pref.foundations.timing import PhaseTimer
@@ -43,7 +43,7 @@ class Feedback:
     """Everything preference learning adds to a DrQ-v2 run."""
 
     def __init__(self, feedback: Any, reward: Any, sampler: Any, cer: Any, teacher: Teacher, buffer: ReplayBuffer,
-                 agent: DrQV2Agent, seed: int, num_seed_frames: int, timer: PhaseTimer | None = None,
+                 agent: DrQV2Agent, seed: int, timeline: Timeline, timer: PhaseTimer | None = None,
                  members: dict[str, Any] | None = None, frozen: bool = False,
                  pretraining: Callable[[], Any] | None = None):
         """`feedback`, `reward`, `sampler`, `cer`: those sections of the settings; `teacher`: who answers.
@@ -51,7 +51,7 @@ class Feedback:
         trained when `frozen` (no session asks for labels); `pretraining`: the loader of a preference dataset
         the ensemble trains on once, before all else."""
         self.schedule, self.rw, self.sampler, self.cer_order = feedback, reward, sampler, cer.order
-        self.num_seed_frames = num_seed_frames
+        self.timeline = timeline  # where sessions may fall (rl/phases.py)
         self.buffer, self.agent, self.teacher = buffer, agent, teacher
         self.timer = timer or PhaseTimer()
         obs_shape = (buffer.frame_shape[0] * buffer.frame_stack, *buffer.frame_shape[1:])
@@ -96,11 +96,10 @@ class Feedback:
         return self.store.window
 
     def due(self, frame: int) -> bool:
-        """`preference/schedule.py`'s rule. Where episodes end early (a Gymnasium env's `terminated`) a due
+        """The timeline's rule (`rl/phases.py`). Where episodes end early (a Gymnasium env's `terminated`) a due
         session waits, step by step, until the query buffer holds an episode a window long; the wait is said
         once."""
-        if not self.active or frame < next_session_frame(self.num_seed_frames, self.schedule.every_frames,
-                                                         self.last_session_frame):
+        if not self.active or frame < self.timeline.next_session_frame(self.last_session_frame):
             return False
         held = self.buffer.episodes(last=self.sampler.query_buffer_episodes)
         if segments_held(held, self.window):

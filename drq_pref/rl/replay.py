@@ -203,6 +203,12 @@ class ReplayBuffer:
         """Absolute index of the first step of the episode that step `index` belongs to."""
         return int(index - self.step_in_episode[index % self.capacity])
 
+    def newest_frames(self, first: int, end: int) -> np.ndarray:
+        """The frame each step of absolute indices [first, end) stored (every step, reset frames included)."""
+        if first < self.oldest or end > self.total:
+            raise IndexError(f"steps {first}..{end} are not all held (held: {self.oldest}..{self.total})")
+        return self.frames[np.arange(first, end) % self.capacity]
+
     def window(self, starts: Any, length: int | None, *fields: str) -> tuple[np.ndarray, ...]:
         """The transitions from absolute `starts` (any shape) over `length` steps, one array per field asked
         ('obs', 'action', 'reward', 'true_reward', 'physics', and 'frame': the newest frame of the observation the

@@ -69,3 +69,15 @@ class ReplayMixingSettings:
     recent_episodes: int = setting(10, "how many episodes count as recent", POSITIVE_INT)
     until: str = setting("feedback_end", "feedback_end: uniform replay once the last session has passed (official "
                          "QPA) | run_end", one_of(*UNTIL))
+
+
+@dataclass
+class UnsupervisedSettings:
+    """PEBBLE's unsupervised pre-training (`rl/unsupervised.py`), which `num_unsup_frames` > 0 turns on."""
+
+    top_k: int = setting(5, "k: the intrinsic reward is the distance to the k-th nearest recorded frame (the "
+                         "official topK)", POSITIVE_INT)
+    normalize: bool = setting(True, "divide the intrinsic reward by its running std (the official "
+                              "normalize_state_entropy)", SWITCH)
+    feature_dim: int = setting(50, "width of the frozen random encoder's features the distances are taken in",
+                               POSITIVE_INT)

@@ -10,6 +10,7 @@ from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.foundations.folder import Folder
 from drq_pref.rl.replay import ReplayBuffer
 from drq_pref.rl.replay_device import DeviceReplay, fits_on_device
+from drq_pref.rl.phases import Timeline
 from drq_pref.rl.replay_mixing import HybridReplay
 from drq_pref.rl.reward_source import RewardSource
 from drq_pref.foundations.timing import PhaseTimer
@@ -86,7 +87,7 @@ def build_feedback(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer
     obs_shape = (replay.frame_shape[0] * replay.frame_stack, *replay.frame_shape[1:])
     given = handed if handed is not None else read_handed(cfg, obs_shape, agent.action_dim)
     return Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run), replay, agent,
-                    cfg.seed, cfg.num_seed_frames, timer, given.members, given.frozen, given.pretraining)
+                    cfg.seed, Timeline.from_settings(cfg), timer, given.members, given.frozen, given.pretraining)
 
 
 def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run: Folder,
@@ -98,3 +99,18 @@ def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: Phase
 
     return PreferenceReward(build_feedback(cfg, replay, agent, timer, run, handed), cfg.feedback.first_session,
                             replay, mixing)
+
+
+def build_unsupervised(cfg: Any, timeline: Timeline, env: PixelEnv, agent: Any, replay: ReplayBuffer) -> Any:
+    """The unsupervised phase, its intrinsic reward with room for every step stored up to the transition (its
+    reset frames included); None when the run has no such phase."""
+    if not cfg.num_unsup_frames:
+        return None
+    from drq_pref.rl.unsupervised import StateEntropy, UnsupervisedPhase
+
+    steps = timeline.transition_frame // cfg.action_repeat + 1
+    capacity = steps + steps // max(env.episode_length, 1) + 2
+    frame_shape = (env.observation_spec().shape[0] // cfg.frame_stack, *env.observation_spec().shape[1:])
+    entropy = StateEntropy(frame_shape, capacity, agent.device, cfg.num_filters, cfg.unsupervised.feature_dim,
+                           cfg.unsupervised.top_k, cfg.unsupervised.normalize, cfg.seed + 4243)
+    return UnsupervisedPhase(timeline, entropy, agent, replay)

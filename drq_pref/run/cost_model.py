@@ -15,7 +15,7 @@ from typing import Any
 
 from drq_pref.foundations.files import read_rows
 from drq_pref.foundations.timing import DEVICE_FIELDS, PHASES as TIMED
-from drq_pref.preference.schedule import session_frames
+from drq_pref.rl.phases import FeedbackPlan, Timeline
 from drq_pref.run.run_info import read_info
 
 
@@ -44,16 +44,21 @@ class Schedule:
     batch_size: int = 16  # reward minibatch (labelled pairs)
     unlabeled_batch: int = 0  # SURF: unlabelled pairs each minibatch adds, whatever its labelled size
 
+    unsup_frames: int = 0  # PEBBLE's unsupervised pre-training, after the seed frames
+
     @property
     def steps(self) -> int:
         return self.frames // self.action_repeat
 
+    @property
+    def timeline(self) -> Timeline:
+        """The run's phases, by the rule the run itself follows (`rl/phases.py`)."""
+        plan = FeedbackPlan(self.every_frames, self.max_feedback, self.queries_per_session) if self.learned else None
+        return Timeline(self.action_repeat, self.frames, self.seed_frames, self.unsup_frames, self.update_every, plan)
+
     def session_frames(self) -> list[int]:
-        """Frames of the feedback sessions, by the run's own rule (`preference/schedule.py`)."""
-        if not self.learned:
-            return []
-        return session_frames(self.seed_frames, self.every_frames, self.max_feedback, self.queries_per_session,
-                              self.action_repeat, self.frames, self.episode_length * self.action_repeat)
+        """Frames of the feedback sessions."""
+        return self.timeline.session_frames(self.episode_length * self.action_repeat)
 
     def labels_after(self) -> list[int]:
         return [min((k + 1) * self.queries_per_session, self.max_feedback) for k in range(len(self.session_frames()))]
@@ -68,17 +73,17 @@ class Schedule:
         return ratios
 
     def updates(self) -> float:
-        """Agent updates: one per `update_every` steps after the seed frames, × the ratio in force."""
-        def update_steps(first_frame: int, last_frame: int) -> float:
-            lo, hi = max(first_frame, self.seed_frames), min(last_frame, self.frames)
-            return max(hi - lo, 0) / self.action_repeat / self.update_every
-
+        """Agent updates: the unsupervised phase's one a step, then one per `update_every` steps from the
+        transition on, × the ratio in force."""
+        line = self.timeline
+        update_steps = line.regular_update_steps
+        total = float(line.unsupervised_updates())
         bounds = self.session_frames()
         if not bounds:
-            return update_steps(0, self.frames)
-        total = update_steps(0, bounds[0])
+            return total + update_steps(0, self.frames)
+        total += update_steps(0, bounds[0])
         if self.first_session_updates:  # in place of that step's update, where it has one
-            first_step = self.seed_frames // self.action_repeat
+            first_step = line.transition_frame // self.action_repeat
             total += self.first_session_updates - (first_step % self.update_every == 0)
         for k, ratio in enumerate(self.replay_ratios()):
             end = bounds[k + 1] if k + 1 < len(bounds) else self.frames
@@ -161,7 +166,8 @@ def schedule_of(cfg: dict[str, Any], episode_length: int, frames: int | None = N
     ssl = cfg["reward"].get("semi_supervised", {})
     return Schedule(
         frames=frames or cfg["num_train_frames"], action_repeat=cfg["action_repeat"],
-        seed_frames=cfg["num_seed_frames"], update_every=cfg["update_every_steps"],
+        seed_frames=cfg["num_seed_frames"], unsup_frames=cfg.get("num_unsup_frames", 0),
+        update_every=cfg["update_every_steps"],
         eval_every=cfg["eval_every_frames"], eval_episodes=cfg["num_eval_episodes"], episode_length=episode_length,
         capacity=cfg["replay_buffer_size"], learned=learned, every_frames=cfg["feedback"]["every_frames"],
         max_feedback=cfg["feedback"]["max_feedback"], queries_per_session=cfg["feedback"]["queries_per_session"],

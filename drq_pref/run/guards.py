@@ -75,9 +75,12 @@ class DivergenceGuard:
             self.active.add(name)
             self.notice(Diverged(frame, reason()))
 
-    def check_update(self, metrics: dict[str, float], frame: int) -> None:
+    def check_update(self, metrics: dict[str, float], frame: int, bounded: bool = True) -> None:
+        """`bounded`: the update's reward has the bound Q is held to (an intrinsic reward has none)."""
         bad = next(((k, v) for k, v in metrics.items() if not math.isfinite(v)), None)
         self._symptom("not_finite", bad is not None, frame, lambda: f"{bad[0]} is {bad[1]}")
+        if not bounded:
+            return
         q = metrics.get("actor_q", 0.0)
         self._symptom("q_bound", abs(q) > self.q_bound, frame,
                       lambda: f"mean Q {q:.4g} is past the reward bound {self.q_bound:.4g}")

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from drq_pref.foundations.folder import Folder
+from drq_pref.rl.unsupervised import COLUMNS as UNSUPERVISED_COLUMNS
 
 TRAIN_FIELDS = ("frame", "step", "episode", "episode_return", "episode_length", "success", "fps", "total_time",
                 "buffer_size", "critic_loss", "actor_loss", "actor_q", "batch_reward")
@@ -120,6 +121,7 @@ class Scalars:
 
 
 METRICS = ("critic_loss", "actor_loss", "actor_q", "batch_reward")  # agent update means in train.csv
+PHASE_METRICS = UNSUPERVISED_COLUMNS  # means over the updates that measured them: a phase's own
 
 
 class EpisodeStats:
@@ -128,6 +130,7 @@ class EpisodeStats:
     def __init__(self) -> None:
         self.episode_return, self.length, self.start = 0.0, 0, time.time()
         self.metric_sums, self.updates = dict.fromkeys(METRICS, 0.0), 0
+        self.phase_sums: dict[str, tuple[float, int]] = {}
 
     def add_step(self, reward: float) -> None:
         self.episode_return += reward
@@ -137,14 +140,22 @@ class EpisodeStats:
         for key in METRICS:
             self.metric_sums[key] += metrics[key]
         self.updates += 1
+        for key in PHASE_METRICS:
+            if key in metrics:
+                total, count = self.phase_sums.get(key, (0.0, 0))
+                self.phase_sums[key] = (total + metrics[key], count + 1)
 
     def mean_metrics(self) -> dict[str, float]:
-        return {k: v / self.updates for k, v in self.metric_sums.items()} if self.updates else {}
+        means = {k: v / self.updates for k, v in self.metric_sums.items()} if self.updates else {}
+        return means | {k: total / count for k, (total, count) in self.phase_sums.items()}
 
     def state_dict(self) -> dict[str, Any]:
-        return {"episode_return": self.episode_return, "length": self.length,
-                "metric_sums": dict(self.metric_sums), "updates": self.updates}
+        state = {"episode_return": self.episode_return, "length": self.length,
+                 "metric_sums": dict(self.metric_sums), "updates": self.updates}
+        return state | ({"phase_sums": dict(self.phase_sums)} if self.phase_sums else {})
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.episode_return, self.length = state["episode_return"], state["length"]
         self.metric_sums, self.updates = dict(state["metric_sums"]), state["updates"]
+        self.phase_sums = {k: (float(t), int(c)) for k, (t, c) in state.get("phase_sums", {}).items()
+                           if k in PHASE_METRICS}

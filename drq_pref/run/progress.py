@@ -15,10 +15,13 @@ import sys
 import time
 from typing import Any, TextIO
 
+from drq_pref.rl.phases import SEED, UNSUPERVISED, Timeline
+
 # the timer's phases as a person reads them; the steps of training share one label
 LABELS = {"eval": "evaluation", "sampling": "sampling", "labelling": "labelling", "reward_train": "reward training",
           "relabel": "relabelling", "reset": "reset", "checkpoint": "checkpoint"}
 TRAINING = ("env", "act", "update", "reward_inference")
+STEP_LABELS = {SEED: "seed frames", UNSUPERVISED: "unsupervised pre-training"}
 PLAIN_INTERVAL_S = 60.0
 
 
@@ -68,9 +71,10 @@ class Progress:
     """`enter(phase)` comes from the timer; `section` and `detail` from the parts that know more (the feedback
     session's number, the evaluation's episode, the reward training's epoch)."""
 
-    def __init__(self, total: int, frame: int, seed_frames: int, labeller: str, enabled: bool = True,
+    def __init__(self, timeline: Timeline, frame: int, labeller: str, enabled: bool = True,
                  stream: TextIO | None = None, plain: bool | None = None, interval: float = PLAIN_INTERVAL_S):
-        self.total, self.frame, self.first_frame, self.seed_frames = total, frame, frame, seed_frames
+        """`timeline`: the run's phases (rl/phases.py), which name a training step's label."""
+        self.timeline, self.total, self.frame, self.first_frame = timeline, timeline.last_frame, frame, frame
         self.labeller, self.enabled, self.interval = labeller, enabled, interval
         self.stream = stream or sys.stderr
         self.plain = (not self.stream.isatty()) if plain is None else plain
@@ -84,14 +88,14 @@ class Progress:
         if enabled and not self.plain:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, initial=frame, unit="frame", unit_scale=True, dynamic_ncols=True,
+            self.bar = tqdm(total=self.total, initial=frame, unit="frame", unit_scale=True, dynamic_ncols=True,
                             mininterval=2.0, file=self.stream,
                             bar_format="{desc} {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
 
     # ------------------------------------------------------------------ fed by the run
     def enter(self, phase: str) -> None:
         if phase in TRAINING:
-            label = "seed frames" if self.frame < self.seed_frames else "training"
+            label = STEP_LABELS.get(self.timeline.phase(self.frame), "training")
         else:
             label = LABELS.get(phase, phase)
             if phase == "labelling":
@@ -151,6 +155,9 @@ class Progress:
 
     def _figures(self) -> str:
         fps, parts = self.fps(), []
+        if self.timeline.in_unsupervised(self.frame):
+            line = self.timeline
+            parts.append(f"{self.frame - line.seed_frames:,} of {line.unsup_frames:,} unsupervised frames")
         if fps is not None:
             parts.append(f"{fps:.1f} frame/s training")
         if self.left_s is not None:

@@ -55,4 +55,13 @@ def reward_reuse(cfg: Any) -> None:
                            f"(method={cfg.method.name}): choose one of {learning}")
 
 
-RULES: tuple[Callable[[Any], None], ...] = (reward_reuse, time_crop, disagreement, parts_fit)
+def unsupervised(cfg: Any) -> None:
+    """Pre-training comes before the first feedback session: a run on the environment's reward has none."""
+    if cfg.num_unsup_frames and not cfg.reward.learned:
+        learning = ", ".join(m for m in METHODS if m != "drqv2")
+        raise DrqPrefError(f"num_unsup_frames={cfg.num_unsup_frames} pre-trains before the first feedback session, "
+                           f"and method={cfg.method.name} has none: choose one of {learning}, or "
+                           f"num_unsup_frames=0")
+
+
+RULES: tuple[Callable[[Any], None], ...] = (reward_reuse, unsupervised, time_crop, disagreement, parts_fit)

@@ -21,7 +21,7 @@ from drq_pref.foundations.settings import NON_NEGATIVE_INT, POSITIVE, POSITIVE_I
     mapping, named, one_of, or_null, section, sections, setting, whole
 from drq_pref.human.settings import TeacherSettings
 from drq_pref.preference.settings import CERSettings, FeedbackSettings, RewardSettings, SamplerSettings
-from drq_pref.rl.settings import AgentSettings, ReplayMixingSettings, ReplaySettings
+from drq_pref.rl.settings import AgentSettings, ReplayMixingSettings, ReplaySettings, UnsupervisedSettings
 
 SCHEMA = "settings_schema"  # the name config.yaml's defaults list gives the schema
 POLICIES = ("train_on", "stop", "rollback")  # what a divergence does
@@ -55,6 +55,9 @@ class GuardSettings:
 class ScheduleSettings:
     num_train_frames: int = setting(1_000_000, "the run's budget in environment frames", POSITIVE_INT)
     num_seed_frames: int = setting(4000, "frames of random actions before the first update", NON_NEGATIVE_INT)
+    num_unsup_frames: int = setting(0, "frames of unsupervised pre-training after the seed frames, before the first "
+                                    "feedback session (PEBBLE's; 0: none, as every published pixel run)",
+                                    NON_NEGATIVE_INT)
     eval_every_frames: int = setting(10000, "frames between evaluations", POSITIVE_INT)
     num_eval_episodes: int = setting(10, "episodes an evaluation plays (0: none)", NON_NEGATIVE_INT)
     checkpoint_every_frames: int = setting(50000, "frames between checkpoints (0: none at all, not even at the end "
@@ -100,6 +103,7 @@ class RuntimeSettings:
 @dataclass
 class LearningSettings(ReplaySettings, AgentSettings, ScheduleSettings, EnvSettings):
     method: MethodSettings = section(MethodSettings, "the method")
+    unsupervised: UnsupervisedSettings = section(UnsupervisedSettings, "unsupervised pre-training")
     feedback: FeedbackSettings = section(FeedbackSettings, "feedback sessions")
     reward: RewardSettings = section(RewardSettings, "the reward ensemble and how it learns")
     sampler: SamplerSettings = section(SamplerSettings, "query sampling")

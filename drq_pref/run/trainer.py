@@ -19,14 +19,16 @@ from drq_pref.foundations.preemption import EvaluationStopped, LabellingStopped,
 from drq_pref.foundations.timing import TIMING_FIELDS, DeviceClock, PhaseTimer
 from drq_pref.rl.agent import resolve_device
 from drq_pref.rl.evaluation import Evaluations
+from drq_pref.rl.phases import Timeline
 from drq_pref.rl.update_metrics import PendingMetrics
 from drq_pref.run.allocator import keep_freed_memory
-from drq_pref.run.build import build_agent, build_env, build_replay, build_reward_source, check_reward_source
+from drq_pref.run.build import build_agent, build_env, build_replay, build_reward_source, build_unsupervised, \
+    check_reward_source
 from drq_pref.run.settings import recorded, validate
 from drq_pref.run.cost_estimate import RunEstimate
 from drq_pref.run.episode import EpisodeUnderWay
 from drq_pref.run.guards import DivergenceGuard, DivergenceLog, Diverged, stopped
-from drq_pref.run.logs import EVAL_FIELDS, TRAIN_FIELDS, Scalars
+from drq_pref.run.logs import EVAL_FIELDS, PHASE_METRICS, TRAIN_FIELDS, Scalars
 from drq_pref.run.machine_info import machine_info
 from drq_pref.run.progress import Progress, announce
 from drq_pref.run.run_state import RandomState, RunState, StatePart, check_counters
@@ -53,6 +55,8 @@ class Trainer:
         self.timer = PhaseTimer(DeviceClock() if self.device.type == "cuda" else None)  # no sync of its own
         self.pending = PendingMetrics(cfg.metrics_every_updates or (32 if self.device.type == "cuda" else 1))
         self.source = build_reward_source(cfg, self.replay, self.agent, self.timer, self.folder, handed)
+        self.timeline = Timeline.from_settings(cfg)
+        self.unsupervised = build_unsupervised(cfg, self.timeline, self.train_env, self.agent, self.replay)
         self.divergences = DivergenceLog(self.folder)
         self.guard = DivergenceGuard.from_settings(cfg, self.source.reward_bound(self.train_env), lambda event: (
             self.divergences.write(event, self.step, "train_on")))
@@ -66,11 +70,12 @@ class Trainer:
                            ("rng", RandomState(self.device, train_env=self.train_env, eval_env=self.eval_env)),
                            ("counters", StatePart(self._counters, self._load_counters)),
                            ("open_episode", self.open_episode), ("guard", self.guard),
-                           ("reward_source", self.source), ("eval_start", self.evaluations)):
+                           ("reward_source", self.source), ("eval_start", self.evaluations),
+                           *([("unsupervised", self.unsupervised)] if self.unsupervised else [])):
             self.run_state.register(name, part, arrays=name == "replay")
         if self.run_state.pending is not None:
             self.run_state.restore()
-        self.train_log = CSVLog(self.folder, "train.csv", TRAIN_FIELDS)
+        self.train_log = CSVLog(self.folder, "train.csv", TRAIN_FIELDS + (PHASE_METRICS if self.unsupervised else ()))
         self.eval_log = CSVLog(self.folder, "eval.csv", EVAL_FIELDS)
         self.timing_log = CSVLog(self.folder, "timing.csv", TIMING_FIELDS)
         self.logs = [self.train_log, self.eval_log, self.timing_log, *self.source.open_logs(self.folder)]
@@ -79,17 +84,14 @@ class Trainer:
         resolved = recorded(cfg)  # no secret in what the run records
         self.scalars = Scalars.from_settings(cfg, self.folder, resolved)
         people = self.source.waits_for_people
-        # the loop stops at the first whole agent step at or past the budget: the last frame it will show
-        last_frame = -(-cfg.num_train_frames // cfg.action_repeat) * cfg.action_repeat
-        self.progress = Progress(last_frame, self.frame, cfg.num_seed_frames,
-                                 "people" if people else "teacher", enabled=cfg.progress_bar)
+        self.progress = Progress(self.timeline, self.frame, "people" if people else "teacher", cfg.progress_bar)
         self.timer.listener = self.progress
         self.estimate = RunEstimate(cfg, self.device, self.run_dir, self.train_env.episode_length, people)
         warmed = warm_up(cfg, self.eval_env, self.agent, self.replay) if cfg.warm_up else None  # before any clock
         self.run_state.write_info({"config": resolved, "precision": self.agent.precision, **self.tf32,
                                    **machine_info(self.device), "replay_on_device": self.replay.mirror is not None,
                                    "malloc_tuned": self.malloc_tuned, "parameters": self.agent.param_counts(),
-                                   "warm_up_s": warmed})
+                                   "warm_up_s": warmed, "phases": self.timeline.spans()})
 
     def _truncate_logs(self) -> None:
         """Drop the rows a resumed (or rolled back) run will write again."""
@@ -182,17 +184,12 @@ class Trainer:
             return row
 
     # ------------------------------------------------------------------ training
-    def updates_due(self) -> int:
-        """Agent updates this step: one every `update_every_steps` after the seed frames, × the source's ratio."""
-        if self.frame < self.cfg.num_seed_frames or self.step % self.cfg.update_every_steps:
-            return 0
-        return self.source.replay_ratio()
-
     def run_updates(self, count: int) -> None:
+        update = (self.unsupervised.update if self.unsupervised and self.unsupervised.covers(self.frame)
+                  else self.agent.update_on_device)  # the phase's own update, or DrQ-v2's
         with self.timer.phase("update"):
             for _ in range(count):
-                metrics = self.agent.update_on_device(self.source.sample_batch(self.cfg.batch_size, self.frame),
-                                                      self.step)
+                metrics = update(self.source.sample_batch(self.cfg.batch_size, self.frame), self.step)
                 self.updates += 1
                 if self.pending.add(metrics, self.frame):
                     self.read_metrics()
@@ -201,7 +198,7 @@ class Trainer:
         """What the pending updates measured, each seen by the guard, the reward source and the episode's
         means in the order they ran."""
         for frame, metrics in self.pending.read():
-            self.guard.check_update(metrics, frame)
+            self.guard.check_update(metrics, frame, bounded=not self.timeline.in_unsupervised(frame))
             self.source.after_update(metrics)
             self.open_episode.stats.add_metrics(metrics)
 
@@ -284,8 +281,9 @@ class Trainer:
             self.last_eval = self.evaluate(stoppable=not updated)
         with self.timer.phase("act"):
             action = self.agent.act(time_step.observation, self.step, eval_mode=False)
-        if not updated and (due := self.updates_due()):  # no phase (nor its events) for a step with none
-            self.run_updates(due)
+        # what this step's phase owes (rl/phases.py) × the source's ratio; no phase (nor its events) for none
+        if not updated and self.timeline.updates_at(self.frame, self.step):
+            self.run_updates(self.source.replay_ratio())
         with self.timer.phase("env"):
             time_step = self.train_env.step(action)
             self.replay.add(time_step)

@@ -272,3 +272,20 @@ def test_each_method_page_shows_the_results_its_records_hold(root):
         page = (root / "docs" / "methods" / f"{method}.md").read_text()
         assert f"../results/methods/{method}.md" in page
         assert (root / "docs" / "results" / "methods" / f"{method}.png").exists()
+
+
+def test_the_learning_step_on_the_first_run_page_is_the_one_its_figure_was_made_with(root):
+    """The page's command and the script that trains it and draws its figure cannot drift apart."""
+    import ast
+    import shlex
+
+    page = (root / "docs" / "first-run.md").read_text()
+    block = page.split("scripts/check_first_run_step.py trains it", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
+    typed = shlex.split(block.replace("\\\n", " "))
+    tree = ast.parse((root / "scripts" / "check_first_run_step.py").read_text())
+    names = {t.id: node.value for node in tree.body if isinstance(node, ast.Assign) for t in node.targets
+             if isinstance(t, ast.Name)}
+    frames = ast.literal_eval(names["FRAMES"])
+    step = [ast.literal_eval(e) if isinstance(e, ast.Constant) else f"num_train_frames={frames}"
+            for e in names["STEP"].elts]
+    assert typed[0] == "drq-pref-train" and [a for a in typed[1:] if not a.startswith("run_dir=")] == step

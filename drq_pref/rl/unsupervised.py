@@ -1,0 +1,163 @@
+"""PEBBLE's unsupervised pre-training (Lee et al., 2021; paper Algorithm 3, line 4), as the authors' pixel code runs
+it: between the seed frames and the first feedback session the critic learns an intrinsic reward alone, the state
+entropy estimate of each batch frame (its distance to the k-th nearest frame recorded so far), so that the policy
+explores before anyone is asked a question.
+
+- A frozen random encoder (the agent's conv net on one RGB frame, then Linear, LayerNorm, Tanh; orthogonal
+  init, never trained) encodes the newest frame of every stored step, reset frames included, into one
+  preallocated buffer, as the replay receives them.
+- The intrinsic reward of a batch is the distance, in that space, from each un-augmented newest frame to its
+  (k+1)-th nearest recorded feature (itself is the first), divided by the running std of those distances.
+- The running statistics follow the official `TorchRunningMeanStd`, including its mean line (`mean + delta +
+  n / total` where the textbook has `mean + delta * n / total`): only the std is used, and the odd mean enters it
+  through the variance's cross term (`docs/fidelity.md`).
+
+The agent's update is DrQ-v2's with the batch's reward replaced: the actor update and the target EMA unchanged,
+the n-step discount as the batch has it.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from drq_pref.rl.networks import Encoder, trunk, weight_init
+
+KNN_CHUNK = 16384  # recorded features compared at once: bounds the distance matrix to batch × chunk
+
+
+class RandomEncoder(nn.Module):
+    """The frozen random network the distances are taken in."""
+
+    def __init__(self, frame_shape: tuple[int, ...], filters: int, feature_dim: int):
+        super().__init__()
+        self.conv = Encoder(frame_shape, filters)
+        self.trunk = trunk(self.conv.repr_dim, feature_dim)
+        self.trunk.apply(weight_init)
+        self.requires_grad_(False)
+        self.eval()
+
+    @torch.no_grad()
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        return self.trunk(self.conv(frames.float()))
+
+
+def kth_nearest_distance(queries: torch.Tensor, recorded: torch.Tensor, k: int) -> torch.Tensor:
+    """The distance from each query to its k-th smallest distance among `recorded` (1-based; the official code
+    asks for k = topK + 1, the query itself being recorded), by matrix products in fp32, chunk by chunk."""
+    queries, recorded = queries.float(), recorded.float()
+    q2 = queries.pow(2).sum(1, keepdim=True)
+    best = []
+    for lo in range(0, len(recorded), KNN_CHUNK):
+        chunk = recorded[lo:lo + KNN_CHUNK]
+        squared = (q2 + chunk.pow(2).sum(1) - 2.0 * queries @ chunk.T).clamp_min_(0.0)
+        best.append(squared.topk(min(k, len(chunk)), dim=1, largest=False).values)
+    nearest = torch.cat(best, 1).topk(k, dim=1, largest=False).values
+    return nearest[:, k - 1:k].sqrt()
+
+
+class OfficialRunningStd:
+    """The official `TorchRunningMeanStd` (mean 0, var 1, count 1e-4), its update rule as written there."""
+
+    def __init__(self, device: torch.device | str = "cpu"):
+        self.mean = torch.zeros(1, device=device)
+        self.var = torch.ones(1, device=device)
+        self.count = 1e-4
+
+    def update(self, x: torch.Tensor) -> None:
+        batch_mean, batch_var, n = x.mean(0), x.var(0), x.shape[0]
+        delta = batch_mean - self.mean
+        total = self.count + n
+        self.mean = self.mean + delta + n / total  # the official line (the textbook: delta * n / total)
+        m2 = self.var * self.count + batch_var * n + delta.pow(2) * self.count * n / total
+        self.var, self.count = m2 / total, total
+
+    @property
+    def std(self) -> torch.Tensor:
+        return self.var.sqrt()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"mean": self.mean.cpu(), "var": self.var.cpu(), "count": self.count}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        device = self.mean.device
+        self.mean, self.var = state["mean"].to(device), state["var"].to(device)
+        self.count = float(state["count"])
+
+
+class StateEntropy:
+    """The intrinsic reward of the unsupervised phase, with the features it is measured against."""
+
+    def __init__(self, frame_shape: tuple[int, ...], capacity: int, device: torch.device, filters: int,
+                 feature_dim: int = 50, top_k: int = 5, normalize: bool = True, seed: int = 0):
+        """`capacity`: the most steps the phase can store (the replay rows up to the transition)."""
+        with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+            torch.manual_seed(seed)  # its own draw: the agent's random stream is the same with or without it
+            self.encoder = RandomEncoder(frame_shape, filters, feature_dim).to(device)
+        self.channels, self.device = frame_shape[0], device
+        self.features = torch.zeros(capacity, feature_dim, device=device)
+        self.recorded = 0  # replay rows encoded so far
+        self.top_k, self.normalize = top_k, normalize
+        self.stats = OfficialRunningStd(device)
+
+    def record(self, replay: Any) -> None:
+        """Encode the replay's rows added since the last call (their newest frames). The buffer doubles in the rare
+        run whose episodes end earlier than the capacity assumed (a Gymnasium task that terminates)."""
+        end = replay.total
+        if end > len(self.features):
+            grown = torch.zeros(max(2 * len(self.features), end), self.features.shape[1], device=self.device)
+            grown[:self.recorded] = self.features[:self.recorded]
+            self.features = grown
+        for lo in range(self.recorded, end, 256):
+            hi = min(lo + 256, end)
+            self.features[lo:hi] = self.encoder(torch.as_tensor(replay.newest_frames(lo, hi), device=self.device))
+        self.recorded = max(self.recorded, end)
+
+    def reward(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The batch's intrinsic reward (B, 1), normalised as set, and what it was before normalising."""
+        newest = obs[:, -self.channels:]
+        entropy = kth_nearest_distance(self.encoder(newest), self.features[:self.recorded], self.top_k + 1)
+        self.stats.update(entropy)  # with the raw distances, before normalising, as the official code
+        normalized = entropy / self.stats.std
+        reward = normalized if self.normalize else entropy
+        return reward, {"state_entropy": entropy.mean(), "state_entropy_normalized": normalized.mean()}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"encoder": self.encoder.state_dict(), "features": self.features[:self.recorded].cpu(),
+                "recorded": self.recorded, "stats": self.stats.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.encoder.load_state_dict(state["encoder"])
+        self.recorded = int(state["recorded"])
+        self.features[:self.recorded] = state["features"].to(self.device)
+        self.stats.load_state_dict(state["stats"])
+
+
+COLUMNS = ("state_entropy", "state_entropy_normalized")  # what the phase adds to train.csv
+
+
+class UnsupervisedPhase:
+    """The phase as the loop runs it: which frames it covers, and its update."""
+
+    def __init__(self, timeline: Any, entropy: StateEntropy, agent: Any, replay: Any):
+        self.timeline, self.entropy, self.agent, self.replay = timeline, entropy, agent, replay
+
+    def covers(self, frame: int) -> bool:
+        return self.timeline.in_unsupervised(frame)
+
+    def update(self, batch: dict[str, Any], step: int) -> dict[str, Any]:
+        """One update of the phase: DrQ-v2's, on the intrinsic reward alone (the frames stored since the last one
+        recorded first)."""
+        self.entropy.record(self.replay)
+        obs = torch.as_tensor(batch["obs"], device=self.agent.device)
+        reward, measured = self.entropy.reward(obs)
+        stored = torch.as_tensor(batch["reward"], device=self.agent.device).float().mean()
+        metrics = self.agent.update_on_device({**batch, "reward": reward}, step)
+        return {**metrics, **measured, "batch_reward": stored}
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.entropy.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.entropy.load_state_dict(state)
