@@ -16,7 +16,7 @@ import time
 from contextlib import contextmanager
 from typing import Any, Iterator
 
-PHASES = ("env", "act", "update", "eval", "reward_inference", "sampling", "labelling", "reset", "reward_train",
+PHASES = ("env", "act", "update", "unsupervised", "eval", "reward_inference", "sampling", "labelling", "reset", "reward_train",
           "relabel", "checkpoint")
 DEVICE_PHASES = ("update",)  # the phases whose device time is kept too, as <phase>_device_s
 

@@ -72,12 +72,15 @@ class Schedule:
             ratios.append(1.0 if asked >= self.max_feedback else min(1.0 + resets, self.max_replay_ratio))
         return ratios
 
+    def unsupervised_updates(self) -> int:
+        """The unsupervised phase's updates, one a step (their own unit: a random encoder and a kNN more)."""
+        return self.timeline.unsupervised_updates()
+
     def updates(self) -> float:
-        """Agent updates: the unsupervised phase's one a step, then one per `update_every` steps from the
-        transition on, × the ratio in force."""
+        """DrQ-v2's agent updates: one per `update_every` steps from the transition on, × the ratio in force."""
         line = self.timeline
         update_steps = line.regular_update_steps
-        total = float(line.unsupervised_updates())
+        total = 0.0
         bounds = self.session_frames()
         if not bounds:
             return total + update_steps(0, self.frames)
@@ -126,6 +129,7 @@ class UnitCosts:
     env_step: float = 0.0
     act_step: float = 0.0
     update: float = 0.0
+    unsup_update: float = 0.0  # an update of the unsupervised phase (0: not measured, billed as an update)
     eval_step: float = 0.0
     inference_step: float = 0.0
     sampling_session: float = 0.0
@@ -148,6 +152,7 @@ def project(units: UnitCosts, s: Schedule) -> dict[str, float]:
         "env": units.env_step * s.steps,
         "act": units.act_step * s.steps,
         "update": units.update * s.updates(),
+        "unsupervised": (units.unsup_update or units.update) * s.unsupervised_updates(),
         "eval": units.eval_step * s.evaluations() * s.eval_episodes * s.episode_length,
         "reward_inference": units.inference_step * s.steps if s.learned else 0.0,
         "sampling": units.sampling_session * sessions,
@@ -225,7 +230,8 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     rows = read_rows(run_dir / "timing.csv")
     timing = rows[-1]
     warmed_up = bool(cfg.get("warm_up")) and info.get("warm_up_s") is not None
-    first = steady_window(rows, int(cfg["num_seed_frames"]), warmed_up)
+    # the steady state starts where DrQ-v2's updates do: after the seed and unsupervised frames
+    first = steady_window(rows, int(cfg["num_seed_frames"]) + int(cfg.get("num_unsup_frames", 0)), warmed_up)
     before = rows[first] if first >= 0 else {k: "0" for k in timing}
     since = {k: float(timing[k] or 0) - float(before.get(k) or 0) for k in timing
              if k not in ("frame", "step", "updates")}
@@ -267,11 +273,13 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     evals = len(read_rows(run_dir / "eval.csv"))
     relabelled = sum((1 + again) * min(int(r["frame"]) // schedule.action_repeat, schedule.capacity)
                      for r, again in zip(sessions, retrained))
-    counts = {"env_step": steps, "act_step": steps, "update": updates,
+    unsup = schedule.unsupervised_updates()
+    counts = {"env_step": steps, "act_step": steps, "update": updates - unsup, "unsup_update": unsup,
               "eval_step": evals * schedule.eval_episodes * episode_length, "inference_step": steps,
               "sampling_session": len(sessions), "labelling_session": len(sessions), "reward_pair_epoch": pair_epochs,
               "relabel_transition": relabelled, "reset": resets, "other_step": steps}
-    per_session = {"eval_step": "eval", "sampling_session": "sampling", "labelling_session": "labelling",
+    seconds.setdefault("unsupervised", 0.0)  # a record from before the phase was timed apart
+    per_session = {"unsup_update": "unsupervised", "eval_step": "eval", "sampling_session": "sampling", "labelling_session": "labelling",
                    "reward_pair_epoch": "reward_train", "relabel_transition": "relabel", "reset": "reset"}
     units = {unit: seconds[phase] / counts[unit] if counts[unit] else 0.0 for unit, phase in per_session.items()}
     window_counts = {"env_step": window_steps, "act_step": window_steps, "update": window_updates,
@@ -279,7 +287,7 @@ def measure(run_dir: Path, full_frames: int) -> MeasuredRun:
     units |= {unit: steady[phase] / window_counts[unit] if window_counts[unit] else 0.0
               for unit, phase in PER_STEP.items()}
     units["other_step"] = max(steady_other, 0.0) / window_steps if window_steps else 0.0
-    if window_updates == 0 and updates:  # a window with no update in it: the whole run's, one-time costs and all
-        units["update"] = seconds["update"] / updates
+    if window_updates == 0 and updates - unsup:  # a window with no update in it: the whole run's, one-time costs
+        units["update"] = seconds["update"] / (updates - unsup)
     return MeasuredRun(cfg, schedule, UnitCosts(**units), seconds, float(timing["total_time"]), counts,
                        (int(before["frame"]), int(timing["frame"])), warmed_up, len(sessions) < 2 and schedule.cer)

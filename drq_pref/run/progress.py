@@ -20,7 +20,7 @@ from drq_pref.rl.phases import SEED, UNSUPERVISED, Timeline
 # the timer's phases as a person reads them; the steps of training share one label
 LABELS = {"eval": "evaluation", "sampling": "sampling", "labelling": "labelling", "reward_train": "reward training",
           "relabel": "relabelling", "reset": "reset", "checkpoint": "checkpoint"}
-TRAINING = ("env", "act", "update", "reward_inference")
+TRAINING = ("env", "act", "update", "unsupervised", "reward_inference")
 STEP_LABELS = {SEED: "seed frames", UNSUPERVISED: "unsupervised pre-training"}
 PLAIN_INTERVAL_S = 60.0
 

@@ -185,9 +185,9 @@ class Trainer:
 
     # ------------------------------------------------------------------ training
     def run_updates(self, count: int) -> None:
-        update = (self.unsupervised.update if self.unsupervised and self.unsupervised.covers(self.frame)
-                  else self.agent.update_on_device)  # the phase's own update, or DrQ-v2's
-        with self.timer.phase("update"):
+        phase = "unsupervised" if self.unsupervised and self.unsupervised.covers(self.frame) else "update"
+        update = self.unsupervised.update if phase == "unsupervised" else self.agent.update_on_device
+        with self.timer.phase(phase):  # the phase's own update (timed apart: the cost model's own row), or DrQ-v2's
             for _ in range(count):
                 metrics = update(self.source.sample_batch(self.cfg.batch_size, self.frame), self.step)
                 self.updates += 1

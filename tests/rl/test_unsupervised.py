@@ -10,6 +10,7 @@ from drq_pref.envs import make_env
 from drq_pref.foundations.preemption import RunStopped
 from drq_pref.rl.phases import FEEDBACK, SEED, UNSUPERVISED, FeedbackPlan, Timeline
 from drq_pref.rl.unsupervised import OfficialRunningStd, RandomEncoder, StateEntropy, kth_nearest_distance
+from drq_pref.run.cost_model import measure
 from drq_pref.run.trainer import Trainer
 
 UNSUP = ["num_unsup_frames=800"]  # seed frames 1000 at action repeat 8: steps 126..224 pre-train, 225 transition
@@ -112,6 +113,10 @@ def test_a_tiny_run_pretrains_then_asks_its_first_question_at_the_transition(tmp
     assert float(rows[2000]["state_entropy"]) > 0  # the episode the phase trained in
     # 99 updates of the phase, the first session's burst of 100, then one every 2 steps (226..312, even): 44
     assert trainer.updates == 99 + 100 + 44
+    # the cost model reads the phase's updates as their own unit, timed apart (timing.csv's unsupervised_s)
+    measured = measure(tmp_path / "run", 1_000_000)
+    assert measured.counts["unsup_update"] == 99 and measured.counts["update"] == 144
+    assert measured.units.unsup_update > 0 and measured.seconds["unsupervised"] > 0
 
 
 @pytest.mark.parametrize("method", ["surf", "qpa", "policer"])

@@ -153,3 +153,18 @@ def test_a_reset_rate_from_under_two_sessions_is_marked_assumed(timed_runs):
     from drq_pref.run.cost_model import measure
 
     assert not measure(timed_runs[True], 100_000).reset_rate_assumed  # drqv2: no CER at all
+
+
+def test_pebble_with_unsupervised_pretraining_by_hand():
+    """10,000 unsupervised frames: an update every step strictly between the seed steps and the transition, billed
+    at the phase's own unit (an update's when unmeasured); sessions counted from seed + unsup."""
+    s = Schedule(**BASE, learned=True, every_frames=30_000, max_feedback=40, queries_per_session=10, epochs=20,
+                 first_session_updates=100, unsup_frames=10_000)
+    assert s.session_frames() == [14_000, 44_000, 74_000]
+    assert s.unsupervised_updates() == 10_000 // 2 - 1  # steps 2001..6999
+    # DrQ-v2's updates from the transition on (every 2 steps), the burst in place of the transition step's own
+    assert s.updates() == (100_000 - 14_000) / 2 / 2 + 100 - 1
+    cost = project(UnitCosts(update=0.1, unsup_update=0.15), s)
+    assert cost["unsupervised"] == pytest.approx(4999 * 0.15)
+    assert project(UnitCosts(update=0.1), s)["unsupervised"] == pytest.approx(4999 * 0.1)
+    assert project(UnitCosts(update=0.1), Schedule(**BASE))["unsupervised"] == 0
