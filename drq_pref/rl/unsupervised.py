@@ -22,6 +22,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from drq_pref.foundations.weights import check_weights
 from drq_pref.rl.networks import Encoder, trunk, weight_init
 
 KNN_CHUNK = 16384  # recorded features compared at once: bounds the distance matrix to batch × chunk
@@ -81,9 +82,12 @@ class OfficialRunningStd:
         return {"mean": self.mean.cpu(), "var": self.var.cpu(), "count": self.count}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        mean, var, count = state["mean"], state["var"], state["count"]
+        if not (all(isinstance(t, torch.Tensor) and t.shape == (1,) and torch.isfinite(t).all() for t in (mean, var))
+                and var.item() > 0 and isinstance(count, float) and 0 < count < float("inf")):
+            raise ValueError("the intrinsic reward's running statistics are not a mean, a positive variance and a count")
         device = self.mean.device
-        self.mean, self.var = state["mean"].to(device), state["var"].to(device)
-        self.count = float(state["count"])
+        self.mean, self.var, self.count = mean.float().to(device), var.float().to(device), count
 
 
 class StateEntropy:
@@ -127,11 +131,21 @@ class StateEntropy:
         return {"encoder": self.encoder.state_dict(), "features": self.features[:self.recorded].cpu(),
                 "recorded": self.recorded, "stats": self.stats.state_dict()}
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.encoder.load_state_dict(state["encoder"])
-        self.recorded = int(state["recorded"])
-        self.features[:self.recorded] = state["features"].to(self.device)
+    def load_state_dict(self, state: dict[str, Any], held: int | None = None) -> None:
+        """A checkpoint's phase, checked before anything is copied (a checkpoint may be a stranger's): the encoder
+        as this one, at most `held` features (the steps the restored replay holds), all finite."""
+        check_weights("the unsupervised phase's encoder", self.encoder, state["encoder"])
+        features, recorded = state["features"], state["recorded"]
+        if (type(recorded) is not int or not 0 <= recorded <= (held if held is not None else recorded)
+                or not isinstance(features, torch.Tensor) or features.dtype != torch.float32
+                or tuple(features.shape) != (recorded, self.features.shape[1]) or not torch.isfinite(features).all()):
+            raise ValueError("the unsupervised phase's recorded features do not fit the replay it resumes with")
         self.stats.load_state_dict(state["stats"])
+        self.encoder.load_state_dict(state["encoder"])
+        if recorded > len(self.features):
+            self.features = torch.zeros(recorded, self.features.shape[1], device=self.device)
+        self.recorded = recorded
+        self.features[:recorded] = features.to(self.device)
 
 
 COLUMNS = ("state_entropy", "state_entropy_normalized")  # what the phase adds to train.csv
@@ -160,4 +174,4 @@ class UnsupervisedPhase:
         return self.entropy.state_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.entropy.load_state_dict(state)
+        self.entropy.load_state_dict(state, held=self.replay.total)

@@ -145,3 +145,24 @@ def test_a_run_stopped_inside_the_phase_and_after_the_transition_resumes_into_th
     for name, value in unbroken.agent.state_dict()["critic"].items():
         assert torch.equal(trainer.agent.state_dict()["critic"][name], value), name
     assert torch.equal(trainer.unsupervised.entropy.stats.var, unbroken.unsupervised.entropy.stats.var)
+
+
+def test_a_checkpointed_phase_that_does_not_fit_is_refused_before_anything_is_copied():
+    make = lambda: StateEntropy((3, 32, 32), 16, torch.device("cpu"), filters=8)  # noqa: E731
+    good = make()
+    good.features[:4] = torch.rand(4, 50)
+    good.recorded = 4
+    state = good.state_dict()
+    fresh = make()
+    fresh.load_state_dict(state, held=4)
+    assert torch.equal(fresh.features[:4], good.features[:4])
+    bad = [{**state, "recorded": 5}, {**state, "features": torch.full((4, 50), float("nan"))},
+           {**state, "features": state["features"].double()}, {**state, "stats": {**state["stats"], "count": -1.0}},
+           {**state, "stats": {**state["stats"], "var": torch.zeros(1)}}]
+    for wrong in bad:
+        target = make()
+        with pytest.raises(ValueError):
+            target.load_state_dict(wrong, held=4)
+        assert target.recorded == 0 and not target.features.any()
+    with pytest.raises(ValueError):
+        make().load_state_dict(state, held=3)  # more features than the replay holds steps
