@@ -5,7 +5,7 @@
 A method is a choice of parts: the sampler, the teacher, the reward learner, whether CER (or another reset rule)
 runs, the temporal augmentation. The session is assembled here whole: the sampler, learner and reset rule built
 by drq_pref.preference.parts from their sections (built-ins and your own alike), the ensemble started from the
-members it is handed (another run's, frozen or not), the pretraining dataset kept to train on first; the teacher
+members it is handed (another run's, frozen or not), the preference dataset kept to train on first (`reward.pretrain_from`); the teacher
 comes built (`drq_pref.run.build`: people need a run directory).
 """
 from __future__ import annotations
@@ -45,10 +45,10 @@ class Feedback:
     def __init__(self, feedback: Any, reward: Any, sampler: Any, cer: Any, teacher: Teacher, buffer: ReplayBuffer,
                  agent: DrQV2Agent, seed: int, timeline: Timeline, timer: PhaseTimer | None = None,
                  members: dict[str, Any] | None = None, frozen: bool = False,
-                 pretraining: Callable[[], Any] | None = None):
+                 dataset_loader: Callable[[], Any] | None = None):
         """`feedback`, `reward`, `sampler`, `cer`: those sections of the settings; `teacher`: who answers.
         `members`: the ensemble's starting weights (another run's, checked to fit; fresh Adam moments), never
-        trained when `frozen` (no session asks for labels); `pretraining`: the loader of a preference dataset
+        trained when `frozen` (no session asks for labels); `dataset_loader`: the loader of a preference dataset
         the ensemble trains on once, before all else."""
         self.schedule, self.rw, self.sampler, self.cer_order = feedback, reward, sampler, cer.order
         self.timeline = timeline  # where sessions may fall (rl/phases.py)
@@ -76,8 +76,8 @@ class Feedback:
                                       ss.weight, ss.batch_ratio)
         self.rng = np.random.default_rng(seed + 12345)
         self.seed = seed
-        self.pretraining = pretraining
-        self.pretrained = False
+        self.dataset_loader = dataset_loader
+        self.trained_on_dataset = False
         self.sessions = 0
         self.labels_total = 0
         self.last_session_frame = -math.inf
@@ -126,15 +126,15 @@ class Feedback:
             self.cer.q_max = -math.inf
 
     @property
-    def pretrain_pending(self) -> bool:
-        return self.pretraining is not None and not self.pretrained
+    def dataset_pending(self) -> bool:
+        return self.dataset_loader is not None and not self.trained_on_dataset
 
-    def pretrain(self, frame: int) -> dict[str, Any]:
-        """reward.pretrain_from's one training (preference/pretraining.py); its row for pretrain.csv."""
-        from drq_pref.preference.pretraining import pretrain
+    def train_on_dataset(self, frame: int) -> dict[str, Any]:
+        """reward.pretrain_from's one training (preference/dataset_training.py); its row for dataset_training.csv."""
+        from drq_pref.preference.dataset_training import train_on_dataset
 
-        row = pretrain(self, self.pretraining(), self.seed, frame)
-        self.pretrained = True
+        row = train_on_dataset(self, self.dataset_loader(), self.seed, frame)
+        self.trained_on_dataset = True
         return row
 
     # ------------------------------------------------------------------ the session
@@ -240,7 +240,7 @@ class Feedback:
                 "sampler": state_of(self.query_sampler), "learner": state_of(self.learner),
                 "teacher": self.teacher.state_dict(), "rng": self.rng.bit_generator.state,
                 "sessions": self.sessions, "labels_total": self.labels_total,
-                "last_session_frame": self.last_session_frame, "pretrained": self.pretrained}
+                "last_session_frame": self.last_session_frame, "pretrained": self.trained_on_dataset}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """A checkpoint's state (a part's None: it keeps its own state)."""
@@ -256,4 +256,4 @@ class Feedback:
         self.rng.bit_generator.state = state["rng"]
         self.sessions, self.labels_total = state["sessions"], state["labels_total"]
         self.last_session_frame = state["last_session_frame"]
-        self.pretrained = state["pretrained"]
+        self.trained_on_dataset = state["pretrained"]

@@ -16,7 +16,7 @@ from drq_pref.foundations.errors import DrqPrefError
 from drq_pref.preference.feedback import FEEDBACK_FIELDS, Feedback
 from drq_pref.preference.parts import release
 from drq_pref.preference.preference_store import window_length
-from drq_pref.preference.pretraining import PRETRAIN_FIELDS
+from drq_pref.preference.dataset_training import DATASET_TRAINING_FIELDS
 from drq_pref.foundations.files import CSVLog
 from drq_pref.foundations.folder import Folder
 from drq_pref.rl.replay import ReplayBuffer
@@ -41,7 +41,7 @@ class PreferenceReward(RewardSource):
         replay.auto_commit = False  # a step becomes sampleable once its predicted reward is in
         self.feedback, self.first_session = feedback, first_session
         self.log: CSVLog | None = None
-        self.pretrain_log: CSVLog | None = None
+        self.dataset_log: CSVLog | None = None
 
     @property
     def waits_for_people(self) -> bool:
@@ -62,8 +62,8 @@ class PreferenceReward(RewardSource):
         """A feedback session when one is due. True when it ran this step's agent updates (the first session's
         burst)."""
         feedback = self.feedback
-        if feedback.pretrain_pending:
-            self.pretrain_log.write(feedback.pretrain(loop.frame))
+        if feedback.dataset_pending:
+            self.dataset_log.write(feedback.train_on_dataset(loop.frame))
         if not feedback.due(loop.frame):
             return False
         loop.read_metrics()  # CER's Q_max has seen every update so far
@@ -104,17 +104,17 @@ class PreferenceReward(RewardSource):
 
     def open_logs(self, run: Folder) -> list[CSVLog]:
         self.log = CSVLog(run, "feedback.csv", FEEDBACK_FIELDS)
-        if self.feedback.pretraining is None:
+        if self.feedback.dataset_loader is None:
             return [self.log]
-        self.pretrain_log = CSVLog(run, "pretrain.csv", PRETRAIN_FIELDS)  # apart from the run's own labels
-        return [self.log, self.pretrain_log]
+        self.dataset_log = CSVLog(run, "dataset_training.csv", DATASET_TRAINING_FIELDS)  # apart from the run's own labels
+        return [self.log, self.dataset_log]
 
     def truncate_logs(self, frame: int) -> None:
         """Rows a resume will write again: those after the checkpoint's frame, but a session's at that very frame
         when the checkpoint holds it (written after the session, as a stop during the evaluation that follows)."""
         self.log.truncate_after(max(frame - 1, self.feedback.last_session_frame))
-        if self.pretrain_log is not None:  # the pretraining's row stays when the checkpoint holds its result
-            self.pretrain_log.truncate_after(frame if self.feedback.pretrained else -1)
+        if self.dataset_log is not None:  # the dataset training's row stays when the checkpoint holds its result
+            self.dataset_log.truncate_after(frame if self.feedback.trained_on_dataset else -1)
 
     def close(self) -> None:
         if self.log is not None:

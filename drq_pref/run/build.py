@@ -87,7 +87,7 @@ def build_feedback(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer
     obs_shape = (replay.frame_shape[0] * replay.frame_stack, *replay.frame_shape[1:])
     given = handed if handed is not None else read_handed(cfg, obs_shape, agent.action_dim)
     return Feedback(cfg.feedback, cfg.reward, cfg.sampler, cfg.cer, build_teacher(cfg, run), replay, agent,
-                    cfg.seed, Timeline.from_settings(cfg), timer, given.members, given.frozen, given.pretraining)
+                    cfg.seed, Timeline.from_settings(cfg), timer, given.members, given.frozen, given.dataset)
 
 
 def build_reward_source(cfg: Any, replay: ReplayBuffer, agent: Any, timer: PhaseTimer, run: Folder,

@@ -71,7 +71,7 @@ def _from_1(state: dict[str, Any], arrays: dict[str, np.ndarray] | None) -> dict
     source = state["reward_source"]
     if isinstance(source, dict):
         source = state["reward_source"] = {"unlabeled": None, "cer": None, "sampler": None, "learner": None,
-                                           "pretrained": True, **source}  # pretraining came later
+                                           "pretrained": True, **source}  # training on a dataset came later
         if "teacher" not in source and "teacher_rng" in source:
             source["teacher"] = {"rng": source.pop("teacher_rng")}
     replay = state.get("replay")

@@ -1,5 +1,5 @@
 """What a learned-reward run is handed from elsewhere: another run's trained ensemble (`reward.init_from=RUN_DIR`),
-fine-tuned by this run's sessions or frozen (`reward.init_mode`), and a preference dataset to pretrain on
+fine-tuned by this run's sessions or frozen (`reward.init_mode`), and a preference dataset to train the ensemble on first
 (`reward.pretrain_from`). Each is read once and checked against this run before its directory is touched: an
 ensemble of another shape, one that is not a mapping of tensors, or one whose weights or Adam state are not what
 this run's ensemble holds (dtype, shape, finite values: `foundations/weights.check_weights`) is one line, not a
@@ -64,22 +64,22 @@ def check_members(where: str, state: Any) -> None:
 class Handed:
     members: dict[str, Any] | None = None  # the ensemble's starting weights (None: fresh, or a resume's own)
     frozen: bool = False  # reward.init_mode=frozen: never trained here
-    pretraining: Callable[[], Any] | None = None  # reward.pretrain_from's dataset, read at the first call only
+    dataset: Callable[[], Any] | None = None  # reward.pretrain_from's dataset, read at the first call only
 
 
 def handed(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> Handed:
     """Read and check what the settings hand the run. A resume's checkpoint holds the ensemble (the other run
-    may be gone by now) and says whether it pretrained: the dataset is read only when it has not."""
+    may be gone by now) and says whether it trained on it already: the dataset is read only when it has not."""
     rw = cfg.reward
     members = None
     if rw.get("init_from") and not cfg.resume:
         members = other_members(cfg, fresh_ensemble(cfg, obs_shape, action_dim))
-    pretraining = None
+    dataset = None
     if rw.get("pretrain_from"):
-        pretraining = once(lambda: pretrain_dataset(cfg, obs_shape, action_dim))
+        dataset = once(lambda: handed_dataset(cfg, obs_shape, action_dim))
         if not cfg.resume:
-            pretraining()
-    return Handed(members, bool(rw.get("init_from")) and rw.init_mode == "frozen", pretraining)
+            dataset()
+    return Handed(members, bool(rw.get("init_from")) and rw.init_mode == "frozen", dataset)
 
 
 def once(load: Callable[[], Any]) -> Callable[[], Any]:
@@ -93,9 +93,9 @@ def once(load: Callable[[], Any]) -> Callable[[], Any]:
     return loaded
 
 
-def pretrain_dataset(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> Any:
+def handed_dataset(cfg: Any, obs_shape: tuple[int, ...], action_dim: int) -> Any:
     """reward.pretrain_from's dataset, checked against this run (task, segment, window, frames, actions)."""
-    from drq_pref.preference.pretraining import fitting_dataset
+    from drq_pref.preference.dataset_training import fitting_dataset
 
     return fitting_dataset(cfg.reward.pretrain_from, cfg.task_name, cfg.feedback.segment, cfg.reward.time_shift,
                            cfg.frame_stack, cfg.image_size, action_dim, cfg.action_repeat, cfg.render_quality)

@@ -1,4 +1,4 @@
-"""Preference data in: a dataset pretrains a fresh run's ensemble exactly as the source run's own buffer and store
+"""Preference data in: a dataset trains a fresh run's ensemble exactly as the source run's own buffer and store
 would, outside the label budget; `drq-pref-reward` judges an ensemble on held-out pairs; what does not fit is one
 line."""
 import json
@@ -14,7 +14,7 @@ from tiny_runs import TINY
 
 from drq_pref.run.compose import compose
 from drq_pref.foundations.errors import DrqPrefError
-from drq_pref.preference.pretraining import SEED_OFFSET
+from drq_pref.preference.dataset_training import SEED_OFFSET
 from drq_pref.run.saved_run import SavedRun
 from drq_pref.run.trainer import Trainer
 
@@ -44,10 +44,10 @@ def config(*overrides):
     return compose([*SOURCE, "deterministic=true", *overrides], check=False)
 
 
-def test_pretraining_on_a_dataset_equals_training_on_the_source_runs_own_pairs(tmp_path, oracle):
+def test_training_on_a_dataset_equals_training_on_the_source_runs_own_pairs(tmp_path, oracle):
     source, dataset = oracle
     pretrained = Trainer(config(f"run_dir={tmp_path / 'pre'}", f"reward.pretrain_from={dataset}"))
-    row = pretrained.source.feedback.pretrain(0)
+    row = pretrained.source.feedback.train_on_dataset(0)
     assert row["pairs"] == 12 and row["labels"] == 12
     # the same start (same seed, same config) trained by the same learner straight from the source run
     fresh = Trainer(config(f"run_dir={tmp_path / 'fresh'}"))
@@ -59,12 +59,12 @@ def test_pretraining_on_a_dataset_equals_training_on_the_source_runs_own_pairs(t
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_a_pretrained_run_logs_the_dataset_apart_and_keeps_its_label_budget(tmp_path, train_cmd, oracle):
+def test_a_run_trained_on_a_dataset_logs_it_apart_and_keeps_its_label_budget(tmp_path, train_cmd, oracle):
     _, dataset = oracle
     run_dir = tmp_path / "run"
     out = run(train_cmd, *SOURCE, f"reward.pretrain_from={dataset}", f"run_dir={run_dir}")
     assert out.returncode == 0, out.stderr[-3000:]
-    (pre,) = rows(run_dir / "pretrain.csv")
+    (pre,) = rows(run_dir / "dataset_training.csv")
     assert pre["frame"] == "0" and pre["pairs"] == "12" and Path(pre["dataset"]) == dataset
     assert [int(r["labels_total"]) for r in rows(run_dir / "feedback.csv")] == [12]  # the dataset's 12 not counted
 
@@ -114,7 +114,7 @@ def test_the_offline_command_refuses_what_is_no_dataset_in_one_line(tmp_path, or
     one_line_error(reward_cmd(broken), r"drq-pref-reward: error: .*")
 
 
-def test_a_pretrained_run_stopped_and_resumed_equals_the_unbroken_one(tmp_path, oracle):
+def test_a_run_trained_on_a_dataset_stopped_and_resumed_equals_the_unbroken_one(tmp_path, oracle):
     from _run_logs import clockless_logs
     from tiny_runs import StopAt
 
@@ -123,7 +123,7 @@ def test_a_pretrained_run_stopped_and_resumed_equals_the_unbroken_one(tmp_path, 
     _, dataset = oracle
     Trainer(config(f"run_dir={tmp_path / 'unbroken'}", f"reward.pretrain_from={dataset}")).train()
     stopped = StopAt(config(f"run_dir={tmp_path / 'stopped'}", f"reward.pretrain_from={dataset}"))
-    stopped.stop_frame = 520  # after the pretraining, before the first session
+    stopped.stop_frame = 520  # after the dataset training, before the first session
     with pytest.raises(RunStopped):
         stopped.train()
     resumed = Trainer(config(f"run_dir={tmp_path / 'stopped'}", f"reward.pretrain_from={dataset}", "resume=true"))
@@ -131,4 +131,4 @@ def test_a_pretrained_run_stopped_and_resumed_equals_the_unbroken_one(tmp_path, 
     got, expected = clockless_logs(tmp_path / "stopped"), clockless_logs(tmp_path / "unbroken")
     for name, logs in expected.items():
         assert got[name] == logs, name
-    assert len(rows(tmp_path / "stopped" / "pretrain.csv")) == 1  # trained once, not again on the resume
+    assert len(rows(tmp_path / "stopped" / "dataset_training.csv")) == 1  # trained once, not again on the resume

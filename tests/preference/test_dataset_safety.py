@@ -245,7 +245,7 @@ def test_a_task_that_imports_a_module_runs_nothing_unless_the_command_names_it(s
     one_line_error(out, r"unknown Gymnasium env in task 'gym:evilmod:X'")
 
 
-def test_pretraining_never_builds_a_task_the_dataset_names(source, tmp_path, train_cmd):
+def test_training_on_a_dataset_never_builds_a_task_the_dataset_names(source, tmp_path, train_cmd):
     """reward.pretrain_from compares the dataset's task with the run's (which the user typed) before reading any
     array: a dataset of another task, even one that would import a module, is one line and imports nothing."""
     code = tmp_path / "code"
@@ -516,7 +516,7 @@ def test_nan_targets_are_refused_before_training(source, tmp_path):
     command_refuses(ds, r"target.npy holds nan in pair 3 \(1 pairs in all\): target must be finite, in \[0, 1\]")
 
 
-def test_pretraining_refuses_nan_targets_before_the_run_starts(source, tmp_path, train_cmd):
+def test_training_on_a_dataset_refuses_nan_targets_before_the_run_starts(source, tmp_path, train_cmd):
     """They made reward.pretrain_from warn twice and end in dm_control's PhysicsError, leaving a checkpoint."""
     ds = crafted(source, tmp_path)
     target = np.load(ds / "target.npy")

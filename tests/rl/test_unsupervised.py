@@ -103,7 +103,7 @@ def test_the_timeline_puts_each_step_in_its_phase():
     assert line.session_frames(1000) == [1800]  # the next would be 2800, past the budget
 
 
-def test_a_tiny_run_pretrains_then_asks_its_first_question_at_the_transition(tmp_path):
+def test_a_tiny_run_explores_unsupervised_then_asks_its_first_question_at_the_transition(tmp_path):
     trainer = Trainer(config(tmp_path / "run", *UNSUP, "num_eval_episodes=0", method="pebble"))
     trainer.train()
     logs = clockless_logs(tmp_path / "run")
@@ -120,7 +120,7 @@ def test_a_tiny_run_pretrains_then_asks_its_first_question_at_the_transition(tmp
 
 
 @pytest.mark.parametrize("method", ["surf", "qpa", "policer"])
-def test_each_preference_method_trains_with_a_pretraining_phase(tmp_path, method):
+def test_each_preference_method_trains_with_an_unsupervised_phase(tmp_path, method):
     trainer = Trainer(config(tmp_path / "run", *UNSUP, "num_eval_episodes=0", "num_train_frames=2000",
                              method=method))
     trainer.train()

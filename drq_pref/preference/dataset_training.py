@@ -1,10 +1,11 @@
-"""`reward.pretrain_from=DIR`: the ensemble learns a preference dataset (docs/dataset.md) before the run's first
-feedback session, so that the first episodes' rewards already come from people's (or a teacher's) earlier labels.
+"""Training on a preference dataset (`reward.pretrain_from=DIR`): the ensemble learns a dataset in the dataset
+format before the run's first feedback session, so that the first episodes' rewards already come from people's (or a teacher's) earlier labels.
 
 The dataset's pairs train the ensemble once, by the run's own reward learner, from a replay buffer rebuilt from the
-dataset (`dataset.to_replay`), with a generator of its own (the sessions' draws stay those of a run without
-pretraining). Its labels are logged apart (`pretrain.csv`) and not counted against `feedback.max_feedback`; the
-sessions after it train on the run's own labels only.
+dataset (`dataset.to_replay`), with a generator of its own (the sessions' draws stay those of a run without it).
+Its labels are logged apart (`dataset_training.csv`) and not counted against `feedback.max_feedback`; the sessions
+after it train on the run's own labels only. Not to be confused with the agent's unsupervised pre-training
+(`rl/unsupervised.py`), which learns no reward.
 """
 from __future__ import annotations
 
@@ -13,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-PRETRAIN_FIELDS = ("frame", "dataset", "pairs", "labels", "reward_acc", "reward_epochs", "reward_train_s")
-SEED_OFFSET = 4242  # the pretraining draws' own stream
+DATASET_TRAINING_FIELDS = ("frame", "dataset", "pairs", "labels", "reward_acc", "reward_epochs", "reward_train_s")
+SEED_OFFSET = 4242  # the dataset training's own random stream
 
 
 def fitting_dataset(path: str, task_name: str, segment: int, time_shift: int, frame_stack: int, image_size: int,
@@ -29,14 +30,14 @@ def fitting_dataset(path: str, task_name: str, segment: int, time_shift: int, fr
         render_quality))
 
 
-def pretrain(feedback: Any, dataset: Any, seed: int, frame: int) -> dict[str, Any]:
-    """Train `feedback`'s ensemble on `dataset` by its reward learner; the row for pretrain.csv."""
+def train_on_dataset(feedback: Any, dataset: Any, seed: int, frame: int) -> dict[str, Any]:
+    """Train `feedback`'s ensemble on `dataset` by its reward learner; the row for dataset_training.csv."""
     from drq_pref.preference.dataset import to_replay
 
     buffer, store = to_replay(dataset, seed=seed)
     rng = np.random.default_rng(seed + SEED_OFFSET)
     started = time.perf_counter()
-    with feedback.timer.section("pretraining on a preference dataset"), feedback.timer.phase("reward_train"):
+    with feedback.timer.section("training on a preference dataset"), feedback.timer.phase("reward_train"):
         training = feedback.learner.train(feedback.ensemble, store, buffer, rng, None, None)
     labels = len(next(iter(dataset.labels.values()), []))
     return {"frame": frame, "dataset": str(dataset.path), "pairs": len(store), "labels": labels,
