@@ -101,22 +101,27 @@ class StateEntropy:
             self.encoder = RandomEncoder(frame_shape, filters, feature_dim).to(device)
         self.channels, self.device = frame_shape[0], device
         self.features = torch.zeros(capacity, feature_dim, device=device)
-        self.recorded = 0  # replay rows encoded so far
+        self.recorded = 0  # features held
+        self.rows = 0  # the replay's steps seen so far (absolute indices)
         self.top_k, self.normalize = top_k, normalize
         self.stats = OfficialRunningStd(device)
 
     def record(self, replay: Any) -> None:
-        """Encode the replay's rows added since the last call (their newest frames). The buffer doubles in the rare
-        run whose episodes end earlier than the capacity assumed (a Gymnasium task that terminates)."""
-        end = replay.total
-        if end > len(self.features):
-            grown = torch.zeros(max(2 * len(self.features), end), self.features.shape[1], device=self.device)
+        """Encode the replay's steps added since the last call (their newest frames; a step the replay has already
+        let go is skipped). The buffer doubles in the rare run whose episodes end earlier than the capacity
+        assumed (a Gymnasium task that terminates)."""
+        first, end = max(self.rows, getattr(replay, "oldest", 0)), replay.total
+        need = self.recorded + max(end - first, 0)
+        if need > len(self.features):
+            grown = torch.zeros(max(2 * len(self.features), need), self.features.shape[1], device=self.device)
             grown[:self.recorded] = self.features[:self.recorded]
             self.features = grown
-        for lo in range(self.recorded, end, 256):
+        for lo in range(first, end, 256):
             hi = min(lo + 256, end)
-            self.features[lo:hi] = self.encoder(torch.as_tensor(replay.newest_frames(lo, hi), device=self.device))
-        self.recorded = max(self.recorded, end)
+            frames = torch.as_tensor(replay.newest_frames(lo, hi), device=self.device)
+            self.features[self.recorded:self.recorded + hi - lo] = self.encoder(frames)
+            self.recorded += hi - lo
+        self.rows = max(self.rows, end)
 
     def reward(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The batch's intrinsic reward (B, 1), normalised as set, and what it was before normalising."""
@@ -129,14 +134,15 @@ class StateEntropy:
 
     def state_dict(self) -> dict[str, Any]:
         return {"encoder": self.encoder.state_dict(), "features": self.features[:self.recorded].cpu(),
-                "recorded": self.recorded, "stats": self.stats.state_dict()}
+                "recorded": self.recorded, "rows": self.rows, "stats": self.stats.state_dict()}
 
     def load_state_dict(self, state: dict[str, Any], held: int | None = None) -> None:
         """A checkpoint's phase, checked before anything is copied (a checkpoint may be a stranger's): the encoder
-        as this one, at most `held` features (the steps the restored replay holds), all finite."""
+        as this one, features of at most the `held` steps the restored replay has seen, all finite."""
         check_weights("the unsupervised phase's encoder", self.encoder, state["encoder"])
-        features, recorded = state["features"], state["recorded"]
-        if (type(recorded) is not int or not 0 <= recorded <= (held if held is not None else recorded)
+        features, recorded, rows = state["features"], state["recorded"], state["rows"]
+        held = rows if held is None else held
+        if (type(recorded) is not int or type(rows) is not int or not 0 <= recorded <= rows <= held
                 or not isinstance(features, torch.Tensor) or features.dtype != torch.float32
                 or tuple(features.shape) != (recorded, self.features.shape[1]) or not torch.isfinite(features).all()):
             raise ValueError("the unsupervised phase's recorded features do not fit the replay it resumes with")
@@ -144,7 +150,7 @@ class StateEntropy:
         self.encoder.load_state_dict(state["encoder"])
         if recorded > len(self.features):
             self.features = torch.zeros(recorded, self.features.shape[1], device=self.device)
-        self.recorded = recorded
+        self.recorded, self.rows = recorded, rows
         self.features[:recorded] = features.to(self.device)
 
 

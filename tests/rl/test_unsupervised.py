@@ -151,7 +151,7 @@ def test_a_checkpointed_phase_that_does_not_fit_is_refused_before_anything_is_co
     make = lambda: StateEntropy((3, 32, 32), 16, torch.device("cpu"), filters=8)  # noqa: E731
     good = make()
     good.features[:4] = torch.rand(4, 50)
-    good.recorded = 4
+    good.recorded = good.rows = 4
     state = good.state_dict()
     fresh = make()
     fresh.load_state_dict(state, held=4)
@@ -166,3 +166,17 @@ def test_a_checkpointed_phase_that_does_not_fit_is_refused_before_anything_is_co
         assert target.recorded == 0 and not target.features.any()
     with pytest.raises(ValueError):
         make().load_state_dict(state, held=3)  # more features than the replay holds steps
+
+
+def test_steps_the_replay_let_go_of_before_they_were_recorded_are_skipped_not_zeros():
+    class Ring:  # a replay smaller than the steps to the transition: the oldest are gone
+        total, oldest = 10, 6
+
+        @staticmethod
+        def newest_frames(first, end):
+            assert first >= 6
+            return np.full((end - first, 3, 32, 32), 7, np.uint8)
+
+    entropy = StateEntropy((3, 32, 32), 4, torch.device("cpu"), filters=8)
+    entropy.record(Ring)
+    assert entropy.recorded == 4 and entropy.rows == 10 and entropy.features[:4].abs().sum(1).min() > 0
