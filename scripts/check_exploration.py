@@ -33,7 +33,9 @@ COMMON = ["task=cartpole_balance", "method=pebble", "action_repeat=4", "batch_si
 def runs(frames: int) -> dict[str, list[str]]:
     """The two runs of `frames` frames after the seed frames: the phase, and random actions all along."""
     budget = f"num_train_frames={SEED_FRAMES + frames}"
-    return {"unsupervised": [budget, f"num_unsup_frames={frames}"],
+    # random actions for the seed frames only (DrQ-v2 counts them in steps: at action repeat 4 its default of 2,000
+    # steps would cover the first 4,000 frames of the phase too)
+    return {"unsupervised": [budget, f"num_unsup_frames={frames}", f"num_expl_steps={SEED_FRAMES // 4}"],
             "random": [budget, f"num_seed_frames={SEED_FRAMES + frames}",
                        f"num_expl_steps={(SEED_FRAMES + frames) // 4}"]}
 
