@@ -20,6 +20,7 @@ from bench_update import synthetic_batch
 
 from drq_pref import DrQV2Agent
 from drq_pref.foundations.machine import cpu_flags, cpu_name
+from drq_pref.rl.settings import UnsupervisedSettings
 from drq_pref.rl.unsupervised import StateEntropy, UnsupervisedPhase, kth_nearest_distance
 from drq_pref.run.allocator import keep_freed_memory
 
@@ -62,7 +63,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     batch = synthetic_batch(args.batch_size, 6, rng)
     agent = DrQV2Agent((9, 84, 84), (6,), "cpu")
-    entropy = StateEntropy((3, 84, 84), args.features, agent.device, filters=32)
+    entropy = StateEntropy((3, 84, 84), args.features, agent.device, 32, UnsupervisedSettings(), seed=0)
     replay = Frames(args.features, rng)
     entropy.record(replay)
     phase = UnsupervisedPhase(None, entropy, agent, replay)

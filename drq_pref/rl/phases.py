@@ -34,22 +34,18 @@ class Timeline:
     action_repeat: int
     train_frames: int
     seed_frames: int
-    unsup_frames: int = 0
-    update_every: int = 2
+    unsup_frames: int
+    update_every: int
     feedback: FeedbackPlan | None = None  # None: the environment's reward, no session
 
     @classmethod
-    def from_settings(cls, cfg: Any, frames: int | None = None) -> "Timeline":
-        """From a run's settings (an object or a run_info.json's dict); `frames` replaces the budget."""
-        get = (lambda key: cfg[key]) if isinstance(cfg, dict) else (lambda key: getattr(cfg, key))  # noqa: E731
-        section = get("feedback")
-        part = (lambda key: section[key]) if isinstance(section, dict) else (lambda key: getattr(section, key))  # noqa: E731
-        reward = get("reward")
-        learned = bool(reward["learned"] if isinstance(reward, dict) else reward.learned)
-        plan = FeedbackPlan(part("every_frames"), part("max_feedback"), part("queries_per_session")) if learned else None
-        unsup = cfg.get("num_unsup_frames", 0) if isinstance(cfg, dict) else get("num_unsup_frames")
-        return cls(get("action_repeat"), frames or get("num_train_frames"), get("num_seed_frames"), unsup,
-                   get("update_every_steps"), plan)
+    def from_settings(cls, cfg: Any) -> "Timeline":
+        """From a run's composed settings."""
+        feedback = cfg.feedback
+        plan = (FeedbackPlan(feedback.every_frames, feedback.max_feedback, feedback.queries_per_session)
+                if cfg.reward.learned else None)
+        return cls(cfg.action_repeat, cfg.num_train_frames, cfg.num_seed_frames, cfg.num_unsup_frames,
+                   cfg.update_every_steps, plan)
 
     # ------------------------------------------------------------------ where a frame falls
     @property

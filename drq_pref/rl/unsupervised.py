@@ -94,8 +94,10 @@ class StateEntropy:
     """The intrinsic reward of the unsupervised phase, with the features it is measured against."""
 
     def __init__(self, frame_shape: tuple[int, ...], capacity: int, device: torch.device, filters: int,
-                 feature_dim: int = 50, top_k: int = 5, normalize: bool = True, seed: int = 0):
-        """`capacity`: the most steps the phase can store (the replay rows up to the transition)."""
+                 settings: Any, seed: int):
+        """`capacity`: the steps the buffer starts with room for (it doubles when they are more); `settings`: the
+        `unsupervised` section (top_k, normalize, feature_dim)."""
+        feature_dim = settings.feature_dim
         with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
             torch.manual_seed(seed)  # its own draw: the agent's random stream is the same with or without it
             self.encoder = RandomEncoder(frame_shape, filters, feature_dim).to(device)
@@ -103,7 +105,7 @@ class StateEntropy:
         self.features = torch.zeros(capacity, feature_dim, device=device)
         self.recorded = 0  # features held
         self.rows = 0  # the replay's steps seen so far (absolute indices)
-        self.top_k, self.normalize = top_k, normalize
+        self.top_k, self.normalize = settings.top_k, settings.normalize
         self.stats = OfficialRunningStd(device)
 
     def record(self, replay: Any) -> None:

@@ -109,8 +109,8 @@ def build_unsupervised(cfg: Any, timeline: Timeline, env: PixelEnv, agent: Any, 
     from drq_pref.rl.unsupervised import StateEntropy, UnsupervisedPhase
 
     steps = timeline.transition_frame // cfg.action_repeat + 1
-    capacity = steps + steps // max(env.episode_length, 1) + 2
+    # room for the steps to the transition and their reset frames, never more than the replay holds to begin with
+    capacity = min(steps + steps // max(env.episode_length, 1) + 2, cfg.replay_buffer_size)
     frame_shape = (env.observation_spec().shape[0] // cfg.frame_stack, *env.observation_spec().shape[1:])
-    entropy = StateEntropy(frame_shape, capacity, agent.device, cfg.num_filters, cfg.unsupervised.feature_dim,
-                           cfg.unsupervised.top_k, cfg.unsupervised.normalize, cfg.seed + 4243)
+    entropy = StateEntropy(frame_shape, capacity, agent.device, cfg.num_filters, cfg.unsupervised, cfg.seed + 4243)
     return UnsupervisedPhase(timeline, entropy, agent, replay)

@@ -1,5 +1,7 @@
 """PEBBLE's unsupervised pre-training: the state entropy against a brute-force reference, the official running std
 by hand, the intrinsic reward on real frames, the timeline of a tiny run, and an exact resume inside the phase."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -9,10 +11,12 @@ from tiny_runs import StopAt, config
 from drq_pref.envs import make_env
 from drq_pref.foundations.preemption import RunStopped
 from drq_pref.rl.phases import FEEDBACK, SEED, UNSUPERVISED, FeedbackPlan, Timeline
+from drq_pref.rl.settings import UnsupervisedSettings
 from drq_pref.rl.unsupervised import OfficialRunningStd, RandomEncoder, StateEntropy, kth_nearest_distance
 from drq_pref.run.cost_model import measure
 from drq_pref.run.trainer import Trainer
 
+SETTINGS = UnsupervisedSettings()  # the settings' own defaults
 UNSUP = ["num_unsup_frames=800"]  # seed frames 1000 at action repeat 8: steps 126..224 pre-train, 225 transition
 
 
@@ -74,7 +78,7 @@ def test_a_frame_far_from_the_recorded_ones_earns_more_than_one_among_them():
         def newest_frames(first, end):
             return np.stack(frames[first:end])
 
-    entropy = StateEntropy((3, 84, 84), 64, torch.device("cpu"), filters=8, normalize=False)
+    entropy = StateEntropy((3, 84, 84), 64, torch.device("cpu"), 8, replace(SETTINGS, normalize=False), seed=0)
     entropy.record(Frames)
     among = np.concatenate([frames[20]] * 3)[None]  # a stacked observation whose newest frame is recorded
     away = np.concatenate([frames[20], frames[20], far])[None]
@@ -87,7 +91,7 @@ def test_the_random_encoder_is_frozen_and_its_own_draw():
     torch.manual_seed(3)
     before = torch.rand(1)
     torch.manual_seed(3)
-    StateEntropy((3, 32, 32), 8, torch.device("cpu"), filters=8, seed=11)
+    StateEntropy((3, 32, 32), 8, torch.device("cpu"), 8, SETTINGS, seed=11)
     assert torch.rand(1) == before  # the agent's stream is untouched by building the phase
     encoder = RandomEncoder((3, 32, 32), 8, 50)
     assert not any(p.requires_grad for p in encoder.parameters())
@@ -148,7 +152,7 @@ def test_a_run_stopped_inside_the_phase_and_after_the_transition_resumes_into_th
 
 
 def test_a_checkpointed_phase_that_does_not_fit_is_refused_before_anything_is_copied():
-    make = lambda: StateEntropy((3, 32, 32), 16, torch.device("cpu"), filters=8)  # noqa: E731
+    make = lambda: StateEntropy((3, 32, 32), 16, torch.device("cpu"), 8, SETTINGS, seed=0)  # noqa: E731
     good = make()
     good.features[:4] = torch.rand(4, 50)
     good.recorded = good.rows = 4
@@ -177,6 +181,6 @@ def test_steps_the_replay_let_go_of_before_they_were_recorded_are_skipped_not_ze
             assert first >= 6
             return np.full((end - first, 3, 32, 32), 7, np.uint8)
 
-    entropy = StateEntropy((3, 32, 32), 4, torch.device("cpu"), filters=8)
+    entropy = StateEntropy((3, 32, 32), 4, torch.device("cpu"), 8, SETTINGS, seed=0)
     entropy.record(Ring)
     assert entropy.recorded == 4 and entropy.rows == 10 and entropy.features[:4].abs().sum(1).min() > 0

@@ -53,7 +53,7 @@ def test_a_log_that_is_not_a_terminal_names_every_phase(watched):
 
 def test_plain_lines_come_at_phase_changes_and_at_most_once_a_minute_within_one():
     stream = io.StringIO()
-    progress = Progress(Timeline(1, 1000, 100), 0, "teacher", stream=stream, plain=True)
+    progress = Progress(Timeline(1, 1000, 100, 0, 2), 0, "teacher", stream=stream, plain=True)
     for frame in range(0, 300, 8):  # seed frames, then training: one line at each change
         for phase in ("act", "update", "env"):
             progress.enter(phase)
@@ -69,7 +69,7 @@ def test_plain_lines_come_at_phase_changes_and_at_most_once_a_minute_within_one(
 
 def test_in_a_terminal_the_bar_names_the_phase_and_counts_training_time_only():
     stream = io.StringIO()
-    progress = Progress(Timeline(1, 1000, 0), 0, "people", stream=stream, plain=False)
+    progress = Progress(Timeline(1, 1000, 0, 0, 2), 0, "people", stream=stream, plain=False)
     progress.enter("update")
     progress.leave("update", 2.0)
     progress.advance(100)  # 100 frames in 2 s of training
