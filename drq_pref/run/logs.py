@@ -2,6 +2,7 @@
 CSV files themselves: foundations/files.py; what it shows a person: progress.py)."""
 from __future__ import annotations
 
+import math
 import os
 import secrets
 import time
@@ -157,5 +158,7 @@ class EpisodeStats:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.episode_return, self.length = state["episode_return"], state["length"]
         self.metric_sums, self.updates = dict(state["metric_sums"]), state["updates"]
-        self.phase_sums = {k: (float(t), int(c)) for k, (t, c) in state.get("phase_sums", {}).items()
-                           if k in PHASE_METRICS}
+        sums = {k: (float(t), int(c)) for k, (t, c) in state.get("phase_sums", {}).items() if k in PHASE_METRICS}
+        if any(c <= 0 or not math.isfinite(t) for t, c in sums.values()):  # a stranger's checkpoint: no 0/0 later
+            raise ValueError("the episode's phase metrics are not finite sums over a positive count")
+        self.phase_sums = sums

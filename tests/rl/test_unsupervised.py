@@ -184,3 +184,12 @@ def test_steps_the_replay_let_go_of_before_they_were_recorded_are_skipped_not_ze
     entropy = StateEntropy((3, 32, 32), 4, torch.device("cpu"), 8, SETTINGS, seed=0)
     entropy.record(Ring)
     assert entropy.recorded == 4 and entropy.rows == 10 and entropy.features[:4].abs().sum(1).min() > 0
+
+
+def test_an_episodes_phase_metrics_from_a_checkpoint_are_checked():
+    from drq_pref.run.logs import EpisodeStats
+
+    state = EpisodeStats().state_dict()
+    for bad in ({"state_entropy": (1.0, 0)}, {"state_entropy": (float("nan"), 2)}):
+        with pytest.raises(ValueError):
+            EpisodeStats().load_state_dict({**state, "phase_sums": bad})
